@@ -1,0 +1,35 @@
+"""Board drivers for RunBot: volts, codes and pulse widths in and out; no neurons here."""
+
+from firmware_io.board import Board, board_class, known_schemes, open_board, register_board
+from firmware_io.errors import (
+    BoardBusyError,
+    BoardConfigError,
+    BoardDisconnectedError,
+    BoardError,
+    BoardNotFoundError,
+    BoardProtocolError,
+    BoardStateError,
+    BoardTimeoutError,
+)
+from firmware_io.samples import ANALOG_CHANNELS, FEET, JOINTS, RawCommand, RawSample
+
+__all__ = [
+    "ANALOG_CHANNELS",
+    "FEET",
+    "JOINTS",
+    "Board",
+    "BoardBusyError",
+    "BoardConfigError",
+    "BoardDisconnectedError",
+    "BoardError",
+    "BoardNotFoundError",
+    "BoardProtocolError",
+    "BoardStateError",
+    "BoardTimeoutError",
+    "RawCommand",
+    "RawSample",
+    "board_class",
+    "known_schemes",
+    "open_board",
+    "register_board",
+]

@@ -1,0 +1,135 @@
+"""The daemon's configuration: one YAML file, CLI flags override it.
+
+Relative paths in a config file are relative to that file. Without ``--config`` the bundled
+``config/runbot.yaml`` is used. Errors name the file, the key and what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from runbot_hw.errors import ConfigError
+from runbot_hw.stages.gait import GaitProfile
+from runbot_hw.stages.internal_model import DEFAULT_ANGLE_RANGE_DEG, IMWeights
+from runbot_hw.yamlfile import Fields, load_yaml
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CONFIG = PROJECT_ROOT / "config" / "runbot.yaml"
+MAX_RATE_HZ = 1000.0
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything ``runbot run`` needs, paths resolved."""
+
+    rate_hz: float
+    board: str
+    calibration: Path
+    im: Path
+    gait_file: Path
+    gait: str
+    w: float
+    log_dir: Path
+    source: str = "<defaults>"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: str(getattr(self, f.name)) if isinstance(getattr(self, f.name), Path)
+                else getattr(self, f.name) for f in fields(self)}
+
+    def replace(self, **changes: Any) -> Config:
+        """A copy with CLI overrides applied; ``None`` values are ignored."""
+        changes = {k: v for k, v in changes.items() if v is not None}
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            raise ConfigError(f"unknown config override(s) {sorted(unknown)}")
+        new = dataclasses.replace(self, **changes)
+        _check_rate(new.rate_hz, "--rate")
+        return new
+
+
+def _check_rate(rate: float, where: str) -> None:
+    if not 0 < rate <= MAX_RATE_HZ:
+        raise ConfigError(f"{where}: rate must be in (0, {MAX_RATE_HZ:g}] Hz, got {rate!r}")
+
+
+def load_config(path: Path | None = None) -> Config:
+    """Load a config file (the bundled default when ``path`` is None)."""
+    path = DEFAULT_CONFIG if path is None else path
+    f = Fields(load_yaml(path, "config"), path)
+    rate = f.number("rate_hz", 250.0)
+    _check_rate(rate, f.where("rate_hz"))
+    config = Config(
+        rate_hz=rate,
+        board=f.get("board", str, "mock://"),
+        calibration=f.path("calibration"),
+        im=f.path("im"),
+        gait_file=f.path("gait_file"),
+        gait=f.get("gait", str, "default"),
+        w=f.number("w", 0.0),
+        log_dir=f.path("log_dir"),
+        source=str(path),
+    )
+    f.done()
+    return config
+
+
+def load_gait(path: Path, name: str) -> GaitProfile:
+    """One named profile from a gaits file (a mapping of profile name to fields)."""
+    data = load_yaml(path, "gait profiles")
+    if name not in data:
+        raise ConfigError(
+            f"{path}: no gait profile '{name}'; profiles here: {', '.join(map(str, data))}"
+        )
+    f = Fields(Fields(data, path).section(name).data, path, f"{name}.")
+    kwargs: dict[str, Any] = {"name": name}
+    for field in fields(GaitProfile):
+        if field.name != "name" and f.has(field.name):
+            kwargs[field.name] = f.number(field.name)
+    f.done()
+    gait = GaitProfile(**kwargs)
+    problems = gait.validate()
+    if problems:
+        raise ConfigError(f"{path}: gait profile '{name}': {'; '.join(problems)}")
+    return gait
+
+
+def load_im(path: Path) -> IMWeights:
+    """Internal-model weights (calibration/im/<name>.yaml)."""
+    f = Fields(load_yaml(path, "internal-model weights"), path)
+    name = f.get("name", str)
+    f.raw("source", None)
+    f.raw("notes", None)
+    inputs = tuple(f.check(f"inputs[{i}]", v, str) for i, v in enumerate(f.get("inputs", list)))
+    hidden_raw = f.get("hidden", list)
+    hidden = tuple(
+        tuple(f.check(f"hidden[{k}][{j}]", v, float)
+              for j, v in enumerate(f.check(f"hidden[{k}]", row, list)))
+        for k, row in enumerate(hidden_raw)
+    )
+    output = f.numbers("output")
+    ranges = f.section("angle_range_deg", {})
+    angle_range = []
+    for joint, (lo, hi) in DEFAULT_ANGLE_RANGE_DEG.items():
+        if ranges.has(joint):
+            lo, hi = ranges.numbers(joint, 2)
+            if not lo < hi:
+                raise ranges.error(joint, f"expected [low, high] with low < high, got {[lo, hi]}")
+        angle_range.append((joint, lo, hi))
+    ranges.done()
+    weights = IMWeights(
+        name=name,
+        inputs=inputs,
+        hidden=hidden,
+        output=output,
+        steepness_hidden=f.number("steepness_hidden", 1.0, positive=True),
+        steepness_output=f.number("steepness_output", 1.0, positive=True),
+        angle_range_deg=tuple(angle_range),
+    )
+    f.done()
+    problems = weights.shape_problems()
+    if problems:
+        raise ConfigError(f"{path}: internal-model weights of the wrong shape: {'; '.join(problems)}")
+    return weights

@@ -1,0 +1,113 @@
+"""The daemon: asyncio supervises, a dedicated thread runs the control loop.
+
+SIGINT and SIGTERM stop the loop at the next tick; the board then goes to safe-off and the
+log is finished, whatever ended the run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import gc
+import signal
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from firmware_io.board import Board, open_board
+from firmware_io.errors import BoardError
+from runbot_hw.calibration import load_calibration
+from runbot_hw.config import Config, load_gait, load_im
+from runbot_hw.loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
+from runbot_hw.pipeline import Pipeline
+from runbot_hw.recording.writer import Recorder, log_path
+
+
+def build_pipeline(config: Config) -> Pipeline:
+    """Load calibration, gait and IM weights named by the config."""
+    return Pipeline(
+        calibration=load_calibration(config.calibration),
+        gait=load_gait(config.gait_file, config.gait),
+        im=load_im(config.im),
+        w=config.w,
+    )
+
+
+def log_metadata(config: Config, pipeline: Pipeline, board: Board) -> dict[str, Any]:
+    """What a log needs to explain itself (and to be replayed)."""
+    gait = {f: getattr(pipeline.gait, f) for f in pipeline.gait.__slots__}  # type: ignore[attr-defined]
+    im = pipeline.im
+    return {
+        "config": config.as_dict(),
+        "calibration": pipeline.calibration.as_dict(),
+        "gait": gait,
+        "im_weights": {
+            "name": im.name, "inputs": list(im.inputs), "hidden": [list(r) for r in im.hidden],
+            "output": list(im.output), "steepness_hidden": im.steepness_hidden,
+            "steepness_output": im.steepness_output,
+            "angle_range_deg": {k: [lo, hi] for k, lo, hi in im.angle_range_deg},
+        },
+        "board": board.describe(),
+    }
+
+
+def source_files(config: Config) -> dict[str, bytes]:
+    """The YAML files as they were, attached to the log."""
+    files: dict[str, bytes] = {}
+    for path in (Path(config.source), config.calibration, config.gait_file, config.im):
+        if path.is_file():
+            files[path.name] = path.read_bytes()
+    return files
+
+
+def _safe_off(board: Board, recorder: Recorder) -> None:
+    try:
+        board.safe_off()
+        recorder.event("safe_off", "end of run")
+    except BoardError as exc:
+        recorder.event("safe_off_failed", str(exc), level="error")
+
+
+@dataclass
+class RunResult:
+    log: Path
+    loop: LoopResult
+
+
+async def run_daemon(config: Config, duration_s: float | None = None) -> RunResult:
+    """Run the controller until ``duration_s`` of ticks, a signal, or a fault."""
+    pipeline = build_pipeline(config)
+    board = open_board(
+        config.board, rate_hz=config.rate_hz,
+        ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us,
+    )
+    path = log_path(config.log_dir)
+    stop = threading.Event()
+    aio = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        aio.add_signal_handler(sig, stop.set)
+    try:
+        board.open()
+        recorder = Recorder(path, log_metadata(config, pipeline, board), source_files(config))
+        try:
+            pacer = LockstepPacer() if board.clocked else RealTimePacer(config.rate_hz)
+            max_ticks = None if duration_s is None else round(duration_s * config.rate_hz)
+            loop = ControlLoop(board, pipeline, recorder, pacer, stop=stop, max_ticks=max_ticks)
+            recorder.event("start", f"board {config.board} at {config.rate_hz:g} Hz, w={config.w}")
+            gc.collect()
+            gc.freeze()
+            try:
+                result = await asyncio.to_thread(loop.run)
+            finally:
+                _safe_off(board, recorder)
+            recorder.event(
+                "stop", result.fault or ("signal" if stop.is_set() else "duration reached"),
+                result.ticks, "error" if result.fault else "info",
+            )
+        finally:
+            recorder.close()
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            aio.remove_signal_handler(sig)
+        board.close()
+    return RunResult(path, result)

@@ -1,0 +1,81 @@
+"""The one place the stage order is written.
+
+    RawSample → calibration → SensorFrame → sensor neurons → leg network → motor volts
+                                                   ↘ internal model (a_IM) → body controller
+    Command(motor volts, UBC angle) → calibration → RawCommand
+
+:meth:`Pipeline.step` is pure: the same sample and state give the same record and new state,
+bit for bit. That is what makes offline replay a check.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from firmware_io.samples import RawCommand, RawSample
+from runbot_hw.calibration import Calibration
+from runbot_hw.frames import Command, SensorFrame
+from runbot_hw.stages.body_controller import BodyState, body_controller, ubc_angle_deg
+from runbot_hw.stages.gait import GaitProfile
+from runbot_hw.stages.internal_model import IMState, IMWeights, InputBuilder, internal_model
+from runbot_hw.stages.leg_controller import LegOutputs, LegState, leg_controller
+from runbot_hw.stages.sensor_neurons import SensorNeurons, SensorState, sensor_neurons
+
+
+class PipelineState(NamedTuple):
+    """Everything a tick carries to the next."""
+
+    sensors: SensorState = SensorState()
+    leg: LegState = LegState()
+    im: IMState = IMState()
+    body: BodyState = BodyState()
+
+
+class TickRecord(NamedTuple):
+    """Every stage boundary of one tick, for the recorder and for replay checks."""
+
+    raw: RawSample
+    frame: SensorFrame
+    neurons: SensorNeurons
+    leg: LegOutputs
+    im_inputs: tuple[float, ...]
+    a_as: float
+    a_im: float
+    n_ubc: float
+    ubc_deg: float
+    command: RawCommand
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """The controller's fixed parameters; state travels separately."""
+
+    calibration: Calibration
+    gait: GaitProfile
+    im: IMWeights
+    w: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_im_inputs", InputBuilder(self.im))
+
+    def initial_state(self, n_ubc: float = 1.0) -> PipelineState:
+        return PipelineState(body=BodyState(n_ubc))
+
+    def with_w(self, w: float) -> Pipeline:
+        return Pipeline(self.calibration, self.gait, self.im, w)
+
+    def step(self, raw: RawSample, state: PipelineState) -> tuple[TickRecord, PipelineState]:
+        frame = self.calibration.to_sensors(raw)
+        neurons, s_state = sensor_neurons(frame, state.leg.stance, state.sensors, self.gait)
+        leg, l_state = leg_controller(neurons, frame.angles_deg, state.leg, self.gait)
+        x = self._im_inputs(leg, frame.angles_deg)  # type: ignore[attr-defined]
+        a_im, im_state = internal_model(x, neurons.a_as, state.im, self.im)
+        b_state = body_controller(neurons.a_as, a_im, self.w, state.body)
+        ubc = self.calibration.ubc
+        ubc_deg = ubc_angle_deg(b_state.n_ubc, ubc.min_deg, ubc.max_deg)
+        command = self.calibration.to_outputs(Command(leg.motor_v, ubc_deg))
+        record = TickRecord(
+            raw, frame, neurons, leg, x, neurons.a_as, a_im, b_state.n_ubc, ubc_deg, command
+        )
+        return record, PipelineState(s_state, l_state, im_state, b_state)

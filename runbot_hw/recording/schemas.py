@@ -1,0 +1,145 @@
+"""Topic names, JSON schemas and the encoders from pipeline records to JSON-ready dicts.
+
+Messages are JSON with a jsonschema schema, so Foxglove can plot any field. Floats go through
+``repr`` and so survive a round trip bit for bit; NaN and infinities become ``null``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from firmware_io.samples import JOINTS
+from runbot_hw.pipeline import TickRecord
+
+TICK_TOPIC = "/runbot/tick"
+EVENT_TOPIC = "/runbot/events"
+TRUTH_TOPIC = "/sim/truth"
+
+_NUM = {"type": ["number", "null"]}
+_JOINT_MAP = {"type": "object", "properties": dict.fromkeys(JOINTS, _NUM)}
+_SIDES = {"type": "object", "properties": {"left": {}, "right": {}}}
+
+TICK_SCHEMA: dict[str, Any] = {
+    "title": "runbot.Tick",
+    "description": "One control tick: every stage boundary of the pipeline, plus loop timing.",
+    "type": "object",
+    "properties": {
+        "tick": {"type": "integer"},
+        "t_ns": {"type": "integer", "description": "board sample time, ns"},
+        "raw": {
+            "type": "object",
+            "properties": {
+                "analog_v": {"type": "object", "additionalProperties": _NUM},
+                "digital": {"type": "integer"},
+                "seq": {"type": "integer"},
+            },
+        },
+        "sensors": {
+            "type": "object",
+            "properties": {"angles_deg": _JOINT_MAP, "contact": _SIDES, "accel_v": _NUM},
+        },
+        "neurons": {
+            "type": "object",
+            "properties": {"es": _JOINT_MAP, "fs": _JOINT_MAP, "aea": _SIDES, "a_as": _NUM},
+        },
+        "leg": {
+            "type": "object",
+            "properties": {
+                "u_em": _JOINT_MAP, "u_fm": _JOINT_MAP, "u_ei": _JOINT_MAP, "u_fi": _JOINT_MAP,
+                "stance": _SIDES, "motor_v": _JOINT_MAP,
+            },
+        },
+        "im_inputs": {"type": "array", "items": _NUM},
+        "a_as": _NUM,
+        "a_im": _NUM,
+        "error": _NUM,
+        "n_ubc": _NUM,
+        "ubc_deg": _NUM,
+        "command": {
+            "type": "object",
+            "properties": {"motor_v": _JOINT_MAP, "ubc_pulse_us": _NUM},
+        },
+        "timing": {
+            "type": "object",
+            "description": "loop timing of this tick, µs; missed = ticks skipped before it",
+            "properties": {
+                "lateness_us": _NUM, "read_us": _NUM, "compute_us": _NUM, "write_us": _NUM,
+                "missed": {"type": "integer"},
+            },
+        },
+    },
+}
+
+EVENT_SCHEMA: dict[str, Any] = {
+    "title": "runbot.Event",
+    "description": "Something that happened: start, stop, fault, safe-off, dropped records.",
+    "type": "object",
+    "properties": {
+        "kind": {"type": "string"},
+        "message": {"type": "string"},
+        "tick": {"type": ["integer", "null"]},
+        "level": {"type": "string", "enum": ["info", "warning", "error"]},
+    },
+}
+
+TRUTH_SCHEMA: dict[str, Any] = {
+    "title": "runbot.SimTruth",
+    "description": "The simulator's ground truth; never read by the controller.",
+    "type": "object",
+}
+
+
+def finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _joints(values: tuple[float, ...]) -> dict[str, float | None]:
+    return {name: finite(v) for name, v in zip(JOINTS, values)}
+
+
+def _sides(values: tuple[Any, Any]) -> dict[str, Any]:
+    return {"left": values[0], "right": values[1]}
+
+
+def tick_message(tick: int, rec: TickRecord, timing: dict[str, float | int]) -> dict[str, Any]:
+    """The JSON-ready tick message of one pipeline record."""
+    return {
+        "tick": tick,
+        "t_ns": rec.raw.t_ns,
+        "raw": {
+            "analog_v": {k: finite(v) for k, v in rec.raw.analog.items()},
+            "digital": rec.raw.digital,
+            "seq": rec.raw.seq,
+        },
+        "sensors": {
+            "angles_deg": _joints(rec.frame.angles_deg),
+            "contact": _sides(rec.frame.contact),
+            "accel_v": finite(rec.frame.accel_v),
+        },
+        "neurons": {
+            "es": _joints(rec.neurons.es),
+            "fs": _joints(rec.neurons.fs),
+            "aea": _sides(rec.neurons.aea),
+            "a_as": finite(rec.neurons.a_as),
+        },
+        "leg": {
+            "u_em": _joints(rec.leg.u_em),
+            "u_fm": _joints(rec.leg.u_fm),
+            "u_ei": _joints(rec.leg.u_ei),
+            "u_fi": _joints(rec.leg.u_fi),
+            "stance": _sides(rec.leg.stance),
+            "motor_v": _joints(rec.leg.motor_v),
+        },
+        "im_inputs": [finite(v) for v in rec.im_inputs],
+        "a_as": finite(rec.a_as),
+        "a_im": finite(rec.a_im),
+        "error": finite(rec.a_as - rec.a_im),
+        "n_ubc": finite(rec.n_ubc),
+        "ubc_deg": finite(rec.ubc_deg),
+        "command": {
+            "motor_v": {k: finite(v) for k, v in rec.command.motor_v.items()},
+            "ubc_pulse_us": finite(rec.command.ubc_pulse_us),
+        },
+        "timing": timing,
+    }

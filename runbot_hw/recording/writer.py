@@ -1,0 +1,146 @@
+"""The MCAP recorder: the control thread only enqueues; a writer thread encodes and writes.
+
+A full queue drops the record and counts it rather than blocking the control loop. Chunks are
+small (64 KiB) so a crash loses little and no single ``add_message`` call stalls for long.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from collections.abc import Mapping
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from runbot_hw import __version__
+from runbot_hw.errors import LogError
+from runbot_hw.pipeline import TickRecord
+from runbot_hw.recording.schemas import (
+    EVENT_SCHEMA,
+    EVENT_TOPIC,
+    TICK_SCHEMA,
+    TICK_TOPIC,
+    TRUTH_SCHEMA,
+    TRUTH_TOPIC,
+    tick_message,
+)
+
+CHUNK_SIZE = 64 * 1024
+PROFILE = "runbot"
+
+
+def log_path(log_dir: Path, prefix: str = "run") -> Path:
+    """A new file in ``log_dir`` named by the UTC start time."""
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+    return log_dir / f"{prefix}-{stamp}.mcap"
+
+
+class Recorder:
+    """Writes ticks, events and ground truth to one MCAP file from a background thread.
+
+    ``metadata`` maps a record name (``config``, ``calibration``, ...) to a JSON-ready value,
+    stored as MCAP metadata ``{"json": ...}``; ``attachments`` maps a file name to its bytes
+    (the YAML files as they were), so a log explains itself.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        metadata: Mapping[str, Any] | None = None,
+        attachments: Mapping[str, bytes] | None = None,
+        queue_size: int = 4096,
+    ) -> None:
+        self.path = path
+        self.dropped = 0
+        self.written = 0
+        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = path.open("wb")
+        except OSError as exc:
+            raise LogError(f"{path}: cannot create log: {exc.strerror}") from None
+        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library=f"runbot_hw {__version__}")
+        self._channels = {
+            TICK_TOPIC: self._channel(TICK_TOPIC, TICK_SCHEMA),
+            EVENT_TOPIC: self._channel(EVENT_TOPIC, EVENT_SCHEMA),
+            TRUTH_TOPIC: self._channel(TRUTH_TOPIC, TRUTH_SCHEMA),
+        }
+        for name, value in (metadata or {}).items():
+            self._writer.add_metadata(name, {"json": json.dumps(value, sort_keys=True)})
+        now = time.time_ns()
+        for name, data in (attachments or {}).items():
+            self._writer.add_attachment(now, now, name, "application/yaml", data)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+        self._thread.start()
+
+    def _channel(self, topic: str, schema: dict[str, Any]) -> int:
+        schema_id = self._writer.register_schema(
+            name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()
+        )
+        return self._writer.register_channel(topic, "json", schema_id)
+
+    def _put(self, item: tuple[Any, ...]) -> None:
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def tick(self, tick: int, record: TickRecord, timing: dict[str, float | int]) -> None:
+        """Queue one tick (called on the control thread; never blocks)."""
+        self._put((TICK_TOPIC, time.time_ns(), record.raw.t_ns, tick, record, timing))
+
+    def event(self, kind: str, message: str, tick: int | None = None, level: str = "info") -> None:
+        body = {"kind": kind, "message": message, "tick": tick, "level": level}
+        now = time.time_ns()
+        self._put((EVENT_TOPIC, now, now, tick or 0, body, None))
+
+    def truth(self, tick: int, t_ns: int, body: dict[str, Any]) -> None:
+        self._put((TRUTH_TOPIC, time.time_ns(), t_ns, tick, body, None))
+
+    def _run(self) -> None:
+        try:
+            while (item := self._queue.get()) is not None:
+                topic, log_ns, pub_ns, seq, body, timing = item
+                if topic == TICK_TOPIC:
+                    body = tick_message(seq, body, timing)
+                data = json.dumps(body, separators=(",", ":")).encode()
+                self._writer.add_message(
+                    self._channels[topic], log_time=log_ns, data=data, publish_time=pub_ns,
+                    sequence=seq % 2**32,
+                )
+                self.written += 1
+        except BaseException as exc:  # the control thread learns of it in close()
+            self._error = exc
+
+    def close(self) -> None:
+        """Drain the queue, write the summary and close the file. Idempotent."""
+        if self._file.closed:
+            return
+        if self.dropped:
+            # Goes past the queue limit on purpose: this is the last record.
+            self._queue.put(
+                (EVENT_TOPIC, time.time_ns(), time.time_ns(), 0,
+                 {"kind": "dropped", "message": f"{self.dropped} records dropped (queue full)",
+                  "tick": None, "level": "warning"}, None)
+            )
+        self._queue.put(None)
+        self._thread.join()
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+        if self._error is not None:
+            raise LogError(f"{self.path}: writing the log failed: {self._error}") from self._error
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,126 @@
+"""The forward internal model: a 12-3-1 network that predicts the next tick's accelerometer
+neuron a_AS from the efference copy (8 motor-neuron outputs in [0, 1]) and the 4 joint angles
+normalised to [−1, 1] (paper eq. 1, Fig. 3, Table 2).
+
+Hidden neurons are tanh(s_h·x), the output is linear s_o·x, each with a bias neuron of constant
+output 1. The steepness s per layer is kept because FANN, which the paper trained with, uses
+0.5 by default while the paper's text implies 1 (runbot-robot.md §0.12).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from runbot_hw.stages.leg_controller import LegOutputs
+
+MOTOR_INPUTS: tuple[str, ...] = (
+    "em_lhip", "fm_lhip", "em_lknee", "fm_lknee", "em_rhip", "fm_rhip", "em_rknee", "fm_rknee",
+)
+ANGLE_INPUTS: tuple[str, ...] = ("lhip", "lknee", "rhip", "rknee")
+ALL_INPUTS: tuple[str, ...] = MOTOR_INPUTS + ANGLE_INPUTS
+DEFAULT_ANGLE_RANGE_DEG: dict[str, tuple[float, float]] = {
+    "lhip": (54.0, 126.0), "rhip": (54.0, 126.0), "lknee": (90.0, 180.0), "rknee": (90.0, 180.0),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class IMWeights:
+    """Weights of the forward model.
+
+    ``hidden[k]`` has one weight per input (in ``inputs`` order) then the input-bias weight;
+    ``output`` has one weight per hidden neuron then the hidden-bias weight. ``inputs`` is any
+    subset of :data:`ALL_INPUTS`, so motor-only and sensor-only models (Fig. 4) fit too.
+    """
+
+    name: str
+    inputs: tuple[str, ...]
+    hidden: tuple[tuple[float, ...], ...]
+    output: tuple[float, ...]
+    steepness_hidden: float = 1.0
+    steepness_output: float = 1.0
+    angle_range_deg: tuple[tuple[str, float, float], ...] = tuple(
+        (k, lo, hi) for k, (lo, hi) in DEFAULT_ANGLE_RANGE_DEG.items()
+    )
+
+    def shape_problems(self) -> list[str]:
+        """What is wrong with the shapes, naming the part."""
+        problems = []
+        unknown = [name for name in self.inputs if name not in ALL_INPUTS]
+        if unknown:
+            problems.append(f"inputs: unknown names {unknown}; known: {', '.join(ALL_INPUTS)}")
+        if len(set(self.inputs)) != len(self.inputs):
+            problems.append("inputs: names repeat")
+        if not self.hidden:
+            problems.append("hidden: needs at least one hidden neuron")
+        for k, row in enumerate(self.hidden):
+            if len(row) != len(self.inputs) + 1:
+                problems.append(
+                    f"hidden[{k}]: expected {len(self.inputs) + 1} weights "
+                    f"({len(self.inputs)} inputs + bias), got {len(row)}"
+                )
+        if len(self.output) != len(self.hidden) + 1:
+            problems.append(
+                f"output: expected {len(self.hidden) + 1} weights "
+                f"({len(self.hidden)} hidden + bias), got {len(self.output)}"
+            )
+        return problems
+
+
+def normalise_angle(angle_deg: float, lo: float, hi: float) -> float:
+    """Linear map of [lo, hi] degrees to [−1, 1], clipped."""
+    x = 2.0 * (angle_deg - lo) / (hi - lo) - 1.0
+    return -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
+
+
+class InputBuilder:
+    """Turns leg outputs and joint angles into the model's input vector, in the weights'
+    order. Built once per weights file so the tick does no name look-ups."""
+
+    def __init__(self, weights: IMWeights) -> None:
+        ranges = {k: (lo, hi) for k, lo, hi in weights.angle_range_deg}
+        self._picks: list[tuple[int, int, float, float]] = []
+        for name in weights.inputs:
+            if name in MOTOR_INPUTS:
+                i = MOTOR_INPUTS.index(name)
+                self._picks.append((0 if i % 2 == 0 else 1, i // 2, 0.0, 0.0))
+            else:
+                lo, hi = ranges.get(name, DEFAULT_ANGLE_RANGE_DEG[name])
+                self._picks.append((2, ANGLE_INPUTS.index(name), lo, hi))
+
+    def __call__(self, leg: LegOutputs, angles_deg: tuple[float, ...]) -> tuple[float, ...]:
+        sources = (leg.u_em, leg.u_fm, angles_deg)
+        return tuple(
+            sources[src][j] if src < 2 else normalise_angle(angles_deg[j], lo, hi)
+            for src, j, lo, hi in self._picks
+        )
+
+
+def forward(weights: IMWeights, x: tuple[float, ...]) -> float:
+    """Eq. (1) through the network: a_IM = s_o·(Σ_k v_k·tanh(s_h·(Σ_j W_kj·x_j + b_k)) + c)."""
+    sh = weights.steepness_hidden
+    total = weights.output[-1]
+    for row, v in zip(weights.hidden, weights.output):
+        s = row[-1]
+        for w, xi in zip(row, x):
+            s += w * xi
+        total += v * math.tanh(sh * s)
+    return weights.steepness_output * total
+
+
+class IMState(NamedTuple):
+    """The prediction made last tick for this one; None before the first tick."""
+
+    prediction: float | None = None
+
+
+def internal_model(
+    x: tuple[float, ...], a_as: float, state: IMState, weights: IMWeights
+) -> tuple[float, IMState]:
+    """Return a_IM for this tick (last tick's prediction) and the state holding the new one.
+
+    On the very first tick there is no prediction yet; a_IM is then a_AS, so the error is 0.
+    """
+    a_im = a_as if state.prediction is None else state.prediction
+    return a_im, IMState(forward(weights, x))

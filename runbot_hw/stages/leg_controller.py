@@ -1,0 +1,106 @@
+"""The reflexive leg network: ground-contact flip-flop, leaky-integrator interneurons and motor
+neurons, push-pull to four motor voltages.
+
+Wiring and weights: shared/reference/runbot-robot.md §2.2–2.4 (Widenka's cnnet.cpp). Per
+joint, "extensor" increases the joint angle (hip forward, knee straight). Everything is in
+JOINTS order (lhip, lknee, rhip, rknee).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from runbot_hw.stages.gait import GaitProfile
+from runbot_hw.stages.neuron import THETA, leaky, sigmoid
+from runbot_hw.stages.sensor_neurons import SensorNeurons
+
+W_STRETCH = 10.0  # ES → EM, FS → FM
+W_SELF = 0.1  # EI → EM, FI → FM
+W_CROSS = -10.0  # EI → FM, FI → EM
+W_CONTACT = 10.0  # G → interneurons
+W_AEA_EXT = 10.0  # A → knee EI
+W_AEA_FLEX = -20.0  # A → knee FI
+
+Quad = tuple[float, float, float, float]
+_ZERO: Quad = (0.0, 0.0, 0.0, 0.0)
+
+
+class LegState(NamedTuple):
+    """Membrane potentials per joint and the flip-flop (left stance, right stance)."""
+
+    y_ei: Quad = _ZERO
+    y_fi: Quad = _ZERO
+    y_em: Quad = _ZERO
+    y_fm: Quad = _ZERO
+    stance: tuple[bool, bool] = (True, False)
+
+
+class LegOutputs(NamedTuple):
+    """Motor-neuron outputs (the efference copy), interneuron outputs, motor volts."""
+
+    u_em: Quad
+    u_fm: Quad
+    u_ei: Quad
+    u_fi: Quad
+    motor_v: Quad
+    stance: tuple[bool, bool]
+
+
+def flip_flop(
+    stance: tuple[bool, bool], sensors: SensorNeurons, angles_deg: Quad, gait: GaitProfile
+) -> tuple[bool, bool]:
+    """The ground-contact flip-flop (§2.4 item 1).
+
+    The swing leg becomes the stance leg only if it has swung past the AEA (output ≥ 0.6),
+    its knee is straight (≥ 171°) and its foot reports contact; the other leg then swings.
+    """
+    swing = 1 if stance[0] else 0
+    knee = angles_deg[1 if swing == 0 else 3]
+    if (
+        sensors.aea[swing] >= gait.touchdown_aea
+        and knee >= gait.touchdown_knee_deg
+        and sensors.contact[swing]
+    ):
+        return (swing == 0, swing == 1)
+    return stance
+
+
+def _interneuron_drives(g: tuple[bool, bool], aea: tuple[float, float]) -> tuple[Quad, Quad]:
+    gl = W_CONTACT if g[0] else 0.0
+    gr = W_CONTACT if g[1] else 0.0
+    al, ar = aea
+    ei = (gr, gl + W_AEA_EXT * al, gl, gr + W_AEA_EXT * ar)
+    fi = (gl, gr + W_AEA_FLEX * al, gr, gl + W_AEA_FLEX * ar)
+    return ei, fi
+
+
+def leg_controller(
+    sensors: SensorNeurons, angles_deg: Quad, state: LegState, gait: GaitProfile
+) -> tuple[LegOutputs, LegState]:
+    """One tick of the leg network. Interneurons update first; motor neurons use their new
+    outputs in the same tick."""
+    stance = flip_flop(state.stance, sensors, angles_deg, gait)
+    drive_ei, drive_fi = _interneuron_drives(stance, sensors.aea)
+    y_ei = tuple(map(leaky, state.y_ei, drive_ei))
+    y_fi = tuple(map(leaky, state.y_fi, drive_fi))
+    u_ei = tuple(sigmoid(y - THETA) for y in y_ei)
+    u_fi = tuple(sigmoid(y - THETA) for y in y_fi)
+    drive_em = tuple(
+        W_STRETCH * s + W_SELF * e + W_CROSS * f for s, e, f in zip(sensors.es, u_ei, u_fi)
+    )
+    drive_fm = tuple(
+        W_STRETCH * s + W_SELF * f + W_CROSS * e for s, e, f in zip(sensors.fs, u_ei, u_fi)
+    )
+    y_em = tuple(map(leaky, state.y_em, drive_em))
+    y_fm = tuple(map(leaky, state.y_fm, drive_fm))
+    u_em = tuple(sigmoid(y - THETA) for y in y_em)
+    u_fm = tuple(sigmoid(y - THETA) for y in y_fm)
+    gh, gk = gait.gain_hip, gait.gain_knee
+    motor_v = (
+        gh * (u_em[0] - u_fm[0]),
+        gk * (u_em[1] - u_fm[1]),
+        gh * (u_em[2] - u_fm[2]),
+        gk * (u_em[3] - u_fm[3]),
+    )
+    out = LegOutputs(u_em, u_fm, u_ei, u_fi, motor_v, stance)  # type: ignore[arg-type]
+    return out, LegState(y_ei, y_fi, y_em, y_fm, stance)  # type: ignore[arg-type]
