@@ -82,7 +82,9 @@ def parse_faults(text: str) -> list[MockFault]:
         try:
             at_tick = int(tick)
         except ValueError:
-            raise BoardConfigError(f"mock fault {item!r}: tick {tick!r} is not an integer") from None
+            raise BoardConfigError(
+                f"mock fault {item!r}: tick {tick!r} is not an integer"
+            ) from None
         faults.append(MockFault(kind, at_tick, channel or None))
     return faults
 
@@ -187,7 +189,8 @@ class MockBoard(Board):
         self._tick += 1
         if any(f.at_tick == tick for f in self.faults if f.kind == "timeout"):
             raise BoardTimeoutError(f"mock board read timed out at tick {tick}")
-        if self._last is not None and any(f.at_tick <= tick for f in self.faults if f.kind == "stale"):
+        stale = any(f.at_tick <= tick for f in self.faults if f.kind == "stale")
+        if stale and self._last is not None:
             return self._last
         period_s = 1.0 / self.rate_hz
         t_ns = round(tick * period_s * 1e9) if self.clocked else time.monotonic_ns()
@@ -221,7 +224,7 @@ class MockBoard(Board):
         return analog
 
     def _write(self, command: RawCommand) -> None:
-        if self._active("disconnect"):
+        if any(f.kind == "disconnect" and f.at_tick < self._tick for f in self.faults):
             raise BoardDisconnectedError(f"mock board disconnected at tick {self._tick}")
         self.commands.append(command)
         if self.kinematic:

@@ -145,7 +145,9 @@ def load_calibration(path: Path) -> Calibration:
             max_deg=s.number("max_deg"),
         )
         if cal.gain_deg_per_v == 0 or not math.isfinite(cal.gain_deg_per_v):
-            raise s.error("gain_deg_per_v", f"expected a finite non-zero gain, got {cal.gain_deg_per_v}")
+            raise s.error(
+                "gain_deg_per_v", f"expected a finite non-zero gain, got {cal.gain_deg_per_v}"
+            )
         if not cal.min_deg < cal.max_deg:
             raise s.error("max_deg", f"must be above min_deg ({cal.min_deg}), got {cal.max_deg}")
         s.done()

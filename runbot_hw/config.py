@@ -131,5 +131,7 @@ def load_im(path: Path) -> IMWeights:
     f.done()
     problems = weights.shape_problems()
     if problems:
-        raise ConfigError(f"{path}: internal-model weights of the wrong shape: {'; '.join(problems)}")
+        raise ConfigError(
+            f"{path}: internal-model weights of the wrong shape: {'; '.join(problems)}"
+        )
     return weights

@@ -92,7 +92,7 @@ class Fields:
         value = self.get(key, float, default)
         if positive and not value > 0:
             raise self.error(key, f"expected a positive number, got {value!r}")
-        if lo is not None and value < lo or hi is not None and value > hi:
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
             raise self.error(key, f"expected a number in [{lo}, {hi}], got {value!r}")
         return value
 

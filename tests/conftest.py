@@ -1,0 +1,20 @@
+"""Shared fixtures: the bundled config's pipeline and a lockstep mock board."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware_io.mock import MockBoard
+from runbot_hw.config import load_config
+from runbot_hw.daemon import build_pipeline
+from runbot_hw.pipeline import Pipeline
+
+
+@pytest.fixture(scope="session")
+def pipeline() -> Pipeline:
+    return build_pipeline(load_config())
+
+
+@pytest.fixture
+def mock_board() -> MockBoard:
+    return MockBoard(lockstep=True)

@@ -1,0 +1,54 @@
+import json
+
+from mcap.reader import make_reader
+
+from firmware_io.mock import MockBoard
+from runbot_hw.loop import ControlLoop, LockstepPacer
+from runbot_hw.recording.reader import read_log
+from runbot_hw.recording.schemas import EVENT_TOPIC, TICK_TOPIC
+from runbot_hw.recording.writer import Recorder
+
+
+def record_run(pipeline, path, ticks=300):
+    board = MockBoard(lockstep=True, noise_v=0.01, seed=2).open()
+    records = []
+    recorder = Recorder(path, {"config": {"w": pipeline.w}}, {"runbot.yaml": b"w: 0.05\n"})
+    recorder.event("start", "test")
+    loop = ControlLoop(board, pipeline, recorder, LockstepPacer(), max_ticks=ticks,
+                       on_tick=lambda i, r: records.append(r))
+    loop.run()
+    recorder.close()
+    return records
+
+
+def test_round_trip_keeps_every_float(pipeline, tmp_path):
+    path = tmp_path / "run.mcap"
+    records = record_run(pipeline, path)
+    log = read_log(path)
+    assert log.complete and log.metadata["config"] == {"w": pipeline.w}
+    ticks = log.topic(TICK_TOPIC)
+    assert [t["tick"] for t in ticks] == list(range(300))
+    for msg, rec in zip(ticks, records):
+        assert msg["raw"]["analog_v"] == dict(rec.raw.analog)
+        assert msg["a_im"] == rec.a_im and msg["n_ubc"] == rec.n_ubc
+        assert msg["leg"]["motor_v"]["rknee"] == rec.leg.motor_v[3]
+        assert msg["error"] == rec.a_as - rec.a_im
+    assert log.topic(EVENT_TOPIC)[0]["kind"] == "start"
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        assert [a.name for a in reader.iter_attachments()] == ["runbot.yaml"]
+        schema = next(iter(reader.get_summary().schemas.values()))
+        assert json.loads(schema.data)["type"] == "object"
+
+
+def test_unfinished_file_is_read_by_linear_scan(pipeline, tmp_path):
+    path = tmp_path / "run.mcap"
+    record_run(pipeline, path, ticks=2000)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])  # as if the process died mid-run
+    log = read_log(cut)
+    assert not log.complete
+    ticks = log.topic(TICK_TOPIC)
+    assert 0 < len(ticks) < 2000
+    assert [t["tick"] for t in ticks] == list(range(len(ticks)))
