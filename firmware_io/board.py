@@ -101,6 +101,10 @@ class Board(ABC):
         """All motor outputs to 0 V and the UBC to its zero position."""
         self.write(zero_command(self.ubc_zero_pulse_us))
 
+    def truth(self) -> dict[str, Any] | None:
+        """Ground truth a simulator knows about itself, for the log only; None on hardware."""
+        return None
+
     def describe(self) -> dict[str, Any]:
         """What this board is, for logs and ``runbot ctl status``."""
         return {"scheme": self.scheme, "class": type(self).__name__, "clocked": self.clocked}

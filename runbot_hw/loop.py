@@ -161,6 +161,9 @@ class ControlLoop:
                     "compute_us": (t2 - t1) / 1e3, "write_us": (t3 - t2) / 1e3,
                     "missed": skipped,
                 })
+                truth = board.truth()
+                if truth is not None:
+                    recorder.truth(self.tick, raw.t_ns, truth)
             if self.on_tick:
                 self.on_tick(self.tick, record)
             self.tick += 1

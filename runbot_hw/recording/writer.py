@@ -87,6 +87,9 @@ class Recorder:
         return self._writer.register_channel(topic, "json", schema_id)
 
     def _put(self, item: tuple[Any, ...]) -> None:
+        if self._error is not None:
+            self.dropped += 1
+            return
         try:
             self._queue.put_nowait(item)
         except queue.Full:
@@ -119,21 +122,30 @@ class Recorder:
         except BaseException as exc:  # the control thread learns of it in close()
             self._error = exc
 
+    def _put_final(self, item: tuple[Any, ...] | None) -> None:
+        """Queue past the drop policy, without hanging if the writer thread has died."""
+        while self._thread.is_alive():
+            try:
+                self._queue.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
     def close(self) -> None:
         """Drain the queue, write the summary and close the file. Idempotent."""
         if self._file.closed:
             return
         if self.dropped:
-            # Goes past the queue limit on purpose: this is the last record.
-            self._queue.put(
+            self._put_final(
                 (EVENT_TOPIC, time.time_ns(), time.time_ns(), 0,
                  {"kind": "dropped", "message": f"{self.dropped} records dropped (queue full)",
                   "tick": None, "level": "warning"}, None)
             )
-        self._queue.put(None)
+        self._put_final(None)
         self._thread.join()
         try:
-            self._writer.finish()
+            if self._error is None:
+                self._writer.finish()
         finally:
             self._file.close()
         if self._error is not None:

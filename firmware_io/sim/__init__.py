@@ -1,0 +1,1 @@
+"""RunBot simulated in MuJoCo, seen through the same volts as the real board (``sim://``)."""

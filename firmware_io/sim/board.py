@@ -1,0 +1,325 @@
+"""``sim://``: RunBot in MuJoCo behind the same volts, codes and pulse widths as the real board.
+
+    sim://?track=1&seed=3&noise=1&robot=0&realtime=0&irregularity=1
+
+``track`` is 1–5 (Table 1) or ``level``; ``seed`` draws the trial (start pose, UBC start,
+sensor noise, ground irregularity); ``robot`` draws the hidden robot (pot offsets and gains,
+switch levels, accelerometer zero; robot 0's calibration ships as calibration/sim.yaml);
+``noise`` and ``irregularity`` scale the default sensor noise and ground jitter (0 turns them
+off); ``realtime=1`` lets the loop pace the board to wall-clock time, otherwise each tick
+advances the physics by one control period as fast as the CPU allows (lockstep).
+``lean_deg`` and ``lean_from_m`` hold the UBC at a fixed angle from a track position on,
+overriding the controller, as a person holding it would (the paper's fixed-lean trials).
+
+Ground truth (pose, true joint angles, track position, section, slope, fall) is available
+from :meth:`SimBoard.truth` for the log; the controller never sees it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from firmware_io.board import Board, option
+from firmware_io.errors import BoardConfigError
+from firmware_io.samples import JOINTS, RawCommand, RawSample
+from firmware_io.sim import tracks
+from firmware_io.sim.hidden import AD_LSB_V, HiddenRobot
+from firmware_io.sim.tracks import HERE, TRACK_NAMES, Ground, lay_ground, scene_mjcf
+
+MOTOR_V_MAX = 4.8
+"""Motor supply: ctrl = motor volts / 4.8, with the amplifier doubling the DA volts."""
+AMPLIFIER_GAIN = 2.0
+UBC_SLEW_DEG_PER_S = 300.0
+"""An RC servo's no-load speed, ~0.2 s per 60°."""
+NOISE_V = {"pot": 0.002, "foot": 0.01, "accel": 0.01}
+IRREGULARITY_DEG = 0.15
+FALL_PITCH_DEG = 45.0
+FALL_HIP_HEIGHT_M = 0.12
+START_X_M = 0.0
+START_SPEED_MPS = 0.15
+"""The robot is let go with a small forward push, as the experimenter does."""
+
+
+def _quantise(v: float) -> float:
+    code = round(v / AD_LSB_V)
+    code = -2048 if code < -2048 else 2047 if code > 2047 else code
+    return code * AD_LSB_V
+
+
+@dataclass
+class Outcome:
+    """How a trial ended, for ``runbot sim`` and the experiments."""
+
+    reached_end: bool
+    fell: bool
+    fall_direction: str | None
+    section: str
+    distance_m: float
+    time_s: float
+    mean_speed_mps: float
+    steps: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _flag(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off", ""):
+        return False
+    raise ValueError("expected 1 or 0")
+
+
+class SimBoard(Board):
+    """Simulated RunBot: DA volts in, AD volts out, one control period per write."""
+
+    scheme = "sim"
+
+    def __init__(
+        self,
+        *,
+        track: str = "level",
+        seed: int = 0,
+        robot: int = 0,
+        noise: float = 1.0,
+        irregularity: float = 1.0,
+        realtime: bool = False,
+        lean_deg: float | None = None,
+        lean_from_m: float = 0.0,
+        **base: Any,
+    ) -> None:
+        super().__init__(**base)
+        if str(track) not in TRACK_NAMES:
+            raise BoardConfigError(
+                f"sim:// track {track!r} is unknown; tracks: {', '.join(TRACK_NAMES)}"
+            )
+        if noise < 0 or irregularity < 0:
+            raise BoardConfigError("sim:// noise and irregularity must be >= 0")
+        self.track = tracks.track(str(track))
+        self.seed = seed
+        self.robot_id = robot
+        self.noise = noise
+        self.irregularity = irregularity
+        self.clocked = not realtime
+        self.lean_deg = lean_deg
+        self.lean_from_m = lean_from_m
+        self.hidden = HiddenRobot.draw(robot)
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
+
+    @classmethod
+    def from_url(
+        cls, location: str, options: Mapping[str, str], overrides: Mapping[str, Any]
+    ) -> Board:
+        allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "lean_deg",
+                   "lean_from_m"}
+        unknown = set(options) - allowed
+        if location or unknown:
+            raise BoardConfigError(
+                f"sim:// does not understand {location or ''}{sorted(unknown) or ''}; "
+                f"options: {', '.join(sorted(allowed))}"
+            )
+        kwargs: dict[str, Any] = {
+            "track": options.get("track", "level"),
+            "seed": option(options, "seed", int, 0),
+            "robot": option(options, "robot", int, 0),
+            "noise": option(options, "noise", float, 1.0),
+            "irregularity": option(options, "irregularity", float, 1.0),
+            "realtime": option(options, "realtime", _flag, False),
+            "lean_deg": option(options, "lean_deg", float, None),
+            "lean_from_m": option(options, "lean_from_m", float, 0.0),
+        }
+        kwargs.update(overrides)
+        return cls(**kwargs)
+
+    # -- set-up -------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        rng = np.random.default_rng([self.seed, 0x5349])
+        self._rng = rng
+        self.ground: Ground = lay_ground(self.track, IRREGULARITY_DEG * self.irregularity,
+                                         self.seed)
+        xml = scene_mjcf(self.track, IRREGULARITY_DEG * self.irregularity, self.seed)
+        robot_xml = (HERE / "runbot.xml").read_bytes()
+        self.model = m = mujoco.MjModel.from_xml_string(xml, {"runbot.xml": robot_xml})
+        self.data = d = mujoco.MjData(m)
+        self._substeps = max(1, round(1.0 / (self.rate_hz * m.opt.timestep)))
+        self._qadr = {n: int(m.joint(n).qposadr[0]) for n in
+                      ("rootx", "rootz", "pitch", *JOINTS, "ubc")}
+        self._vadr = {n: int(m.joint(n).dofadr[0]) for n in ("rootx", "rootz", "pitch")}
+        self._accel_adr = int(m.sensor("accel").adr[0])
+        self._touch_adr = (int(m.sensor("lfoot").adr[0]), int(m.sensor("rfoot").adr[0]))
+        self._foot_geoms = (m.geom("lfoot").id, m.geom("rfoot").id)
+        self._knee_bodies = (m.body("lshank").id, m.body("rshank").id)
+        self._act = {n: m.actuator(n).id for n in (*JOINTS, "ubc")}
+        start = {"lhip": 95.0, "lknee": 175.0, "rhip": 82.0, "rknee": 175.0}
+        for j in JOINTS:
+            start[j] += float(rng.normal(0.0, 1.5))
+        start["lknee"] = min(start["lknee"], 179.0)
+        start["rknee"] = min(start["rknee"], 179.0)
+        ubc0 = 54.5 + float(rng.normal(0.0, 3.0))
+        q = self._qadr
+        d.qpos[q["rootx"]] = START_X_M
+        for j in ("lhip", "rhip"):
+            d.qpos[q[j]] = math.radians(start[j] - 90.0)
+        for j in ("lknee", "rknee"):
+            d.qpos[q[j]] = math.radians(start[j] - 180.0)
+        d.qpos[q["ubc"]] = math.radians(ubc0)
+        self._ubc_target_deg = ubc0
+        d.ctrl[self._act["ubc"]] = math.radians(ubc0)
+        mujoco.mj_kinematics(m, d)
+        lowest = min(d.geom_xpos[g][2] - self.ground.height(d.geom_xpos[g][0])
+                     for g in self._foot_geoms)
+        d.qpos[q["rootz"]] -= lowest - m.geom_size[self._foot_geoms[0]][0] - 0.0005
+        d.qvel[self._vadr["rootx"]] = START_SPEED_MPS * (1.0 + 0.2 * float(rng.normal()))
+        mujoco.mj_forward(m, d)
+        self._steps = 0
+        self._contact_prev = (False, False)
+        self._tick = 0
+        self._fallen: str | None = None
+        self._fall_section = ""
+        self._t0_wall = time.monotonic_ns()
+
+    def _close(self) -> None:
+        self.model = None
+        self.data = None
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            **super().describe(), "track": self.track.name, "seed": self.seed,
+            "robot": self.robot_id, "noise": self.noise, "irregularity": self.irregularity,
+            "lean_deg": self.lean_deg, "lean_from_m": self.lean_from_m,
+        }
+
+    # -- board side -----------------------------------------------------------------------
+
+    def _read(self) -> RawSample:
+        d, q, h = self.data, self._qadr, self.hidden
+        assert d is not None
+        angles = (
+            90.0 + math.degrees(d.qpos[q["lhip"]]),
+            180.0 + math.degrees(d.qpos[q["lknee"]]),
+            90.0 + math.degrees(d.qpos[q["rhip"]]),
+            180.0 + math.degrees(d.qpos[q["rknee"]]),
+        )
+        touch = d.sensordata
+        contact = (bool(touch[self._touch_adr[0]] > 0.0), bool(touch[self._touch_adr[1]] > 0.0))
+        noise = self._rng.standard_normal(7) * self.noise if self.noise else np.zeros(7)
+        npot, nfoot, nacc = NOISE_V["pot"], NOISE_V["foot"], NOISE_V["accel"]
+        analog = {
+            j: _quantise(h.pot_v(j, a) + npot * noise[i])
+            for i, (j, a) in enumerate(zip(JOINTS, angles))
+        }
+        for i, side in enumerate(("lfoot", "rfoot")):
+            level = h.foot_contact_v[i] if contact[i] else h.foot_open_v[i]
+            analog[side] = _quantise(level + nfoot * noise[4 + i])
+        accel_x = float(touch[self._accel_adr])
+        analog["accel"] = _quantise(h.accel_zero_v + h.accel_v_per_ms2 * accel_x + nacc * noise[6])
+        t_ns = (round(self._tick * 1e9 / self.rate_hz) if self.clocked
+                else time.monotonic_ns())
+        return RawSample(t_ns=t_ns, analog=analog, seq=self._tick)
+
+    def _write(self, command: RawCommand) -> None:
+        m, d, h = self.model, self.data, self.hidden
+        assert m is not None and d is not None
+        act = self._act
+        for j in JOINTS:
+            volts = AMPLIFIER_GAIN * h.motor_sign[j] * command.motor_v.get(j, 0.0)
+            ctrl = h.motor_strength[j] * volts / MOTOR_V_MAX
+            d.ctrl[act[j]] = -1.0 if ctrl < -1.0 else 1.0 if ctrl > 1.0 else ctrl
+        target = h.ubc_target_deg(command.ubc_pulse_us)
+        if self.lean_deg is not None and self.position_m() >= self.lean_from_m:
+            target = self.lean_deg
+        step = UBC_SLEW_DEG_PER_S / self.rate_hz
+        self._ubc_target_deg += max(-step, min(step, target - self._ubc_target_deg))
+        d.ctrl[act["ubc"]] = math.radians(self._ubc_target_deg)
+        mujoco.mj_step(m, d, nstep=self._substeps)
+        self._tick += 1
+        self._track_events()
+
+    # -- ground truth ---------------------------------------------------------------------
+
+    def position_m(self) -> float:
+        assert self.data is not None
+        return self.ground.position(float(self.data.qpos[self._qadr["rootx"]]))
+
+    def _track_events(self) -> None:
+        d, q = self.data, self._qadr
+        assert d is not None
+        touch = d.sensordata
+        contact = (bool(touch[self._touch_adr[0]] > 0.0), bool(touch[self._touch_adr[1]] > 0.0))
+        self._steps += sum(bool(c and not p) for c, p in zip(contact, self._contact_prev))
+        self._contact_prev = contact
+        if self._fallen:
+            return
+        x = float(d.qpos[q["rootx"]])
+        pitch = math.degrees(d.qpos[q["pitch"]])
+        hip_h = float(d.qpos[q["rootz"]]) + 0.23 - self.ground.height(x)
+        knees_down = any(d.xpos[b][2] - self.ground.height(float(d.xpos[b][0])) < 0.0
+                         for b in self._knee_bodies)
+        if abs(pitch) > FALL_PITCH_DEG or hip_h < FALL_HIP_HEIGHT_M or knees_down:
+            self._fallen = "backward" if pitch < 0 else "forward"
+            self._fall_section = self.track.section_at(self.ground.position(x))
+
+    @property
+    def fallen(self) -> bool:
+        return self._fallen is not None
+
+    @property
+    def reached_end(self) -> bool:
+        return not self.fallen and self.track.sloped and self.position_m() >= self.track.end_m
+
+    @property
+    def done(self) -> bool:
+        """The trial is over: fallen, or reached the end of a sloped track."""
+        return self.fallen or self.reached_end
+
+    @property
+    def time_s(self) -> float:
+        return self._tick / self.rate_hz
+
+    def outcome(self) -> Outcome:
+        distance = self.position_m() - START_X_M
+        t = self.time_s
+        section = self._fall_section if self.fallen else self.track.section_at(self.position_m())
+        return Outcome(
+            reached_end=self.reached_end, fell=self.fallen, fall_direction=self._fallen,
+            section=section, distance_m=distance, time_s=t,
+            mean_speed_mps=distance / t if t > 0 else 0.0, steps=self._steps,
+        )
+
+    def truth(self) -> dict[str, Any]:
+        """The simulator's ground truth for the log (never for the controller)."""
+        d, q = self.data, self._qadr
+        assert d is not None
+        x = float(d.qpos[q["rootx"]])
+        s = self.ground.position(x)
+        return {
+            "t_s": self.time_s,
+            "x_m": x,
+            "z_m": float(d.qpos[q["rootz"]]) + 0.23,
+            "pitch_deg": math.degrees(d.qpos[q["pitch"]]),
+            "speed_mps": float(d.qvel[self._vadr["rootx"]]),
+            "track_pos_m": s,
+            "part": self.track.part_at(s)[0],
+            "section": self.track.section_at(s),
+            "slope_deg": self.ground.slope_deg(x),
+            "joints_deg": {
+                "lhip": 90.0 + math.degrees(d.qpos[q["lhip"]]),
+                "lknee": 180.0 + math.degrees(d.qpos[q["lknee"]]),
+                "rhip": 90.0 + math.degrees(d.qpos[q["rhip"]]),
+                "rknee": 180.0 + math.degrees(d.qpos[q["rknee"]]),
+            },
+            "ubc_deg": math.degrees(d.qpos[q["ubc"]]),
+            "contact": {"left": bool(self._contact_prev[0]), "right": bool(self._contact_prev[1])},
+            "fallen": self.fallen,
+            "steps": self._steps,
+        }

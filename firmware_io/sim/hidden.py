@@ -1,0 +1,112 @@
+"""The simulated robot's hidden electrical side: what the board sees instead of angles.
+
+Like a real RunBot, each simulated robot has its own pot offsets and gains (the right-side
+servos are mounted mirrored, so their pots and motors run the other way), foot-switch levels,
+accelerometer zero, UBC servo pulse mapping and motor strength spread. ``HiddenRobot.draw(n)``
+gives robot number n; robot 0 is the default robot whose calibration ships as
+``calibration/sim.yaml`` (see :func:`calibration_data`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+JOINTS = ("lhip", "lknee", "rhip", "rknee")
+MID_DEG = {"lhip": 90.0, "rhip": 90.0, "lknee": 135.0, "rknee": 135.0}
+JOINT_RANGE_DEG = {"lhip": (54.0, 126.0), "rhip": (54.0, 126.0),
+                   "lknee": (90.0, 180.0), "rknee": (90.0, 180.0)}
+POT_V_PER_DEG = 0.02
+ACCEL_ZERO_V = 1.65
+ACCEL_V_PER_MS2 = 0.0306
+"""300 mV/g, an ADXL335-class analog MEMS accelerometer at 3.3 V."""
+FOOT_CONTACT_V = 0.1
+FOOT_OPEN_V = 3.3
+UBC_MIN_DEG, UBC_MAX_DEG = 19.0, 157.4
+UBC_PULSE_AT_MIN_US, UBC_PULSE_AT_MAX_US = 600.0, 2400.0
+AD_RANGE_V = 4.096
+AD_LSB_V = 2 * AD_RANGE_V / 4096
+"""12-bit bipolar ±4.096 V, the USB-DUX D's widest input range."""
+
+
+@dataclass(frozen=True)
+class HiddenRobot:
+    """Volts per degree and volts at mid-range per joint, and the other hidden levels."""
+
+    pot_gain_v_per_deg: dict[str, float]
+    pot_mid_v: dict[str, float]
+    motor_sign: dict[str, int]
+    motor_strength: dict[str, float]
+    foot_contact_v: tuple[float, float]
+    foot_open_v: tuple[float, float]
+    accel_zero_v: float
+    accel_v_per_ms2: float
+    ubc_pulse_at_min_us: float
+    ubc_pulse_at_max_us: float
+
+    @classmethod
+    def draw(cls, robot: int) -> HiddenRobot:
+        rng = np.random.default_rng([robot, 0x52756E])
+        mirror = {"lhip": 1, "lknee": 1, "rhip": -1, "rknee": -1}
+        return cls(
+            pot_gain_v_per_deg={
+                j: mirror[j] * POT_V_PER_DEG * float(rng.uniform(0.92, 1.08)) for j in JOINTS
+            },
+            pot_mid_v={j: float(rng.uniform(-0.3, 0.3)) for j in JOINTS},
+            motor_sign=dict(mirror),
+            motor_strength={j: float(rng.uniform(0.97, 1.03)) for j in JOINTS},
+            foot_contact_v=tuple(float(v) for v in FOOT_CONTACT_V + rng.uniform(0, 0.1, 2)),  # type: ignore[arg-type]
+            foot_open_v=tuple(float(v) for v in FOOT_OPEN_V - rng.uniform(0, 0.3, 2)),  # type: ignore[arg-type]
+            accel_zero_v=ACCEL_ZERO_V + float(rng.uniform(-0.05, 0.05)),
+            accel_v_per_ms2=ACCEL_V_PER_MS2 * float(rng.uniform(0.95, 1.05)),
+            ubc_pulse_at_min_us=UBC_PULSE_AT_MIN_US + float(rng.uniform(-40, 40)),
+            ubc_pulse_at_max_us=UBC_PULSE_AT_MAX_US + float(rng.uniform(-40, 40)),
+        )
+
+    def pot_v(self, joint: str, angle_deg: float) -> float:
+        return self.pot_mid_v[joint] + self.pot_gain_v_per_deg[joint] * (angle_deg - MID_DEG[joint])
+
+    def ubc_target_deg(self, pulse_us: float) -> float:
+        lo, hi = self.ubc_pulse_at_min_us, self.ubc_pulse_at_max_us
+        frac = (pulse_us - lo) / (hi - lo)
+        return UBC_MIN_DEG + (UBC_MAX_DEG - UBC_MIN_DEG) * min(1.0, max(0.0, frac))
+
+
+V_AS_AT_REST = 0.5
+"""The calibration maps the accelerometer so V_AS = 0.5 at rest (a_AS = 0.12 by eq. 3) and
+V_AS rises 0.05 per m/s² of forward acceleration; see firmware_io/sim/README.md."""
+V_AS_PER_MS2 = 0.05
+
+
+def calibration_data(robot: HiddenRobot, name: str = "sim") -> dict[str, object]:
+    """The exact calibration of a hidden robot, in the calibration/<robot>.yaml layout."""
+    joints = {}
+    for j in JOINTS:
+        gain = 1.0 / robot.pot_gain_v_per_deg[j]
+        lo, hi = JOINT_RANGE_DEG[j]
+        joints[j] = {
+            "offset_deg": round(MID_DEG[j] - gain * robot.pot_mid_v[j], 6),
+            "gain_deg_per_v": round(gain, 6),
+            "min_deg": lo,
+            "max_deg": hi,
+        }
+    feet = {
+        side: {"threshold_v": round(float(robot.foot_contact_v[i] + robot.foot_open_v[i]) / 2, 4),
+               "contact_below": True}
+        for i, side in enumerate(("lfoot", "rfoot"))
+    }
+    scale = V_AS_PER_MS2 / robot.accel_v_per_ms2
+    return {
+        "version": 1,
+        "robot": name,
+        "board": "sim",
+        "joints": joints,
+        "feet": feet,
+        "accel": {"zero_v": round(robot.accel_zero_v - V_AS_AT_REST / scale, 6),
+                  "scale": round(scale, 6)},
+        "motors": {j: {"sign": robot.motor_sign[j], "limit_v": 4.0} for j in JOINTS},
+        "ubc": {"min_deg": UBC_MIN_DEG, "max_deg": UBC_MAX_DEG,
+                "pulse_us_at_min": round(robot.ubc_pulse_at_min_us, 3),
+                "pulse_us_at_max": round(robot.ubc_pulse_at_max_us, 3)},
+    }

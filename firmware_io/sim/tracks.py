@@ -1,0 +1,197 @@
+"""The paper's tracks (Table 1, Fig. 7) as geometry, and the MJCF scenes built from them.
+
+Positions along a track (``s``) are metres along the walking surface from the start. Part I is
+level (2.14 m), then parts II, III, IV of 0.80, 0.80, 1.34 m at the track's angles; sections
+A–F (0.355 m each) cover parts III and IV, G is the end. A level landing follows the end.
+
+Ground irregularity: each part is laid in tiles whose slopes differ from the nominal angle by
+a small seeded random amount, joined without steps.
+
+    python -m firmware_io.sim.tracks     # rewrite the nominal scene_*.xml files
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+PART_LENGTHS_M = (2.14, 0.80, 0.80, 1.34)
+SECTION_LENGTH_M = 0.355
+SECTIONS = "ABCDEF"
+TABLE1_DEG: dict[str, tuple[float, float, float]] = {
+    "1": (0.6, 1.9, 3.7),
+    "2": (0.8, 2.6, 4.7),
+    "3": (0.9, 2.6, 4.7),
+    "4": (0.9, 2.6, 2.6),
+    "5": (0.9, 1.3, 1.3),
+}
+LEVEL_LENGTH_M = 60.0
+RUN_UP_M = 1.0
+"""Level floor behind the start, so a backward fall at the start lands on something."""
+LANDING_M = 2.0
+TILE_M = 0.25
+FLOOR_CLASS_ATTRS = (
+    'contype="2" conaffinity="1" condim="3" friction="1" solref="0.005 1" '
+    'solimp="0.9 0.95 0.001"'
+)
+
+
+@dataclass(frozen=True)
+class Track:
+    """A sequence of (part name, length m, angle deg) from the start."""
+
+    name: str
+    parts: tuple[tuple[str, float, float], ...]
+
+    @property
+    def end_m(self) -> float:
+        return sum(length for _, length, _ in self.parts)
+
+    @property
+    def sloped(self) -> bool:
+        return len(self.parts) > 1
+
+    def part_at(self, s: float) -> tuple[str, float]:
+        """(part name, nominal angle) at position s."""
+        start = 0.0
+        for name, length, angle in self.parts:
+            if s < start + length:
+                return name, angle
+            start += length
+        return "G", 0.0
+
+    def section_at(self, s: float) -> str:
+        """The paper's section: I or II before part III, A–F over parts III–IV, G past the end."""
+        if s >= self.end_m:
+            return "G"
+        if not self.sloped:
+            return "I"
+        slope_start = sum(length for _, length, _ in self.parts[:2])
+        if s < slope_start:
+            return self.part_at(s)[0]
+        return SECTIONS[min(5, int((s - slope_start) / SECTION_LENGTH_M))]
+
+
+def track(name: str | int) -> Track:
+    """Track "1".."5" of Table 1 or "level"."""
+    key = str(name)
+    if key == "level":
+        return Track("level", (("I", LEVEL_LENGTH_M, 0.0),))
+    if key not in TABLE1_DEG:
+        raise ValueError(f"unknown track {name!r}; tracks: 1, 2, 3, 4, 5, level")
+    a2, a3, a4 = TABLE1_DEG[key]
+    names = ("I", "II", "III", "IV")
+    angles = (0.0, a2, a3, a4)
+    return Track(key, tuple(zip(names, PART_LENGTHS_M, angles)))
+
+
+TRACK_NAMES = ("1", "2", "3", "4", "5", "level")
+
+
+@dataclass(frozen=True)
+class Ground:
+    """The laid surface: tile vertices in x (horizontal), z and s (along the surface)."""
+
+    x: np.ndarray
+    z: np.ndarray
+    s: np.ndarray
+    angles_deg: np.ndarray
+    """Slope of each tile, len(x) − 1."""
+
+    def height(self, x: float) -> float:
+        return float(np.interp(x, self.x, self.z))
+
+    def position(self, x: float) -> float:
+        """Distance along the surface from the start for a horizontal coordinate."""
+        return float(np.interp(x, self.x, self.s, left=x, right=self.s[-1] + x - self.x[-1]))
+
+    def slope_deg(self, x: float) -> float:
+        i = int(np.clip(np.searchsorted(self.x, x) - 1, 0, len(self.angles_deg) - 1))
+        return float(self.angles_deg[i])
+
+
+def lay_ground(t: Track, irregularity_deg: float = 0.0, seed: int = 0) -> Ground:
+    """Tiles over every part (plus run-up and landing), slopes jittered by N(0, σ) degrees."""
+    rng = np.random.default_rng(seed)
+    pieces = [("run-up", RUN_UP_M, 0.0), *t.parts]
+    if t.sloped:
+        pieces.append(("landing", LANDING_M, 0.0))
+    xs, zs, ss, angles = [-RUN_UP_M], [0.0], [-RUN_UP_M], []
+    for _, length, angle in pieces:
+        n = max(1, round(length / TILE_M))
+        for _ in range(n):
+            a = angle + (rng.normal(0.0, irregularity_deg) if irregularity_deg else 0.0)
+            step = length / n
+            xs.append(xs[-1] + step * math.cos(math.radians(a)))
+            zs.append(zs[-1] + step * math.sin(math.radians(a)))
+            ss.append(ss[-1] + step)
+            angles.append(a)
+    return Ground(np.array(xs), np.array(zs), np.array(ss), np.array(angles))
+
+
+def ground_mjcf(ground: Ground, thickness: float = 0.05) -> str:
+    """MJCF geoms for the ground: one box per tile, top face on the surface."""
+    lines = []
+    for i, angle in enumerate(ground.angles_deg):
+        x0, z0, x1, z1 = ground.x[i], ground.z[i], ground.x[i + 1], ground.z[i + 1]
+        length = math.hypot(x1 - x0, z1 - z0)
+        a = math.radians(angle)
+        # box centre: the tile's midpoint, half a thickness below along the surface normal
+        cx = (x0 + x1) / 2 + math.sin(a) * thickness / 2
+        cz = (z0 + z1) / 2 - math.cos(a) * thickness / 2
+        lines.append(
+            f'    <geom name="tile{i}" class="floor" type="box" pos="{cx:.6f} 0 {cz:.6f}" '
+            f'size="{length / 2 + 0.001:.6f} 0.3 {thickness / 2}" euler="0 {-a:.8f} 0"/>'
+        )
+    return "\n".join(lines)
+
+
+def scene_mjcf(t: Track, irregularity_deg: float = 0.0, seed: int = 0) -> str:
+    """A scene: RunBot (included from runbot.xml), light, and the laid track."""
+    ground = lay_ground(t, irregularity_deg, seed)
+    title = "level floor" if not t.sloped else f"track #{t.name} of Table 1, angles " + ", ".join(
+        f"{angle:g}°" for _, _, angle in t.parts
+    )
+    return f"""<!-- RunBot on {title}; written by firmware_io/sim/tracks.py -->
+<mujoco model="runbot track {t.name}">
+  <include file="runbot.xml"/>
+
+  <visual>
+    <global azimuth="90" elevation="-10"/>
+  </visual>
+
+  <default>
+    <default class="floor">
+      <geom {FLOOR_CLASS_ATTRS} rgba="0.55 0.5 0.45 1"/>
+    </default>
+  </default>
+
+  <worldbody>
+    <light pos="0 -2 3" dir="0 1 -1" directional="true"/>
+{ground_mjcf(ground)}
+  </worldbody>
+</mujoco>
+"""
+
+
+def scene_path(name: str) -> Path:
+    return HERE / ("scene_level.xml" if name == "level" else f"scene_track{name}.xml")
+
+
+def write_scenes() -> list[Path]:
+    """Write the nominal (no irregularity) scene of every track."""
+    paths = []
+    for name in TRACK_NAMES:
+        path = scene_path(name)
+        path.write_text(scene_mjcf(track(name)), encoding="utf-8")
+        paths.append(path)
+    return paths
+
+
+if __name__ == "__main__":
+    for p in write_scenes():
+        print(p)
