@@ -12,9 +12,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-## run: the daemon for a few seconds against the board of config/runbot.yaml
+## run: a short walk of the simulated RunBot up track #1; prints the outcome, writes a PNG
 run: $(STAMP)
-	$(BIN)/runbot run --duration 5
+	$(BIN)/runbot sim --track 1 --duration 30 --plot logs/sim-walk.png
 
 ## test: lint, then the whole test suite
 test: $(STAMP)

@@ -75,6 +75,14 @@ class Calibration:
     ubc: UbcCal
     source: str = ""
 
+    def check_board(self, scheme: str) -> None:
+        """Refuse to drive a board this calibration was not made for."""
+        if self.board != scheme:
+            raise ConfigError(
+                f"{self.source}: calibration of robot '{self.robot}' is for a '{self.board}' "
+                f"board, not '{scheme}://'; pass the matching --calibration"
+            )
+
     def to_sensors(self, raw: RawSample) -> SensorFrame:
         """Volts to degrees, contact and V_AS."""
         a = raw.analog

@@ -61,6 +61,7 @@ def run_trial(
 ) -> TrialResult:
     """Run one trial; ``config.w`` is the body controller's weight."""
     pipeline = pipeline or build_pipeline(config)
+    pipeline.calibration.check_board("sim")
     url = sim_url(track, seed, realtime=int(realtime), **(board_options or {}))
     board = open_board(url, rate_hz=config.rate_hz,
                        ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us)

@@ -5,14 +5,15 @@ from __future__ import annotations
 import pytest
 
 from firmware_io.mock import MockBoard
-from runbot_hw.config import load_config
+from runbot_hw.config import PROJECT_ROOT, load_config
 from runbot_hw.daemon import build_pipeline
 from runbot_hw.pipeline import Pipeline
 
 
 @pytest.fixture(scope="session")
 def pipeline() -> Pipeline:
-    return build_pipeline(load_config())
+    """The mock board's pipeline (config/mock.yaml)."""
+    return build_pipeline(load_config(PROJECT_ROOT / "config" / "mock.yaml"))
 
 
 @pytest.fixture

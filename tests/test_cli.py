@@ -1,6 +1,9 @@
-from runbot_hw.cli import EXIT_FAULT, main
+from runbot_hw.cli import EXIT_FAULT, EXIT_INPUT, main
+from runbot_hw.config import PROJECT_ROOT
 from runbot_hw.recording.reader import read_log
 from runbot_hw.recording.schemas import EVENT_TOPIC, TICK_TOPIC
+
+MOCK = str(PROJECT_ROOT / "config" / "mock.yaml")
 
 
 def only_log(log_dir):
@@ -10,7 +13,8 @@ def only_log(log_dir):
 
 
 def test_run_mock_two_seconds_writes_one_tick_per_period(tmp_path, capsys):
-    code = main(["run", "--board", "mock://", "--duration", "2", "--log-dir", str(tmp_path)])
+    code = main(["run", "--config", MOCK, "--board", "mock://", "--duration", "2",
+                 "--log-dir", str(tmp_path)])
     assert code == 0
     log = read_log(only_log(tmp_path))
     ticks = log.topic(TICK_TOPIC)
@@ -26,7 +30,8 @@ def test_run_mock_two_seconds_writes_one_tick_per_period(tmp_path, capsys):
 
 
 def test_fault_ends_in_safe_off_with_exit_status(tmp_path, capsys):
-    code = main(["run", "--board", "mock://?lockstep=1&fault=nan:accel@50", "--duration", "2",
+    code = main(["run", "--config", MOCK, "--board", "mock://?lockstep=1&fault=nan:accel@50",
+                 "--duration", "2",
                  "--log-dir", str(tmp_path)])
     assert code == EXIT_FAULT
     assert "accel" in capsys.readouterr().err
@@ -44,7 +49,7 @@ def test_sigterm_safe_offs_and_finishes_the_log(tmp_path):
     import time
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "runbot_hw.cli", "run", "--board", "mock://",
+        [sys.executable, "-m", "runbot_hw.cli", "run", "--config", MOCK, "--board", "mock://",
          "--log-dir", str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -60,3 +65,11 @@ def test_sigterm_safe_offs_and_finishes_the_log(tmp_path):
     stop = log.topic(EVENT_TOPIC)[-1]
     assert stop["kind"] == "stop" and stop["message"] == "signal"
     assert len(log.topic(TICK_TOPIC)) > 100
+
+
+def test_mismatched_calibration_is_refused(tmp_path, capsys):
+    # the default config carries the simulated robot's calibration
+    code = main(["run", "--board", "mock://", "--duration", "1", "--log-dir", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == EXIT_INPUT and "'sim' board, not 'mock://'" in err
+    assert not list(tmp_path.glob("*.mcap"))

@@ -1,9 +1,0 @@
-# runbot run / runbot sim against the simulated RunBot. Paths are relative to this file.
-rate_hz: 250
-board: sim://?track=level
-calibration: ../calibration/sim.yaml
-im: ../calibration/im/paper-table2.yaml
-gait_file: ../calibration/gaits.yaml
-gait: default
-w: 0.0
-log_dir: ../logs
