@@ -39,7 +39,8 @@ def run_cli(capsys, *argv):
 
 def test_bundled_config_loads():
     config = load_config()
-    assert config.board.startswith("sim://") and config.rate_hz == 250 and config.calibration.is_file() and config.im.is_file()
+    assert config.board.startswith("sim://") and config.rate_hz == 250
+    assert config.calibration.is_file() and config.im.is_file()
 
 
 def test_missing_config_file(capsys, tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from dataclasses import replace
@@ -156,7 +157,7 @@ def test_level_walk_alternates_and_passes_the_aea(sim_pipeline):
                 assert passed[leg], f"touchdown of leg {leg} at tick {i} before its AEA"
                 passed[leg] = False
     assert len(touchdowns) >= 12
-    assert all(a != b for a, b in zip(touchdowns, touchdowns[1:]))
+    assert all(a != b for a, b in itertools.pairwise(touchdowns))
 
 
 def test_slope_without_body_control_falls_back(sim_pipeline):
