@@ -25,7 +25,7 @@
       </default>
       <default class="hip">
         <joint type="hinge" axis="0 -1 0" range="-0.6283 0.6283" damping="0.07" armature="0.001"/>
-        <motor gear="0.4" ctrlrange="-1 1" ctrllimited="true"/>
+        <motor gear="0.6" ctrlrange="-1 1" ctrllimited="true"/>
       </default>
       <default class="knee">
         <joint type="hinge" axis="0 -1 0" range="-1.5708 0" damping="0.03" armature="0.0005"
@@ -45,7 +45,7 @@
       <joint name="rootx" type="slide" axis="1 0 0" armature="0.03" limited="false"/>
       <joint name="rootz" type="slide" axis="0 0 1" limited="false"/>
       <joint name="pitch" type="hinge" axis="0 1 0" limited="false"/>
-      <inertial pos="0.0303 0 -0.0041" mass="0.32" diaginertia="0.0002 0.00028 0.0002"/>
+      <inertial pos="0.0253 0 -0.0041" mass="0.32" diaginertia="0.0002 0.00028 0.0002"/>
       <geom name="trunk" type="box" pos="0.015 0 0.0225" size="0.0425 0.04 0.0325"
             rgba="0.3 0.45 0.7 1"/>
       <site name="accel" pos="0 -0.015 0.01"/>
