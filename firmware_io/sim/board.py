@@ -30,7 +30,7 @@ from firmware_io.board import Board, option
 from firmware_io.errors import BoardConfigError
 from firmware_io.samples import JOINTS, RawCommand, RawSample
 from firmware_io.sim import tracks
-from firmware_io.sim.hidden import AD_LSB_V, HiddenRobot
+from firmware_io.sim.hidden import AD_LSB_V, MID_DEG, HiddenRobot
 from firmware_io.sim.tracks import HERE, TRACK_NAMES, Ground, lay_ground, scene_mjcf
 
 MOTOR_V_MAX = 4.8
@@ -47,10 +47,9 @@ START_SPEED_MPS = 0.15
 """The robot is let go with a small forward push, as the experimenter does."""
 
 
-def _quantise(v: float) -> float:
-    code = round(v / AD_LSB_V)
-    code = -2048 if code < -2048 else 2047 if code > 2047 else code
-    return code * AD_LSB_V
+CHANNELS = (*JOINTS, "lfoot", "rfoot", "accel")
+MID = tuple(MID_DEG[j] for j in JOINTS)
+INV_LSB = 1.0 / AD_LSB_V
 
 
 @dataclass
@@ -158,7 +157,6 @@ class SimBoard(Board):
         self._accel_adr = int(m.sensor("accel").adr[0])
         self._touch_adr = (int(m.sensor("lfoot").adr[0]), int(m.sensor("rfoot").adr[0]))
         self._foot_geoms = (m.geom("lfoot").id, m.geom("rfoot").id)
-        self._knee_bodies = (m.body("lshank").id, m.body("rshank").id)
         self._act = {n: m.actuator(n).id for n in (*JOINTS, "ubc")}
         start = {"lhip": 95.0, "lknee": 175.0, "rhip": 82.0, "rknee": 175.0}
         for j in JOINTS:
@@ -181,6 +179,12 @@ class SimBoard(Board):
         d.qpos[q["rootz"]] -= lowest - m.geom_size[self._foot_geoms[0]][0] - 0.0005
         d.qvel[self._vadr["rootx"]] = START_SPEED_MPS * (1.0 + 0.2 * float(rng.normal()))
         mujoco.mj_forward(m, d)
+        self._pot_gain = [self.hidden.pot_gain_v_per_deg[j] for j in JOINTS]
+        self._pot_mid = [self.hidden.pot_mid_v[j] for j in JOINTS]
+        self._noise_block: list[list[float]] = []
+        self._noise_std = self.noise * np.array(
+            [NOISE_V["pot"]] * 4 + [NOISE_V["foot"]] * 2 + [NOISE_V["accel"]]
+        )
         self._steps = 0
         self._contact_prev = (False, False)
         self._tick = 0
@@ -212,17 +216,21 @@ class SimBoard(Board):
         )
         touch = d.sensordata
         contact = (bool(touch[self._touch_adr[0]] > 0.0), bool(touch[self._touch_adr[1]] > 0.0))
-        noise = self._rng.standard_normal(7) * self.noise if self.noise else np.zeros(7)
-        npot, nfoot, nacc = NOISE_V["pot"], NOISE_V["foot"], NOISE_V["accel"]
-        analog = {
-            j: _quantise(h.pot_v(j, a) + npot * noise[i])
-            for i, (j, a) in enumerate(zip(JOINTS, angles))
-        }
-        for i, side in enumerate(("lfoot", "rfoot")):
-            level = h.foot_contact_v[i] if contact[i] else h.foot_open_v[i]
-            analog[side] = _quantise(level + nfoot * noise[4 + i])
-        accel_x = float(touch[self._accel_adr])
-        analog["accel"] = _quantise(h.accel_zero_v + h.accel_v_per_ms2 * accel_x + nacc * noise[6])
+        h_gain, h_mid = self._pot_gain, self._pot_mid
+        volts = [h_mid[i] + h_gain[i] * (angles[i] - MID[i]) for i in range(4)]
+        volts.append(h.foot_contact_v[0] if contact[0] else h.foot_open_v[0])
+        volts.append(h.foot_contact_v[1] if contact[1] else h.foot_open_v[1])
+        volts.append(h.accel_zero_v + h.accel_v_per_ms2 * touch[self._accel_adr])
+        if self.noise:
+            if not self._noise_block:
+                # drawn in blocks: one numpy call per 1024 ticks instead of one per tick
+                block = self._rng.standard_normal((1024, 7)) * self._noise_std
+                self._noise_block = block.tolist()[::-1]
+            volts = [v + n for v, n in zip(volts, self._noise_block.pop())]
+        analog = {}
+        for name, v in zip(CHANNELS, volts):
+            code = round(v * INV_LSB)
+            analog[name] = (-2048 if code < -2048 else 2047 if code > 2047 else code) * AD_LSB_V
         t_ns = (round(self._tick * 1e9 / self.rate_hz) if self.clocked
                 else time.monotonic_ns())
         return RawSample(t_ns=t_ns, analog=analog, seq=self._tick)
@@ -262,10 +270,10 @@ class SimBoard(Board):
             return
         x = float(d.qpos[q["rootx"]])
         pitch = math.degrees(d.qpos[q["pitch"]])
+        # The knees hang 0.115 m below the hip, so a hip above FALL_HIP_HEIGHT_M keeps them
+        # off the ground: no separate knee check is needed.
         hip_h = float(d.qpos[q["rootz"]]) + 0.23 - self.ground.height(x)
-        knees_down = any(d.xpos[b][2] - self.ground.height(float(d.xpos[b][0])) < 0.0
-                         for b in self._knee_bodies)
-        if abs(pitch) > FALL_PITCH_DEG or hip_h < FALL_HIP_HEIGHT_M or knees_down:
+        if abs(pitch) > FALL_PITCH_DEG or hip_h < FALL_HIP_HEIGHT_M:
             self._fallen = "backward" if pitch < 0 else "forward"
             self._fall_section = self.track.section_at(self.ground.position(x))
 

@@ -13,6 +13,7 @@ a small seeded random amount, joined without steps.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -94,24 +95,40 @@ TRACK_NAMES = ("1", "2", "3", "4", "5", "level")
 
 @dataclass(frozen=True)
 class Ground:
-    """The laid surface: tile vertices in x (horizontal), z and s (along the surface)."""
+    """The laid surface: tile vertices in x (horizontal), z and s (along the surface).
 
-    x: np.ndarray
-    z: np.ndarray
-    s: np.ndarray
-    angles_deg: np.ndarray
+    Look-ups are plain-Python bisections: they run several times per control tick, where a
+    scalar ``np.interp`` costs more than the search.
+    """
+
+    x: tuple[float, ...]
+    z: tuple[float, ...]
+    s: tuple[float, ...]
+    angles_deg: tuple[float, ...]
     """Slope of each tile, len(x) − 1."""
 
+    def _tile(self, x: float) -> int:
+        i = bisect_right(self.x, x) - 1
+        return 0 if i < 0 else len(self.angles_deg) - 1 if i >= len(self.angles_deg) else i
+
     def height(self, x: float) -> float:
-        return float(np.interp(x, self.x, self.z))
+        i = self._tile(x)
+        x0, x1 = self.x[i], self.x[i + 1]
+        f = min(1.0, max(0.0, (x - x0) / (x1 - x0)))
+        return self.z[i] + f * (self.z[i + 1] - self.z[i])
 
     def position(self, x: float) -> float:
         """Distance along the surface from the start for a horizontal coordinate."""
-        return float(np.interp(x, self.x, self.s, left=x, right=self.s[-1] + x - self.x[-1]))
+        if x <= self.x[0]:
+            return self.s[0] + x - self.x[0]
+        if x >= self.x[-1]:
+            return self.s[-1] + x - self.x[-1]
+        i = self._tile(x)
+        x0, x1 = self.x[i], self.x[i + 1]
+        return self.s[i] + (x - x0) / (x1 - x0) * (self.s[i + 1] - self.s[i])
 
     def slope_deg(self, x: float) -> float:
-        i = int(np.clip(np.searchsorted(self.x, x) - 1, 0, len(self.angles_deg) - 1))
-        return float(self.angles_deg[i])
+        return self.angles_deg[self._tile(x)]
 
 
 def lay_ground(t: Track, irregularity_deg: float = 0.0, seed: int = 0) -> Ground:
@@ -124,13 +141,13 @@ def lay_ground(t: Track, irregularity_deg: float = 0.0, seed: int = 0) -> Ground
     for _, length, angle in pieces:
         n = max(1, round(length / TILE_M))
         for _ in range(n):
-            a = angle + (rng.normal(0.0, irregularity_deg) if irregularity_deg else 0.0)
+            a = angle + (float(rng.normal(0.0, irregularity_deg)) if irregularity_deg else 0.0)
             step = length / n
             xs.append(xs[-1] + step * math.cos(math.radians(a)))
             zs.append(zs[-1] + step * math.sin(math.radians(a)))
             ss.append(ss[-1] + step)
             angles.append(a)
-    return Ground(np.array(xs), np.array(zs), np.array(ss), np.array(angles))
+    return Ground(tuple(xs), tuple(zs), tuple(ss), tuple(angles))
 
 
 def ground_mjcf(ground: Ground, thickness: float = 0.05) -> str:

@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from runbot_hw.stages.gait import GaitProfile
-from runbot_hw.stages.neuron import THETA, leaky, sigmoid
+from runbot_hw.stages.neuron import LEAK_T, THETA, sigmoid
 from runbot_hw.stages.sensor_neurons import SensorNeurons
 
 W_STRETCH = 10.0  # ES → EM, FS → FM
@@ -23,6 +23,7 @@ W_AEA_FLEX = -20.0  # A → knee FI
 
 Quad = tuple[float, float, float, float]
 _ZERO: Quad = (0.0, 0.0, 0.0, 0.0)
+LEAK_1 = 1.0 - LEAK_T
 
 
 class LegState(NamedTuple):
@@ -74,6 +75,13 @@ def _interneuron_drives(g: tuple[bool, bool], aea: tuple[float, float]) -> tuple
     return ei, fi
 
 
+def _pair(y_e: float, y_f: float, d_e: float, d_f: float) -> tuple[float, float, float, float]:
+    """Leaky step of an extensor/flexor pair; returns new potentials and outputs."""
+    y_e = LEAK_T * y_e + LEAK_1 * d_e
+    y_f = LEAK_T * y_f + LEAK_1 * d_f
+    return y_e, y_f, sigmoid(y_e - THETA), sigmoid(y_f - THETA)
+
+
 def leg_controller(
     sensors: SensorNeurons, angles_deg: Quad, state: LegState, gait: GaitProfile
 ) -> tuple[LegOutputs, LegState]:
@@ -81,20 +89,23 @@ def leg_controller(
     outputs in the same tick."""
     stance = flip_flop(state.stance, sensors, angles_deg, gait)
     drive_ei, drive_fi = _interneuron_drives(stance, sensors.aea)
-    y_ei = tuple(map(leaky, state.y_ei, drive_ei))
-    y_fi = tuple(map(leaky, state.y_fi, drive_fi))
-    u_ei = tuple(sigmoid(y - THETA) for y in y_ei)
-    u_fi = tuple(sigmoid(y - THETA) for y in y_fi)
-    drive_em = tuple(
-        W_STRETCH * s + W_SELF * e + W_CROSS * f for s, e, f in zip(sensors.es, u_ei, u_fi)
-    )
-    drive_fm = tuple(
-        W_STRETCH * s + W_SELF * f + W_CROSS * e for s, e, f in zip(sensors.fs, u_ei, u_fi)
-    )
-    y_em = tuple(map(leaky, state.y_em, drive_em))
-    y_fm = tuple(map(leaky, state.y_fm, drive_fm))
-    u_em = tuple(sigmoid(y - THETA) for y in y_em)
-    u_fm = tuple(sigmoid(y - THETA) for y in y_fm)
+    y_ei, y_fi, u_ei, u_fi = [], [], [], []
+    y_em, y_fm, u_em, u_fm = [], [], [], []
+    for j in range(4):
+        ye, yf, ue, uf = _pair(state.y_ei[j], state.y_fi[j], drive_ei[j], drive_fi[j])
+        y_ei.append(ye)
+        y_fi.append(yf)
+        u_ei.append(ue)
+        u_fi.append(uf)
+        ye, yf, me, mf = _pair(
+            state.y_em[j], state.y_fm[j],
+            W_STRETCH * sensors.es[j] + W_SELF * ue + W_CROSS * uf,
+            W_STRETCH * sensors.fs[j] + W_SELF * uf + W_CROSS * ue,
+        )
+        y_em.append(ye)
+        y_fm.append(yf)
+        u_em.append(me)
+        u_fm.append(mf)
     gh, gk = gait.gain_hip, gait.gain_knee
     motor_v = (
         gh * (u_em[0] - u_fm[0]),
@@ -102,5 +113,6 @@ def leg_controller(
         gh * (u_em[2] - u_fm[2]),
         gk * (u_em[3] - u_fm[3]),
     )
-    out = LegOutputs(u_em, u_fm, u_ei, u_fi, motor_v, stance)  # type: ignore[arg-type]
-    return out, LegState(y_ei, y_fi, y_em, y_fm, stance)  # type: ignore[arg-type]
+    out = LegOutputs(tuple(u_em), tuple(u_fm), tuple(u_ei), tuple(u_fi), motor_v, stance)  # type: ignore[arg-type]
+    new = LegState(tuple(y_ei), tuple(y_fi), tuple(y_em), tuple(y_fm), stance)  # type: ignore[arg-type]
+    return out, new
