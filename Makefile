@@ -21,9 +21,11 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/pytest
 
-## bench: the benchmarks, results appended to docs/benchmarks.md by hand
+## bench: the benchmarks (a few minutes); results go into docs/benchmarks.md by hand
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_pipeline.py
+	$(BIN)/python benchmarks/bench_sim.py
+	$(BIN)/python benchmarks/sim_checks.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
