@@ -15,6 +15,7 @@ Prints a markdown report (paste it into docs/benchmarks.md) and exits non-zero i
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import time
 from collections import Counter
@@ -38,7 +39,7 @@ def _trial(job: tuple[str, int, float, float | None, float]) -> dict[str, Any]:
     result = run_trial(config, track=track, seed=seed, duration_s=duration, log=False,
                        pipeline=_PIPELINE, board_options=options)
     stance = result.series.stance
-    switches = sum(a != b for a, b in zip(stance, stance[1:]))
+    switches = sum(a != b for a, b in itertools.pairwise(stance))
     return {**result.outcome.as_dict(), "seed": seed, "track": track, "lean": lean,
             "switches": switches}
 
@@ -118,7 +119,7 @@ def main() -> int:
             print(f"| {lean:g}° | {len(ok)}/{len(res)} | {v:.3f} | "
                   f"{sum(not r['fell'] for r in start)}/{len(start)} |")
         walking = [v for v in speeds_by_lean if v == v]
-        if not all(a < b for a, b in zip(walking, walking[1:])):
+        if not all(a < b for a, b in itertools.pairwise(walking)):
             failures.append("speed does not rise with the lean inside the window")
     print(f"\nchecks failed: {', '.join(failures) if failures else 'none'}")
     return 1 if failures else 0

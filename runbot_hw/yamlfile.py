@@ -113,7 +113,7 @@ class Fields:
         value = self.get(key, str, default)
         path = Path(value).expanduser()
         if not path.is_absolute() and isinstance(self.file, Path):
-            path = self.file.parent / path
+            path = (self.file.parent / path).resolve()
         return path
 
     def done(self) -> None:
