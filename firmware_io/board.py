@@ -218,3 +218,24 @@ def option(
         return convert(raw)
     except (TypeError, ValueError) as exc:
         raise BoardConfigError(f"board URL option {key}={raw!r} is invalid: {exc}") from exc
+
+
+def check_options(
+    scheme: str, location: str, options: Mapping[str, str], allowed: set[str]
+) -> None:
+    """Refuse a URL location or query options the board does not understand, listing them."""
+    unknown = set(options) - allowed
+    if location or unknown:
+        raise BoardConfigError(
+            f"{scheme}:// does not understand {location or ''}{sorted(unknown) or ''}; "
+            f"options: {', '.join(sorted(allowed))}"
+        )
+
+
+def flag(text: str) -> bool:
+    """A URL option's boolean: 1/0, true/false, yes/no, on/off."""
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise ValueError("expected 1/0, true/false, yes/no or on/off")

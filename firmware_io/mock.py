@@ -22,7 +22,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from firmware_io.board import Board, option
+from firmware_io.board import Board, check_options, flag, option
 from firmware_io.errors import BoardConfigError, BoardDisconnectedError, BoardTimeoutError
 from firmware_io.samples import ANALOG_CHANNELS, JOINTS, RawCommand, RawSample
 
@@ -89,14 +89,6 @@ def parse_faults(text: str) -> list[MockFault]:
     return faults
 
 
-def _flag(text: str) -> bool:
-    if text.lower() in ("1", "true", "yes", "on", ""):
-        return True
-    if text.lower() in ("0", "false", "no", "off"):
-        return False
-    raise ValueError("expected 1/0, true/false, yes/no or on/off")
-
-
 class MockBoard(Board):
     """Scripted or kinematic signals, recorded commands and injected faults."""
 
@@ -138,17 +130,12 @@ class MockBoard(Board):
         cls, location: str, options: Mapping[str, str], overrides: Mapping[str, Any]
     ) -> Board:
         allowed = {"seed", "noise", "lockstep", "kinematic", "fault"}
-        unknown = set(options) - allowed
-        if location or unknown:
-            raise BoardConfigError(
-                f"mock:// does not understand {location or ''}{sorted(unknown) or ''}; "
-                f"options: {', '.join(sorted(allowed))}"
-            )
+        check_options("mock", location, options, allowed)
         kwargs: dict[str, Any] = {
             "seed": option(options, "seed", int, 0),
             "noise_v": option(options, "noise", float, 0.0),
-            "lockstep": option(options, "lockstep", _flag, False),
-            "kinematic": option(options, "kinematic", _flag, True),
+            "lockstep": option(options, "lockstep", flag, False),
+            "kinematic": option(options, "kinematic", flag, True),
             "faults": parse_faults(options.get("fault", "")),
         }
         kwargs.update(overrides)

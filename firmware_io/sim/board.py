@@ -26,7 +26,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from firmware_io.board import Board, option
+from firmware_io.board import Board, check_options, flag, option
 from firmware_io.errors import BoardConfigError
 from firmware_io.samples import JOINTS, RawCommand, RawSample
 from firmware_io.sim import tracks
@@ -67,14 +67,6 @@ class Outcome:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def _flag(text: str) -> bool:
-    if text.lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.lower() in ("0", "false", "no", "off", ""):
-        return False
-    raise ValueError("expected 1 or 0")
 
 
 class SimBoard(Board):
@@ -120,19 +112,14 @@ class SimBoard(Board):
     ) -> Board:
         allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "lean_deg",
                    "lean_from_m"}
-        unknown = set(options) - allowed
-        if location or unknown:
-            raise BoardConfigError(
-                f"sim:// does not understand {location or ''}{sorted(unknown) or ''}; "
-                f"options: {', '.join(sorted(allowed))}"
-            )
+        check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
             "seed": option(options, "seed", int, 0),
             "robot": option(options, "robot", int, 0),
             "noise": option(options, "noise", float, 1.0),
             "irregularity": option(options, "irregularity", float, 1.0),
-            "realtime": option(options, "realtime", _flag, False),
+            "realtime": option(options, "realtime", flag, False),
             "lean_deg": option(options, "lean_deg", float, None),
             "lean_from_m": option(options, "lean_from_m", float, 0.0),
         }
