@@ -35,8 +35,8 @@ feet:
     threshold_v: 1.6287
     contact_below: true
 accel:
-  zero_v: 1.371903
-  scale: 1.601552
+  zero_v: 1.606051
+  scale: 6.406208
 motors:
   lhip:
     sign: 1

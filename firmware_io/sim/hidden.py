@@ -75,8 +75,8 @@ class HiddenRobot:
 
 V_AS_AT_REST = 0.5
 """The calibration maps the accelerometer so V_AS = 0.5 at rest (a_AS = 0.12 by eq. 3) and
-V_AS rises 0.05 per m/s² of forward acceleration; see firmware_io/sim/README.md."""
-V_AS_PER_MS2 = 0.05
+V_AS rises 0.2 per m/s² of forward specific force; see firmware_io/sim/README.md."""
+V_AS_PER_MS2 = 0.2
 
 
 def calibration_data(robot: HiddenRobot, name: str = "sim") -> dict[str, object]:
