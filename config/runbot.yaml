@@ -3,7 +3,7 @@
 rate_hz: 250
 board: sim://?track=level
 calibration: ../calibration/sim.yaml
-im: ../calibration/im/paper-table2.yaml
+im: ../calibration/im/sim-level.yaml   # trained on the simulated robot; paper-table2.yaml is the real one
 gait_file: ../calibration/gaits.yaml
 gait: default
 w: 0.0

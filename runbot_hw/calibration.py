@@ -10,6 +10,7 @@ UBC pulse width is linear in its angle between the two ends.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -116,11 +117,18 @@ class Calibration:
         return self.ubc.pulse_us(self.ubc.min_deg + (self.ubc.max_deg - self.ubc.min_deg) / 4)
 
     def as_dict(self) -> dict[str, Any]:
+        """The calibration in its YAML layout (what :func:`parse_calibration` reads)."""
         data = asdict(self)
-        data["joints"] = dict(zip(JOINTS, data["joints"]))
-        data["motors"] = dict(zip(JOINTS, data["motors"]))
-        data["feet"] = dict(zip(FEET, data["feet"]))
-        return data
+        return {
+            "version": FORMAT_VERSION,
+            "robot": self.robot,
+            "board": self.board,
+            "joints": dict(zip(JOINTS, data["joints"])),
+            "feet": dict(zip(FEET, data["feet"])),
+            "accel": data["accel"],
+            "motors": dict(zip(JOINTS, data["motors"])),
+            "ubc": data["ubc"],
+        }
 
 
 def _finite(f: Fields, key: str, value: float) -> float:
@@ -131,7 +139,12 @@ def _finite(f: Fields, key: str, value: float) -> float:
 
 def load_calibration(path: Path) -> Calibration:
     """Load and validate ``calibration/<robot>.yaml``."""
-    f = Fields(load_yaml(path, "calibration"), path)
+    return parse_calibration(load_yaml(path, "calibration"), path)
+
+
+def parse_calibration(data: Mapping[str, Any], path: Path | str) -> Calibration:
+    """Validate a calibration mapping (from a file or a log's metadata)."""
+    f = Fields(data, path)
     version = f.get("version", int)
     if version != FORMAT_VERSION:
         raise f.error("version", f"expected {FORMAT_VERSION}, got {version}")

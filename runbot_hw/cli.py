@@ -84,7 +84,205 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--im", type=Path, help="internal-model weights YAML file")
     sim.add_argument("--gait", help="gait profile name in the gaits file")
     sim.add_argument("--log-dir", type=Path, help="directory for the MCAP log")
+    train = sub.add_parser(
+        "train-im",
+        help="train the forward internal model from level-floor logs",
+        description="Train the 12-3-1 internal model as the paper did: drop the transient, "
+        "shuffle, weights from [0.01, 0.05], target = a_AS of the next tick; incremental "
+        "backpropagation (weights updated after each pattern) or batch iRPROP (fast); "
+        "several seeds, the best on held-out logs kept. The logs must be walks with the UBC "
+        "fixed at zero (w = 0), e.g. from `runbot experiment walks`.",
+    )
+    train.add_argument("logs", nargs="+", type=Path, metavar="LOG")
+    train.add_argument("--inputs", default="both", choices=("both", "motor", "sensors"))
+    train.add_argument("--method", default="batch", choices=("batch", "incremental"))
+    train.add_argument("--epochs", type=int, default=2000)
+    train.add_argument("--restarts", type=int, default=3, help="seeds tried (default 3)")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--skip", type=float, default=2.0, metavar="S",
+                       help="seconds of transient dropped from each log (default 2)")
+    train.add_argument("--max-patterns", type=int, metavar="N",
+                       help="train on a random subset of N patterns (incremental is slow)")
+    train.add_argument("--name", help="model name (default: the output file's stem)")
+    train.add_argument("--curve", type=Path, metavar="PNG", help="plot the learning curve")
+    train.add_argument("--out", type=Path, required=True, metavar="YAML")
+
+    rep = sub.add_parser(
+        "replay",
+        help="feed a log's raw samples through the stages again",
+        description="Replay a log offline. With its own settings the outputs are compared with "
+        "the logged ones bit for bit; --w or --im show what other settings would have done.",
+    )
+    rep.add_argument("log", type=Path)
+    rep.add_argument("--w", type=float, help="another UBC control weight")
+    rep.add_argument("--im", type=Path, help="other internal-model weights (YAML)")
+    rep.add_argument("--csv", type=Path, help="write a_AS, a_IM, error, N_UBC per tick")
+    rep.add_argument("--plot", type=Path, metavar="PNG", help="Fig. 9: a_AS, a_IM, error, N_UBC")
+    rep.add_argument("--out", type=Path, metavar="MCAP", help="write the replayed ticks as a log")
+    rep.add_argument("--check", action="store_true",
+                     help="exit 1 unless the replay reproduces the log bit for bit")
+
+    exp = sub.add_parser(
+        "experiment",
+        help="the paper's experiments on the simulated RunBot",
+        description="walks: level walks with the UBC at zero, logged for train-im. "
+        "fig4: learning curves by input set. exp1: Fig. 8, section of fall per w. "
+        "exp2: Fig. 10, UBC equilibrium over track position.",
+    )
+    exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2"))
+    exp.add_argument("--track", action="append", help="track (repeatable; exp1 default 1 and 2)")
+    exp.add_argument("--w", help="comma-separated w values (exp1)")
+    exp.add_argument("--runs", type=int, default=20, help="runs per setting (default 20)")
+    exp.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    exp.add_argument("--im", type=Path, help="internal-model weights (default: the config's)")
+    exp.add_argument("--logs", nargs="*", type=Path, help="fig4: training logs")
+    exp.add_argument("--epochs", type=int, default=1500, help="fig4: epochs (default 1500)")
+    exp.add_argument("--duration", type=_positive, default=60.0, help="walks: seconds each")
+    exp.add_argument("--config", type=Path, help="YAML config (default: config/runbot.yaml)")
+    exp.add_argument("--out", type=Path, default=Path("logs/experiments"),
+                     help="directory for PNG, CSV and JSON (default logs/experiments)")
     return parser
+
+
+def _train(args: argparse.Namespace) -> int:
+    import time
+
+    import yaml
+
+    from runbot_hw.train import load_dataset, train, weights_yaml
+
+    data = load_dataset(args.logs, skip_s=args.skip)
+    print(f"{len(data.y)} patterns from {len(args.logs)} log(s)", file=sys.stderr)
+    last = [0.0]
+
+    def progress(restart: int, epoch: int, epochs: int, mse: float) -> None:
+        now = time.monotonic()
+        if now - last[0] > 0.5 or epoch == epochs - 1:
+            last[0] = now
+            print(f"\rseed {restart + 1}/{args.restarts} epoch {epoch + 1}/{epochs} "
+                  f"MSE {mse:.5f}", end="", file=sys.stderr, flush=True)
+
+    result = train(data, inputs=args.inputs, method=args.method, epochs=args.epochs,
+                   restarts=args.restarts, seed=args.seed, max_patterns=args.max_patterns,
+                   progress=progress)
+    print(file=sys.stderr)
+    name = args.name or args.out.stem
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(
+        f"# Forward internal model trained by runbot train-im ({args.method}, {args.inputs})\n"
+        + yaml.safe_dump(weights_yaml(result, name, args.logs, args.method, args.epochs),
+                         sort_keys=False, width=100),
+        encoding="utf-8",
+    )
+    print(f"train MSE {result.train_mse:.5f}, held-out MSE {result.test_mse:.5f} "
+          f"({result.seconds:.1f} s); weights: {args.out}")
+    if args.curve:
+        from runbot_hw.plots import plot_curves
+
+        plot_curves({args.inputs: result.curve}, args.curve, f"train-im {name}")
+        print(f"learning curve: {args.curve}")
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from runbot_hw.config import load_im
+    from runbot_hw.replay import replay, write_csv
+
+    im = load_im(args.im) if args.im else None
+    result, pipeline, log = replay(args.log, w=args.w, im=im)
+    rate = float(log.metadata.get("config", {}).get("rate_hz", 250.0))
+    changed = args.w is not None or args.im is not None
+    if result.identical:
+        print(f"{result.ticks} ticks replayed: identical to the log, bit for bit")
+    elif changed:
+        print(f"{result.ticks} ticks replayed with changed settings; they first differ at "
+              f"tick {result.first_diff_tick} ({result.first_diff})")
+    else:
+        print(f"{result.ticks} ticks replayed: DIFFERENT from the log from tick "
+              f"{result.first_diff_tick}: {result.first_diff}")
+    final = result.records[-1]
+    print(f"final N_UBC {final.n_ubc:.4f} (UBC {final.ubc_deg:.1f}°), w = {pipeline.w:g}, "
+          f"IM {pipeline.im.name}")
+    if args.csv:
+        write_csv(result, args.csv, rate)
+        print(f"csv: {args.csv}")
+    if args.plot:
+        from runbot_hw.plots import plot_replay
+
+        plot_replay(result, args.plot, rate, f"{args.log.name}, w = {pipeline.w:g}")
+        print(f"plot: {args.plot}")
+    if args.out:
+        from runbot_hw.daemon import pipeline_metadata
+        from runbot_hw.recording.writer import Recorder
+
+        with Recorder(args.out, {**log.metadata, **pipeline_metadata(pipeline),
+                                 "replay_of": str(args.log)}) as rec:
+            for i, r in enumerate(result.records):
+                rec.tick(i, r, {})
+        print(f"log: {args.out}")
+    if args.check and not result.identical:
+        return EXIT_FAULT
+    return 0
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    import json
+
+    from runbot_hw import experiments as ex
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    executor = ex.ProcessExecutor(args.jobs)
+    config = str(args.config) if args.config else None
+    im = str(args.im) if args.im else None
+    if args.which == "walks":
+        logs = ex.training_walks(config, range(args.runs), args.duration, out / "walks",
+                                 executor, ex.progress_bar)
+        print("\n".join(map(str, logs)))
+        return 0
+    if args.which == "fig4":
+        from runbot_hw.plots import plot_curves
+        from runbot_hw.train import load_dataset, train
+
+        if not args.logs:
+            raise ConfigError("experiment fig4 needs --logs LOG ... (from `experiment walks`)")
+        data = load_dataset(args.logs)
+        curves, rows = {}, []
+        for inputs in ("motor", "sensors", "both"):
+            r = train(data, inputs=inputs, method="batch", epochs=args.epochs, restarts=2)
+            curves[inputs] = r.curve
+            rows.append({"inputs": inputs, "train_mse": r.train_mse, "test_mse": r.test_mse})
+            print(f"{inputs:8s} train MSE {r.train_mse:.5f}  held-out MSE {r.test_mse:.5f}")
+        plot_curves(curves, out / "fig4.png", "Fig. 4: IM learning curves by input set")
+        (out / "fig4.json").write_text(json.dumps(rows, indent=1))
+        print(f"plot: {out / 'fig4.png'}")
+        return 0
+    if args.which == "exp1":
+        tracks = args.track or ["1", "2"]
+        ws = [float(v) for v in (args.w or "0,0.025,0.05,0.075,0.1,0.15,0.2").split(",")]
+        table = ex.exp1(config, tracks, ws, args.runs, executor, im=im,
+                        progress=ex.progress_bar)
+        (out / "exp1.json").write_text(json.dumps(table, indent=1))
+        ex.write_exp1_csv(table, out / "exp1.csv")
+        ex.plot_exp1(table, out / "exp1.png")
+        for c in table["cells"]:
+            print(f"track {c['track']} w={c['w']:<6g} success {c['success']:5.0%}  "
+                  + " ".join(f"{k}:{v}" for k, v in c["counts"].items() if v))
+        print(f"plot: {out / 'exp1.png'}; table: {out / 'exp1.csv'}")
+        return 0
+    settings = [("4", 0.1), ("5", 0.05)]
+    if args.track:
+        settings = [(t, float(args.w or 0.05)) for t in args.track]
+    result = ex.exp2(config, settings, args.runs, executor, im=im, progress=ex.progress_bar)
+    (out / "exp2.json").write_text(json.dumps(result))
+    ex.plot_exp2(result, out / "exp2.png")
+    for c in result["curves"]:
+        eq, lvl = c["equilibrium_part_iv_deg"], c["level_mean_deg"]
+        print(f"track {c['track']} w={c['w']:g}: {c['n']} of {args.runs} reached G; "
+              f"UBC in part IV {eq if eq is None else f'{eq:.1f}°'}, "
+              f"on the level {lvl if lvl is None else f'{lvl:.1f}°'}")
+    print(f"plot: {out / 'exp2.png'}")
+    return 0
 
 
 def _sim(args: argparse.Namespace) -> int:
@@ -150,6 +348,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args)
         if args.command == "sim":
             return _sim(args)
+        if args.command == "train-im":
+            return _train(args)
+        if args.command == "replay":
+            return _replay(args)
+        if args.command == "experiment":
+            return _experiment(args)
     except (ConfigError, BoardConfigError) as exc:
         print(f"runbot: error: {exc}", file=sys.stderr)
         return EXIT_INPUT

@@ -7,6 +7,7 @@ Relative paths in a config file are relative to that file. Without ``--config`` 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -83,7 +84,12 @@ def load_gait(path: Path, name: str) -> GaitProfile:
         raise ConfigError(
             f"{path}: no gait profile '{name}'; profiles here: {', '.join(map(str, data))}"
         )
-    f = Fields(Fields(data, path).section(name).data, path, f"{name}.")
+    return parse_gait(Fields(data, path).section(name).data, path, name)
+
+
+def parse_gait(data: Mapping[str, Any], path: Path | str, name: str) -> GaitProfile:
+    """Validate one gait profile's fields (from a gaits file or a log's metadata)."""
+    f = Fields(data, path, f"{name}.")
     kwargs: dict[str, Any] = {"name": name}
     for field in fields(GaitProfile):
         if field.name != "name" and f.has(field.name):
@@ -98,10 +104,16 @@ def load_gait(path: Path, name: str) -> GaitProfile:
 
 def load_im(path: Path) -> IMWeights:
     """Internal-model weights (calibration/im/<name>.yaml)."""
-    f = Fields(load_yaml(path, "internal-model weights"), path)
+    return parse_im(load_yaml(path, "internal-model weights"), path)
+
+
+def parse_im(data: Mapping[str, Any], path: Path | str) -> IMWeights:
+    """Validate internal-model weights (from a file or a log's metadata)."""
+    f = Fields(data, path)
     name = f.get("name", str)
     f.raw("source", None)
     f.raw("notes", None)
+    f.raw("training", None)
     inputs = tuple(f.check(f"inputs[{i}]", v, str) for i, v in enumerate(f.get("inputs", list)))
     hidden_raw = f.get("hidden", list)
     hidden = tuple(

@@ -35,19 +35,20 @@ def build_pipeline(config: Config) -> Pipeline:
 
 def log_metadata(config: Config, pipeline: Pipeline, board: Board) -> dict[str, Any]:
     """What a log needs to explain itself (and to be replayed)."""
-    gait = {f: getattr(pipeline.gait, f) for f in pipeline.gait.__slots__}  # type: ignore[attr-defined]
-    im = pipeline.im
     return {
         "config": config.as_dict(),
-        "calibration": pipeline.calibration.as_dict(),
-        "gait": gait,
-        "im_weights": {
-            "name": im.name, "inputs": list(im.inputs), "hidden": [list(r) for r in im.hidden],
-            "output": list(im.output), "steepness_hidden": im.steepness_hidden,
-            "steepness_output": im.steepness_output,
-            "angle_range_deg": {k: [lo, hi] for k, lo, hi in im.angle_range_deg},
-        },
+        **pipeline_metadata(pipeline),
         "board": board.describe(),
+    }
+
+
+def pipeline_metadata(pipeline: Pipeline) -> dict[str, Any]:
+    """Calibration, gait, IM weights and w in the layouts their parsers read back (replay)."""
+    return {
+        "calibration": pipeline.calibration.as_dict(),
+        "gait": pipeline.gait.as_dict(),
+        "im_weights": pipeline.im.as_dict(),
+        "controller": {"w": pipeline.w},
     }
 
 

@@ -8,10 +8,11 @@ from typing import TYPE_CHECKING
 from runbot_hw.errors import RunbotError
 
 if TYPE_CHECKING:
+    from runbot_hw.replay import ReplayResult
     from runbot_hw.trial import TrialResult
 
 
-def _pyplot():  # type: ignore[no-untyped-def]
+def pyplot():  # type: ignore[no-untyped-def]
     try:
         import matplotlib
 
@@ -25,7 +26,7 @@ def _pyplot():  # type: ignore[no-untyped-def]
 def plot_trial(result: TrialResult, path: Path, title: str) -> Path:
     """Joint angles, accelerometer neuron and prediction, UBC angle over time, with the
     track's parts and sections marked where they were entered."""
-    plt = _pyplot()
+    plt = pyplot()
     s = result.series
     fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
     names = ("lhip", "lknee", "rhip", "rknee")
@@ -45,6 +46,54 @@ def plot_trial(result: TrialResult, path: Path, title: str) -> Path:
             for ax in axes:
                 ax.axvline(t, color="grey", lw=0.5, ls="--")
             axes[2].text(t, axes[2].get_ylim()[1], f" {sec}", va="top", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_curves(curves: dict[str, list[float]], path: Path, title: str) -> Path:
+    """Learning curves (MSE per epoch, log scale), one per input set (Fig. 4)."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, curve in curves.items():
+        ax.plot(range(1, len(curve) + 1), curve, label=label)
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (training set)")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_replay(result: ReplayResult, path: Path, rate_hz: float, title: str) -> Path:
+    """Fig. 9: a_AS and a_IM, their difference, N_UBC over time, track sections marked."""
+    plt = pyplot()
+    recs = result.records
+    t = [i / rate_hz for i in range(len(recs))]
+    fig, axes = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
+    axes[0].plot(t, [r.a_as for r in recs], lw=0.6, label="a_AS")
+    axes[0].plot(t, [r.a_im for r in recs], lw=0.6, label="a_IM")
+    axes[0].set_ylabel("accelerometer neuron")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[1].plot(t, [r.a_as - r.a_im for r in recs], lw=0.5, color="tab:purple")
+    axes[1].axhline(0.0, color="black", lw=0.5)
+    axes[1].set_ylabel("a_AS − a_IM")
+    axes[2].plot(t, [r.n_ubc for r in recs], color="tab:red")
+    axes[2].set_ylabel("N_UBC")
+    axes[2].set_xlabel("time (s)")
+    sections = result.sections
+    for i in range(1, min(len(sections), len(t))):
+        if sections[i] != sections[i - 1]:
+            for ax in axes:
+                ax.axvline(t[i], color="grey", lw=0.5, ls="--")
+            axes[2].text(t[i], 4.0, f" {sections[i]}", va="top", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

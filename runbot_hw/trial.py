@@ -98,8 +98,8 @@ def run_trial(
             loop = ControlLoop(board, pipeline, recorder, pacer, stop=stop,
                                max_ticks=round(duration_s * config.rate_hz), on_tick=on_tick)
             result = loop.run()
-            board.safe_off()
             outcome = board.outcome()
+            board.safe_off()
             if recorder:
                 recorder.event("outcome", str(outcome.as_dict()), result.ticks,
                                "warning" if outcome.fell else "info")

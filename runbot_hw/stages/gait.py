@@ -31,6 +31,9 @@ class GaitProfile:
     touchdown_knee_deg: float = 171.0
     """Flip-flop: the swing knee must be at least this straight for a touchdown to count."""
 
+    def as_dict(self) -> dict[str, float | str]:
+        return {name: getattr(self, name) for name in self.__slots__}  # type: ignore[attr-defined]
+
     @property
     def aea_deg(self) -> float:
         return self.max_hip - self.aea_fraction * (self.max_hip - self.min_hip)

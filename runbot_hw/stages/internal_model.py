@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from runbot_hw.stages.leg_controller import LegOutputs
 
@@ -43,6 +43,18 @@ class IMWeights:
     angle_range_deg: tuple[tuple[str, float, float], ...] = tuple(
         (k, lo, hi) for k, (lo, hi) in DEFAULT_ANGLE_RANGE_DEG.items()
     )
+
+    def as_dict(self) -> dict[str, Any]:
+        """The weights in the calibration/im/<name>.yaml layout."""
+        return {
+            "name": self.name,
+            "inputs": list(self.inputs),
+            "steepness_hidden": self.steepness_hidden,
+            "steepness_output": self.steepness_output,
+            "angle_range_deg": {k: [lo, hi] for k, lo, hi in self.angle_range_deg},
+            "hidden": [list(row) for row in self.hidden],
+            "output": list(self.output),
+        }
 
     def shape_problems(self) -> list[str]:
         """What is wrong with the shapes, naming the part."""

@@ -1,0 +1,240 @@
+"""The paper's experiments on the simulated RunBot.
+
+- ``training_walks``: level-floor walks with the UBC fixed at zero, logged, to train the IM.
+- ``exp1`` (Fig. 8): for each track and w, the section where each run falls (or G).
+- ``exp2`` (Fig. 10): mean ± std of the UBC angle over track position, and its equilibrium
+  in part IV.
+
+Trials run through an :class:`Executor`; :class:`ProcessExecutor` spreads them over local
+cores, and a cluster executor (Ray, Dask) only has to provide the same ``map``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, TypeVar
+
+import numpy as np
+
+from firmware_io.sim.tracks import SECTIONS, track
+from runbot_hw.config import load_config
+
+T = TypeVar("T")
+R = TypeVar("R")
+OUTCOME_ORDER = ("I", "II", *SECTIONS, "G")
+
+
+class Executor(Protocol):
+    def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]: ...
+
+
+class ProcessExecutor:
+    """Trials over local processes, results in submission order."""
+
+    def __init__(self, jobs: int) -> None:
+        self.jobs = max(1, jobs)
+
+    def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
+        if self.jobs == 1:
+            yield from map(fn, items)
+            return
+        with ProcessPoolExecutor(self.jobs) as pool:
+            yield from pool.map(fn, items, chunksize=1)
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial, picklable for a worker process."""
+
+    config: str | None
+    track: str
+    seed: int
+    w: float
+    duration_s: float = 60.0
+    im: str | None = None
+    log_dir: str | None = None
+    lean_deg: float | None = None
+    lean_from_m: float = 0.0
+
+
+_pipelines: dict[tuple[Any, ...], Any] = {}
+
+
+def run_spec(spec: TrialSpec) -> dict[str, Any]:
+    """Run one trial; returns the outcome plus the UBC angle over track position."""
+    from runbot_hw.daemon import build_pipeline
+    from runbot_hw.trial import run_trial
+
+    config = load_config(Path(spec.config) if spec.config else None)
+    if spec.im:
+        config = config.replace(im=Path(spec.im))
+    if spec.log_dir:
+        config = config.replace(log_dir=Path(spec.log_dir))
+    key = (spec.config, spec.im)
+    if key not in _pipelines:
+        _pipelines[key] = build_pipeline(config)
+    pipeline = _pipelines[key].with_w(spec.w)
+    options = {"lean_deg": spec.lean_deg, "lean_from_m": spec.lean_from_m} \
+        if spec.lean_deg is not None else {}
+    result = run_trial(config, track=spec.track, seed=spec.seed, duration_s=spec.duration_s,
+                       log=spec.log_dir is not None, pipeline=pipeline, board_options=options)
+    s = result.series
+    step = 5  # every 20 ms is plenty for Fig. 10
+    return {
+        **result.outcome.as_dict(), "track": spec.track, "seed": spec.seed, "w": spec.w,
+        "log": str(result.log) if result.log else None,
+        "pos_m": s.track_pos_m[::step], "ubc_deg": s.ubc_deg[::step],
+    }
+
+
+def run_all(specs: list[TrialSpec], executor: Executor, label: str,
+            progress: Callable[[str, int, int], None] | None = None) -> list[dict[str, Any]]:
+    results = []
+    for i, r in enumerate(executor.map(run_spec, specs), 1):
+        results.append(r)
+        if progress:
+            progress(label, i, len(specs))
+    return results
+
+
+def progress_bar(label: str, done: int, total: int) -> None:
+    width = 30
+    filled = round(width * done / total)
+    sys.stderr.write(f"\r{label}: [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+# -- training walks -------------------------------------------------------------------------
+
+def training_walks(config_path: str | None, seeds: Iterable[int], duration_s: float,
+                   log_dir: Path, executor: Executor,
+                   progress: Callable[[str, int, int], None] | None = None) -> list[Path]:
+    """Level walks at w = 0 (UBC fixed at zero), each logged, for ``runbot train-im``."""
+    specs = [TrialSpec(config_path, "level", s, 0.0, duration_s, log_dir=str(log_dir))
+             for s in seeds]
+    results = run_all(specs, executor, "training walks", progress)
+    return [Path(r["log"]) for r in results]
+
+
+# -- experiment 1 ---------------------------------------------------------------------------
+
+def exp1(config_path: str | None, tracks: list[str], ws: list[float], runs: int,
+         executor: Executor, im: str | None = None, duration_s: float = 60.0,
+         progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Fig. 8: the outcome section of ``runs`` trials per track and w."""
+    table: dict[str, Any] = {"tracks": tracks, "w": ws, "runs": runs, "cells": []}
+    for t in tracks:
+        specs = [TrialSpec(config_path, t, seed, w, duration_s, im=im)
+                 for w in ws for seed in range(runs)]
+        results = run_all(specs, executor, f"exp1 track {t}", progress)
+        for w in ws:
+            cell = [r for r in results if r["w"] == w]
+            counts = Counter(r["section"] if r["fell"] or r["reached_end"] else "walking"
+                             for r in cell)
+            table["cells"].append({
+                "track": t, "w": w,
+                "counts": {k: counts.get(k, 0) for k in (*OUTCOME_ORDER, "walking")},
+                "success": sum(r["reached_end"] for r in cell) / len(cell),
+                "fell_forward": sum(r["fall_direction"] == "forward" for r in cell),
+            })
+    return table
+
+
+def write_exp1_csv(table: dict[str, Any], path: Path) -> None:
+    import csv
+
+    with path.open("w", newline="", encoding="utf-8") as f:
+        out = csv.writer(f)
+        out.writerow(["track", "w", "success", *OUTCOME_ORDER, "walking", "fell_forward"])
+        for c in table["cells"]:
+            out.writerow([c["track"], c["w"], c["success"],
+                          *(c["counts"][k] for k in (*OUTCOME_ORDER, "walking")),
+                          c["fell_forward"]])
+
+
+def plot_exp1(table: dict[str, Any], path: Path) -> Path:
+    from runbot_hw.plots import pyplot
+
+    plt = pyplot()
+    tracks = table["tracks"]
+    fig, axes = plt.subplots(1, len(tracks), figsize=(6 * len(tracks), 4.5), squeeze=False)
+    colours = plt.get_cmap("viridis")(np.linspace(0, 1, len(OUTCOME_ORDER)))
+    for ax, t in zip(axes[0], tracks):
+        cells = [c for c in table["cells"] if c["track"] == t]
+        labels = [f"{c['w']:g}" for c in cells]
+        bottom = np.zeros(len(cells))
+        for k, colour in zip(OUTCOME_ORDER, colours):
+            vals = np.array([c["counts"][k] for c in cells], dtype=float)
+            if vals.any():
+                ax.bar(labels, vals, bottom=bottom, color=colour, label=k,
+                       edgecolor="black" if k == "G" else None)
+                bottom += vals
+        ax.set_title(f"track #{t}: section of fall, G = reached the end")
+        ax.set_xlabel("w")
+        ax.set_ylabel(f"runs (of {table['runs']})")
+        ax.legend(title="section", fontsize=8, ncol=2)
+    fig.suptitle("Experiment 1 (Fig. 8) on the simulated RunBot")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# -- experiment 2 ---------------------------------------------------------------------------
+
+def exp2(config_path: str | None, settings: list[tuple[str, float]], runs: int,
+         executor: Executor, im: str | None = None,
+         progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Fig. 10: mean ± std (n − 1) of the UBC angle over track position, successful runs."""
+    out: dict[str, Any] = {"runs": runs, "curves": []}
+    grid = np.arange(0.0, track("1").end_m, 0.02)
+    for t, w in settings:
+        specs = [TrialSpec(config_path, t, seed, w, 60.0, im=im) for seed in range(runs)]
+        results = run_all(specs, executor, f"exp2 track {t} w={w:g}", progress)
+        good = [r for r in results if r["reached_end"]]
+        curves = np.array([np.interp(grid, r["pos_m"], r["ubc_deg"]) for r in good]) \
+            if good else np.zeros((0, len(grid)))
+        mean = curves.mean(axis=0) if len(good) else np.full(len(grid), np.nan)
+        std = curves.std(axis=0, ddof=1) if len(good) > 1 else np.zeros(len(grid))
+        tr = track(t)
+        iv_start = sum(length for _, length, _ in tr.parts[:3])
+        part4 = (grid >= iv_start + 0.3) & (grid < tr.end_m)
+        level = (grid >= 1.0) & (grid < tr.parts[0][1])
+        out["curves"].append({
+            "track": t, "w": w, "n": len(good), "pos_m": grid.tolist(),
+            "mean_deg": mean.tolist(), "std_deg": std.tolist(),
+            "equilibrium_part_iv_deg": float(np.nanmean(mean[part4])) if good else None,
+            "level_mean_deg": float(np.nanmean(mean[level])) if good else None,
+        })
+    return out
+
+
+def plot_exp2(result: dict[str, Any], path: Path) -> Path:
+    from runbot_hw.plots import pyplot
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for c in result["curves"]:
+        pos, mean, std = (np.array(c[k]) for k in ("pos_m", "mean_deg", "std_deg"))
+        label = f"track #{c['track']}, w = {c['w']:g}, n = {c['n']}"
+        ax.plot(pos, mean, label=label)
+        ax.fill_between(pos, mean - std, mean + std, alpha=0.25)
+    for x, name in ((0.0, "I"), (2.14, "II"), (2.94, "III"), (3.74, "IV")):
+        ax.axvline(x, color="grey", lw=0.5, ls="--")
+        ax.text(x, ax.get_ylim()[1], f" {name}", va="top")
+    ax.axhline(54.5, color="black", lw=0.5, ls=":")
+    ax.set_xlabel("track position (m)")
+    ax.set_ylabel("UBC angle (deg), mean ± std")
+    ax.set_title("Experiment 2 (Fig. 10): UBC equilibrium on the simulated RunBot")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

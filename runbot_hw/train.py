@@ -1,0 +1,256 @@
+"""Training the forward internal model from level-floor logs, as the paper did (§3.1):
+
+drop the transient, shuffle, start from weights in [0.01, 0.05], target = the accelerometer
+neuron of the next tick, backpropagation with the weights updated after every pattern, about
+2000 epochs, repeated from new seeds keeping the best. ``method="batch"`` trains the same
+network with iRPROP− on whole epochs (FANN's default algorithm), vectorised, for speed.
+
+Inputs are taken from the logged motor neurons and joint angles, not from the logged IM
+inputs, so any input set can be trained from any log: ``both`` (8 efference copies + 4 angles),
+``motor`` or ``sensors`` (Fig. 4).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from runbot_hw.errors import ConfigError, LogError
+from runbot_hw.recording.reader import read_log
+from runbot_hw.recording.schemas import TICK_TOPIC, TRUTH_TOPIC
+from runbot_hw.stages.internal_model import (
+    ALL_INPUTS,
+    ANGLE_INPUTS,
+    DEFAULT_ANGLE_RANGE_DEG,
+    MOTOR_INPUTS,
+    IMWeights,
+)
+
+INPUT_SETS: dict[str, tuple[str, ...]] = {
+    "both": ALL_INPUTS, "motor": MOTOR_INPUTS, "sensors": ANGLE_INPUTS,
+}
+N_ZERO = 1.0
+
+
+@dataclass
+class Dataset:
+    """Patterns x(t) → a_AS(t+1), kept per log so held-out logs stay whole."""
+
+    x: np.ndarray
+    y: np.ndarray
+    groups: np.ndarray
+    names: tuple[str, ...] = ALL_INPUTS
+
+    def columns(self, names: Sequence[str]) -> np.ndarray:
+        return self.x[:, [self.names.index(n) for n in names]]
+
+
+def _row(tick: dict[str, Any]) -> list[float]:
+    leg, angles = tick["leg"], tick["sensors"]["angles_deg"]
+    row = []
+    for name in MOTOR_INPUTS:
+        kind, joint = name.split("_")
+        row.append(float(leg["u_em" if kind == "em" else "u_fm"][joint]))
+    for joint in ANGLE_INPUTS:
+        lo, hi = DEFAULT_ANGLE_RANGE_DEG[joint]
+        row.append(min(1.0, max(-1.0, 2.0 * (float(angles[joint]) - lo) / (hi - lo) - 1.0)))
+    return row
+
+
+def load_dataset(logs: Sequence[Path], skip_s: float = 2.0, rate_hz: float = 250.0) -> Dataset:
+    """Patterns from level-floor logs with the UBC held at its zero position (N_UBC = 1)."""
+    xs, ys, groups = [], [], []
+    for i, path in enumerate(logs):
+        log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC})
+        ticks = log.topic(TICK_TOPIC)
+        if len(ticks) < 10:
+            raise LogError(f"{path}: only {len(ticks)} tick messages; nothing to train on")
+        moving = next((t["tick"] for t in ticks if t["n_ubc"] != N_ZERO), None)
+        if moving is not None:
+            raise ConfigError(
+                f"{path}: the UBC moved (N_UBC != 1 from tick {moving}); the model is trained "
+                "on walks with the UBC fixed at its zero position (w = 0)"
+            )
+        truth = log.topic(TRUTH_TOPIC)
+        end = len(ticks)
+        fallen = next((j for j, t in enumerate(truth) if t.get("fallen")), None)
+        if fallen is not None:
+            end = min(end, fallen)
+        start = round(skip_s * rate_hz)
+        rows = [_row(t) for t in ticks[start:end - 1]]
+        target = [float(t["a_as"]) for t in ticks[start + 1:end]]
+        if not rows:
+            raise LogError(f"{path}: nothing left after dropping the first {skip_s} s")
+        xs.append(np.array(rows))
+        ys.append(np.array(target))
+        groups.append(np.full(len(rows), i))
+    return Dataset(np.vstack(xs), np.concatenate(ys), np.concatenate(groups))
+
+
+@dataclass
+class Network:
+    """12-3-1 (or n-h-1) weights as arrays; the last column/entry is the bias weight."""
+
+    w1: np.ndarray
+    w2: np.ndarray
+    steepness_hidden: float = 1.0
+    steepness_output: float = 1.0
+
+    @classmethod
+    def initial(cls, n_in: int, n_hidden: int, rng: np.random.Generator) -> Network:
+        """Weights uniform in [0.01, 0.05] as in the paper."""
+        return cls(rng.uniform(0.01, 0.05, (n_hidden, n_in + 1)),
+                   rng.uniform(0.01, 0.05, n_hidden + 1))
+
+    def forward(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        xb = np.hstack([x, np.ones((len(x), 1))])
+        h = np.tanh(self.steepness_hidden * (xb @ self.w1.T))
+        hb = np.hstack([h, np.ones((len(h), 1))])
+        return xb, hb, self.steepness_output * (hb @ self.w2)
+
+    def mse(self, x: np.ndarray, y: np.ndarray) -> float:
+        return float(np.mean((self.forward(x)[2] - y) ** 2))
+
+    def gradients(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """d(MSE/2)/dW averaged over the patterns."""
+        xb, hb, out = self.forward(x)
+        err = (out - y) * self.steepness_output / len(y)
+        g2 = hb.T @ err
+        dh = np.outer(err, self.w2[:-1]) * (1.0 - hb[:, :-1] ** 2) * self.steepness_hidden
+        return dh.T @ xb, g2
+
+    def to_weights(self, name: str, inputs: Sequence[str]) -> IMWeights:
+        return IMWeights(
+            name=name, inputs=tuple(inputs),
+            hidden=tuple(tuple(float(v) for v in row) for row in self.w1),
+            output=tuple(float(v) for v in self.w2),
+            steepness_hidden=self.steepness_hidden, steepness_output=self.steepness_output,
+        )
+
+
+Progress = Callable[[int, float], None]
+
+
+def train_incremental(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
+                      rng: np.random.Generator, rate: float = 0.7,
+                      progress: Progress | None = None) -> list[float]:
+    """Standard backpropagation, weights updated after each pattern, patterns shuffled.
+
+    FANN's incremental training uses learning rate 0.7 by default."""
+    w1, w2, sh, so = net.w1, net.w2, net.steepness_hidden, net.steepness_output
+    xb_all = np.hstack([x, np.ones((len(x), 1))])
+    curve = []
+    for epoch in range(epochs):
+        for i in rng.permutation(len(y)):
+            xb = xb_all[i]
+            h = np.tanh(sh * (w1 @ xb))
+            out = so * (w2[:-1] @ h + w2[-1])
+            err = (out - y[i]) * so
+            dh = err * w2[:-1] * (1.0 - h * h) * sh
+            w2[:-1] -= rate * err * h
+            w2[-1] -= rate * err
+            w1 -= rate * np.outer(dh, xb)
+        curve.append(net.mse(x, y))
+        if progress:
+            progress(epoch, curve[-1])
+    return curve
+
+
+def train_batch(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
+                progress: Progress | None = None) -> list[float]:
+    """iRPROP− on whole epochs (FANN defaults: ×1.2, ×0.5, step 0.1 in [1e-6, 50])."""
+    params = [net.w1, net.w2]
+    steps = [np.full_like(p, 0.1) for p in params]
+    prev = [np.zeros_like(p) for p in params]
+    curve = []
+    for epoch in range(epochs):
+        grads = net.gradients(x, y)
+        for p, g, s, pg in zip(params, grads, steps, prev):
+            sign = np.sign(g * pg)
+            s[:] = np.clip(np.where(sign > 0, s * 1.2, np.where(sign < 0, s * 0.5, s)), 1e-6, 50)
+            g = np.where(sign < 0, 0.0, g)
+            p -= np.sign(g) * s
+            pg[:] = g
+        curve.append(net.mse(x, y))
+        if progress:
+            progress(epoch, curve[-1])
+    return curve
+
+
+@dataclass
+class TrainResult:
+    network: Network
+    inputs: tuple[str, ...]
+    train_mse: float
+    test_mse: float
+    curve: list[float]
+    test_curve: list[float] = field(default_factory=list)
+    seed: int = 0
+    seconds: float = 0.0
+
+
+def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs: int = 2000,
+          restarts: int = 3, seed: int = 0, hidden: int = 3, holdout: float = 0.2,
+          max_patterns: int | None = None,
+          progress: Callable[[int, int, int, float], None] | None = None) -> TrainResult:
+    """Train from several seeds, keep the network with the lowest held-out MSE.
+
+    The held-out set is the last ``holdout`` share of the logs (whole logs, so it is unseen
+    walking), or of the patterns when there is only one log.
+    """
+    import time
+
+    if inputs not in INPUT_SETS:
+        raise ConfigError(f"--inputs must be one of {', '.join(INPUT_SETS)}, got {inputs!r}")
+    if method not in ("batch", "incremental"):
+        raise ConfigError(f"--method must be batch or incremental, got {method!r}")
+    names = INPUT_SETS[inputs]
+    x, y = data.columns(names), data.y
+    groups = np.unique(data.groups)
+    if len(groups) > 1:
+        n_test = max(1, round(holdout * len(groups)))
+        test = np.isin(data.groups, groups[-n_test:])
+    else:
+        test = np.arange(len(y)) >= round((1 - holdout) * len(y))
+    xtr, ytr, xte, yte = x[~test], y[~test], x[test], y[test]
+    rng0 = np.random.default_rng(seed)
+    if max_patterns and len(ytr) > max_patterns:
+        keep = rng0.choice(len(ytr), max_patterns, replace=False)
+        xtr, ytr = xtr[keep], ytr[keep]
+    best: TrainResult | None = None
+    for r in range(restarts):
+        rng = np.random.default_rng([seed, r])
+        net = Network.initial(len(names), hidden, rng)
+        t0 = time.perf_counter()
+
+        def report(epoch: int, mse: float, r: int = r) -> None:
+            if progress:
+                progress(r, epoch, epochs, mse)
+
+        if method == "batch":
+            curve = train_batch(net, xtr, ytr, epochs, report)
+        else:
+            curve = train_incremental(net, xtr, ytr, epochs, rng, progress=report)
+        result = TrainResult(net, names, curve[-1], net.mse(xte, yte), curve, seed=r,
+                             seconds=time.perf_counter() - t0)
+        if best is None or result.test_mse < best.test_mse:
+            best = result
+    assert best is not None
+    return best
+
+
+def weights_yaml(result: TrainResult, name: str, logs: Sequence[Path], method: str,
+                 epochs: int) -> dict[str, Any]:
+    """The calibration/im/<name>.yaml layout, with how it was trained."""
+    w = result.network.to_weights(name, result.inputs)
+    data = w.as_dict()
+    data["source"] = "runbot train-im"
+    data["training"] = {
+        "logs": [str(p) for p in logs], "method": method, "epochs": epochs,
+        "train_mse": result.train_mse, "test_mse": result.test_mse, "restart": result.seed,
+    }
+    return data

@@ -1,0 +1,70 @@
+"""Offline replay: bit-exact on unchanged settings, a visible difference on changed ones."""
+
+import csv
+from dataclasses import replace
+
+import pytest
+
+from runbot_hw.cli import EXIT_FAULT, main
+from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.errors import LogError
+from runbot_hw.recording.reader import read_log
+from runbot_hw.recording.schemas import TICK_TOPIC
+from runbot_hw.replay import replay
+from runbot_hw.trial import run_trial
+
+GOLDEN = PROJECT_ROOT / "tests" / "data" / "golden-sim-track1.mcap"
+
+
+def test_golden_log_replays_bit_for_bit():
+    result, pipeline, log = replay(GOLDEN)
+    assert result.ticks == 300
+    assert result.identical, (result.first_diff_tick, result.first_diff)
+    assert pipeline.w == 0.05 and pipeline.im.name == "sim-level"
+    ticks = log.topic(TICK_TOPIC)
+    assert [r.n_ubc for r in result.records] == [t["n_ubc"] for t in ticks]
+    assert len({t["n_ubc"] for t in ticks}) > 100  # the body controller was working
+
+
+def test_changed_w_shows_where_it_differs(capsys):
+    result, _, _ = replay(GOLDEN, w=0.2)
+    assert not result.identical and result.first_diff.startswith("n_ubc")
+    assert main(["replay", str(GOLDEN), "--w", "0.2", "--check"]) == EXIT_FAULT
+    assert main(["replay", str(GOLDEN), "--check"]) == 0
+    assert "identical to the log, bit for bit" in capsys.readouterr().out
+
+
+def test_a_fresh_sim_log_replays_and_a_tiny_w_change_shows(tmp_path):
+    # recorded now with the body controller on; w changed in the 4th digit already differs
+    config = replace(load_config(), log_dir=tmp_path)
+    from runbot_hw.daemon import build_pipeline
+
+    pipeline = build_pipeline(config).with_w(0.05)
+    run = run_trial(config, track="level", seed=1, duration_s=1.0, pipeline=pipeline)
+    log = read_log(run.log)
+    assert log.metadata["controller"]["w"] == 0.05
+    result, _, _ = replay(run.log)
+    assert result.identical
+    result, _, _ = replay(run.log, w=0.0501)
+    assert result.first_diff_tick is not None
+
+
+def test_replay_outputs(tmp_path, capsys):
+    out_csv, out_png, out_log = tmp_path / "r.csv", tmp_path / "r.png", tmp_path / "r.mcap"
+    code = main(["replay", str(GOLDEN), "--csv", str(out_csv), "--plot", str(out_png),
+                 "--out", str(out_log)])
+    assert code == 0
+    rows = list(csv.DictReader(out_csv.open()))
+    assert len(rows) == 300 and float(rows[-1]["n_ubc"]) > 0
+    assert out_png.stat().st_size > 10_000
+    again, _, _ = replay(out_log)  # a replayed log is itself a replayable log
+    assert again.identical
+
+
+def test_replay_refuses_a_log_without_metadata(tmp_path):
+    from runbot_hw.recording.writer import Recorder
+
+    with Recorder(tmp_path / "bare.mcap") as rec:
+        rec.event("start", "nothing")
+    with pytest.raises(LogError, match="no /runbot/tick"):
+        replay(tmp_path / "bare.mcap")

@@ -1,0 +1,104 @@
+"""Training the forward model: data from logs, both methods, input sets (Fig. 4)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import yaml
+
+from runbot_hw.cli import main
+from runbot_hw.config import load_config, load_im
+from runbot_hw.daemon import build_pipeline
+from runbot_hw.errors import ConfigError
+from runbot_hw.stages.internal_model import forward
+from runbot_hw.train import Dataset, Network, load_dataset, train, train_batch, train_incremental
+from runbot_hw.trial import run_trial
+
+
+@pytest.fixture(scope="module")
+def walk_logs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("walks")
+    config = replace(load_config(), log_dir=out, w=0.0)
+    pipeline = build_pipeline(config)
+    return [run_trial(config, track="level", seed=s, duration_s=8.0, pipeline=pipeline).log
+            for s in range(3)]
+
+
+def test_dataset_targets_are_the_next_ticks_a_as(walk_logs):
+    data = load_dataset(walk_logs[:1], skip_s=2.0)
+    assert data.x.shape == (8 * 250 - 500 - 1, 12)
+    assert np.all((data.x[:, :8] >= 0) & (data.x[:, :8] <= 1))
+    assert np.all(np.abs(data.x[:, 8:]) <= 1)
+    from runbot_hw.recording.reader import read_log
+
+    ticks = read_log(walk_logs[0]).topic("/runbot/tick")
+    assert data.y[0] == ticks[501]["a_as"]
+    assert data.x[0, 0] == ticks[500]["leg"]["u_em"]["lhip"]
+
+
+def test_logs_with_a_moving_ubc_are_refused(tmp_path):
+    config = replace(load_config(), log_dir=tmp_path, w=0.05)
+    log = run_trial(config, track="level", seed=0, duration_s=3.0).log
+    with pytest.raises(ConfigError, match="UBC moved"):
+        load_dataset([log])
+
+
+def synthetic(n=600, seed=0):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1, 1, (n, 3))
+    y = 0.5 * np.tanh(x[:, 0] - x[:, 1]) + 0.2 * x[:, 2]
+    return x, y
+
+
+@pytest.mark.parametrize("method", ["batch", "incremental"])
+def test_both_methods_learn_a_known_function(method):
+    x, y = synthetic()
+    rng = np.random.default_rng(1)
+    net = Network.initial(3, 3, rng)
+    start = net.mse(x, y)
+    if method == "batch":
+        curve = train_batch(net, x, y, 300)
+    else:
+        curve = train_incremental(net, x, y, 30, rng, rate=0.05)
+    assert curve[-1] < 0.05 * start
+    assert curve[-1] < 0.01 * np.var(y) + 1e-3
+
+
+def test_gradients_match_finite_differences():
+    x, y = synthetic(50)
+    net = Network.initial(3, 3, np.random.default_rng(2))
+    g1, g2 = net.gradients(x, y)
+    eps = 1e-6
+    net.w1[1, 2] += eps
+    up = net.mse(x, y) / 2
+    net.w1[1, 2] -= 2 * eps
+    down = net.mse(x, y) / 2
+    net.w1[1, 2] += eps
+    assert g1[1, 2] == pytest.approx((up - down) / (2 * eps), rel=1e-4)
+    assert g2.shape == (4,)
+
+
+def test_both_input_sets_beat_motor_only_and_sensors_only(walk_logs):
+    data = load_dataset(walk_logs)
+    mse = {inputs: train(data, inputs=inputs, epochs=400, restarts=1).test_mse
+           for inputs in ("motor", "sensors", "both")}
+    assert mse["both"] < mse["motor"] and mse["both"] < mse["sensors"], mse
+    assert mse["both"] < 0.5 * np.var(data.y)
+
+
+def test_train_im_writes_weights_the_pipeline_loads(walk_logs, tmp_path, capsys):
+    out = tmp_path / "im" / "trained.yaml"
+    code = main(["train-im", *map(str, walk_logs), "--epochs", "50", "--restarts", "1",
+                 "--out", str(out), "--curve", str(tmp_path / "curve.png")])
+    assert code == 0
+    weights = load_im(out)
+    assert weights.name == "trained" and len(weights.hidden) == 3
+    assert yaml.safe_load(out.read_text())["training"]["epochs"] == 50
+    assert np.isfinite(forward(weights, (0.5,) * 12))
+    assert (tmp_path / "curve.png").stat().st_size > 5000
+    assert "held-out MSE" in capsys.readouterr().out
+
+
+def test_dataset_columns_pick_the_inputs():
+    data = Dataset(np.arange(24.0).reshape(2, 12), np.zeros(2), np.zeros(2))
+    assert data.columns(["lhip", "em_lhip"]).tolist() == [[8.0, 0.0], [20.0, 12.0]]
