@@ -55,6 +55,39 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--gait", help="gait profile name in the gaits file")
     run.add_argument("--log-dir", type=Path, help="directory for the MCAP log")
     run.add_argument("--duration", type=_positive, help="seconds of control ticks, then stop")
+    run.add_argument("--socket", type=Path,
+                     help="control socket (default $RUNTIME_DIRECTORY/control.sock, "
+                     "else /tmp/runbot-UID/control.sock)")
+    run.add_argument("--no-socket", action="store_true", help="serve no control socket")
+    run.add_argument("--exit-on-fault", action="store_true",
+                     help="end the run on a fault instead of latching in safe-off until "
+                     "`runbot ctl reset`")
+
+    ctl = sub.add_parser(
+        "ctl",
+        help="talk to a running daemon over its control socket",
+        description="status | set w VALUE | set gait NAME | start | stop | estop | reset. "
+        "A fault latches the daemon in safe-off until reset.",
+    )
+    ctl.add_argument("words", nargs="+", metavar="COMMAND")
+    ctl.add_argument("--socket", type=Path, help="control socket of the daemon")
+
+    off = sub.add_parser(
+        "safe-off",
+        help="put a board in safe-off and exit (for ExecStopPost=)",
+        description="Open the board, set all motors to 0 V and the UBC to its zero position, "
+        "close it. The board keeps its last outputs when the daemon dies; this is the cure.",
+    )
+    off.add_argument("--board", help="board URL (default: the config's)")
+    off.add_argument("--config", type=Path)
+    off.add_argument("--calibration", type=Path, help="for the UBC zero pulse width")
+
+    logp = sub.add_parser("log", help="inspect or repair MCAP logs",
+                          description="info F: summary. recover F [-o OUT]: rebuild an "
+                          "unfinished file (the daemon was killed) by a linear scan.")
+    logp.add_argument("action", choices=("info", "recover"))
+    logp.add_argument("file", type=Path)
+    logp.add_argument("-o", "--out", type=Path, help="recover: output (default F.recovered.mcap)")
     sim = sub.add_parser(
         "sim",
         help="one trial of the simulated RunBot on a track",
@@ -127,9 +160,10 @@ def _parser() -> argparse.ArgumentParser:
         help="the paper's experiments on the simulated RunBot",
         description="walks: level walks with the UBC at zero, logged for train-im. "
         "fig4: learning curves by input set. exp1: Fig. 8, section of fall per w. "
-        "exp2: Fig. 10, UBC equilibrium over track position.",
+        "exp2: Fig. 10, UBC equilibrium over track position. report: walks, fig4, exp1 and "
+        "exp2 with the defaults, written to docs/experiments.md with its figures.",
     )
-    exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2"))
+    exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report"))
     exp.add_argument("--track", action="append", help="track (repeatable; exp1 default 1 and 2)")
     exp.add_argument("--w", help="comma-separated w values (exp1)")
     exp.add_argument("--runs", type=int, default=20, help="runs per setting (default 20)")
@@ -142,6 +176,72 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--out", type=Path, default=Path("logs/experiments"),
                      help="directory for PNG, CSV and JSON (default logs/experiments)")
     return parser
+
+
+def _ctl(args: argparse.Namespace) -> int:
+    import json
+
+    from runbot_hw.service import default_socket_path, request
+
+    words = args.words
+    if words[0] == "set":
+        if len(words) != 3 or words[1] not in ("w", "gait"):
+            raise ConfigError("usage: runbot ctl set w VALUE | runbot ctl set gait NAME")
+        value: object = words[2]
+        if words[1] == "w":
+            try:
+                value = float(words[2])
+            except ValueError:
+                raise ConfigError(f"set w: {words[2]!r} is not a number") from None
+        line = {"cmd": "set", "key": words[1], "value": value}
+    elif len(words) == 1:
+        line = {"cmd": words[0]}
+    else:
+        raise ConfigError(f"unknown control command {' '.join(words)!r}")
+    path = args.socket or default_socket_path()
+    try:
+        reply = request(path, line)
+    except OSError as exc:
+        raise LogError(f"{path}: no daemon answers on this socket ({exc.strerror or exc})") \
+            from None
+    if not reply.get("ok"):
+        print(f"runbot: {reply.get('error')}", file=sys.stderr)
+        return EXIT_FAULT
+    result = reply["result"]
+    if words[0] == "status":
+        from runbot_hw.service import status_line
+
+        print(status_line(result))
+    print(json.dumps(result, indent=1, default=str))
+    return 0
+
+
+def _safe_off(args: argparse.Namespace) -> int:
+    from firmware_io.board import open_board
+    from runbot_hw.calibration import load_calibration
+
+    config = load_config(args.config).replace(board=args.board, calibration=args.calibration)
+    calibration = load_calibration(config.calibration)
+    with open_board(config.board, ubc_zero_pulse_us=calibration.ubc_zero_pulse_us) as board:
+        board.safe_off()
+    print(f"{config.board}: motors 0 V, UBC at its zero position")
+    return 0
+
+
+def _log(args: argparse.Namespace) -> int:
+    import json
+
+    from runbot_hw.recording.reader import recover, summarise
+
+    if args.action == "info":
+        print(json.dumps(summarise(args.file), indent=1))
+        return 0
+    out = args.out or args.file.with_suffix(".recovered.mcap")
+    result = recover(args.file, out)
+    print(f"{result.messages} messages recovered into {out}"
+          + (" (the file ended mid-record: the last, unfinished chunk is lost)"
+             if result.chunks_lost else ""))
+    return 0
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -235,6 +335,12 @@ def _experiment(args: argparse.Namespace) -> int:
     executor = ex.ProcessExecutor(args.jobs)
     config = str(args.config) if args.config else None
     im = str(args.im) if args.im else None
+    if args.which == "report":
+        from runbot_hw.report import write_report
+
+        path = write_report(executor, runs=args.runs, config=config, progress=ex.progress_bar)
+        print(f"report: {path}")
+        return 0
     if args.which == "walks":
         logs = ex.training_walks(config, range(args.runs), args.duration, out / "walks",
                                  executor, ex.progress_bar)
@@ -332,7 +438,11 @@ def _run(args: argparse.Namespace) -> int:
         board=args.board, rate_hz=args.rate_hz, w=args.w, calibration=args.calibration,
         im=args.im, gait=args.gait, log_dir=args.log_dir,
     )
-    result = asyncio.run(run_daemon(config, args.duration))
+    from runbot_hw.service import default_socket_path
+
+    socket_path = None if args.no_socket else (args.socket or default_socket_path())
+    result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
+                                    latch=not args.exit_on_fault))
     loop = result.loop
     print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
     if loop.fault:
@@ -348,6 +458,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args)
         if args.command == "sim":
             return _sim(args)
+        if args.command == "ctl":
+            return _ctl(args)
+        if args.command == "safe-off":
+            return _safe_off(args)
+        if args.command == "log":
+            return _log(args)
         if args.command == "train-im":
             return _train(args)
         if args.command == "replay":

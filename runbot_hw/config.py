@@ -87,6 +87,11 @@ def load_gait(path: Path, name: str) -> GaitProfile:
     return parse_gait(Fields(data, path).section(name).data, path, name)
 
 
+def load_gaits(path: Path) -> dict[str, GaitProfile]:
+    """Every profile of a gaits file, for ``runbot ctl set gait``."""
+    return {str(name): load_gait(path, str(name)) for name in load_yaml(path, "gait profiles")}
+
+
 def parse_gait(data: Mapping[str, Any], path: Path | str, name: str) -> GaitProfile:
     """Validate one gait profile's fields (from a gaits file or a log's metadata)."""
     f = Fields(data, path, f"{name}.")

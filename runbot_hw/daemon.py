@@ -1,7 +1,8 @@
 """The daemon: asyncio supervises, a dedicated thread runs the control loop.
 
 SIGINT and SIGTERM stop the loop at the next tick; the board then goes to safe-off and the
-log is finished, whatever ended the run.
+log is finished, whatever ended the run. A fault latches the loop in safe-off until an explicit
+reset over the control socket (runbot_hw.service), which also serves status and settings.
 """
 
 from __future__ import annotations
@@ -17,10 +18,12 @@ from typing import Any
 from firmware_io.board import Board, open_board, parse_url
 from firmware_io.errors import BoardError
 from runbot_hw.calibration import load_calibration
-from runbot_hw.config import Config, load_gait, load_im
+from runbot_hw.config import Config, load_gait, load_gaits, load_im
 from runbot_hw.loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
 from runbot_hw.pipeline import Pipeline
 from runbot_hw.recording.writer import Recorder, log_path
+from runbot_hw.safety import SafetyMonitor
+from runbot_hw.service import ControlServer, Notifier, supervise
 
 
 def build_pipeline(config: Config) -> Pipeline:
@@ -75,41 +78,75 @@ class RunResult:
     loop: LoopResult
 
 
-async def run_daemon(config: Config, duration_s: float | None = None) -> RunResult:
-    """Run the controller until ``duration_s`` of ticks, a signal, or a fault."""
+async def run_daemon(config: Config, duration_s: float | None = None,
+                     socket_path: Path | None = None, notify: Notifier | None = None,
+                     latch: bool = True) -> RunResult:
+    """Run the controller until ``duration_s`` of ticks or a signal.
+
+    A fault latches the loop in safe-off (``latch``) until ``runbot ctl reset``; with
+    ``latch=False`` a fault ends the run. SIGINT/SIGTERM: safe-off, finish the log, return.
+    """
     pipeline = build_pipeline(config)
     board = open_board(
         config.board, rate_hz=config.rate_hz,
         ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us,
     )
     pipeline.calibration.check_board(parse_url(config.board)[0])
+    gaits = load_gaits(config.gait_file)
     path = log_path(config.log_dir)
     stop = threading.Event()
+    signalled: list[int] = []
+    done = asyncio.Event()
+    notify = notify or Notifier()
     aio = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        aio.add_signal_handler(sig, stop.set)
+
+    def on_signal(sig: int) -> None:
+        signalled.append(sig)
+        stop.set()
+
+    # Signals can only be handled on the main thread (tests run the daemon on another).
+    handle_signals = threading.current_thread() is threading.main_thread()
+    for sig in (signal.SIGINT, signal.SIGTERM) if handle_signals else ():
+        aio.add_signal_handler(sig, on_signal, sig)
+    server = None
     try:
         board.open()
         recorder = Recorder(path, log_metadata(config, pipeline, board), source_files(config))
         try:
             pacer = LockstepPacer() if board.clocked else RealTimePacer(config.rate_hz)
             max_ticks = None if duration_s is None else round(duration_s * config.rate_hz)
-            loop = ControlLoop(board, pipeline, recorder, pacer, stop=stop, max_ticks=max_ticks)
+            loop = ControlLoop(
+                board, pipeline, recorder, pacer, stop=stop, max_ticks=max_ticks, latch=latch,
+                safety=SafetyMonitor(pipeline.calibration, config.rate_hz), gaits=gaits,
+            )
+            if socket_path is not None:
+                server = ControlServer(loop, socket_path)
+                await server.start()
             recorder.event("start", f"board {config.board} at {config.rate_hz:g} Hz, w={config.w}")
             gc.collect()
             gc.freeze()
+            thread = asyncio.ensure_future(asyncio.to_thread(loop.run))
+            notify.send(READY="1", STATUS=f"running at {config.rate_hz:g} Hz")
+            supervisor = asyncio.ensure_future(supervise(loop, notify, 0.25, done))
             try:
-                result = await asyncio.to_thread(loop.run)
+                result = await thread
             finally:
+                stop.set()
+                done.set()
+                notify.send(STOPPING="1")
+                await supervisor
                 _safe_off(board, recorder)
-            recorder.event(
-                "stop", result.fault or ("signal" if stop.is_set() else "duration reached"),
-                result.ticks, "error" if result.fault else "info",
-            )
+            why = ("signal" if signalled else
+                   "duration reached" if loop.max_ticks is not None
+                   and loop.tick >= loop.max_ticks else "ended")
+            recorder.event("stop", f"{why}; latched fault: {result.fault}" if result.fault
+                           else why, result.ticks, "error" if result.fault else "info")
         finally:
+            if server is not None:
+                await server.close()
             recorder.close()
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM) if handle_signals else ():
             aio.remove_signal_handler(sig)
         board.close()
     return RunResult(path, result)

@@ -103,11 +103,14 @@ def run_all(specs: list[TrialSpec], executor: Executor, label: str,
 
 
 def progress_bar(label: str, done: int, total: int) -> None:
+    """A bar redrawn in place on a terminal; a line per 10 % elsewhere (logs, CI)."""
     width = 30
     filled = round(width * done / total)
-    sys.stderr.write(f"\r{label}: [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
-    if done == total:
-        sys.stderr.write("\n")
+    bar = f"{label}: [{'#' * filled}{'.' * (width - filled)}] {done}/{total}"
+    if sys.stderr.isatty():
+        sys.stderr.write("\r" + bar + ("\n" if done == total else ""))
+    elif done == total or done % max(1, total // 10) == 0:
+        sys.stderr.write(bar + "\n")
     sys.stderr.flush()
 
 

@@ -5,24 +5,27 @@ never re-based on "now"), ends each wait with a short spin, and skips overrun ti
 of catching up. :class:`LockstepPacer` does not wait at all, for boards that keep their own
 time (the simulator steps one period per tick).
 
-Any fault (board error, non-finite sample) puts the board in safe-off at once and ends the
-loop with the cause; the caller decides what comes next.
+Any fault (board error, non-finite or stale sample, sensor out of range, overrun streak,
+fall) puts the board in safe-off at once; see :class:`ControlLoop` for what follows.
 """
 
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol
+from collections.abc import Callable, Mapping
+from concurrent.futures import Future
+from dataclasses import dataclass, replace
+from typing import Any, Protocol
 
 from firmware_io.board import Board
 from firmware_io.errors import BoardError
-from firmware_io.samples import RawSample
 from runbot_hw.pipeline import Pipeline, PipelineState, TickRecord
 from runbot_hw.recording.writer import Recorder
+from runbot_hw.safety import SafetyMonitor, sample_fault
+from runbot_hw.stages.gait import GaitProfile
 
 SPIN_NS = 150_000
 """The last part of each wait is a busy-spin: sleep wakes up to ~100 µs late."""
@@ -78,16 +81,46 @@ class LoopResult:
     """Why the loop stopped on its own, None when asked to stop or the tick budget ran out."""
 
 
-def sample_fault(raw: RawSample) -> str | None:
-    """A non-finite input: a broken wire or a driver bug, never something to act on."""
-    for name, value in raw.analog.items():
-        if not math.isfinite(value):
-            return f"analog channel {name!r} reads {value!r}"
-    return None
+class TimingStats:
+    """Rolling lateness and compute times of the last ``size`` ticks, for status reports.
+
+    The control thread writes into a ring buffer; readers copy it (a report may mix two
+    neighbouring ticks, which does not matter for percentiles)."""
+
+    def __init__(self, size: int = 2500) -> None:
+        self.lateness_us = [0.0] * size
+        self.compute_us = [0.0] * size
+        self.count = 0
+
+    def add(self, lateness_us: float, compute_us: float) -> None:
+        i = self.count % len(self.lateness_us)
+        self.lateness_us[i] = lateness_us
+        self.compute_us[i] = compute_us
+        self.count += 1
+
+    def summary(self) -> dict[str, float]:
+        n = min(self.count, len(self.lateness_us))
+        out: dict[str, float] = {}
+        for name, values in (("lateness", self.lateness_us), ("compute", self.compute_us)):
+            data = sorted(values[:n])
+            if data:
+                out[f"{name}_p50_us"] = round(data[n // 2], 1)
+                out[f"{name}_p99_us"] = round(data[min(n - 1, int(0.99 * n))], 1)
+                out[f"{name}_max_us"] = round(data[-1], 1)
+        return out
+
+
+Command = tuple[str, Any, "Future[Any]"]
 
 
 class ControlLoop:
-    """Runs the pipeline against a board until stopped, the tick budget ends, or a fault."""
+    """Runs the pipeline against a board until stopped, the tick budget ends, or a fault.
+
+    With ``latch=False`` (trials, tests) a fault ends :meth:`run`. With ``latch=True`` (the
+    daemon) a fault puts the board in safe-off and the loop keeps its tick rate in a latched
+    state, doing nothing else, until a ``reset`` command; it never resumes by itself.
+    Commands (:meth:`submit`) are applied between ticks, on the control thread.
+    """
 
     def __init__(
         self,
@@ -99,6 +132,9 @@ class ControlLoop:
         stop: threading.Event | None = None,
         max_ticks: int | None = None,
         on_tick: Callable[[int, TickRecord], None] | None = None,
+        latch: bool = False,
+        safety: SafetyMonitor | None = None,
+        gaits: Mapping[str, GaitProfile] | None = None,
     ) -> None:
         self.board = board
         self.pipeline = pipeline
@@ -107,54 +143,152 @@ class ControlLoop:
         self.stop = stop or threading.Event()
         self.max_ticks = max_ticks
         self.on_tick = on_tick
+        self.latch = latch
+        self.safety = safety
+        self.gaits = dict(gaits or {})
         self.state: PipelineState = pipeline.initial_state()
         self.tick = 0
         self.missed = 0
+        self.fault: str | None = None
+        self.running = True
+        self.heartbeat_ns = time.monotonic_ns()
+        self.timing = TimingStats()
+        self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
 
-    def _fault(self, cause: str) -> LoopResult:
+    # -- commands (any thread) ------------------------------------------------------------
+
+    def submit(self, name: str, arg: Any = None) -> Future[Any]:
+        """Queue a command for the control thread; the future gets its reply."""
+        future: Future[Any] = Future()
+        self._commands.put((name, arg, future))
+        return future
+
+    def status(self) -> dict[str, Any]:
+        state = "latched" if self.fault else "running" if self.running else "stopped"
+        return {
+            "state": state, "fault": self.fault, "tick": self.tick, "missed": self.missed,
+            "w": self.pipeline.w, "gait": self.pipeline.gait.name,
+            "n_ubc": self.state.body.n_ubc, "timing": self.timing.summary(),
+            "board": self.board.describe(),
+        }
+
+    def _apply(self, name: str, arg: Any) -> Any:
+        if name == "status":
+            return self.status()
+        if name == "set_w":
+            w = float(arg)
+            if not math.isfinite(w):
+                raise ValueError(f"w must be a finite number, got {arg!r}")
+            self.pipeline = self.pipeline.with_w(w)
+            return {"w": w}
+        if name == "set_gait":
+            if arg not in self.gaits:
+                raise ValueError(f"unknown gait {arg!r}; gaits: {', '.join(self.gaits)}")
+            self.pipeline = replace(self.pipeline, gait=self.gaits[arg])
+            return {"gait": arg}
+        if name == "estop":
+            self._latch("estop requested")
+            return {"state": "latched"}
+        if name == "stop":
+            self.running = False
+            self._safe_off("stop requested")
+            return {"state": "stopped"}
+        if name == "start":
+            if self.fault:
+                raise RuntimeError(f"latched by a fault ({self.fault}); reset first")
+            self.running = True
+            return {"state": "running"}
+        if name == "reset":
+            return self._reset()
+        raise ValueError(f"unknown command {name!r}")
+
+    def _drain_commands(self) -> None:
+        while True:
+            try:
+                name, arg, future = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                future.set_result(self._apply(name, arg))
+            except Exception as exc:  # the reply carries it; the loop carries on
+                future.set_exception(exc)
+
+    # -- faults ---------------------------------------------------------------------------
+
+    def _event(self, kind: str, message: str, level: str = "info") -> None:
         if self.recorder:
-            self.recorder.event("fault", cause, self.tick, "error")
+            self.recorder.event(kind, message, self.tick, level)
+
+    def _safe_off(self, why: str) -> None:
         try:
             self.board.safe_off()
-            if self.recorder:
-                self.recorder.event("safe_off", f"after fault: {cause}", self.tick, "warning")
+            self._event("safe_off", why, "warning")
         except BoardError as exc:
-            if self.recorder:
-                self.recorder.event("safe_off_failed", str(exc), self.tick, "error")
-        return LoopResult(self.tick, self.missed, cause)
+            self._event("safe_off_failed", f"{why}: {exc}", "error")
+
+    def _latch(self, cause: str) -> None:
+        if self.fault is None:
+            self.fault = cause
+            self._event("fault", cause, "error")
+            self._safe_off(f"after fault: {cause}")
+
+    def _reset(self) -> dict[str, Any]:
+        cleared, self.fault = self.fault, None
+        self.state = self.pipeline.initial_state()
+        if self.safety:
+            self.safety.reset()
+        self._event("reset", f"cleared: {cleared}" if cleared else "nothing latched")
+        return {"state": "running" if self.running else "stopped", "cleared": cleared}
+
+    # -- the loop ---------------------------------------------------------------------------
 
     def run(self) -> LoopResult:
-        board, pipeline, recorder = self.board, self.pipeline, self.recorder
+        board, recorder, safety = self.board, self.recorder, self.safety
         clock = time.perf_counter_ns
         last_overrun_report = -math.inf
         self.pacer.start()
         while not self.stop.is_set() and (self.max_ticks is None or self.tick < self.max_ticks):
             lateness, skipped = self.pacer.wait()
+            self.heartbeat_ns = time.monotonic_ns()
+            self._drain_commands()
             if skipped:
                 self.missed += skipped
                 now = time.monotonic()
-                if recorder and now - last_overrun_report >= 1.0:
+                if now - last_overrun_report >= 1.0:
                     last_overrun_report = now
-                    recorder.event(
-                        "overrun", f"{skipped} tick(s) skipped, {self.missed} in all",
-                        self.tick, "warning",
-                    )
+                    self._event("overrun", f"{skipped} tick(s) skipped, {self.missed} in all",
+                                "warning")
+            if self.fault or not self.running:
+                self.tick += 1
+                continue
+            cause = safety.check_timing(skipped) if safety else None
             t0 = clock()
-            try:
-                raw = board.read()
-            except BoardError as exc:
-                return self._fault(f"board read failed: {exc}")
+            if cause is None:
+                try:
+                    raw = board.read()
+                except BoardError as exc:
+                    cause = f"board read failed: {exc}"
             t1 = clock()
-            cause = sample_fault(raw)
-            if cause:
-                return self._fault(cause)
-            record, self.state = pipeline.step(raw, self.state)
+            if cause is None:
+                cause = safety.check_sample(raw) if safety else sample_fault(raw)
+            if cause is None:
+                record, new_state = self.pipeline.step(raw, self.state)
+                cause = safety.check_frame(record.frame) if safety else None
             t2 = clock()
-            try:
-                board.write(record.command)
-            except BoardError as exc:
-                return self._fault(f"board write failed: {exc}")
+            if cause is None:
+                try:
+                    board.write(record.command)
+                except BoardError as exc:
+                    cause = f"board write failed: {exc}"
+            if cause is not None:
+                self._latch(cause)
+                if not self.latch:
+                    return LoopResult(self.tick, self.missed, cause)
+                self.tick += 1
+                continue
+            self.state = new_state
             t3 = clock()
+            self.timing.add(lateness / 1e3, (t2 - t1) / 1e3)
             if recorder:
                 recorder.tick(self.tick, record, {
                     "lateness_us": lateness / 1e3, "read_us": (t1 - t0) / 1e3,
@@ -167,4 +301,4 @@ class ControlLoop:
             if self.on_tick:
                 self.on_tick(self.tick, record)
             self.tick += 1
-        return LoopResult(self.tick, self.missed)
+        return LoopResult(self.tick, self.missed, self.fault)

@@ -73,3 +73,72 @@ def read_log(path: Path, topics: set[str] | None = None) -> LogContents:
             if topics is None or topic in topics:
                 out.messages.setdefault(topic, []).append(json.loads(record.data))
     return out
+
+
+@dataclass
+class Recovered:
+    messages: int
+    chunks_lost: bool
+    out: Path
+
+
+def recover(path: Path, out: Path) -> Recovered:
+    """Rebuild an unfinished log (the writer died before ``finish()``) by a linear scan:
+    every complete chunk's messages, the schemas, channels, metadata and attachments that were
+    written, into a new, finished file."""
+    from mcap.records import Attachment, Schema
+    from mcap.writer import CompressionType, Writer
+
+    if not path.exists():
+        raise LogError(f"{path}: no such log file")
+    schemas: dict[int, int] = {}
+    channels: dict[int, int] = {}
+    count = 0
+    truncated = False
+    with path.open("rb") as src, out.open("wb") as dst:
+        writer = Writer(dst, compression=CompressionType.ZSTD)
+        writer.start(profile="runbot", library="runbot_hw log recover")
+        records = StreamReader(src, skip_magic=False, emit_chunks=True).records
+        pending: list[Any] = []
+        try:
+            for record in records:
+                pending.extend(breakup_chunk(record) if isinstance(record, Chunk) else [record])
+                for r in pending:
+                    if isinstance(r, Schema) and r.id not in schemas:
+                        schemas[r.id] = writer.register_schema(r.name, r.encoding, r.data)
+                    elif isinstance(r, Channel) and r.id not in channels:
+                        channels[r.id] = writer.register_channel(
+                            r.topic, r.message_encoding, schemas.get(r.schema_id, 0), r.metadata)
+                    elif isinstance(r, Message) and r.channel_id in channels:
+                        writer.add_message(channels[r.channel_id], r.log_time, r.data,
+                                           r.publish_time, r.sequence)
+                        count += 1
+                    elif isinstance(r, Metadata):
+                        writer.add_metadata(r.name, r.metadata)
+                    elif isinstance(r, Attachment):
+                        writer.add_attachment(r.create_time, r.log_time, r.name, r.media_type,
+                                              r.data)
+                pending.clear()
+        except (McapError, EOFError, ValueError):
+            truncated = True
+        writer.finish()
+    return Recovered(count, truncated, out)
+
+
+def summarise(path: Path) -> dict[str, Any]:
+    """What ``runbot log info`` prints: topics, ticks, time span, events, metadata."""
+    log = read_log(path)
+    ticks = log.topic("/runbot/tick")
+    events = log.topic("/runbot/events")
+    span = (ticks[-1]["t_ns"] - ticks[0]["t_ns"]) / 1e9 if len(ticks) > 1 else 0.0
+    missed = sum(int(t.get("timing", {}).get("missed", 0) or 0) for t in ticks)
+    return {
+        "file": str(path),
+        "complete": log.complete,
+        "topics": {topic: len(msgs) for topic, msgs in log.messages.items()},
+        "ticks": len(ticks),
+        "span_s": span,
+        "missed_ticks": missed,
+        "metadata": sorted(log.metadata),
+        "events": [f"{e.get('kind')}@{e.get('tick')}: {e.get('message')}" for e in events],
+    }

@@ -1,0 +1,100 @@
+"""``runbot experiment report``: every experiment with its defaults, written to
+docs/experiments.md beside the paper's numbers, figures in docs/figures/."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+
+from runbot_hw import experiments as ex
+from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.plots import plot_curves
+from runbot_hw.train import load_dataset, train
+
+DOCS = PROJECT_ROOT / "docs"
+W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2]
+
+
+def write_report(executor: ex.Executor, runs: int = 20, config: str | None = None,
+                 progress: Callable[[str, int, int], None] | None = None) -> Path:
+    figures = DOCS / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    walks_dir = Path(load_config(Path(config) if config else None).log_dir) / "report-walks"
+    t0 = time.perf_counter()
+    logs = ex.training_walks(config, range(10), 40.0, walks_dir, executor, progress)
+    data = load_dataset(logs)
+    fig4, curves = [], {}
+    for inputs in ("motor", "sensors", "both"):
+        r = train(data, inputs=inputs, method="batch", epochs=1500, restarts=2)
+        curves[inputs] = r.curve
+        fig4.append((inputs, r.train_mse, r.test_mse))
+    plot_curves(curves, figures / "fig4.png", "Fig. 4: IM learning curves by input set (sim)")
+    t1 = time.perf_counter()
+    table = ex.exp1(config, ["1", "2"], W_GRID, runs, executor, progress=progress)
+    ex.plot_exp1(table, figures / "fig8.png")
+    t2 = time.perf_counter()
+    eq = ex.exp2(config, [("4", 0.1), ("5", 0.05)], runs, executor, progress=progress)
+    ex.plot_exp2(eq, figures / "fig10.png")
+    t3 = time.perf_counter()
+
+    lines = [
+        "# The paper's experiments on the simulated RunBot",
+        "",
+        f"Written by `runbot experiment report` on {datetime.now(UTC):%Y-%m-%d %H:%M} UTC "
+        f"({runs} runs per setting; walks and Fig. 4 {t1 - t0:.0f} s, Exp. 1 {t2 - t1:.0f} s, "
+        f"Exp. 2 {t3 - t2:.0f} s). Regenerate with `.venv/bin/runbot experiment report`.",
+        "The controller, the IM and the body controller are the daemon's own; the robot is",
+        "`sim://` (firmware_io/sim/README.md) seen through its calibration. The IM used in Exp. 1",
+        "and 2 is the config's (`calibration/im/sim-level.yaml`), trained by `runbot train-im` on",
+        "ten 40 s level walks with the UBC at zero, as the paper did.",
+        "",
+        "## Fig. 4: learning curves by input set",
+        "",
+        "![Fig. 4](figures/fig4.png)",
+        "",
+        "| inputs | training MSE | held-out MSE (2 unseen walks) | paper (MSE) |",
+        "|---|---|---|---|",
+    ]
+    paper4 = {"motor": "≈ 0.0047", "sensors": "≈ 0.0017", "both": "≈ 0.0011 after 1500 epochs"}
+    for inputs, tr, te in fig4:
+        lines.append(f"| {inputs} | {tr:.5f} | {te:.5f} | {paper4[inputs]} |")
+    lines += [
+        "",
+        "## Exp. 1 (Fig. 8): where RunBot falls, per w",
+        "",
+        "![Fig. 8](figures/fig8.png)",
+        "",
+        "| track | w | reached G | outcomes |",
+        "|---|---|---|---|",
+    ]
+    for c in table["cells"]:
+        outcomes = ", ".join(f"{k}: {v}" for k, v in c["counts"].items() if v)
+        lines.append(f"| #{c['track']} | {c['w']:g} | {c['success']:.0%} | {outcomes} |")
+    lines += [
+        "",
+        "Paper: track #1, w = 0 always falls (90 % D, 10 % E), w = 0.025 20 % success, w = 0.05 "
+        "90 %, larger w 60–65 %; track #2, w = 0 80 % in B, best w = 0.075 with 45 %.",
+        "",
+        "## Exp. 2 (Fig. 10): UBC equilibrium",
+        "",
+        "![Fig. 10](figures/fig10.png)",
+        "",
+        "| track | w | runs that reached G | UBC in part IV | UBC on the level | paper |",
+        "|---|---|---|---|---|---|",
+    ]
+    paper10 = {"4": "≈ 122° (n = 18)", "5": "≈ 63° (n = 19)"}
+    for c in eq["curves"]:
+        e, lv = c["equilibrium_part_iv_deg"], c["level_mean_deg"]
+        lines.append(
+            f"| #{c['track']} | {c['w']:g} | {c['n']}/{runs} | "
+            f"{'–' if e is None else f'{e:.1f}°'} | {'–' if lv is None else f'{lv:.1f}°'} | "
+            f"{paper10.get(c['track'], '')} |"
+        )
+    path = DOCS / "experiments.md"
+    notes = DOCS / "experiments-notes.md"
+    if notes.exists():
+        lines += ["", notes.read_text(encoding="utf-8").strip()]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path

@@ -1,0 +1,196 @@
+"""What the daemon needs from its surroundings: systemd's notify protocol and the control
+socket. Both run on the asyncio side; the control thread only sees queued commands.
+
+sd_notify is a datagram to the Unix socket named by ``$NOTIFY_SOCKET`` (a leading ``@`` means
+the abstract namespace); no C bindings needed. WATCHDOG=1 is sent only while the control loop's
+heartbeat is fresh, so a hung loop lets systemd's watchdog fire.
+
+The control socket speaks JSON lines: ``{"cmd": "status"}``, ``{"cmd": "set", "key": "w",
+"value": 0.05}``, ``{"cmd": "set", "key": "gait", "value": "default"}``, and ``start``,
+``stop``, ``estop``, ``reset``. Each request gets one reply line, ``{"ok": true, "result": …}``
+or ``{"ok": false, "error": "…"}``; a malformed request never reaches the loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import socket
+import time
+from pathlib import Path
+from typing import Any
+
+from runbot_hw.loop import ControlLoop
+
+MAX_LINE = 4096
+COMMANDS = {"status", "set", "start", "stop", "estop", "reset"}
+
+
+class Notifier:
+    """sd_notify over $NOTIFY_SOCKET; does nothing when not run by systemd."""
+
+    def __init__(self, address: str | None = None) -> None:
+        address = address if address is not None else os.environ.get("NOTIFY_SOCKET", "")
+        self.address = "\0" + address[1:] if address.startswith("@") else address
+        self._sock: socket.socket | None = None
+        if self.address:
+            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+
+    @property
+    def enabled(self) -> bool:
+        return self._sock is not None
+
+    def send(self, **fields: str) -> None:
+        if self._sock is None:
+            return
+        message = "\n".join(f"{k}={v}" for k, v in fields.items())
+        with contextlib.suppress(OSError):  # systemd went away: nothing to do about it here
+            self._sock.sendto(message.encode(), self.address)
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+
+def watchdog_interval_s() -> float | None:
+    """Half of systemd's WatchdogSec (from $WATCHDOG_USEC), when the watchdog is on."""
+    usec = os.environ.get("WATCHDOG_USEC")
+    pid = os.environ.get("WATCHDOG_PID")
+    if not usec or (pid and int(pid) != os.getpid()):
+        return None
+    return int(usec) / 2e6
+
+
+def status_line(status: dict[str, Any]) -> str:
+    t = status["timing"]
+    timing = (f"lateness p50/p99/max {t.get('lateness_p50_us', 0):.0f}/"
+              f"{t.get('lateness_p99_us', 0):.0f}/{t.get('lateness_max_us', 0):.0f} µs"
+              if t else "no ticks yet")
+    fault = f" FAULT: {status['fault']}" if status["fault"] else ""
+    return (f"{status['state']} tick {status['tick']} missed {status['missed']} "
+            f"w={status['w']:g} {timing}{fault}")
+
+
+async def supervise(loop: ControlLoop, notifier: Notifier, period_s: float, done: asyncio.Event,
+                    heartbeat_timeout_s: float = 0.5) -> None:
+    """Send STATUS once a second and WATCHDOG while the loop's heartbeat is fresh."""
+    interval = watchdog_interval_s()
+    last_status = 0.0
+    while not done.is_set():
+        now = time.monotonic()
+        fresh = time.monotonic_ns() - loop.heartbeat_ns < heartbeat_timeout_s * 1e9
+        if interval is not None and fresh:
+            notifier.send(WATCHDOG="1")
+        if now - last_status >= 1.0:
+            last_status = now
+            notifier.send(STATUS=status_line(loop.status()))
+        wait = min(period_s, interval) if interval else period_s
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(done.wait(), wait)
+
+
+def parse_request(line: bytes) -> tuple[str, Any]:
+    """A request line to (command, argument); ValueError with a reason when it is not one."""
+    try:
+        request = json.loads(line)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"not a JSON line: {exc}") from None
+    if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
+        raise ValueError('expected an object like {"cmd": "status"}')
+    cmd = request["cmd"]
+    if cmd not in COMMANDS:
+        raise ValueError(f"unknown command {cmd!r}; commands: {', '.join(sorted(COMMANDS))}")
+    if cmd == "set":
+        key, value = request.get("key"), request.get("value")
+        if key == "w":
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"set w needs a number, got {value!r}")
+            return "set_w", float(value)
+        if key == "gait":
+            if not isinstance(value, str):
+                raise ValueError(f"set gait needs a profile name, got {value!r}")
+            return "set_gait", value
+        raise ValueError(f"set: unknown key {key!r}; keys: w, gait")
+    return cmd, None
+
+
+class ControlServer:
+    """The Unix control socket (mode 0660)."""
+
+    def __init__(self, loop: ControlLoop, path: Path) -> None:
+        self.loop = loop
+        self.path = path
+        self._server: asyncio.AbstractServer | None = None
+
+    async def start(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_socket():
+            self.path.unlink()
+        self._server = await asyncio.start_unix_server(self._client, str(self.path),
+                                                       limit=MAX_LINE)
+        os.chmod(self.path, 0o660)
+
+    async def close(self) -> None:
+        if self._server is not None:
+            self._server.close()
+            await self._server.wait_closed()
+        self.path.unlink(missing_ok=True)
+
+    async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        try:
+            while True:
+                try:
+                    line = await reader.readline()
+                except (ValueError, asyncio.LimitOverrunError):
+                    await self._reply(writer, {"ok": False, "error": "request line too long"})
+                    break
+                if not line:
+                    break
+                await self._reply(writer, await self.handle(line))
+        except ConnectionError:
+            pass
+        finally:
+            writer.close()
+
+    async def handle(self, line: bytes) -> dict[str, Any]:
+        try:
+            cmd, arg = parse_request(line)
+        except ValueError as exc:
+            return {"ok": False, "error": str(exc)}
+        try:
+            result = await asyncio.wait_for(asyncio.wrap_future(self.loop.submit(cmd, arg)), 2.0)
+        except TimeoutError:
+            return {"ok": False, "error": "the control loop did not answer within 2 s"}
+        except Exception as exc:
+            return {"ok": False, "error": str(exc)}
+        return {"ok": True, "result": result}
+
+    @staticmethod
+    async def _reply(writer: asyncio.StreamWriter, reply: dict[str, Any]) -> None:
+        writer.write(json.dumps(reply).encode() + b"\n")
+        await writer.drain()
+
+
+def default_socket_path() -> Path:
+    runtime = os.environ.get("RUNTIME_DIRECTORY")
+    if runtime:
+        return Path(runtime.split(":")[0]) / "control.sock"
+    return Path(f"/tmp/runbot-{os.getuid()}") / "control.sock"
+
+
+def request(path: Path, line: dict[str, Any], timeout: float = 5.0) -> dict[str, Any]:
+    """One request to a running daemon (the `runbot ctl` client)."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+        sock.settimeout(timeout)
+        sock.connect(str(path))
+        sock.sendall(json.dumps(line).encode() + b"\n")
+        data = b""
+        while not data.endswith(b"\n"):
+            chunk = sock.recv(65536)
+            if not chunk:
+                break
+            data += chunk
+    return json.loads(data)
