@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import orjson
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Metadata
@@ -55,7 +56,7 @@ def read_log(path: Path, topics: set[str] | None = None) -> LogContents:
             reader = make_reader(stream)
             for _, channel, message in reader.iter_messages(log_time_order=False):
                 if topics is None or channel.topic in topics:
-                    out.messages.setdefault(channel.topic, []).append(json.loads(message.data))
+                    out.messages.setdefault(channel.topic, []).append(orjson.loads(message.data))
             for meta in reader.iter_metadata():
                 out.metadata[meta.name] = json.loads(meta.metadata.get("json", "null"))
         return out
@@ -71,7 +72,7 @@ def read_log(path: Path, topics: set[str] | None = None) -> LogContents:
         else:
             topic = channels.get(record.channel_id, "?")
             if topics is None or topic in topics:
-                out.messages.setdefault(topic, []).append(json.loads(record.data))
+                out.messages.setdefault(topic, []).append(orjson.loads(record.data))
     return out
 
 

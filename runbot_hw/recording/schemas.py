@@ -1,7 +1,8 @@
 """Topic names, JSON schemas and the encoders from pipeline records to JSON-ready dicts.
 
-Messages are JSON with a jsonschema schema, so Foxglove can plot any field. Floats go through
-``repr`` and so survive a round trip bit for bit; NaN and infinities become ``null``.
+Messages are JSON with a jsonschema schema, so Foxglove can plot any field. Floats are written
+in their shortest round-trip form (orjson) and so survive bit for bit; NaN and infinities
+become ``null``.
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import orjson
 from mcap.writer import CompressionType, Writer
 
 from runbot_hw import __version__
@@ -113,7 +114,7 @@ class Recorder:
                 topic, log_ns, pub_ns, seq, body, timing = item
                 if topic == TICK_TOPIC:
                     body = tick_message(seq, body, timing)
-                data = json.dumps(body, separators=(",", ":")).encode()
+                data = orjson.dumps(body)
                 self._writer.add_message(
                     self._channels[topic], log_time=log_ns, data=data, publish_time=pub_ns,
                     sequence=seq % 2**32,
