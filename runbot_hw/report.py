@@ -35,7 +35,9 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
     table = ex.exp1(config, ["1", "2"], W_GRID, runs, executor, progress=progress)
     ex.plot_exp1(table, figures / "fig8.png")
     t2 = time.perf_counter()
-    eq = ex.exp2(config, [("4", 0.1), ("5", 0.05)], runs, executor, progress=progress)
+    # The paper's settings, plus track #4 at w = 0.05 where w = 0.1 is too strong here.
+    eq = ex.exp2(config, [("4", 0.1), ("4", 0.05), ("5", 0.05)], runs, executor,
+                 progress=progress)
     ex.plot_exp2(eq, figures / "fig10.png")
     t3 = time.perf_counter()
 

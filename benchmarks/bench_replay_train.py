@@ -1,0 +1,68 @@
+"""Replay speed and IM training speed (issue "The paper in simulation").
+
+    .venv/bin/python benchmarks/bench_replay_train.py
+
+1. Replay of a 60 s simulated walk log: simulated seconds per wall second (target >= 100x).
+2. IM training on the same data: incremental backpropagation (the paper's method) for a fixed
+   budget, then batch iRPROP until it reaches the incremental method's held-out MSE; the time
+   ratio (target: batch in a tenth of incremental's time).
+"""
+
+from __future__ import annotations
+
+import platform
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from runbot_hw.config import load_config
+from runbot_hw.daemon import build_pipeline
+from runbot_hw.replay import replay
+from runbot_hw.train import Network, load_dataset, train_batch, train_incremental
+from runbot_hw.trial import run_trial
+
+
+def main() -> None:
+    print(f"machine: {platform.machine()}, python {platform.python_version()}")
+    with tempfile.TemporaryDirectory() as tmp:
+        config = replace(load_config(), log_dir=Path(tmp), w=0.0)
+        pipeline = build_pipeline(config)
+        logs = [run_trial(config, track="level", seed=s, duration_s=60.0,
+                          pipeline=pipeline).log for s in range(3)]
+        t0 = time.perf_counter()
+        result, _, _ = replay(logs[0])
+        wall = time.perf_counter() - t0
+        assert result.identical
+        sim_s = result.ticks / config.rate_hz
+        print(f"replay: {result.ticks} ticks ({sim_s:.0f} s) in {wall:.2f} s = "
+              f"{sim_s / wall:.0f}x real time (log read and decode included), bit-exact")
+
+        data = load_dataset(logs)
+        test = data.groups == 2
+        x, y = data.x[~test], data.y[~test]
+        xt, yt = data.x[test], data.y[test]
+        rng = np.random.default_rng(0)
+        net = Network.initial(12, 3, rng)
+        t0 = time.perf_counter()
+        train_incremental(net, x, y, epochs=10, rng=rng, rate=0.01)
+        t_inc = time.perf_counter() - t0
+        target = net.mse(xt, yt)
+        print(f"incremental backprop: 10 epochs of {len(y)} patterns in {t_inc:.1f} s, "
+              f"held-out MSE {target:.5f}")
+        net_b = Network.initial(12, 3, np.random.default_rng(0))
+        t0 = time.perf_counter()
+        epochs = 0
+        while net_b.mse(xt, yt) > target and epochs < 5000:
+            train_batch(net_b, x, y, 25)
+            epochs += 25
+        t_batch = time.perf_counter() - t0
+        print(f"batch iRPROP: reached held-out MSE {net_b.mse(xt, yt):.5f} <= {target:.5f} "
+              f"after {epochs} epochs in {t_batch:.1f} s; time ratio batch / incremental = "
+              f"{t_batch / t_inc:.3f}")
+
+
+if __name__ == "__main__":
+    main()
