@@ -4,7 +4,8 @@ of recording.
     .venv/bin/python benchmarks/bench_loop.py [--seconds 60]
 
 1. The control loop (RealTimePacer: absolute deadlines, sleep then spin) at 1 kHz and 250 Hz
-   with the mock board and the MCAP recorder: lateness p50/p99/max and missed ticks.
+   with the mock board and the MCAP recorder, on its own thread, plain and with the measures
+   of runbot_hw.realtime (as the daemon takes them): lateness p50/p99/max and missed ticks.
 2. Baseline: an asyncio loop sleeping to the same absolute deadlines (`asyncio.sleep`).
 3. Recorder.tick() on the control thread, µs per call; and the writer thread's throughput
    (ticks encoded and written per second) on a backlog.
@@ -19,7 +20,9 @@ import argparse
 import asyncio
 import platform
 import statistics
+import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -27,6 +30,7 @@ from firmware_io.mock import MockBoard
 from runbot_hw.config import PROJECT_ROOT, load_config
 from runbot_hw.daemon import build_pipeline
 from runbot_hw.loop import ControlLoop, RealTimePacer
+from runbot_hw.realtime import enter_realtime
 from runbot_hw.recording.writer import Recorder
 
 
@@ -35,7 +39,8 @@ def pct(values, q):
     return values[min(len(values) - 1, int(q * len(values)))]
 
 
-def control_loop(pipeline, rate: float, seconds: float, tmp: Path) -> dict[str, float]:
+def control_loop(pipeline, rate: float, seconds: float, tmp: Path,
+                 rt: bool) -> dict[str, float]:
     board = MockBoard(rate_hz=rate).open()
     lateness = []
     recorder = Recorder(tmp / f"loop-{rate:g}.mcap", {"bench": {"rate": rate}})
@@ -49,7 +54,18 @@ def control_loop(pipeline, rate: float, seconds: float, tmp: Path) -> dict[str, 
         return late, skipped
 
     loop.pacer.wait = wait  # type: ignore[method-assign]
-    result = loop.run()
+    box = {}
+
+    def control():
+        if rt:
+            box["notes"] = enter_realtime()
+        box["result"] = loop.run()
+
+    thread = threading.Thread(target=control)
+    thread.start()
+    thread.join()
+    sys.setswitchinterval(0.005)
+    result = box["result"]
     recorder.close()
     return {"p50": statistics.median(lateness), "p99": pct(lateness, 0.99),
             "max": max(lateness), "missed": result.missed, "dropped": recorder.dropped}
@@ -99,11 +115,13 @@ def main() -> None:
           f"{args.seconds:g} s per run")
     with tempfile.TemporaryDirectory() as tmp:
         for rate in (1000.0, 250.0):
-            ours = control_loop(pipeline, rate, args.seconds, Path(tmp))
+            for rt in (False, True):
+                ours = control_loop(pipeline, rate, args.seconds, Path(tmp), rt)
+                label = "real-time measures" if rt else "plain thread      "
+                print(f"{rate:6g} Hz control loop, {label}: lateness p50 {ours['p50']:.1f} "
+                      f"µs, p99 {ours['p99']:.1f} µs, max {ours['max']:.0f} µs, missed "
+                      f"{ours['missed']}, dropped records {ours['dropped']}")
             base = asyncio.run(asyncio_baseline(rate, args.seconds))
-            print(f"{rate:6g} Hz control loop: lateness p50 {ours['p50']:.1f} µs, "
-                  f"p99 {ours['p99']:.1f} µs, max {ours['max']:.0f} µs, missed "
-                  f"{ours['missed']}, dropped records {ours['dropped']}")
             print(f"{rate:6g} Hz asyncio.sleep:  lateness p50 {base['p50']:.1f} µs, "
                   f"p99 {base['p99']:.1f} µs, max {base['max']:.0f} µs, late > 1 period "
                   f"{base['missed']}")

@@ -59,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="control socket (default $RUNTIME_DIRECTORY/control.sock, "
                      "else /tmp/runbot-UID/control.sock)")
     run.add_argument("--no-socket", action="store_true", help="serve no control socket")
+    run.add_argument("--no-rt", action="store_true",
+                     help="no SCHED_FIFO/mlockall for the control thread (they are taken when "
+                     "permitted, and the log says which)")
     run.add_argument("--exit-on-fault", action="store_true",
                      help="end the run on a fault instead of latching in safe-off until "
                      "`runbot ctl reset`")
@@ -442,7 +445,7 @@ def _run(args: argparse.Namespace) -> int:
 
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
     result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
-                                    latch=not args.exit_on_fault))
+                                    latch=not args.exit_on_fault, realtime=not args.no_rt))
     loop = result.loop
     print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
     if loop.fault:

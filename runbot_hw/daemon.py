@@ -21,6 +21,7 @@ from runbot_hw.calibration import load_calibration
 from runbot_hw.config import Config, load_gait, load_gaits, load_im
 from runbot_hw.loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
 from runbot_hw.pipeline import Pipeline
+from runbot_hw.realtime import enter_realtime
 from runbot_hw.recording.writer import Recorder, log_path
 from runbot_hw.safety import SafetyMonitor
 from runbot_hw.service import ControlServer, Notifier, supervise
@@ -80,7 +81,7 @@ class RunResult:
 
 async def run_daemon(config: Config, duration_s: float | None = None,
                      socket_path: Path | None = None, notify: Notifier | None = None,
-                     latch: bool = True) -> RunResult:
+                     latch: bool = True, realtime: bool = True) -> RunResult:
     """Run the controller until ``duration_s`` of ticks or a signal.
 
     A fault latches the loop in safe-off (``latch``) until ``runbot ctl reset``; with
@@ -125,7 +126,13 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             recorder.event("start", f"board {config.board} at {config.rate_hz:g} Hz, w={config.w}")
             gc.collect()
             gc.freeze()
-            thread = asyncio.ensure_future(asyncio.to_thread(loop.run))
+            def control() -> LoopResult:
+                if realtime and not board.clocked:
+                    for note in enter_realtime():
+                        recorder.event("realtime", note)
+                return loop.run()
+
+            thread = asyncio.ensure_future(asyncio.to_thread(control))
             notify.send(READY="1", STATUS=f"running at {config.rate_hz:g} Hz")
             supervisor = asyncio.ensure_future(supervise(loop, notify, 0.25, done))
             try:
