@@ -8,3 +8,5 @@ gait_file: ../calibration/gaits.yaml
 gait: default
 w: 0.0
 log_dir: ../logs
+log_rotate_mb: 512      # the log continues in a new file past this size...
+log_rotate_min: 60      # ...or this age

@@ -34,6 +34,8 @@ class Config:
     gait: str
     w: float
     log_dir: Path
+    log_rotate_mb: float = 512.0
+    log_rotate_min: float = 60.0
     source: str = "<defaults>"
 
     def as_dict(self) -> dict[str, Any]:
@@ -71,6 +73,8 @@ def load_config(path: Path | None = None) -> Config:
         gait=f.get("gait", str, "default"),
         w=f.number("w", 0.0),
         log_dir=f.path("log_dir"),
+        log_rotate_mb=f.number("log_rotate_mb", 512.0, positive=True),
+        log_rotate_min=f.number("log_rotate_min", 60.0, positive=True),
         source=str(path),
     )
     f.done()

@@ -112,7 +112,9 @@ async def run_daemon(config: Config, duration_s: float | None = None,
     server = None
     try:
         board.open()
-        recorder = Recorder(path, log_metadata(config, pipeline, board), source_files(config))
+        recorder = Recorder(path, log_metadata(config, pipeline, board), source_files(config),
+                            rotate_bytes=round(config.log_rotate_mb * 2**20),
+                            rotate_s=config.log_rotate_min * 60.0)
         try:
             pacer = LockstepPacer() if board.clocked else RealTimePacer(config.rate_hz)
             max_ticks = None if duration_s is None else round(duration_s * config.rate_hz)

@@ -52,3 +52,19 @@ def test_unfinished_file_is_read_by_linear_scan(pipeline, tmp_path):
     ticks = log.topic(TICK_TOPIC)
     assert 0 < len(ticks) < 2000
     assert [t["tick"] for t in ticks] == list(range(len(ticks)))
+
+
+def test_rotation_splits_into_finished_parts(pipeline, tmp_path):
+    board = MockBoard(lockstep=True).open()
+    recorder = Recorder(tmp_path / "run.mcap", {"config": {"w": 1}}, rotate_bytes=100_000)
+    loop = ControlLoop(board, pipeline, recorder, LockstepPacer(), max_ticks=3000)
+    loop.run()
+    recorder.close()
+    assert len(recorder.paths) >= 3
+    assert recorder.paths[1].name == "run-001.mcap"
+    seen = []
+    for part in recorder.paths:
+        log = read_log(part)
+        assert log.complete and log.metadata["config"] == {"w": 1}
+        seen += [t["tick"] for t in log.topic(TICK_TOPIC)]
+    assert seen == list(range(3000))  # nothing lost or repeated across the parts

@@ -42,7 +42,10 @@ def log_path(log_dir: Path, prefix: str = "run") -> Path:
 
 
 class Recorder:
-    """Writes ticks, events and ground truth to one MCAP file from a background thread.
+    """Writes ticks, events and ground truth to MCAP from a background thread.
+
+    With ``rotate_bytes`` or ``rotate_s`` the log continues in ``<stem>-001.mcap``, ``-002``…
+    once a file is that big or old; each part is a finished, self-describing file.
 
     ``metadata`` maps a record name (``config``, ``calibration``, ...) to a JSON-ready value,
     stored as MCAP metadata ``{"json": ...}``; ``attachments`` maps a file name to its bytes
@@ -55,16 +58,32 @@ class Recorder:
         metadata: Mapping[str, Any] | None = None,
         attachments: Mapping[str, bytes] | None = None,
         queue_size: int = 4096,
+        rotate_bytes: int | None = None,
+        rotate_s: float | None = None,
     ) -> None:
         self.path = path
+        self.paths: list[Path] = []
         self.dropped = 0
         self.written = 0
+        self.rotate_bytes = rotate_bytes
+        self.rotate_s = rotate_s
+        self._metadata = dict(metadata or {})
+        self._attachments = dict(attachments or {})
         self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
+        self._open_file(path)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+        self._thread.start()
+
+    def _open_file(self, path: Path) -> None:
+        """Start a file: header, schemas, channels, metadata and attachments."""
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file = path.open("wb")
         except OSError as exc:
             raise LogError(f"{path}: cannot create log: {exc.strerror}") from None
+        self.paths.append(path)
+        self._opened = time.monotonic()
         self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library=f"runbot_hw {__version__}")
         self._channels = {
@@ -72,14 +91,22 @@ class Recorder:
             EVENT_TOPIC: self._channel(EVENT_TOPIC, EVENT_SCHEMA),
             TRUTH_TOPIC: self._channel(TRUTH_TOPIC, TRUTH_SCHEMA),
         }
-        for name, value in (metadata or {}).items():
+        part = {"part": len(self.paths), "previous": str(self.paths[-2]) if len(self.paths) > 1
+                else None}
+        for name, value in {**self._metadata, "log_part": part}.items():
             self._writer.add_metadata(name, {"json": json.dumps(value, sort_keys=True)})
         now = time.time_ns()
-        for name, data in (attachments or {}).items():
+        for name, data in self._attachments.items():
             self._writer.add_attachment(now, now, name, "application/yaml", data)
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
-        self._thread.start()
+
+    def _maybe_rotate(self) -> None:
+        """Finish this file and continue in the next when it is big or old enough."""
+        too_big = self.rotate_bytes is not None and self._file.tell() >= self.rotate_bytes
+        too_old = self.rotate_s is not None and time.monotonic() - self._opened >= self.rotate_s
+        if too_big or too_old:
+            self._writer.finish()
+            self._file.close()
+            self._open_file(self.path.with_name(f"{self.path.stem}-{len(self.paths):03d}.mcap"))
 
     def _channel(self, topic: str, schema: dict[str, Any]) -> int:
         schema_id = self._writer.register_schema(
@@ -120,6 +147,8 @@ class Recorder:
                     sequence=seq % 2**32,
                 )
                 self.written += 1
+                if self.rotate_bytes is not None or self.rotate_s is not None:
+                    self._maybe_rotate()
         except BaseException as exc:  # the control thread learns of it in close()
             self._error = exc
 
