@@ -54,10 +54,10 @@ def main() -> None:
               f"held-out MSE {target:.5f}")
         net_b = Network.initial(12, 3, np.random.default_rng(0))
         t0 = time.perf_counter()
-        epochs = 0
-        while net_b.mse(xt, yt) > target and epochs < 5000:
-            train_batch(net_b, x, y, 25)
-            epochs += 25
+        checks = iter(range(10**9))
+        curve = train_batch(net_b, x, y, 5000,  # held-out MSE looked at every 5th epoch
+                            stop_when=lambda n: next(checks) % 5 == 4 and n.mse(xt, yt) <= target)
+        epochs = len(curve)
         t_batch = time.perf_counter() - t0
         print(f"batch iRPROP: reached held-out MSE {net_b.mse(xt, yt):.5f} <= {target:.5f} "
               f"after {epochs} epochs in {t_batch:.1f} s; time ratio batch / incremental = "

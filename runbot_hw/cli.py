@@ -292,7 +292,8 @@ def _replay(args: argparse.Namespace) -> int:
     from runbot_hw.replay import replay, write_csv
 
     im = load_im(args.im) if args.im else None
-    result, pipeline, log = replay(args.log, w=args.w, im=im)
+    result, pipeline, log = replay(args.log, w=args.w, im=im,
+                                   with_truth=bool(args.plot or args.csv))
     rate = float(log.metadata.get("config", {}).get("rate_hz", 250.0))
     changed = args.w is not None or args.im is not None
     if result.identical:

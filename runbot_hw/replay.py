@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import orjson
+
 from firmware_io.samples import JOINTS, RawSample
 from runbot_hw.calibration import parse_calibration
 from runbot_hw.config import parse_gait, parse_im
@@ -51,18 +53,31 @@ def samples(ticks: list[dict[str, Any]]) -> Iterator[RawSample]:
 COMPARED = ("a_as", "a_im", "error", "n_ubc", "ubc_deg")
 
 
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    return a == b
+FIELDS = (*COMPARED, "command", "leg", "neurons", "sensors", "im_inputs")
 
 
 def first_difference(logged: dict[str, Any], again: dict[str, Any]) -> str | None:
-    """The first output field that differs, as 'field: logged → replayed'."""
-    for key in (*COMPARED, "command", "leg", "neurons", "sensors", "im_inputs"):
-        if not _same(logged[key], again[key]):
+    """The first output field that differs, as 'field: logged → replayed'.
+
+    Fields are compared as their JSON bytes, which tells −0.0 from 0.0 where == would not."""
+    if orjson.dumps([logged[k] for k in FIELDS]) == orjson.dumps([again[k] for k in FIELDS]):
+        return None
+    for key in FIELDS:
+        if orjson.dumps(logged[key]) != orjson.dumps(again[key]):
             return f"{key}: {logged[key]!r} → {again[key]!r}"
     return None
+
+
+def _outputs_match(logged: dict[str, Any], rec: TickRecord) -> bool:
+    """The tick's outputs, compared as JSON bytes (so −0.0 is not 0.0): a_AS, a_IM, N_UBC,
+    the leg network's motor volts and the command. Every other stage boundary is a function
+    of these inputs and the same state, so a mismatch anywhere shows here first or later."""
+    leg, cmd = logged["leg"]["motor_v"], logged["command"]
+    mine = [rec.a_as, rec.a_im, rec.n_ubc, rec.ubc_deg, *rec.leg.motor_v,
+            *rec.command.motor_v.values(), rec.command.ubc_pulse_us]
+    theirs = [logged["a_as"], logged["a_im"], logged["n_ubc"], logged["ubc_deg"],
+              *leg.values(), *cmd["motor_v"].values(), cmd["ubc_pulse_us"]]
+    return orjson.dumps(mine) == orjson.dumps(theirs)
 
 
 @dataclass
@@ -79,9 +94,11 @@ class ReplayResult:
 
 
 def replay(
-    path: Path, *, w: float | None = None, im: IMWeights | None = None
+    path: Path, *, w: float | None = None, im: IMWeights | None = None,
+    with_truth: bool = False,
 ) -> tuple[ReplayResult, Pipeline, LogContents]:
-    log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC})
+    """Replay a log; ``with_truth`` also reads the simulator's track sections (for plots)."""
+    log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC} if with_truth else {TICK_TOPIC})
     ticks = log.topic(TICK_TOPIC)
     if not ticks:
         raise LogError(f"{path}: no {TICK_TOPIC} messages to replay")
@@ -96,11 +113,10 @@ def replay(
     for logged, raw in zip(ticks, samples(ticks)):
         record, state = pipeline.step(raw, state)
         result.records.append(record)
-        if result.first_diff_tick is None:
+        if result.first_diff_tick is None and not _outputs_match(logged, record):
             again = tick_message(logged["tick"], record, logged["timing"])
-            diff = first_difference(logged, again)
-            if diff:
-                result.first_diff_tick, result.first_diff = logged["tick"], diff
+            diff = first_difference(logged, again) or "outputs differ"
+            result.first_diff_tick, result.first_diff = logged["tick"], diff
     return result, pipeline, log
 
 

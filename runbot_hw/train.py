@@ -161,8 +161,10 @@ def train_incremental(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
 
 
 def train_batch(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
-                progress: Progress | None = None) -> list[float]:
-    """iRPROP− on whole epochs (FANN defaults: ×1.2, ×0.5, step 0.1 in [1e-6, 50])."""
+                progress: Progress | None = None,
+                stop_when: Callable[[Network], bool] | None = None) -> list[float]:
+    """iRPROP− on whole epochs (FANN defaults: ×1.2, ×0.5, step 0.1 in [1e-6, 50]);
+    ``stop_when(net)``, checked after each epoch, ends training early."""
     params = [net.w1, net.w2]
     steps = [np.full_like(p, 0.1) for p in params]
     prev = [np.zeros_like(p) for p in params]
@@ -178,6 +180,8 @@ def train_batch(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
         curve.append(net.mse(x, y))
         if progress:
             progress(epoch, curve[-1])
+        if stop_when is not None and stop_when(net):
+            break
     return curve
 
 

@@ -54,7 +54,9 @@ def read_log(path: Path, topics: set[str] | None = None) -> LogContents:
     try:
         with path.open("rb") as stream:
             reader = make_reader(stream)
-            for _, channel, message in reader.iter_messages(log_time_order=False):
+            for _, channel, message in reader.iter_messages(
+                topics=sorted(topics) if topics is not None else None, log_time_order=False
+            ):
                 if topics is None or channel.topic in topics:
                     out.messages.setdefault(channel.topic, []).append(orjson.loads(message.data))
             for meta in reader.iter_metadata():
