@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import platform
 import statistics
 import sys
@@ -45,7 +46,7 @@ def control_loop(pipeline, rate: float, seconds: float, tmp: Path,
     lateness = []
     recorder = Recorder(tmp / f"loop-{rate:g}.mcap", {"bench": {"rate": rate}})
     loop = ControlLoop(board, pipeline, recorder, RealTimePacer(rate),
-                       max_ticks=round(seconds * rate))
+                       max_ticks=round(seconds * rate), gc_every=round(rate) if rt else None)
     original = loop.pacer.wait
 
     def wait():
@@ -57,9 +58,13 @@ def control_loop(pipeline, rate: float, seconds: float, tmp: Path,
     box = {}
 
     def control():
-        if rt:
+        if rt:  # as the daemon does: RT measures, GC frozen and off, gen 0 collected in slack
             box["notes"] = enter_realtime()
+            gc.collect()
+            gc.freeze()
+            gc.disable()
         box["result"] = loop.run()
+        gc.enable()
 
     thread = threading.Thread(target=control)
     thread.start()
@@ -109,12 +114,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--rates", default="1000,250", help="comma-separated rates in Hz")
     args = parser.parse_args()
     pipeline = build_pipeline(load_config(PROJECT_ROOT / "config" / "mock.yaml"))
     print(f"machine: {platform.machine()}, python {platform.python_version()}, "
           f"{args.seconds:g} s per run")
     with tempfile.TemporaryDirectory() as tmp:
-        for rate in (1000.0, 250.0):
+        for rate in (float(r) for r in args.rates.split(",")):
             for rt in (False, True):
                 ours = control_loop(pipeline, rate, args.seconds, Path(tmp), rt)
                 label = "real-time measures" if rt else "plain thread      "

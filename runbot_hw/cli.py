@@ -62,6 +62,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-rt", action="store_true",
                      help="no SCHED_FIFO/mlockall for the control thread (they are taken when "
                      "permitted, and the log says which)")
+    run.add_argument("--heartbeat", type=_positive, metavar="S",
+                     help="latch in safe-off when no control request (e.g. `runbot ctl "
+                     "heartbeat`) arrives for S seconds: a supervisor's dead-man switch")
     run.add_argument("--exit-on-fault", action="store_true",
                      help="end the run on a fault instead of latching in safe-off until "
                      "`runbot ctl reset`")
@@ -69,7 +72,8 @@ def _parser() -> argparse.ArgumentParser:
     ctl = sub.add_parser(
         "ctl",
         help="talk to a running daemon over its control socket",
-        description="status | set w VALUE | set gait NAME | start | stop | estop | reset. "
+        description="status | set w VALUE | set gait NAME | start | stop | estop | reset | "
+        "heartbeat. "
         "A fault latches the daemon in safe-off until reset.",
     )
     ctl.add_argument("words", nargs="+", metavar="COMMAND")
@@ -446,7 +450,8 @@ def _run(args: argparse.Namespace) -> int:
 
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
     result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
-                                    latch=not args.exit_on_fault, realtime=not args.no_rt))
+                                    latch=not args.exit_on_fault, realtime=not args.no_rt,
+                                    heartbeat_s=args.heartbeat))
     loop = result.loop
     print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
     if loop.fault:

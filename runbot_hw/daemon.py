@@ -81,7 +81,8 @@ class RunResult:
 
 async def run_daemon(config: Config, duration_s: float | None = None,
                      socket_path: Path | None = None, notify: Notifier | None = None,
-                     latch: bool = True, realtime: bool = True) -> RunResult:
+                     latch: bool = True, realtime: bool = True,
+                     heartbeat_s: float | None = None) -> RunResult:
     """Run the controller until ``duration_s`` of ticks or a signal.
 
     A fault latches the loop in safe-off (``latch``) until ``runbot ctl reset``; with
@@ -121,13 +122,15 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             loop = ControlLoop(
                 board, pipeline, recorder, pacer, stop=stop, max_ticks=max_ticks, latch=latch,
                 safety=SafetyMonitor(pipeline.calibration, config.rate_hz), gaits=gaits,
+                heartbeat_s=heartbeat_s, gc_every=round(config.rate_hz),
             )
             if socket_path is not None:
                 server = ControlServer(loop, socket_path)
                 await server.start()
             recorder.event("start", f"board {config.board} at {config.rate_hz:g} Hz, w={config.w}")
             gc.collect()
-            gc.freeze()
+            gc.freeze()  # start-up objects leave the collector's sight; the loop collects gen 0
+            gc.disable()
             def control() -> LoopResult:
                 if realtime and not board.clocked:
                     for note in enter_realtime():
@@ -151,6 +154,7 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             recorder.event("stop", f"{why}; latched fault: {result.fault}" if result.fault
                            else why, result.ticks, "error" if result.fault else "info")
         finally:
+            gc.enable()
             if server is not None:
                 await server.close()
             recorder.close()

@@ -11,6 +11,7 @@ fall) puts the board in safe-off at once; see :class:`ControlLoop` for what foll
 
 from __future__ import annotations
 
+import gc
 import math
 import queue
 import threading
@@ -135,6 +136,8 @@ class ControlLoop:
         latch: bool = False,
         safety: SafetyMonitor | None = None,
         gaits: Mapping[str, GaitProfile] | None = None,
+        heartbeat_s: float | None = None,
+        gc_every: int | None = None,
     ) -> None:
         self.board = board
         self.pipeline = pipeline
@@ -152,6 +155,9 @@ class ControlLoop:
         self.fault: str | None = None
         self.running = True
         self.heartbeat_ns = time.monotonic_ns()
+        self.heartbeat_s = heartbeat_s
+        self.client_seen_ns = time.monotonic_ns()
+        self.gc_every = gc_every
         self.timing = TimingStats()
         self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
 
@@ -173,6 +179,9 @@ class ControlLoop:
         }
 
     def _apply(self, name: str, arg: Any) -> Any:
+        self.client_seen_ns = time.monotonic_ns()
+        if name == "heartbeat":
+            return {"tick": self.tick}
         if name == "status":
             return self.status()
         if name == "set_w":
@@ -262,6 +271,9 @@ class ControlLoop:
                 self.tick += 1
                 continue
             cause = safety.check_timing(skipped) if safety else None
+            if cause is None and self.heartbeat_s is not None and \
+                    self.heartbeat_ns - self.client_seen_ns > self.heartbeat_s * 1e9:
+                cause = f"lost heartbeat: no control request for {self.heartbeat_s:g} s"
             t0 = clock()
             if cause is None:
                 try:
@@ -300,5 +312,7 @@ class ControlLoop:
                     recorder.truth(self.tick, raw.t_ns, truth)
             if self.on_tick:
                 self.on_tick(self.tick, record)
+            if self.gc_every and self.tick % self.gc_every == 0:
+                gc.collect(0)  # young objects only, right after a tick: in the slack time
             self.tick += 1
         return LoopResult(self.tick, self.missed, self.fault)

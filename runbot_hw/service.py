@@ -7,8 +7,10 @@ heartbeat is fresh, so a hung loop lets systemd's watchdog fire.
 
 The control socket speaks JSON lines: ``{"cmd": "status"}``, ``{"cmd": "set", "key": "w",
 "value": 0.05}``, ``{"cmd": "set", "key": "gait", "value": "default"}``, and ``start``,
-``stop``, ``estop``, ``reset``. Each request gets one reply line, ``{"ok": true, "result": …}``
-or ``{"ok": false, "error": "…"}``; a malformed request never reaches the loop.
+``stop``, ``estop``, ``reset``, ``heartbeat`` (with ``runbot run --heartbeat S`` any request
+must arrive at least every S seconds or the loop latches). Each request gets one reply line,
+``{"ok": true, "result": …}`` or ``{"ok": false, "error": "…"}``; a malformed request never
+reaches the loop.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from typing import Any
 from runbot_hw.loop import ControlLoop
 
 MAX_LINE = 4096
-COMMANDS = {"status", "set", "start", "stop", "estop", "reset"}
+COMMANDS = {"status", "set", "start", "stop", "estop", "reset", "heartbeat"}
 
 
 class Notifier:

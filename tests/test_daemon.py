@@ -123,6 +123,19 @@ def test_commands_apply_between_ticks_and_bad_ones_change_nothing(mock_pipeline)
         start.result()
 
 
+def test_lost_heartbeat_latches(mock_pipeline):
+    board = MockBoard(rate_hz=250.0).open()
+    from runbot_hw.loop import RealTimePacer
+
+    loop = ControlLoop(board, mock_pipeline, None, RealTimePacer(250.0), max_ticks=150,
+                       latch=True, heartbeat_s=0.2)
+    threading.Timer(0.1, lambda: loop.submit("heartbeat")).start()  # one beat, then silence
+    result = loop.run()
+    assert result.fault is not None and "lost heartbeat" in result.fault
+    # latched 0.2 s after the last request, not after the first 0.2 s of the run
+    assert 70 <= [c.motor_v["lhip"] for c in board.commands].index(0.0) <= 110
+
+
 @pytest.mark.parametrize("line", [
     b"not json\n", b"\xff\xfe\x00garbage\n", b"[1, 2]\n", b'{"cmd": "explode"}\n',
     b'{"cmd": "set", "key": "w", "value": "x"}\n', b'{"cmd": "set", "key": "rate"}\n',
