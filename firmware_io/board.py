@@ -101,6 +101,12 @@ class Board(ABC):
         """All motor outputs to 0 V and the UBC to its zero position."""
         self.write(zero_command(self.ubc_zero_pulse_us))
 
+    @property
+    def calibration_kind(self) -> str:
+        """Which kind of robot electronics the board's volts come from (matched against the
+        calibration's ``board``): its scheme, unless it relays another board's signals."""
+        return self.scheme
+
     def truth(self) -> dict[str, Any] | None:
         """Ground truth a simulator knows about itself, for the log only; None on hardware."""
         return None

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from firmware_io.board import Board, open_board, parse_url
+from firmware_io.board import Board, open_board
 from firmware_io.errors import BoardError
 from runbot_hw.calibration import load_calibration
 from runbot_hw.config import Config, load_gait, load_gaits, load_im
@@ -93,7 +93,7 @@ async def run_daemon(config: Config, duration_s: float | None = None,
         config.board, rate_hz=config.rate_hz,
         ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us,
     )
-    pipeline.calibration.check_board(parse_url(config.board)[0])
+    pipeline.calibration.check_board(board.calibration_kind)
     gaits = load_gaits(config.gait_file)
     path = log_path(config.log_dir)
     stop = threading.Event()

@@ -21,8 +21,10 @@ except ImportError:  # on the board the three files sit side by side
 
 class Device:
     def __init__(self, io, board_id=b"runbot-bridge", ubc_zero_us=1500,
-                 min_mv=-4096, max_mv=4096):
+                 min_mv=-4096, max_mv=4096, version=protocol.VERSION):
         self.io = io
+        self.version = version
+        self.commands = 0
         self.board_id = board_id
         self.ubc_zero_us = ubc_zero_us
         self.min_mv = min_mv
@@ -61,17 +63,17 @@ class Device:
             if len(body) != struct.calcsize(protocol.HELLO_FMT):
                 return self._error(protocol.ERR_BAD_FRAME, "HELLO of the wrong size")
             version, watchdog_ms, period_us = struct.unpack(protocol.HELLO_FMT, body)
-            if version != protocol.VERSION:
+            if version != self.version:
                 self.ready = False
                 return self._error(protocol.ERR_VERSION,
                                    f"protocol version {version} not supported; "
-                                   f"this board speaks {protocol.VERSION}")
+                                   f"this board speaks {self.version}")
             self.watchdog_us = watchdog_ms * 1000
             self.period_us = period_us
             self.ready = True
             self.last_command_us = now_us
             self.next_sample_us = now_us + period_us
-            reply = struct.pack(protocol.HELLO_REPLY_FMT, protocol.VERSION,
+            reply = struct.pack(protocol.HELLO_REPLY_FMT, self.version,
                                 self.board_id[:16], protocol.N_ANALOG, 8, self.min_mv,
                                 self.max_mv, self.ubc_zero_us)
             return self._frame(protocol.HELLO_REPLY, reply)
@@ -86,6 +88,7 @@ class Device:
             self.io.set_digital(values[5])
             self.last_command_us = now_us
             self.motors_on = True
+            self.commands += 1
             return b""
         if kind == protocol.SAFE_OFF:
             self.safe_off()

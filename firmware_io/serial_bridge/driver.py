@@ -1,0 +1,213 @@
+"""``serial://``: the host side of the bridge protocol over pyserial.
+
+    serial:///dev/ttyACM0?baud=115200&watchdog_ms=100
+    serial://loop://          (any pyserial URL after the scheme: loop://, spy://, socket://)
+    serial://emulate?source=sim&track=1&seed=3   (a device emulator on a pty, for tests/demos)
+
+The device streams samples on its own clock at the control rate, so the board is ``clocked``:
+``read()`` blocks until the next sample. A reader thread decodes frames, keeps the newest
+sample and counts bad CRC, lost and out-of-order frames.
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import serial
+
+from firmware_io.board import Board, flag, open_board, option
+from firmware_io.errors import (
+    BoardConfigError,
+    BoardDisconnectedError,
+    BoardProtocolError,
+    BoardTimeoutError,
+)
+from firmware_io.samples import RawCommand, RawSample
+from firmware_io.serial_bridge import framing, protocol
+
+
+class SerialBridgeBoard(Board):
+    scheme = "serial"
+    clocked = True
+
+    def __init__(self, *, port: str, baud: int = 115200, watchdog_ms: int = 100,
+                 timeout_s: float = 0.5, protocol_version: int = protocol.VERSION,
+                 emulator: Any = None, **base: Any) -> None:
+        super().__init__(**base)
+        self.port_name = port
+        self.baud = baud
+        self.watchdog_ms = watchdog_ms
+        self.timeout_s = timeout_s
+        self.protocol_version = protocol_version
+        self.emulator = emulator
+        self.decoder = framing.Decoder()
+        self.lost = 0
+        self.out_of_order = 0
+        self.info: dict[str, Any] = {}
+        self._seq = 0
+        self._port: serial.SerialBase | None = None
+        self._cond = threading.Condition()
+        self._sample: RawSample | None = None
+        self._fresh = False
+        self._replies: list[tuple[int, bytes]] = []
+        self._error: str | None = None
+        self._last_counter: int | None = None
+
+    @classmethod
+    def from_url(cls, location: str, options: Mapping[str, str],
+                 overrides: Mapping[str, Any]) -> Board:
+        kwargs: dict[str, Any] = {
+            "baud": option(options, "baud", int, 115200),
+            "watchdog_ms": option(options, "watchdog_ms", int, 100),
+        }
+        if location == "emulate":
+            from firmware_io.serial_bridge.emulator import PtyEmulator
+
+            source = options.get("source", "sim")
+            passthrough = {k: v for k, v in options.items()
+                           if k not in ("source", "baud", "watchdog_ms", "realtime")}
+            query = "&".join(f"{k}={v}" for k, v in passthrough.items())
+            rate = float(overrides.get("rate_hz", 250.0))
+            board = open_board(f"{source}://" + (f"?{query}" if query else ""), rate_hz=rate)
+            realtime = option(options, "realtime", flag, False)
+            emulator = PtyEmulator(board, realtime=realtime).start()
+            kwargs.update(port=emulator.port, emulator=emulator)
+        elif location:
+            kwargs["port"] = location
+        else:
+            raise BoardConfigError("serial:// needs a device, e.g. serial:///dev/ttyACM0, "
+                                   "serial://loop:// or serial://emulate?source=sim")
+        kwargs.update(overrides)
+        return cls(**kwargs)
+
+    # -- transport ------------------------------------------------------------------------
+
+    def _send(self, kind: int, body: bytes = b"") -> None:
+        assert self._port is not None
+        self._seq = (self._seq + 1) & 0xFF
+        try:
+            self._port.write(framing.encode_frame(kind, self._seq, body))
+        except (serial.SerialException, OSError) as exc:
+            raise BoardDisconnectedError(f"{self.port_name}: write failed: {exc}") from None
+
+    def _reader(self) -> None:
+        port = self._port
+        assert port is not None
+        try:
+            while True:
+                data = port.read(port.in_waiting or 1)
+                if not data:
+                    continue
+                for kind, _seq, body in self.decoder.feed(data):
+                    self._dispatch(kind, body)
+        except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+            with self._cond:
+                self._error = f"{self.port_name}: device gone ({exc})"
+                self._cond.notify_all()
+
+    def _dispatch(self, kind: int, body: bytes) -> None:
+        if kind == protocol.SAMPLE and len(body) == struct.calcsize(protocol.SAMPLE_FMT):
+            values = struct.unpack(protocol.SAMPLE_FMT, body)
+            t_us, counter = values[0], values[1]
+            if self._last_counter is not None:
+                gap = (counter - self._last_counter) & 0xFFFFFFFF
+                if gap == 0 or gap > 0x7FFFFFFF:
+                    self.out_of_order += 1
+                    return
+                self.lost += gap - 1
+            self._last_counter = counter
+            analog = {name: mv / 1000.0 for name, mv in zip(protocol.ANALOG_ORDER, values[2:9])}
+            sample = RawSample(t_ns=t_us * 1000, analog=analog, digital=values[9], seq=counter)
+            with self._cond:
+                self._sample, self._fresh = sample, True
+                self._cond.notify_all()
+        else:
+            with self._cond:
+                self._replies.append((kind, bytes(body)))
+                self._cond.notify_all()
+
+    def _await_reply(self, kinds: tuple[int, ...], what: str) -> tuple[int, bytes]:
+        deadline = time.monotonic() + 2.0
+        with self._cond:
+            while True:
+                for i, (kind, body) in enumerate(self._replies):
+                    if kind in kinds or kind == protocol.ERROR:
+                        del self._replies[i]
+                        return kind, body
+                left = deadline - time.monotonic()
+                if self._error or left <= 0:
+                    raise BoardTimeoutError(f"{self.port_name}: no {what} from the device"
+                                            + (f" ({self._error})" if self._error else ""))
+                self._cond.wait(left)
+
+    # -- Board ----------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        try:
+            self._port = serial.serial_for_url(self.port_name, baudrate=self.baud, timeout=0.05)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise BoardConfigError(f"{self.port_name}: cannot open: {exc}") from None
+        self._thread = threading.Thread(target=self._reader, name="serial-bridge", daemon=True)
+        self._thread.start()
+        period_us = round(1e6 / self.rate_hz)
+        self._send(protocol.HELLO, protocol.pack_hello(self.watchdog_ms, period_us,
+                                                        self.protocol_version))
+        kind, body = self._await_reply((protocol.HELLO_REPLY,), "HELLO reply")
+        if kind == protocol.ERROR:
+            self._close()
+            raise BoardProtocolError(
+                f"{self.port_name}: the device refused the handshake: "
+                f"{body[1:].decode(errors='replace')}"
+            )
+        version, board_id, n_analog, n_digital, min_mv, max_mv, zero_us = struct.unpack(
+            protocol.HELLO_REPLY_FMT, body)
+        self.info = {"version": version, "board_id": board_id.rstrip(b"\0").decode(),
+                     "analog": n_analog, "digital": n_digital, "range_mv": [min_mv, max_mv],
+                     "ubc_zero_us": zero_us}
+
+    def _close(self) -> None:
+        if self._port is not None:
+            port, self._port = self._port, None
+            port.close()
+        if self.emulator is not None:
+            self.emulator.close()
+            self.emulator = None
+
+    def _read(self) -> RawSample:
+        with self._cond:
+            deadline = time.monotonic() + self.timeout_s
+            while not self._fresh:
+                if self._error:
+                    raise BoardDisconnectedError(self._error)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise BoardTimeoutError(
+                        f"{self.port_name}: no sample for {self.timeout_s:g} s")
+                self._cond.wait(left)
+            self._fresh = False
+            assert self._sample is not None
+            return self._sample
+
+    def _write(self, command: RawCommand) -> None:
+        if self._error:
+            raise BoardDisconnectedError(self._error)
+        motors = [command.motor_v.get(name, 0.0) for name in protocol.MOTOR_ORDER]
+        self._send(protocol.COMMAND, protocol.pack_command(motors, command.ubc_pulse_us,
+                                                            command.digital))
+
+    def safe_off(self) -> None:
+        self._require_open("safe_off")
+        self._send(protocol.SAFE_OFF)
+
+    @property
+    def calibration_kind(self) -> str:
+        return self.emulator.io.source.calibration_kind if self.emulator else self.scheme
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "port": self.port_name, **self.info,
+                "bad_crc": self.decoder.bad_crc, "bad_cobs": self.decoder.bad_cobs,
+                "lost": self.lost, "out_of_order": self.out_of_order}
