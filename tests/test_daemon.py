@@ -218,11 +218,8 @@ def test_notify_messages_and_watchdog_stops_when_the_loop_hangs(tmp_path, monkey
         from firmware_io.board import register_board
 
         register_board("hangmock", HangingBoard)
-        cal = tmp_path / "hangmock.yaml"
-        cal.write_text((PROJECT_ROOT / "calibration" / "mock.yaml").read_text()
-                       .replace("board: mock", "board: hangmock"))
-        config = replace(load_config(MOCK), log_dir=tmp_path, board="hangmock://",
-                         calibration=cal)
+        # a MockBoard underneath, so the mock calibration fits (calibration_kind "mock")
+        config = replace(load_config(MOCK), log_dir=tmp_path, board="hangmock://")
         thread, _ = _daemon_thread(config, 4.0, tmp_path / "c.sock", Notifier(str(addr)))
         thread.join(20)
         stop.set()
