@@ -26,6 +26,9 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_pipeline.py
 	$(BIN)/python benchmarks/bench_sim.py
 	$(BIN)/python benchmarks/sim_checks.py
+	$(BIN)/python benchmarks/bench_loop.py
+	$(BIN)/python benchmarks/bench_replay_train.py
+	$(BIN)/python benchmarks/bench_serial.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
