@@ -144,3 +144,29 @@ def test_the_simulated_robot_walks_through_the_tty():
     assert result.fault is None and not sim.fallen
     assert sim.outcome().distance_m > 0.8  # 3 s at ~0.39 m/s
     board.close()
+
+
+def test_pyserial_urls_reach_the_driver(tmp_path):
+    """spy:// wraps the real port and hexdumps the traffic; the driver does not notice."""
+    emulator = PtyEmulator(MockBoard(lockstep=True), realtime=False).start()
+    dump = tmp_path / "spy.txt"
+    board = SerialBridgeBoard(port=f"spy://{emulator.port}?file={dump}", emulator=emulator,
+                              rate_hz=250.0)
+    with board:
+        board.read()
+        board.write(RawCommand(dict.fromkeys(JOINTS, 0.25), 1500.0))
+        board.read()
+    text = dump.read_text()
+    assert "TX" in text and "RX" in text
+    assert emulator.device.commands == 1
+
+
+def test_lost_and_out_of_order_samples_are_counted():
+    from firmware_io.serial_bridge import protocol
+
+    board = SerialBridgeBoard(port="loop://")
+    for counter in (1, 2, 5, 4, 5, 6):  # 3 and 4 lost, then a late 4 and a repeated 5
+        board._dispatch(protocol.SAMPLE, protocol.pack_sample(counter * 4000, counter,
+                                                              [0.1] * 7))
+    assert board.lost == 2 and board.out_of_order == 2
+    assert board._sample.seq == 6
