@@ -12,9 +12,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-## run: a short walk of the simulated RunBot up track #1; prints the outcome, writes a PNG
+## run: the simulated RunBot walks up track #1 with the efference-copy body controller
+## (w = 0.05); prints the outcome, writes the MCAP log and a PNG
 run: $(STAMP)
-	$(BIN)/runbot sim --track 1 --duration 30 --plot logs/sim-walk.png
+	$(BIN)/runbot sim --track 1 --w 0.05 --duration 30 --plot logs/sim-walk.png
 
 ## test: lint, then the whole test suite
 test: $(STAMP)

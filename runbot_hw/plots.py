@@ -41,16 +41,27 @@ def plot_trial(result: TrialResult, path: Path, title: str) -> Path:
     axes[2].plot(s.t_s, s.ubc_deg, color="tab:red", lw=1.0)
     axes[2].set_ylabel("UBC angle (deg)")
     axes[2].set_xlabel("time (s)")
-    for prev, (t, sec) in zip(s.section, zip(s.t_s[1:], s.section[1:])):
-        if sec != prev:
+    _mark_sections(axes, s.t_s, s.section)
+    return _save(fig, path, title)
+
+
+def _mark_sections(axes, t: list[float], sections: list[str]) -> None:  # type: ignore[no-untyped-def]
+    """A dashed line on every axis where the track section changes, labelled on the last."""
+    for i in range(1, min(len(sections), len(t))):
+        if sections[i] != sections[i - 1]:
             for ax in axes:
-                ax.axvline(t, color="grey", lw=0.5, ls="--")
-            axes[2].text(t, axes[2].get_ylim()[1], f" {sec}", va="top", fontsize=8)
+                ax.axvline(t[i], color="grey", lw=0.5, ls="--")
+            axes[-1].text(t[i], axes[-1].get_ylim()[1], f" {sections[i]}", va="top",
+                          fontsize=8)
+
+
+def _save(fig, path: Path, title: str) -> Path:  # type: ignore[no-untyped-def]
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.clf()
+    pyplot().close(fig)
     return path
 
 
@@ -63,13 +74,8 @@ def plot_curves(curves: dict[str, list[float]], path: Path, title: str) -> Path:
     ax.set_yscale("log")
     ax.set_xlabel("epoch")
     ax.set_ylabel("MSE (training set)")
-    ax.set_title(title)
     ax.legend()
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, title)
 
 
 def plot_replay(result: ReplayResult, path: Path, rate_hz: float, title: str) -> Path:
@@ -88,15 +94,5 @@ def plot_replay(result: ReplayResult, path: Path, rate_hz: float, title: str) ->
     axes[2].plot(t, [r.n_ubc for r in recs], color="tab:red")
     axes[2].set_ylabel("N_UBC")
     axes[2].set_xlabel("time (s)")
-    sections = result.sections
-    for i in range(1, min(len(sections), len(t))):
-        if sections[i] != sections[i - 1]:
-            for ax in axes:
-                ax.axvline(t[i], color="grey", lw=0.5, ls="--")
-            axes[2].text(t[i], 4.0, f" {sections[i]}", va="top", fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _mark_sections(axes, t, result.sections)
+    return _save(fig, path, title)
