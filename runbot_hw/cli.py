@@ -147,6 +147,19 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--curve", type=Path, metavar="PNG", help="plot the learning curve")
     train.add_argument("--out", type=Path, required=True, metavar="YAML")
 
+    imp = sub.add_parser(
+        "im",
+        help="convert internal-model weights to and from FANN .net files",
+        description="export F.yaml --fann OUT.net: write the weights as a FANN_FLO_2.1 "
+        "network. import IN.net --out F.yaml: read a FANN 2.x 12-h-1 network (tanh hidden, "
+        "linear output; inputs taken in calibration/im order).",
+    )
+    imp.add_argument("action", choices=("export", "import"))
+    imp.add_argument("source", type=Path)
+    imp.add_argument("--fann", type=Path, help="export: the .net file to write")
+    imp.add_argument("--out", type=Path, help="import: the YAML file to write")
+    imp.add_argument("--name", help="import: model name (default: the file's stem)")
+
     rep = sub.add_parser(
         "replay",
         help="feed a log's raw samples through the stages again",
@@ -248,6 +261,28 @@ def _log(args: argparse.Namespace) -> int:
     print(f"{result.messages} messages recovered into {out}"
           + (" (the file ended mid-record: the last, unfinished chunk is lost)"
              if result.chunks_lost else ""))
+    return 0
+
+
+def _im(args: argparse.Namespace) -> int:
+    import yaml
+
+    from runbot_hw.config import load_im
+    from runbot_hw.fann import load_fann, to_fann
+
+    if args.action == "export":
+        if not args.fann:
+            raise ConfigError("im export needs --fann OUT.net")
+        args.fann.write_text(to_fann(load_im(args.source)), encoding="ascii")
+        print(f"FANN network: {args.fann}")
+        return 0
+    if not args.out:
+        raise ConfigError("im import needs --out F.yaml")
+    weights = load_fann(args.source, args.name)
+    args.out.write_text(f"# imported from {args.source} by runbot im import\n"
+                        + yaml.safe_dump({**weights.as_dict(), "source": str(args.source)},
+                                         sort_keys=False, width=100), encoding="utf-8")
+    print(f"weights: {args.out}")
     return 0
 
 
@@ -473,6 +508,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _safe_off(args)
         if args.command == "log":
             return _log(args)
+        if args.command == "im":
+            return _im(args)
         if args.command == "train-im":
             return _train(args)
         if args.command == "replay":

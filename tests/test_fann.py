@@ -1,0 +1,60 @@
+"""FANN .net import and export."""
+
+import pytest
+
+from runbot_hw.cli import EXIT_INPUT, main
+from runbot_hw.config import PROJECT_ROOT, load_im
+from runbot_hw.errors import ConfigError
+from runbot_hw.fann import from_fann, to_fann
+from runbot_hw.stages.internal_model import forward
+
+TABLE2 = PROJECT_ROOT / "calibration" / "im" / "paper-table2.yaml"
+
+
+def test_table2_numbering_is_fanns():
+    text = to_fann(load_im(TABLE2))
+    lines = dict(line.split("=", 1) for line in text.splitlines()[1:])
+    assert text.startswith("FANN_FLO_2.1\nnum_layers=3\n")
+    assert lines["layer_sizes"].split() == ["13", "4", "2"]
+    conns = lines["connections (connected_to_neuron, weight)"].split(") ")
+    # paper neuron 14 ← 2 is −4.000: FANN neuron 13's connection from neuron 1
+    assert conns[1].startswith("(1, -4.0000000")
+    # paper 18 ← 17 (hidden bias) is 0.245: the last connection, from neuron 16
+    source, weight = conns[-2].strip("( ").split(", ")
+    assert source == "16" and float(weight) == 0.245
+
+
+def test_round_trip_keeps_every_weight():
+    original = load_im(TABLE2)
+    again = from_fann(to_fann(original), "mem", original.name)
+    assert again.hidden == original.hidden and again.output == original.output
+    x = tuple(0.1 * i for i in range(12))
+    assert forward(again, x) == forward(original, x)
+
+
+def test_fann_steepness_is_kept():
+    original = load_im(TABLE2)
+    from dataclasses import replace
+
+    half = replace(original, steepness_hidden=0.5, steepness_output=0.5)
+    assert from_fann(to_fann(half), "mem", "x").steepness_hidden == 0.5
+
+
+def test_cli_export_import(tmp_path, capsys):
+    net, back = tmp_path / "t2.net", tmp_path / "t2.yaml"
+    assert main(["im", "export", str(TABLE2), "--fann", str(net)]) == 0
+    assert main(["im", "import", str(net), "--out", str(back)]) == 0
+    assert load_im(back).hidden == load_im(TABLE2).hidden
+
+
+def test_bad_fann_files(tmp_path, capsys):
+    text = to_fann(load_im(TABLE2))
+    with pytest.raises(ConfigError, match=r"not a FANN 2\.x"):
+        from_fann("FANN_FLO_1.1\n" + text, "a.net", "x")
+    with pytest.raises(ConfigError, match="FANN_SIGMOID_SYMMETRIC"):
+        from_fann(text.replace("(13, 5,", "(13, 3,", 1), "b.net", "x")
+    with pytest.raises(ConfigError, match="layer_sizes"):
+        from_fann(text.replace("layer_sizes=13 4 2", "layer_sizes=9 4 2"), "c.net", "x")
+    bad = tmp_path / "missing.net"
+    assert main(["im", "import", str(bad), "--out", str(tmp_path / "x.yaml")]) == EXIT_INPUT
+    assert "not found" in capsys.readouterr().err
