@@ -1,4 +1,8 @@
-"""FANN .net import and export."""
+"""FANN .net import and export, checked against the real FANN library where installed."""
+
+import shutil
+import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -58,3 +62,38 @@ def test_bad_fann_files(tmp_path, capsys):
     bad = tmp_path / "missing.net"
     assert main(["im", "import", str(bad), "--out", str(tmp_path / "x.yaml")]) == EXIT_INPUT
     assert "not found" in capsys.readouterr().err
+
+
+HEADER = Path("/usr/include/floatfann.h")
+X = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, -0.5, 0.5, 0.25, -0.25]
+
+
+@pytest.fixture(scope="module")
+def fann_check(tmp_path_factory):
+    if not HEADER.exists() or shutil.which("gcc") is None:
+        pytest.skip("the FANN library (Debian libfann-dev) and gcc are not installed")
+    exe = tmp_path_factory.mktemp("fann") / "fann_check"
+    src = PROJECT_ROOT / "tests" / "data" / "fann_check.c"
+    subprocess.run(["gcc", str(src), "-o", str(exe), "-lfann", "-lm"], check=True)
+    return exe
+
+
+def _run(exe, mode, path):
+    out = subprocess.run([str(exe), mode, str(path), *map(str, X)], capture_output=True,
+                         text=True, timeout=30, check=True)
+    return float(out.stdout)
+
+
+def test_real_fann_loads_our_export(fann_check, tmp_path):
+    weights = load_im(TABLE2)
+    net = tmp_path / "t2.net"
+    net.write_text(to_fann(weights))
+    assert _run(fann_check, "run", net) == pytest.approx(forward(weights, tuple(X)), abs=1e-6)
+
+
+def test_we_load_what_real_fann_saves(fann_check, tmp_path):
+    net = tmp_path / "fann.net"
+    expected = _run(fann_check, "save", net)
+    weights = from_fann(net.read_text(), str(net), "fann")
+    # FANN computes in single precision
+    assert forward(weights, tuple(X)) == pytest.approx(expected, abs=1e-5)
