@@ -15,6 +15,7 @@ from pathlib import Path
 from firmware_io.board import known_schemes
 from firmware_io.errors import BoardConfigError, BoardError
 from runbot_hw import __version__
+from runbot_hw.calibrate import CalibrationRefused
 from runbot_hw.config import load_config
 from runbot_hw.errors import ConfigError, LogError, RunbotError
 
@@ -88,6 +89,27 @@ def _parser() -> argparse.ArgumentParser:
     off.add_argument("--board", help="board URL (default: the config's)")
     off.add_argument("--config", type=Path)
     off.add_argument("--calibration", type=Path, help="for the UBC zero pulse width")
+
+    cal = sub.add_parser(
+        "calibrate",
+        help="measure pots, motor signs, foot switches and accelerometer; write the YAML",
+        description="With the robot hanging level in its jig: drive each joint to its "
+        "mechanical stops at the calibration voltage, find directions from how the legs hang, "
+        "read the foot switches lifted and standing and the accelerometer at rest. Each step "
+        "checks what it measured and refuses with a reason. A person confirms each step (and "
+        "can redo it) unless --auto. Ctrl-C or a refused step leaves the board in safe-off. "
+        "--check compares the robot with an existing file and reports drift.",
+    )
+    cal.add_argument("--board", help="board URL (default: the config's board in its jig, "
+                     "e.g. sim://?jig=1)")
+    cal.add_argument("--robot", default="robot", help="robot name written into the file")
+    cal.add_argument("--auto", action="store_true", help="no prompts")
+    cal.add_argument("--out", type=Path, help="output (default calibration/<robot>.yaml)")
+    cal.add_argument("--check", type=Path, metavar="YAML",
+                     help="compare against this calibration instead of writing one")
+    cal.add_argument("--drive", type=float, default=0.6, metavar="V",
+                     help="calibration voltage limit (default 0.6 V)")
+    cal.add_argument("--config", type=Path)
 
     logp = sub.add_parser("log", help="inspect or repair MCAP logs",
                           description="info F: summary. recover F [-o OUT]: rebuild an "
@@ -245,6 +267,33 @@ def _safe_off(args: argparse.Namespace) -> int:
     with open_board(config.board, ubc_zero_pulse_us=calibration.ubc_zero_pulse_us) as board:
         board.safe_off()
     print(f"{config.board}: motors 0 V, UBC at its zero position")
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from firmware_io.board import open_board
+    from runbot_hw.calibrate import Procedure, drift, write_calibration
+    from runbot_hw.calibration import load_calibration
+    from runbot_hw.config import PROJECT_ROOT
+
+    config = load_config(args.config)
+    url = args.board or (config.board + ("&" if "?" in config.board else "?") + "jig=1"
+                         if config.board.startswith("sim://") else config.board)
+    board = open_board(url, rate_hz=config.rate_hz)
+    ask = None if args.auto else (lambda prompt: input(prompt + " "))
+    with board:
+        procedure = Procedure(board, rate_hz=config.rate_hz, drive_v=args.drive, ask=ask)
+        data = procedure.run(args.robot, board.calibration_kind)
+    if args.check:
+        problems = drift(data, load_calibration(args.check))
+        for line in problems:
+            print(f"drift: {line}")
+        print(f"{args.check}: " + ("matches the robot" if not problems
+                                   else f"{len(problems)} problem(s)"))
+        return EXIT_FAULT if problems else 0
+    out = args.out or PROJECT_ROOT / "calibration" / f"{args.robot}.yaml"
+    backup = write_calibration(data, out)
+    print(f"calibration: {out}" + (f" (previous kept as {backup})" if backup else ""))
     return 0
 
 
@@ -508,6 +557,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _safe_off(args)
         if args.command == "log":
             return _log(args)
+        if args.command == "calibrate":
+            return _calibrate(args)
         if args.command == "im":
             return _im(args)
         if args.command == "train-im":
@@ -519,6 +570,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, BoardConfigError) as exc:
         print(f"runbot: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except CalibrationRefused as exc:
+        print(f"runbot: calibration refused: {exc}", file=sys.stderr)
+        return EXIT_FAULT
     except (BoardError, LogError, RunbotError) as exc:
         print(f"runbot: error: {exc}", file=sys.stderr)
         return EXIT_BOARD

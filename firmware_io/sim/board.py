@@ -8,8 +8,10 @@ switch levels, accelerometer zero; robot 0's calibration ships as calibration/si
 ``noise`` and ``irregularity`` scale the default sensor noise and ground jitter (0 turns them
 off); ``realtime=1`` lets the loop pace the board to wall-clock time, otherwise each tick
 advances the physics by one control period as fast as the CPU allows (lockstep).
-``lean_deg`` and ``lean_from_m`` hold the UBC at a fixed angle from a track position on,
-overriding the controller, as a person holding it would (the paper's fixed-lean trials).
+``jig=1`` holds the trunk level in the air, as the calibration jig does (feet free; lower
+``jig_height_m`` to put them down). ``lean_deg`` and ``lean_from_m`` hold the UBC at a fixed
+angle from a track position on, overriding the controller, as a person holding it would (the
+paper's fixed-lean trials).
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -44,6 +46,9 @@ FALL_PITCH_DEG = 45.0
 FALL_HIP_HEIGHT_M = 0.12
 START_X_M = 0.0
 START_SPEED_MPS = 0.15
+JIG_HEIGHT_M = 0.40
+"""With ``jig=1`` the trunk is held level with the hip axis this high: the feet hang free.
+Lowering ``jig_height_m`` to 0.23 puts both feet on the ground (for the foot switches)."""
 """The robot is let go with a small forward push, as the experimenter does."""
 
 
@@ -85,6 +90,7 @@ class SimBoard(Board):
         realtime: bool = False,
         lean_deg: float | None = None,
         lean_from_m: float = 0.0,
+        jig: bool = False,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -103,6 +109,8 @@ class SimBoard(Board):
         self.lean_deg = lean_deg
         self.lean_from_m = lean_from_m
         self.hidden = HiddenRobot.draw(robot)
+        self.jig = jig
+        self.jig_height_m = JIG_HEIGHT_M
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
 
@@ -110,8 +118,8 @@ class SimBoard(Board):
     def from_url(
         cls, location: str, options: Mapping[str, str], overrides: Mapping[str, Any]
     ) -> Board:
-        allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "lean_deg",
-                   "lean_from_m"}
+        allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "jig",
+                   "lean_deg", "lean_from_m"}
         check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
@@ -122,6 +130,7 @@ class SimBoard(Board):
             "realtime": option(options, "realtime", flag, False),
             "lean_deg": option(options, "lean_deg", float, None),
             "lean_from_m": option(options, "lean_from_m", float, 0.0),
+            "jig": option(options, "jig", flag, False),
         }
         kwargs.update(overrides)
         return cls(**kwargs)
@@ -164,7 +173,15 @@ class SimBoard(Board):
         lowest = min(d.geom_xpos[g][2] - self.ground.height(d.geom_xpos[g][0])
                      for g in self._foot_geoms)
         d.qpos[q["rootz"]] -= lowest - m.geom_size[self._foot_geoms[0]][0] - 0.0005
-        d.qvel[self._vadr["rootx"]] = START_SPEED_MPS * (1.0 + 0.2 * float(rng.normal()))
+        if self.jig:
+            # the jig: stiff, damped springs hold the trunk level in the air
+            for name, stiffness in (("rootx", 1e4), ("rootz", 1e4), ("pitch", 1e3)):
+                m.jnt_stiffness[m.joint(name).id] = stiffness
+                m.dof_damping[self._vadr[name]] = 50.0
+                m.qpos_spring[q[name]] = 0.0
+            d.qpos[q["rootz"]] = m.qpos_spring[q["rootz"]] = self.jig_height_m - 0.23
+        else:
+            d.qvel[self._vadr["rootx"]] = START_SPEED_MPS * (1.0 + 0.2 * float(rng.normal()))
         mujoco.mj_forward(m, d)
         self._pot_gain = [self.hidden.pot_gain_v_per_deg[j] for j in JOINTS]
         self._pot_mid = [self.hidden.pot_mid_v[j] for j in JOINTS]
@@ -236,6 +253,8 @@ class SimBoard(Board):
         step = UBC_SLEW_DEG_PER_S / self.rate_hz
         self._ubc_target_deg += max(-step, min(step, target - self._ubc_target_deg))
         d.ctrl[act["ubc"]] = math.radians(self._ubc_target_deg)
+        if self.jig:
+            m.qpos_spring[self._qadr["rootz"]] = self.jig_height_m - 0.23
         mujoco.mj_step(m, d, nstep=self._substeps)
         self._tick += 1
         self._track_events()
@@ -253,7 +272,7 @@ class SimBoard(Board):
         contact = (bool(touch[self._touch_adr[0]] > 0.0), bool(touch[self._touch_adr[1]] > 0.0))
         self._steps += sum(bool(c and not p) for c, p in zip(contact, self._contact_prev))
         self._contact_prev = contact
-        if self._fallen:
+        if self._fallen or self.jig:
             return
         x = float(d.qpos[q["rootx"]])
         pitch = math.degrees(d.qpos[q["pitch"]])

@@ -1,0 +1,170 @@
+"""runbot calibrate on the simulated robot (hidden per-robot offsets, gains and signs)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from firmware_io import open_board
+from firmware_io.mock import MockBoard, MockFault
+from firmware_io.samples import JOINTS, RawCommand
+from firmware_io.sim.board import SimBoard
+from firmware_io.sim.hidden import HiddenRobot
+from runbot_hw.calibrate import CalibrationRefused, Procedure, drift
+from runbot_hw.calibration import load_calibration, parse_calibration
+from runbot_hw.cli import EXIT_FAULT, main
+from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.daemon import build_pipeline
+from runbot_hw.trial import run_trial
+
+ROBOT = 3  # not the default robot: its pots, signs and levels differ from calibration/sim.yaml
+
+
+def quiet(_message: str) -> None:
+    pass
+
+
+@pytest.fixture(scope="module")
+def auto_cal():
+    board = open_board(f"sim://?jig=1&robot={ROBOT}").open()
+    data = Procedure(board, say=quiet).run("sim3", board.calibration_kind)
+    return data, board
+
+
+def test_joint_angles_within_one_degree_over_the_range(auto_cal):
+    data, board = auto_cal
+    cal = parse_calibration(data, "auto")
+    worst = 0.0
+    for volts in (-0.6, -0.4, -0.2, 0.0, 0.2, 0.4, 0.6):  # sweep every joint across its range
+        for _ in range(150):
+            sample = board.read()
+            board.write(RawCommand({j: volts * data["motors"][j]["sign"] for j in JOINTS},
+                                   board.ubc_zero_pulse_us))
+        truth = board.truth()["joints_deg"]
+        angles = cal.to_sensors(sample).angles_deg
+        worst = max(worst, *(abs(a - truth[j]) for a, j in zip(angles, JOINTS)))
+    assert worst < 1.0
+
+
+def test_motor_signs_are_the_hidden_robots(auto_cal):
+    data, _ = auto_cal
+    hidden = HiddenRobot.draw(ROBOT)
+    assert {j: data["motors"][j]["sign"] for j in JOINTS} == hidden.motor_sign
+
+
+def test_contacts_of_a_walk_are_classified_and_the_robot_walks(auto_cal, tmp_path):
+    data, _ = auto_cal
+    cal = parse_calibration(data, "auto")
+    config = replace(load_config(), w=0.0)
+    pipeline = replace(build_pipeline(config), calibration=cal)
+    board = SimBoard(track="level", seed=2, robot=ROBOT).open()
+    from runbot_hw.loop import ControlLoop, LockstepPacer
+
+    mismatches = []
+
+    def compare(tick, record):
+        truth = board.truth()["contact"]
+        # the sample was read before this tick's physics step; compare with the previous truth
+        if tick and record.frame.contact != compare.prev:
+            mismatches.append(tick)
+        compare.prev = (truth["left"], truth["right"])
+
+    compare.prev = None
+    ControlLoop(board, pipeline, None, LockstepPacer(), max_ticks=2000, on_tick=compare).run()
+    assert not board.fallen
+    assert mismatches == []
+    walked = board.outcome().distance_m
+    exact = run_trial(config, track="level", seed=2, duration_s=8.0, log=False,
+                      board_options={"robot": ROBOT},
+                      pipeline=replace(pipeline, calibration=parse_calibration(
+                          __import__("firmware_io.sim.hidden", fromlist=["x"]).calibration_data(
+                              HiddenRobot.draw(ROBOT)), "exact")))
+    assert not exact.outcome.fell
+    assert walked == pytest.approx(exact.outcome.distance_m, rel=0.15)
+
+
+def test_the_default_file_matches_robot_zero_and_a_reversed_pot_is_reported():
+    board = open_board("sim://?jig=1&robot=0").open()
+    measured = Procedure(board, say=quiet).run("sim", "sim")
+    shipped = load_calibration(PROJECT_ROOT / "calibration" / "sim.yaml")
+    assert drift(measured, shipped) == []
+    joints = list(shipped.joints)
+    joints[2] = replace(joints[2], gain_deg_per_v=-joints[2].gain_deg_per_v)
+    problems = drift(measured, replace(shipped, joints=tuple(joints)))
+    assert len(problems) == 1 and "rhip: the pot reads reversed" in problems[0]
+    joints = list(shipped.joints)
+    joints[1] = replace(joints[1], offset_deg=joints[1].offset_deg + 5.0)
+    problems = drift(measured, replace(shipped, joints=tuple(joints)))
+    assert len(problems) == 2  # both stops are 5° off
+    assert all(p.startswith("lknee: at the") and "+5.0°" in p and "drifted" in p
+               for p in problems)
+
+
+def test_flat_signal_is_refused_with_what_to_check():
+    board = MockBoard(lockstep=True, faults=[MockFault("stuck", 0, "lknee")]).open()
+    with pytest.raises(CalibrationRefused, match=r"lknee.*flat signal.*pot connected"):
+        Procedure(board, say=quiet).run("m", "mock")
+    assert board.commands[-1].motor_v == dict.fromkeys(JOINTS, 0.0)  # left in safe-off
+
+
+def test_saturated_channel_is_refused():
+    board = MockBoard(lockstep=True, signals={"rknee": lambda t: 4.094}).open()
+    with pytest.raises(CalibrationRefused, match=r"rknee.*saturated"):
+        Procedure(board, say=quiet).run("m", "mock")
+
+
+def test_motors_never_exceed_the_calibration_voltage():
+    mock = MockBoard(lockstep=True, faults=[MockFault("stuck", 0, "lhip")]).open()
+    with pytest.raises(CalibrationRefused):
+        Procedure(mock, say=quiet, drive_v=0.5).run("m", "mock")
+    assert max(abs(v) for c in mock.commands for v in c.motor_v.values()) <= 0.5
+
+
+class UnpluggedAtFirst(SimBoard):
+    """The left knee's pot is unplugged until the person at the robot plugs it in."""
+
+    plugged = False
+
+    def _read(self):
+        sample = super()._read()
+        if not self.plugged:
+            sample.analog["lknee"] = 0.1
+        return sample
+
+
+def test_interactive_procedure_with_a_refused_step_and_a_redo():
+    board = UnpluggedAtFirst(jig=True, robot=ROBOT).open()
+    prompts, said = [], []
+    redo_once = {"motors off, joints at rest": True}
+
+    def ask(prompt):
+        prompts.append(prompt)
+        if "fix it" in prompt:
+            board.plugged = True  # the person plugs the pot in
+            return ""
+        if prompt.strip() == "Enter to accept, r to redo":
+            step = next((s for s in redo_once if redo_once[s]), None)
+            if step:
+                redo_once[step] = False
+                return "r"
+        return ""
+
+    data = Procedure(board, say=said.append, ask=ask).run("sim3", "sim")
+    assert any("refused: lknee" in line and "flat signal" in line for line in said)
+    assert said.count("- motors off, joints at rest") == 2  # redone once on request
+    assert data["motors"]["lknee"]["sign"] == HiddenRobot.draw(ROBOT).motor_sign["lknee"]
+
+
+def test_cli_writes_the_file_keeps_a_backup_and_checks(tmp_path, capsys):
+    out = tmp_path / "sim3.yaml"
+    url = f"sim://?jig=1&robot={ROBOT}"
+    assert main(["calibrate", "--auto", "--board", url, "--robot", "sim3",
+                 "--out", str(out)]) == 0
+    assert load_calibration(out).robot == "sim3"
+    assert main(["calibrate", "--auto", "--board", url, "--out", str(out)]) == 0
+    assert out.with_suffix(".yaml.bak").exists()
+    assert main(["calibrate", "--auto", "--board", url, "--check", str(out)]) == 0
+    code = main(["calibrate", "--auto", "--board", url,
+                 "--check", str(PROJECT_ROOT / "calibration" / "sim.yaml")])
+    assert code == EXIT_FAULT and "drift:" in capsys.readouterr().out
