@@ -12,7 +12,9 @@ The robot hangs in a jig, trunk level, feet free. ``--auto`` does what the robot
 4. foot switches read open in the jig, and closed once the robot stands (the jig is lowered,
    or a person puts RunBot down); the threshold sits halfway;
 5. the accelerometer's zero is read at rest with the trunk level; its scale follows from the
-   sensor's data-sheet sensitivity so that V_AS changes ``v_as_per_ms2`` per m/s².
+   sensor's data-sheet sensitivity so that V_AS changes ``v_as_per_ms2`` per m/s²;
+6. the UBC servo's pulse widths at its two ends are entered by the person (no sensor);
+   ``--auto`` keeps the nominal ones.
 
 Without ``--auto`` a person is asked to confirm each step (and can redo it). Every step checks
 what it measured and refuses with the reason: a flat signal (pot unplugged), a reversed or
@@ -205,11 +207,39 @@ class Procedure:
         elif self.ask:
             self.ask("lift RunBot back into the jig, then Enter")
 
+    def ubc_mapping(self) -> dict[str, float]:
+        """Step 6. The UBC has no angle sensor: a person finds the pulse widths that put it at
+        its two ends (--auto keeps the servo's nominal 600/2400 µs and says so)."""
+        if not self.ask:
+            self.say("- UBC: no sensor to measure it; nominal pulse widths kept")
+            return dict(self.ubc)
+        out = dict(self.ubc)
+        for key, angle in (("pulse_us_at_min", out["min_deg"]), ("pulse_us_at_max",
+                                                                  out["max_deg"])):
+            while True:
+                answer = self.ask(f"UBC pulse width (µs) that puts it at {angle:g}° "
+                                  f"[{out[key]:g}]").strip()
+                try:
+                    value = float(answer) if answer else out[key]
+                except ValueError:
+                    self.say(f"  {answer!r} is not a number")
+                    continue
+                if not 400.0 <= value <= 2600.0:
+                    self.say(f"  {value:g} µs is outside what an RC servo takes (400–2600)")
+                    continue
+                out[key] = value
+                break
+        if abs(out["pulse_us_at_max"] - out["pulse_us_at_min"]) < 500:
+            raise CalibrationRefused("the UBC's two ends are less than 500 µs apart: "
+                                     "check the servo and the pulse widths entered")
+        return out
+
     def run(self, robot: str, board_kind: str) -> dict[str, Any]:
         """The whole procedure; the board ends in safe-off whatever happens."""
         try:
             joints, motors = self.joints()
             feet, accel = self.feet_and_accel(motors)
+            ubc = self.ubc_mapping()
         finally:
             self.board.safe_off()
         return {
@@ -224,7 +254,7 @@ class Procedure:
             "feet": feet,
             "accel": accel,
             "motors": motors,
-            "ubc": dict(self.ubc),
+            "ubc": ubc,
         }
 
 

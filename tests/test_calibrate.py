@@ -150,8 +150,16 @@ def test_interactive_procedure_with_a_refused_step_and_a_redo():
                 return "r"
         return ""
 
-    data = Procedure(board, say=said.append, ask=ask).run("sim3", "sim")
+    answers = iter(["2500", "abc", "560", ""])  # the UBC step: a bad value, then retyped
+
+    def ask_ubc(prompt):
+        return next(answers) if prompt.startswith("UBC pulse") else ask(prompt)
+
+    data = Procedure(board, say=said.append, ask=ask_ubc).run("sim3", "sim")
     assert any("refused: lknee" in line and "flat signal" in line for line in said)
+    assert any("'abc' is not a number" in line for line in said)
+    assert data["ubc"]["pulse_us_at_min"] == 2500.0  # the person entered it
+    assert data["ubc"]["pulse_us_at_max"] == 560.0
     assert said.count("- motors off, joints at rest") == 2  # redone once on request
     assert data["motors"]["lknee"]["sign"] == HiddenRobot.draw(ROBOT).motor_sign["lknee"]
 
