@@ -24,6 +24,7 @@ and the board is put in safe-off when the procedure ends, fails, or is interrupt
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -187,10 +188,37 @@ class Procedure:
             feet[foot] = {"threshold_v": round((v_open + v_closed) / 2, 4),
                           "contact_below": bool(v_closed < v_open)}
         self._check_channel("accel", lifted["accel"])
-        scale = self.v_as_per_ms2 / self.accel_sensitivity_v_per_ms2
+        sensitivity = self._step("accelerometer at known tilts", self._tilt_sensitivity)
+        scale = self.v_as_per_ms2 / sensitivity
         accel = {"zero_v": round(lifted["accel"] - self.v_as_at_rest / scale, 6),
                  "scale": round(scale, 6)}
         return feet, accel
+
+    TILT_DEG = 20.0
+
+    def _tilt_sensitivity(self) -> float:
+        """Volts per m/s² along the sensor's axis, from tilting the jig ±20° (gravity is the
+        known input), averaged long enough to beat the 2 mV converter steps; the data-sheet
+        value where the jig cannot tilt."""
+        if not hasattr(self.board, "jig_pitch_deg"):
+            self.say(f"  no tilting jig: data-sheet sensitivity "
+                     f"{self.accel_sensitivity_v_per_ms2:g} V/(m/s²) used")
+            return self.accel_sensitivity_v_per_ms2
+        readings = {}
+        for pitch in (-self.TILT_DEG, self.TILT_DEG):
+            self.board.jig_pitch_deg = pitch
+            readings[pitch] = self._hold({}, 2 * self.settle_s)["accel"]
+        self.board.jig_pitch_deg = 0.0
+        self._hold({}, 0.5)
+        # leaning back by θ puts +g·sin θ along the forward axis, leaning forward −g·sin θ
+        g_component = 9.80665 * math.sin(math.radians(self.TILT_DEG))
+        sensitivity = (readings[-self.TILT_DEG] - readings[self.TILT_DEG]) / (2 * g_component)
+        if abs(sensitivity) < 0.2 * self.accel_sensitivity_v_per_ms2:
+            raise CalibrationRefused(
+                f"accel: tilting ±{self.TILT_DEG:g}° changed it by only "
+                f"{abs(readings[-self.TILT_DEG] - readings[self.TILT_DEG]) * 1000:.0f} mV: is "
+                "the accelerometer connected, and mounted along the walking direction?")
+        return sensitivity
 
     def _stand(self) -> None:
         if hasattr(self.board, "jig_height_m"):

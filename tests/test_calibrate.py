@@ -47,6 +47,15 @@ def test_joint_angles_within_one_degree_over_the_range(auto_cal):
     assert worst < 1.0
 
 
+def test_accelerometer_scale_from_tilts(auto_cal):
+    from firmware_io.sim.hidden import calibration_data
+
+    data, _ = auto_cal
+    exact = calibration_data(HiddenRobot.draw(ROBOT))["accel"]
+    assert data["accel"]["scale"] == pytest.approx(exact["scale"], rel=0.02)
+    assert data["accel"]["zero_v"] == pytest.approx(exact["zero_v"], abs=0.01)
+
+
 def test_motor_signs_are_the_hidden_robots(auto_cal):
     data, _ = auto_cal
     hidden = HiddenRobot.draw(ROBOT)

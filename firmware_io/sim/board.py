@@ -48,7 +48,8 @@ START_X_M = 0.0
 START_SPEED_MPS = 0.15
 JIG_HEIGHT_M = 0.40
 """With ``jig=1`` the trunk is held level with the hip axis this high: the feet hang free.
-Lowering ``jig_height_m`` to 0.23 puts both feet on the ground (for the foot switches)."""
+Lowering ``jig_height_m`` to 0.23 puts both feet on the ground (for the foot switches);
+``jig_pitch_deg`` tilts it (positive: front down), for the accelerometer's scale."""
 """The robot is let go with a small forward push, as the experimenter does."""
 
 
@@ -111,6 +112,7 @@ class SimBoard(Board):
         self.hidden = HiddenRobot.draw(robot)
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
+        self.jig_pitch_deg = 0.0
         self.model: mujoco.MjModel | None = None
         self.data: mujoco.MjData | None = None
 
@@ -255,6 +257,7 @@ class SimBoard(Board):
         d.ctrl[act["ubc"]] = math.radians(self._ubc_target_deg)
         if self.jig:
             m.qpos_spring[self._qadr["rootz"]] = self.jig_height_m - 0.23
+            m.qpos_spring[self._qadr["pitch"]] = math.radians(self.jig_pitch_deg)
         mujoco.mj_step(m, d, nstep=self._substeps)
         self._tick += 1
         self._track_events()
