@@ -440,17 +440,13 @@ def _experiment(args: argparse.Namespace) -> int:
         return 0
     if args.which == "fig4":
         from runbot_hw.plots import plot_curves
-        from runbot_hw.train import load_dataset, train
 
         if not args.logs:
             raise ConfigError("experiment fig4 needs --logs LOG ... (from `experiment walks`)")
-        data = load_dataset(args.logs)
-        curves, rows = {}, []
-        for inputs in ("motor", "sensors", "both"):
-            r = train(data, inputs=inputs, method="batch", epochs=args.epochs, restarts=2)
-            curves[inputs] = r.curve
-            rows.append({"inputs": inputs, "train_mse": r.train_mse, "test_mse": r.test_mse})
-            print(f"{inputs:8s} train MSE {r.train_mse:.5f}  held-out MSE {r.test_mse:.5f}")
+        rows, curves = ex.fig4(args.logs, epochs=args.epochs)
+        for row in rows:
+            print(f"{row['inputs']:8s} train MSE {row['train_mse']:.5f}  "
+                  f"held-out MSE {row['test_mse']:.5f}")
         plot_curves(curves, out / "fig4.png", "Fig. 4: IM learning curves by input set")
         (out / "fig4.json").write_text(json.dumps(rows, indent=1))
         print(f"plot: {out / 'fig4.png'}")

@@ -126,6 +126,22 @@ def training_walks(config_path: str | None, seeds: Iterable[int], duration_s: fl
     return [Path(r["log"]) for r in results]
 
 
+# -- Fig. 4 ---------------------------------------------------------------------------------
+
+def fig4(logs: list[Path], epochs: int = 1500, restarts: int = 2
+         ) -> tuple[list[dict[str, Any]], dict[str, list[float]]]:
+    """Train the IM on each input set: (rows of train/held-out MSE, learning curves)."""
+    from runbot_hw.train import load_dataset, train
+
+    data = load_dataset(logs)
+    rows, curves = [], {}
+    for inputs in ("motor", "sensors", "both"):
+        r = train(data, inputs=inputs, method="batch", epochs=epochs, restarts=restarts)
+        curves[inputs] = r.curve
+        rows.append({"inputs": inputs, "train_mse": r.train_mse, "test_mse": r.test_mse})
+    return rows, curves
+
+
 # -- experiment 1 ---------------------------------------------------------------------------
 
 def exp1(config_path: str | None, tracks: list[str], ws: list[float], runs: int,

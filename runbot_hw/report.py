@@ -11,7 +11,6 @@ from pathlib import Path
 from runbot_hw import experiments as ex
 from runbot_hw.config import PROJECT_ROOT, load_config
 from runbot_hw.plots import plot_curves
-from runbot_hw.train import load_dataset, train
 
 DOCS = PROJECT_ROOT / "docs"
 W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2]
@@ -24,12 +23,8 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
     walks_dir = Path(load_config(Path(config) if config else None).log_dir) / "report-walks"
     t0 = time.perf_counter()
     logs = ex.training_walks(config, range(10), 40.0, walks_dir, executor, progress)
-    data = load_dataset(logs)
-    fig4, curves = [], {}
-    for inputs in ("motor", "sensors", "both"):
-        r = train(data, inputs=inputs, method="batch", epochs=1500, restarts=2)
-        curves[inputs] = r.curve
-        fig4.append((inputs, r.train_mse, r.test_mse))
+    rows, curves = ex.fig4(logs)
+    fig4 = [(r["inputs"], r["train_mse"], r["test_mse"]) for r in rows]
     plot_curves(curves, figures / "fig4.png", "Fig. 4: IM learning curves by input set (sim)")
     t1 = time.perf_counter()
     table = ex.exp1(config, ["1", "2"], W_GRID, runs, executor, progress=progress)
