@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_loop.py
 	$(BIN)/python benchmarks/bench_replay_train.py
 	$(BIN)/python benchmarks/bench_serial.py
+	$(BIN)/python benchmarks/bench_usbdux.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

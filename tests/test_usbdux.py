@@ -214,3 +214,61 @@ def test_the_ubc_pulse_reaches_the_board_as_pwm():
 def test_full_speed_board_refuses_clearly():
     with pytest.raises(BoardConfigError, match="high-speed"):
         board_with(EmulatedUsbDux(high_speed=False)).open()
+
+
+def test_single_conversion_and_channel_map_from_the_url():
+    board = open_board("usbdux://?ad=accel:0,lhip:1,lknee:2,rhip:3,rknee:4,lfoot:5,rfoot:6",
+                       backend=UsbDuxBackend(EmulatedUsbDux(analog=lambda ch: 0.25 * ch)),
+                       firmware=IMAGE)
+    with board:
+        assert board.convert("rknee") == pytest.approx(1.0, abs=0.002)
+        assert board.read().analog["accel"] == pytest.approx(0.0, abs=0.002)
+    with pytest.raises(BoardConfigError, match="ad='lhip'"):
+        open_board("usbdux://?ad=lhip")
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+def test_ad_read_times_out_when_the_firmware_stops(threaded):
+    from firmware_io import BoardTimeoutError
+
+    emulated = EmulatedUsbDux()
+    board = board_with(emulated, threaded=threaded).open()
+    board.read()
+    emulated.running = False  # e.g. the board was reset under us
+    with pytest.raises(BoardTimeoutError, match="AD read timed out"):
+        for _ in range(100):  # threaded: scans read before the stop may still be handed out
+            board.read()
+    board.close()
+
+
+def test_reader_thread_hands_out_the_newest_scan_and_counts_missed_ones():
+    import time
+
+    level = [0.0]
+
+    def analog(channel):
+        level[0] += 0.001
+        return level[0] if channel == 0 else 0.0
+
+    board = board_with(EmulatedUsbDux(analog=analog), threaded=True).open()
+    first = board.read().analog["lhip"]
+    time.sleep(0.05)  # the thread keeps draining the stream meanwhile
+    later = board.read().analog["lhip"]
+    assert later > first + 0.002 and board.missed > 0
+    board.close()
+
+
+REAL_FIRMWARE = "/lib/firmware/usbdux_firmware.bin"
+REAL_SHA256 = "cf5de50cf5160446c3b3c4db99706f2722f6f282c2f216dab9ca517aad7b0620"
+
+
+def test_the_real_firmware_image_arrives_whole():
+    from pathlib import Path
+
+    if not Path(REAL_FIRMWARE).exists():
+        pytest.skip("Debian's firmware-linux-free is not installed")
+    emulated = EmulatedUsbDux()
+    with UsbDuxBoard(backend=UsbDuxBackend(emulated), firmware=Path(REAL_FIRMWARE),
+                     sha256=REAL_SHA256):
+        assert emulated.firmware_size == 1770
+        assert bytes(emulated.ram[:1770]) == Path(REAL_FIRMWARE).read_bytes()

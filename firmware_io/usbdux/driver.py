@@ -2,6 +2,7 @@
 
     usbdux://?firmware=/lib/firmware/usbdux_firmware.bin&sha256=...
     usbdux://?emulate=sim&track=1&seed=3        the real driver against an emulated board
+    usbdux://?ad=lhip:0,lknee:1,rhip:2,rknee:3,lfoot:4,rfoot:5,accel:6&da=lhip:0,...
 
 Open: find 13d8:0001/0002, detach a kernel driver that holds the interface, set the
 configuration, claim interface 0, alternate setting 3, upload the firmware (0xA0: hold CPUCS,
@@ -13,8 +14,10 @@ channel is which sensor and which DA channel which motor.
 The UBC servo is driven by PWM (high speed only): command 7 with the period's fx2delay, then
 one 512-byte pattern per tick on EP 0x04 (a ~5 ms frame: 9.7 µs steps of pulse width).
 
-Not done yet: a reader thread that keeps the AD stream and the PWM stream running between
-ticks, and counters of missed or stale frames.
+On hardware a reader thread keeps the iso AD stream drained, hands ``read()`` the newest scan
+(waiting at most 50 ms for a new one) and counts scans that were overwritten unread
+(``missed``). Not done yet: keeping a PWM bulk write pending between ticks (the firmware stops
+the pulses when EP4 runs empty, §7), so today the pattern is written once per tick.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from __future__ import annotations
 import errno
 import hashlib
 import struct
+import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -59,7 +63,7 @@ class UsbDuxBoard(Board):
     def __init__(self, *, backend: Any = None, firmware: Path | bytes = DEFAULT_FIRMWARE,
                  sha256: str | None = None, ad_channels: Mapping[str, int] | None = None,
                  da_channels: Mapping[str, int] | None = None, source: Board | None = None,
-                 **base: Any) -> None:
+                 threaded: bool | None = None, **base: Any) -> None:
         super().__init__(**base)
         self.backend = backend
         self.firmware = firmware
@@ -75,11 +79,24 @@ class UsbDuxBoard(Board):
         self._order = sorted(self.ad, key=self.ad.__getitem__)
         self._seq = 0
         self._pwm_delay = p.pwm_delay_for(PWM_PERIOD_S)
+        # A reader thread keeps the iso stream drained and the newest scan at hand; a
+        # lockstep simulator behind the emulator is read synchronously instead.
+        self.threaded = (source is None) if threaded is None else threaded
+        self.missed = 0
+        self._cond = threading.Condition()
+        self._scan: tuple[bytes, int] | None = None
+        self._scan_count = 0
+        self._taken = 0
+        self._reader_error: BaseException | None = None
+        self._stop = threading.Event()
 
     @classmethod
     def from_url(cls, location: str, options: Mapping[str, str],
                  overrides: Mapping[str, Any]) -> Board:
         kwargs: dict[str, Any] = {}
+        for key, arg in (("ad", "ad_channels"), ("da", "da_channels")):
+            if key in options:
+                kwargs[arg] = _channel_map(key, options[key])
         if "firmware" in options:
             kwargs["firmware"] = Path(options["firmware"])
         if "sha256" in options:
@@ -89,7 +106,7 @@ class UsbDuxBoard(Board):
             from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend
 
             rest = {k: v for k, v in options.items() if k not in ("emulate", "firmware",
-                                                                   "sha256")}
+                                                                   "sha256", "ad", "da")}
             query = "&".join(f"{k}={v}" for k, v in rest.items())
             source = open_board(f"{options['emulate']}://" + (f"?{query}" if query else ""),
                                 rate_hz=float(overrides.get("rate_hz", 250.0)))
@@ -99,11 +116,22 @@ class UsbDuxBoard(Board):
             kwargs["source"] = source
             kwargs.setdefault("firmware", bytes(1770))  # the emulator runs any image
         kwargs.update(overrides)
-        return cls(**kwargs)
+        board = cls(**kwargs)
+        if board.source is not None:
+            board.clocked = board.source.clocked  # a lockstep simulator behind the emulator
+        return board
 
     @property
     def calibration_kind(self) -> str:
         return self.source.calibration_kind if self.source else self.scheme
+
+    def convert(self, name: str) -> float:
+        """One conversion of one input now (command 4), for calibration."""
+        self._require_open("convert")
+        control = p.adc_control_byte(self.ad[name], AD_RANGE)
+        self._command(p.single_ai(control), f"single AD of {name}")
+        reply = self._reply(p.CMD_SINGLE_AI, f"single AD of {name}")
+        return p.decode_ai(struct.unpack("<H", reply[2:4])[0], AD_RANGE)
 
     # -- USB helpers --------------------------------------------------------------------------
 
@@ -202,8 +230,38 @@ class UsbDuxBoard(Board):
             raise BoardConfigError("the USB-DUX runs at full speed: its PWM (the UBC servo) "
                                    "needs a high-speed (USB 2.0) port")
         self._command(p.command(p.CMD_PWM_ON, [self._pwm_delay]), "PWM on")
+        if self.threaded:
+            self._stop.clear()
+            self._reader = threading.Thread(target=self._read_stream, name="usbdux-ai",
+                                            daemon=True)
+            self._reader.start()
+
+    def _packet(self) -> bytes:
+        size = self.dev[0][(p.INTERFACE, p.ALT_SETTING)][3].wMaxPacketSize
+        data = bytes(self._usb("AD read", self.dev.read, p.EP_AI, size, p.TIMEOUT_MS))
+        if len(data) < 2 * len(self._order):
+            raise BoardProtocolError(f"USB-DUX: short AD packet ({len(data)} bytes)")
+        return data
+
+    def _read_stream(self) -> None:
+        try:
+            while not self._stop.is_set():
+                data = self._packet()
+                with self._cond:
+                    if self._scan_count > self._taken:
+                        self.missed += 1  # the previous scan was never read
+                    self._scan_count += 1
+                    self._scan = (data, time.monotonic_ns())
+                    self._cond.notify_all()
+        except BoardError as exc:
+            with self._cond:
+                self._reader_error = exc
+                self._cond.notify_all()
 
     def _close(self) -> None:
+        self._stop.set()
+        if self.threaded and getattr(self, "_reader", None) is not None:
+            self._reader.join(2.0)
         if self.dev is not None:
             usb.util.dispose_resources(self.dev)
             self.dev = None
@@ -211,14 +269,25 @@ class UsbDuxBoard(Board):
             self.source.close()
 
     def _read(self) -> RawSample:
-        size = self.dev[0][(p.INTERFACE, p.ALT_SETTING)][3].wMaxPacketSize
-        data = bytes(self._usb("AD read", self.dev.read, p.EP_AI, size, p.TIMEOUT_MS))
-        if len(data) < 2 * len(self._order):
-            raise BoardProtocolError(f"USB-DUX: short AD packet ({len(data)} bytes)")
+        if self.threaded:
+            with self._cond:
+                deadline = time.monotonic() + 0.05
+                while self._scan_count <= self._taken and self._reader_error is None:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        raise BoardTimeoutError("USB-DUX: no new AD scan for 50 ms")
+                    self._cond.wait(left)
+                if self._reader_error is not None:
+                    raise self._reader_error
+                assert self._scan is not None
+                data, t_ns = self._scan
+                self._taken = self._scan_count
+        else:
+            data, t_ns = self._packet(), time.monotonic_ns()
         words = struct.unpack(f"<{len(self._order)}H", data[:2 * len(self._order)])
         analog = {name: p.decode_ai(w, AD_RANGE) for name, w in zip(self._order, words)}
         self._seq += 1
-        return RawSample(t_ns=time.monotonic_ns(), analog=analog, seq=self._seq)
+        return RawSample(t_ns=t_ns, analog=analog, seq=self._seq)
 
     def _write(self, command: RawCommand) -> None:
         pattern = p.pwm_pattern({UBC_PWM_BIT: command.ubc_pulse_us}, self._pwm_delay)
@@ -227,7 +296,18 @@ class UsbDuxBoard(Board):
         self._command(p.ao(values), "DA write")
 
     def describe(self) -> dict[str, Any]:
-        return {**super().describe(), "ad": self.ad, "da": self.da}
+        return {**super().describe(), "ad": self.ad, "da": self.da, "missed": self.missed,
+                "threaded": self.threaded}
+
+
+def _channel_map(key: str, text: str) -> dict[str, int]:
+    """``lhip:0,lknee:1,...`` from a URL option, naming the option when it does not parse."""
+    try:
+        pairs = [item.split(":") for item in text.split(",") if item]
+        return {name.strip(): int(ch) for name, ch in pairs}
+    except ValueError:
+        raise BoardConfigError(f"usbdux:// option {key}={text!r}: expected name:channel,..."
+                               ) from None
 
 
 class SourceWiring:

@@ -121,10 +121,19 @@ def pwm_delay_for(period_s: float) -> int:
 def pwm_pattern(pulses_us: dict[int, float], fx2delay: int) -> bytes:
     """512 bytes, one per slot: bit b is high while the slot starts before bit b's pulse ends."""
     slot_us = pwm_period_s(fx2delay) / PWM_SLOTS * 1e6
-    widths = {bit: max(0, min(PWM_SLOTS, round(us / slot_us))) for bit, us in pulses_us.items()}
-    return bytes(sum(1 << bit for bit, w in widths.items() if i < w) for i in range(PWM_SLOTS))
+    widths = sorted((max(0, min(PWM_SLOTS, round(us / slot_us))), bit)
+                    for bit, us in pulses_us.items())
+    # piecewise constant: every bit is high from slot 0 until its width
+    out, start, mask = b"", 0, sum(1 << bit for _, bit in widths)
+    for width, bit in widths:
+        out += bytes([mask]) * (width - start)
+        start, mask = max(start, width), mask & ~(1 << bit)
+    return out + bytes(PWM_SLOTS - start)
 
 
 def pwm_pulse_us(pattern: bytes, bit: int, fx2delay: int) -> float:
     slot_us = pwm_period_s(fx2delay) / PWM_SLOTS * 1e6
-    return sum(1 for byte in pattern if byte >> bit & 1) * slot_us
+    return pattern.translate(_BIT_TABLES[bit]).count(1) * slot_us
+
+
+_BIT_TABLES = [bytes((b >> bit) & 1 for b in range(256)) for bit in range(8)]
