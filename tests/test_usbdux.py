@@ -272,3 +272,26 @@ def test_the_real_firmware_image_arrives_whole():
                      sha256=REAL_SHA256):
         assert emulated.firmware_size == 1770
         assert bytes(emulated.ram[:1770]) == Path(REAL_FIRMWARE).read_bytes()
+
+
+def test_dio_config_and_pwm_off():
+    emulated = EmulatedUsbDux()
+    with board_with(emulated) as board:
+        board._command(p.command(p.CMD_DIO_CFG, [0xF0]), "dio config")
+        assert emulated.dio_dir == 0xF0
+        board._command(p.command(p.CMD_PWM_OFF), "pwm off")
+        assert not emulated.pwm_on
+        with pytest.raises(Exception, match="UBC PWM timed out"):
+            board.write(RawCommand(dict.fromkeys(JOINTS, 0.0), 1500.0))  # EP4 not drained
+
+
+def test_nothing_answers_before_the_firmware_runs():
+    import usb.core
+
+    emulated = EmulatedUsbDux()
+    backend = UsbDuxBackend(emulated)
+    dev = usb.core.find(idVendor=p.VENDOR, idProduct=0x0001, backend=backend)
+    dev.set_configuration()
+    dev.set_interface_altsetting(0, 3)
+    with pytest.raises(usb.core.USBTimeoutError):
+        dev.write(p.EP_CMD, p.dio_bits(0, 0), 100)
