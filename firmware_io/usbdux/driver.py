@@ -34,7 +34,7 @@ from typing import Any
 import usb.core
 import usb.util
 
-from firmware_io.board import Board, option
+from firmware_io.board import Board
 from firmware_io.errors import (
     BoardBusyError,
     BoardConfigError,
@@ -341,5 +341,3 @@ class SourceWiring:
             self.pending.clear()
             self.sample = None
 
-
-__all__ = ["BoardError", "UsbDuxBoard", "option"]
