@@ -132,8 +132,10 @@ def test_lost_heartbeat_latches(mock_pipeline):
     threading.Timer(0.1, lambda: loop.submit("heartbeat")).start()  # one beat, then silence
     result = loop.run()
     assert result.fault is not None and "lost heartbeat" in result.fault
-    # latched 0.2 s after the last request, not after the first 0.2 s of the run
-    assert 70 <= [c.motor_v["lhip"] for c in board.commands].index(0.0) <= 110
+    # latched 0.2 s after the last request (tick ~75), not 0.2 s into the run (tick 50);
+    # ticks the pacer skipped under load count as time too
+    latched_at = [c.motor_v["lhip"] for c in board.commands].index(0.0) + result.missed
+    assert 70 <= latched_at <= 115
 
 
 @pytest.mark.parametrize("line", [

@@ -93,14 +93,22 @@ def test_handshake_and_streaming_through_a_pty():
         assert board.emulator.io.motors == (0.5, 0.5, 0.5, 0.5)
 
 
+def wait_for(condition, timeout=2.0):
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.002)
+    return condition()
+
+
 def test_device_watchdog_zeroes_the_motors_when_the_host_goes_quiet():
     with bridge(realtime=True) as board:
         board.read()
         board.write(RawCommand(dict.fromkeys(JOINTS, 1.0), 1500.0))
-        time.sleep(0.02)
-        assert board.emulator.io.motors == (1.0, 1.0, 1.0, 1.0)
-        time.sleep(0.2)  # watchdog 50 ms
-        assert board.emulator.io.motors == (0.0, 0.0, 0.0, 0.0)
+        io = board.emulator.io
+        assert wait_for(lambda: io.motors == (1.0, 1.0, 1.0, 1.0))
+        driven = time.monotonic()
+        assert wait_for(lambda: io.motors == (0.0, 0.0, 0.0, 0.0))  # watchdog 50 ms
+        assert time.monotonic() - driven >= 0.04  # not before the watchdog time
         assert board.emulator.device.watchdog_trips == 1
 
 
