@@ -172,8 +172,12 @@ def test_control_socket_end_to_end(tmp_path):
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as raw:
         raw.connect(str(sock))
         raw.sendall(b"garbage\n" + b'{"cmd": "explode"}\n' + b"x" * 5000 + b"\n")
-        replies = raw.makefile().readline(), raw.makefile().readline()
-    assert all(not json.loads(r)["ok"] for r in replies)
+        stream = raw.makefile()
+        replies = [json.loads(stream.readline()) for _ in range(3)]
+    assert [r["ok"] for r in replies] == [False, False, False]
+    assert "not a JSON line" in replies[0]["error"]
+    assert "unknown command 'explode'" in replies[1]["error"]
+    assert replies[2]["error"] == "request line too long"
     status = request(sock, {"cmd": "status"})["result"]
     assert status["state"] == "running" and status["w"] == config.w
     assert request(sock, {"cmd": "set", "key": "w", "value": 0.2})["result"] == {"w": 0.2}
