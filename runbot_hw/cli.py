@@ -160,6 +160,8 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--method", default="batch", choices=("batch", "incremental"))
     train.add_argument("--epochs", type=int, default=2000)
     train.add_argument("--restarts", type=int, default=3, help="seeds tried (default 3)")
+    train.add_argument("--rate", type=_positive, default=0.01,
+                       help="incremental learning rate (default 0.01)")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--skip", type=float, default=2.0, metavar="S",
                        help="seconds of transient dropped from each log (default 2)")
@@ -355,6 +357,7 @@ def _train(args: argparse.Namespace) -> int:
 
     result = train(data, inputs=args.inputs, method=args.method, epochs=args.epochs,
                    restarts=args.restarts, seed=args.seed, max_patterns=args.max_patterns,
+                   rate=args.rate,
                    progress=progress)
     print(file=sys.stderr)
     name = args.name or args.out.stem

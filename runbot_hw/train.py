@@ -135,26 +135,38 @@ class Network:
 Progress = Callable[[int, float], None]
 
 
+def _incremental_epoch(w1: np.ndarray, w2: np.ndarray, sh: float, so: float,
+                       xb_all: np.ndarray, y: np.ndarray, rng: np.random.Generator,
+                       rate: float) -> None:
+    for i in rng.permutation(len(y)):
+        xb = xb_all[i]
+        h = np.tanh(sh * (w1 @ xb))
+        out = so * (w2[:-1] @ h + w2[-1])
+        err = (out - y[i]) * so
+        dh = err * w2[:-1] * (1.0 - h * h) * sh
+        w2[:-1] -= rate * err * h
+        w2[-1] -= rate * err
+        w1 -= rate * np.outer(dh, xb)
+
+
 def train_incremental(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
-                      rng: np.random.Generator, rate: float = 0.7,
+                      rng: np.random.Generator, rate: float = 0.01,
                       progress: Progress | None = None) -> list[float]:
     """Standard backpropagation, weights updated after each pattern, patterns shuffled.
 
-    FANN's incremental training uses learning rate 0.7 by default."""
+    FANN's default learning rate, 0.7, suits its steepness-0.5 activations; with the paper's
+    tanh(x) and these nearly rectangular targets it diverges, so the default here is 0.01.
+    A diverging run (non-finite MSE) stops with a ConfigError that says to lower the rate."""
     w1, w2, sh, so = net.w1, net.w2, net.steepness_hidden, net.steepness_output
     xb_all = np.hstack([x, np.ones((len(x), 1))])
     curve = []
     for epoch in range(epochs):
-        for i in rng.permutation(len(y)):
-            xb = xb_all[i]
-            h = np.tanh(sh * (w1 @ xb))
-            out = so * (w2[:-1] @ h + w2[-1])
-            err = (out - y[i]) * so
-            dh = err * w2[:-1] * (1.0 - h * h) * sh
-            w2[:-1] -= rate * err * h
-            w2[-1] -= rate * err
-            w1 -= rate * np.outer(dh, xb)
+        with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
+            _incremental_epoch(w1, w2, sh, so, xb_all, y, rng, rate)
         curve.append(net.mse(x, y))
+        if not np.isfinite(curve[-1]):
+            raise ConfigError(f"incremental training diverged in epoch {epoch + 1} at learning "
+                              f"rate {rate:g}: lower --rate")
         if progress:
             progress(epoch, curve[-1])
     return curve
@@ -198,6 +210,7 @@ class TrainResult:
 
 
 def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs: int = 2000,
+          rate: float = 0.01,
           restarts: int = 3, seed: int = 0, hidden: int = 3, holdout: float = 0.2,
           max_patterns: int | None = None,
           progress: Callable[[int, int, int, float], None] | None = None) -> TrainResult:
@@ -238,7 +251,7 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
         if method == "batch":
             curve = train_batch(net, xtr, ytr, epochs, report)
         else:
-            curve = train_incremental(net, xtr, ytr, epochs, rng, progress=report)
+            curve = train_incremental(net, xtr, ytr, epochs, rng, rate=rate, progress=report)
         result = TrainResult(net, names, curve[-1], net.mse(xte, yte), curve, seed=r,
                              seconds=time.perf_counter() - t0)
         if best is None or result.test_mse < best.test_mse:
