@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping
 from importlib.metadata import entry_points
 from types import TracebackType
 from typing import Any, ClassVar, Self
-from urllib.parse import parse_qsl, urlsplit
+from urllib.parse import parse_qsl, urlencode, urlsplit
 
 from firmware_io.errors import BoardConfigError, BoardStateError
 from firmware_io.samples import RawCommand, RawSample, zero_command
@@ -245,3 +245,11 @@ def flag(text: str) -> bool:
     if text.lower() in ("0", "false", "no", "off"):
         return False
     raise ValueError("expected 1/0, true/false, yes/no or on/off")
+
+
+def open_source(scheme: str, options: Mapping[str, str], exclude: set[str],
+                rate_hz: float) -> Board:
+    """The board an emulator relays: ``scheme`` with the URL options the emulator does not
+    use itself (``serial://emulate?source=sim&track=1`` → ``sim://?track=1``)."""
+    query = urlencode({k: v for k, v in options.items() if k not in exclude})
+    return open_board(f"{scheme}://" + (f"?{query}" if query else ""), rate_hz=rate_hz)

@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 from firmware_io.board import Board, open_board
-from firmware_io.errors import BoardError
 from runbot_hw.calibration import load_calibration
 from runbot_hw.config import Config, load_gait, load_gaits, load_im
 from runbot_hw.loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
@@ -63,14 +62,6 @@ def source_files(config: Config) -> dict[str, bytes]:
         if path.is_file():
             files[path.name] = path.read_bytes()
     return files
-
-
-def _safe_off(board: Board, recorder: Recorder) -> None:
-    try:
-        board.safe_off()
-        recorder.event("safe_off", "end of run")
-    except BoardError as exc:
-        recorder.event("safe_off_failed", str(exc), level="error")
 
 
 @dataclass
@@ -147,7 +138,7 @@ async def run_daemon(config: Config, duration_s: float | None = None,
                 done.set()
                 notify.send(STOPPING="1")
                 await supervisor
-                _safe_off(board, recorder)
+                loop.safe_off("end of run", level="info")
             why = ("signal" if signalled else
                    "duration reached" if loop.max_ticks is not None
                    and loop.tick >= loop.max_ticks else "ended")

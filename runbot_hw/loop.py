@@ -200,7 +200,7 @@ class ControlLoop:
             return {"state": "latched"}
         if name == "stop":
             self.running = False
-            self._safe_off("stop requested")
+            self.safe_off("stop requested")
             return {"state": "stopped"}
         if name == "start":
             if self.fault:
@@ -228,10 +228,11 @@ class ControlLoop:
         if self.recorder:
             self.recorder.event(kind, message, self.tick, level)
 
-    def _safe_off(self, why: str) -> None:
+    def safe_off(self, why: str, level: str = "warning") -> None:
+        """Motors off, UBC to zero, and an event saying why (or why it failed)."""
         try:
             self.board.safe_off()
-            self._event("safe_off", why, "warning")
+            self._event("safe_off", why, level)
         except BoardError as exc:
             self._event("safe_off_failed", f"{why}: {exc}", "error")
 
@@ -239,7 +240,7 @@ class ControlLoop:
         if self.fault is None:
             self.fault = cause
             self._event("fault", cause, "error")
-            self._safe_off(f"after fault: {cause}")
+            self.safe_off(f"after fault: {cause}")
 
     def _reset(self) -> dict[str, Any]:
         cleared, self.fault = self.fault, None

@@ -19,7 +19,7 @@ from typing import Any
 
 import serial
 
-from firmware_io.board import Board, flag, open_board, option
+from firmware_io.board import Board, flag, open_source, option
 from firmware_io.errors import (
     BoardConfigError,
     BoardDisconnectedError,
@@ -67,12 +67,9 @@ class SerialBridgeBoard(Board):
         if location == "emulate":
             from firmware_io.serial_bridge.emulator import PtyEmulator
 
-            source = options.get("source", "sim")
-            passthrough = {k: v for k, v in options.items()
-                           if k not in ("source", "baud", "watchdog_ms", "realtime")}
-            query = "&".join(f"{k}={v}" for k, v in passthrough.items())
-            rate = float(overrides.get("rate_hz", 250.0))
-            board = open_board(f"{source}://" + (f"?{query}" if query else ""), rate_hz=rate)
+            board = open_source(options.get("source", "sim"), options,
+                                {"source", "baud", "watchdog_ms", "realtime"},
+                                float(overrides.get("rate_hz", 250.0)))
             realtime = option(options, "realtime", flag, False)
             emulator = PtyEmulator(board, realtime=realtime).start()
             kwargs.update(port=emulator.port, emulator=emulator)

@@ -34,7 +34,7 @@ from typing import Any
 import usb.core
 import usb.util
 
-from firmware_io.board import Board
+from firmware_io.board import Board, open_source
 from firmware_io.errors import (
     BoardBusyError,
     BoardConfigError,
@@ -102,14 +102,11 @@ class UsbDuxBoard(Board):
         if "sha256" in options:
             kwargs["sha256"] = options["sha256"]
         if "emulate" in options:
-            from firmware_io.board import open_board
             from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend
 
-            rest = {k: v for k, v in options.items() if k not in ("emulate", "firmware",
-                                                                   "sha256", "ad", "da")}
-            query = "&".join(f"{k}={v}" for k, v in rest.items())
-            source = open_board(f"{options['emulate']}://" + (f"?{query}" if query else ""),
-                                rate_hz=float(overrides.get("rate_hz", 250.0)))
+            source = open_source(options["emulate"], options,
+                                 {"emulate", "firmware", "sha256", "ad", "da"},
+                                 float(overrides.get("rate_hz", 250.0)))
             bridge = SourceWiring(source, DEFAULT_AD, DEFAULT_DA)
             kwargs["backend"] = UsbDuxBackend(EmulatedUsbDux(bridge.analog, bridge.on_da,
                                                              on_pwm=bridge.on_pwm))
