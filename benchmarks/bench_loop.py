@@ -1,14 +1,22 @@
-"""Loop timing on the mock board, against an asyncio.sleep loop in the same run, and the cost
-of recording.
+"""Loop timing on the mock board against two baselines in the same run, and the cost of
+recording.
 
-    .venv/bin/python benchmarks/bench_loop.py [--seconds 60]
+    .venv/bin/python benchmarks/bench_loop.py [--seconds 60] [--cpu 1]
 
-1. The control loop (RealTimePacer: absolute deadlines, sleep then spin) at 1 kHz and 250 Hz
-   with the mock board and the MCAP recorder, on its own thread, plain and with the measures
-   of runbot_hw.realtime (as the daemon takes them): lateness p50/p99/max and missed ticks.
-2. Baseline: an asyncio loop sleeping to the same absolute deadlines (`asyncio.sleep`).
-3. Recorder.tick() on the control thread, µs per call; and the writer thread's throughput
-   (ticks encoded and written per second) on a backlog.
+Per rate, four variants run interleaved in rounds of ``--round`` seconds (so slow drifts in
+the machine's noise hit all of them alike), ``--seconds`` each in total, all on one thread that
+takes the measures of runbot_hw.realtime as the daemon does (SCHED_FIFO, mlockall, 0.1 ms GIL
+switch interval, GC frozen and off with gen-0 collections in slack time):
+
+1. machine floor: a thread that only reads the clock (busy, 90 % duty so the kernel's RT
+   throttling does not cut in) and counts stalls longer than one period. No loop on this
+   machine can miss fewer ticks than this thread sees stalls; on a VM these are the hypervisor.
+2. empty loop: the RealTimePacer with no work per tick.
+3. control loop: mock board + pipeline, no log.
+4. control loop with the MCAP recorder (what the daemon runs).
+
+Then the asyncio.sleep baseline (lateness against the same absolute deadlines), the cost of
+Recorder.tick on the control thread and the writer's throughput on a backlog.
 
 Targets (issue "The daemon in production"): p99 lateness <= 150 µs and no missed tick at both
 rates; recording <= 5 µs per tick on the control thread; the writer >= 20 000 ticks/s.
@@ -19,12 +27,14 @@ from __future__ import annotations
 import argparse
 import asyncio
 import gc
+import os
 import platform
 import statistics
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from firmware_io.mock import MockBoard
@@ -40,13 +50,69 @@ def pct(values, q):
     return values[min(len(values) - 1, int(q * len(values)))]
 
 
-def control_loop(pipeline, rate: float, seconds: float, tmp: Path,
-                 rt: bool) -> dict[str, float]:
+def on_rt_thread(fn: Callable[[], dict], cpu: int | None) -> dict:
+    """Run ``fn`` on a new thread set up as the daemon sets up its control thread."""
+    box: dict = {}
+
+    def body():
+        box["notes"] = enter_realtime(cpu=cpu)
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            box["result"] = fn()
+        finally:
+            gc.enable()
+
+    thread = threading.Thread(target=body)
+    thread.start()
+    thread.join()
+    sys.setswitchinterval(0.005)
+    box["result"]["notes"] = box["notes"]
+    return box["result"]
+
+
+def machine_floor(rate: float, seconds: float) -> dict:
+    """Stalls longer than one period seen by a thread that only reads the clock."""
+    period = round(1e9 / rate)
+    clock = time.monotonic_ns
+    stalls, worst = 0, 0
+    end = clock() + round(seconds * 1e9)
+    while (start := clock()) < end:
+        last = start
+        stop = start + 900_000_000
+        while (now := clock()) < stop:
+            gap = now - last
+            if gap > period:
+                stalls += 1
+                worst = max(worst, gap)
+            last = now
+        time.sleep(0.1)
+    return {"missed": stalls, "max": worst / 1e3}
+
+
+def paced(rate: float, seconds: float, work: Callable[[], None] | None) -> dict:
+    """The RealTimePacer alone (``work`` None) or around ``work``; lateness and missed ticks."""
+    pacer = RealTimePacer(rate)
+    lateness, missed = [], 0
+    pacer.start()
+    for i in range(round(seconds * rate)):
+        late, skipped = pacer.wait()
+        lateness.append(late / 1e3)
+        missed += skipped
+        if work is not None:
+            work()
+        if i % round(rate) == 0:
+            gc.collect(0)
+    return {"lateness": lateness, "missed": missed}
+
+
+def control_loop(pipeline, rate: float, seconds: float, log: Path | None) -> dict:
     board = MockBoard(rate_hz=rate).open()
-    lateness = []
-    recorder = Recorder(tmp / f"loop-{rate:g}.mcap", {"bench": {"rate": rate}})
+    recorder = Recorder(log, {"bench": {"rate": rate}}) if log else None
     loop = ControlLoop(board, pipeline, recorder, RealTimePacer(rate),
-                       max_ticks=round(seconds * rate), gc_every=round(rate) if rt else None)
+                       max_ticks=round(seconds * rate), gc_every=round(rate))
+    lateness = []
     original = loop.pacer.wait
 
     def wait():
@@ -55,25 +121,12 @@ def control_loop(pipeline, rate: float, seconds: float, tmp: Path,
         return late, skipped
 
     loop.pacer.wait = wait  # type: ignore[method-assign]
-    box = {}
-
-    def control():
-        if rt:  # as the daemon does: RT measures, GC frozen and off, gen 0 collected in slack
-            box["notes"] = enter_realtime()
-            gc.collect()
-            gc.freeze()
-            gc.disable()
-        box["result"] = loop.run()
-        gc.enable()
-
-    thread = threading.Thread(target=control)
-    thread.start()
-    thread.join()
-    sys.setswitchinterval(0.005)
-    result = box["result"]
-    recorder.close()
-    return {"p50": statistics.median(lateness), "p99": pct(lateness, 0.99),
-            "max": max(lateness), "missed": result.missed, "dropped": recorder.dropped}
+    result = loop.run()
+    dropped = 0
+    if recorder:
+        recorder.close()
+        dropped = recorder.dropped
+    return {"lateness": lateness, "missed": result.missed, "dropped": dropped}
 
 
 async def asyncio_baseline(rate: float, seconds: float) -> dict[str, float]:
@@ -97,7 +150,7 @@ def recording_cost(pipeline, tmp: Path, n: int = 20_000) -> tuple[float, float]:
         records.append(rec)
     recorder = Recorder(tmp / "cost.mcap", queue_size=n + 10)
     timing = {"lateness_us": 1.0, "read_us": 1.0, "compute_us": 1.0, "write_us": 1.0,
-              "missed": 0}
+              "record_us": 1.0, "missed": 0}
     clock = time.perf_counter_ns
     costs = []
     t0 = time.perf_counter()
@@ -110,31 +163,64 @@ def recording_cost(pipeline, tmp: Path, n: int = 20_000) -> tuple[float, float]:
     return statistics.median(costs), n / elapsed
 
 
+def report_rate(pipeline, rate: float, seconds: float, rounds: int, tmp: Path,
+                cpu: int | None) -> None:
+    """The four variants interleaved, then the asyncio baseline, printed."""
+    seg = seconds / rounds
+    variants: dict[str, Callable[[int], dict]] = {
+        "machine floor (clock reader)": lambda i: machine_floor(rate, seg),
+        "empty loop (pacer only)": lambda i: paced(rate, seg, None),
+        "control loop, no log": lambda i: control_loop(pipeline, rate, seg, None),
+        "control loop + MCAP log": lambda i: control_loop(
+            pipeline, rate, seg, tmp / f"loop-{rate:g}-{i}.mcap"),
+    }
+    totals: dict[str, dict] = {name: {"lateness": [], "missed": 0, "dropped": 0, "max": 0.0}
+                               for name in variants}
+    for i in range(rounds):
+        for name, run in variants.items():
+            r = on_rt_thread(lambda: run(i), cpu)  # noqa: B023 (called at once)
+            t = totals[name]
+            t["lateness"] += r.get("lateness", [])
+            t["missed"] += r["missed"]
+            t["dropped"] += r.get("dropped", 0)
+            t["max"] = max(t["max"], r.get("max", 0.0))
+            t["notes"] = r["notes"]
+    print(f"{rate:6g} Hz, thread: {'; '.join(totals['empty loop (pacer only)']['notes'])}")
+    for name, t in totals.items():
+        if t["lateness"]:
+            lat = t["lateness"]
+            print(f"  {name:30s} lateness p50 {statistics.median(lat):6.1f} µs, "
+                  f"p99 {pct(lat, 0.99):6.1f} µs, max {max(lat):7.0f} µs, "
+                  f"missed {t['missed']}" +
+                  (f", dropped records {t['dropped']}" if "MCAP" in name else ""))
+        else:
+            print(f"  {name:30s} stalls > 1 period: {t['missed']}, longest {t['max']:.0f} µs")
+    base = asyncio.run(asyncio_baseline(rate, seconds))
+    ours = totals["control loop + MCAP log"]
+    print(f"  {'asyncio.sleep baseline':30s} lateness p50 {base['p50']:6.1f} µs, "
+          f"p99 {base['p99']:6.1f} µs, max {base['max']:7.0f} µs, late > 1 period "
+          f"{base['missed']}")
+    print(f"  p99 ratio asyncio / ours = {base['p99'] / pct(ours['lateness'], 0.99):.1f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--seconds", type=float, default=60.0, help="seconds per variant")
+    parser.add_argument("--round", type=float, default=10.0, help="seconds per round")
     parser.add_argument("--rates", default="1000,250", help="comma-separated rates in Hz")
+    parser.add_argument("--cpu", type=int, help="pin the timed thread to this CPU")
     args = parser.parse_args()
     pipeline = build_pipeline(load_config(PROJECT_ROOT / "config" / "mock.yaml"))
-    print(f"machine: {platform.machine()}, python {platform.python_version()}, "
-          f"{args.seconds:g} s per run")
+    rounds = max(1, round(args.seconds / args.round))
+    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, python "
+          f"{platform.python_version()}; {args.seconds:g} s per variant in {rounds} rounds")
     with tempfile.TemporaryDirectory() as tmp:
         for rate in (float(r) for r in args.rates.split(",")):
-            for rt in (False, True):
-                ours = control_loop(pipeline, rate, args.seconds, Path(tmp), rt)
-                label = "real-time measures" if rt else "plain thread      "
-                print(f"{rate:6g} Hz control loop, {label}: lateness p50 {ours['p50']:.1f} "
-                      f"µs, p99 {ours['p99']:.1f} µs, max {ours['max']:.0f} µs, missed "
-                      f"{ours['missed']}, dropped records {ours['dropped']}")
-            base = asyncio.run(asyncio_baseline(rate, args.seconds))
-            print(f"{rate:6g} Hz asyncio.sleep:  lateness p50 {base['p50']:.1f} µs, "
-                  f"p99 {base['p99']:.1f} µs, max {base['max']:.0f} µs, late > 1 period "
-                  f"{base['missed']}")
-            print(f"         p99 ratio asyncio / ours = {base['p99'] / ours['p99']:.1f}")
+            report_rate(pipeline, rate, args.seconds, rounds, Path(tmp), args.cpu)
         cost, rate = recording_cost(pipeline, Path(tmp))
         print(f"Recorder.tick on the control thread: median {cost:.2f} µs per tick")
-        print(f"writer thread throughput: {rate:,.0f} ticks/s")
+        print(f"writer throughput: {rate:,.0f} ticks/s")
 
 
 if __name__ == "__main__":

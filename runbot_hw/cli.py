@@ -63,6 +63,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-rt", action="store_true",
                      help="no SCHED_FIFO/mlockall for the control thread (they are taken when "
                      "permitted, and the log says which)")
+    run.add_argument("--cpu", type=int, metavar="N",
+                     help="pin the control thread to CPU N (best one the kernel sends few "
+                     "interrupts to; see /proc/interrupts)")
     run.add_argument("--heartbeat", type=_positive, metavar="S",
                      help="latch in safe-off when no control request (e.g. `runbot ctl "
                      "heartbeat`) arrives for S seconds: a supervisor's dead-man switch")
@@ -534,7 +537,7 @@ def _run(args: argparse.Namespace) -> int:
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
     result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
                                     latch=not args.exit_on_fault, realtime=not args.no_rt,
-                                    heartbeat_s=args.heartbeat))
+                                    heartbeat_s=args.heartbeat, cpu=args.cpu))
     loop = result.loop
     print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
     if loop.fault:

@@ -73,11 +73,13 @@ class RunResult:
 async def run_daemon(config: Config, duration_s: float | None = None,
                      socket_path: Path | None = None, notify: Notifier | None = None,
                      latch: bool = True, realtime: bool = True,
-                     heartbeat_s: float | None = None) -> RunResult:
+                     heartbeat_s: float | None = None, cpu: int | None = None) -> RunResult:
     """Run the controller until ``duration_s`` of ticks or a signal.
 
     A fault latches the loop in safe-off (``latch``) until ``runbot ctl reset``; with
     ``latch=False`` a fault ends the run. SIGINT/SIGTERM: safe-off, finish the log, return.
+    ``realtime`` takes SCHED_FIFO and mlockall for the control thread where permitted, and
+    pins it to ``cpu`` if given.
     """
     pipeline = build_pipeline(config)
     board = open_board(
@@ -124,7 +126,7 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             gc.disable()
             def control() -> LoopResult:
                 if realtime and not board.clocked:
-                    for note in enter_realtime():
+                    for note in enter_realtime(cpu=cpu):
                         recorder.event("realtime", note)
                 return loop.run()
 

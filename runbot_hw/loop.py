@@ -171,12 +171,17 @@ class ControlLoop:
 
     def status(self) -> dict[str, Any]:
         state = "latched" if self.fault else "running" if self.running else "stopped"
-        return {
+        status = {
             "state": state, "fault": self.fault, "tick": self.tick, "missed": self.missed,
             "w": self.pipeline.w, "gait": self.pipeline.gait.name,
             "n_ubc": self.state.body.n_ubc, "timing": self.timing.summary(),
             "board": self.board.describe(),
         }
+        if self.recorder:
+            r = self.recorder
+            status["log"] = {"file": str(r.paths[-1]), "written": r.written,
+                             "dropped": r.dropped, "problem": r.problem}
+        return status
 
     def _apply(self, name: str, arg: Any) -> Any:
         self.client_seen_ns = time.monotonic_ns()
@@ -256,6 +261,7 @@ class ControlLoop:
         board, recorder, safety = self.board, self.recorder, self.safety
         clock = time.perf_counter_ns
         last_overrun_report = -math.inf
+        record_us = 0.0  # the previous tick's recording time: a tick cannot log its own
         self.pacer.start()
         while not self.stop.is_set() and (self.max_ticks is None or self.tick < self.max_ticks):
             lateness, skipped = self.pacer.wait()
@@ -306,11 +312,12 @@ class ControlLoop:
                 recorder.tick(self.tick, record, {
                     "lateness_us": lateness / 1e3, "read_us": (t1 - t0) / 1e3,
                     "compute_us": (t2 - t1) / 1e3, "write_us": (t3 - t2) / 1e3,
-                    "missed": skipped,
+                    "record_us": record_us, "missed": skipped,
                 })
                 truth = board.truth()
                 if truth is not None:
                     recorder.truth(self.tick, raw.t_ns, truth)
+                record_us = (clock() - t3) / 1e3
             if self.on_tick:
                 self.on_tick(self.tick, record)
             if self.gc_every and self.tick % self.gc_every == 0:

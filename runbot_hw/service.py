@@ -72,8 +72,10 @@ def status_line(status: dict[str, Any]) -> str:
               f"{t.get('lateness_p99_us', 0):.0f}/{t.get('lateness_max_us', 0):.0f} µs"
               if t else "no ticks yet")
     fault = f" FAULT: {status['fault']}" if status["fault"] else ""
+    log = status.get("log") or {}
+    problem = f" LOG: {log['problem']}" if log.get("problem") else ""
     return (f"{status['state']} tick {status['tick']} missed {status['missed']} "
-            f"w={status['w']:g} {timing}{fault}")
+            f"w={status['w']:g} {timing}{fault}{problem}")
 
 
 async def supervise(loop: ControlLoop, notifier: Notifier, period_s: float, done: asyncio.Event,

@@ -33,6 +33,9 @@ def test_round_trip_keeps_every_float(pipeline, tmp_path):
         assert msg["a_im"] == rec.a_im and msg["n_ubc"] == rec.n_ubc
         assert msg["leg"]["motor_v"]["rknee"] == rec.leg.motor_v[3]
         assert msg["error"] == rec.a_as - rec.a_im
+        assert set(msg["timing"]) == {"lateness_us", "read_us", "compute_us", "write_us",
+                                      "record_us", "missed"}
+    assert all(t["timing"]["record_us"] > 0 for t in ticks[1:])  # the previous tick's
     assert log.topic(EVENT_TOPIC)[0]["kind"] == "start"
     with path.open("rb") as f:
         reader = make_reader(f)
@@ -68,3 +71,64 @@ def test_rotation_splits_into_finished_parts(pipeline, tmp_path):
         assert log.complete and log.metadata["config"] == {"w": 1}
         seen += [t["tick"] for t in log.topic(TICK_TOPIC)]
     assert seen == list(range(3000))  # nothing lost or repeated across the parts
+
+
+FULL_DISK_RUN = """
+import json, sys
+from pathlib import Path
+from firmware_io.mock import MockBoard
+from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.daemon import build_pipeline
+from runbot_hw.loop import ControlLoop, LockstepPacer
+from runbot_hw.recording.writer import Recorder
+from runbot_hw.service import status_line
+
+pipeline = build_pipeline(load_config(PROJECT_ROOT / "config" / "mock.yaml"))
+board = MockBoard(lockstep=True, noise_v=0.05, seed=1).open()
+recorder = Recorder(Path(sys.argv[1]) / "run.mcap", queue_size=100_000)
+loop = ControlLoop(board, pipeline, recorder, LockstepPacer(), max_ticks=30_000)
+result = loop.run()
+status = loop.status()
+recorder.close()
+print(json.dumps({"ticks": result.ticks, "queue": recorder.dropped_queue,
+                  "disk": recorder.dropped_disk, "written": recorder.written,
+                  "line": status_line(status), "status_log": status["log"]}))
+"""
+
+
+def test_full_disk_drops_with_a_count_and_an_event_and_finishes_the_log(tmp_path):
+    """A real full filesystem: a 1.25 MiB tmpfs mounted in a private user and mount namespace
+    (no root needed, nothing left mounted). Skipped where the kernel forbids that."""
+    import shutil
+    import subprocess
+    import sys
+
+    import pytest
+
+    if shutil.which("unshare") is None:
+        pytest.skip("unshare(1) is not installed")
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    probe = subprocess.run(["unshare", "-Urm", "mount", "-t", "tmpfs", "-o", "size=1280k",
+                            "tmpfs", str(disk)], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs in a user namespace: {probe.stderr.decode()}")
+    script = tmp_path / "full.py"
+    script.write_text(FULL_DISK_RUN)
+    out = subprocess.run(
+        ["unshare", "-Urm", "sh", "-c", f'mount -t tmpfs -o size=1280k tmpfs "{disk}" && '
+         f'"{sys.executable}" "{script}" "{disk}" && cp "{disk}/run.mcap" "{tmp_path}/"'],
+        capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    assert report["ticks"] == 30_000  # the loop never stopped or stalled on the disk
+    assert report["queue"] == 0 and report["disk"] > 0
+    assert "disk full" in report["status_log"]["problem"]
+    assert "LOG: disk full" in report["line"]
+    log = read_log(tmp_path / "run.mcap")
+    assert log.complete  # the reserve took the events and the summary
+    ticks = [t["tick"] for t in log.topic(TICK_TOPIC)]
+    assert ticks == list(range(len(ticks))) and len(ticks) + report["disk"] == 30_000
+    kinds = {e["kind"]: e for e in log.topic(EVENT_TOPIC)}
+    assert kinds["disk_full"]["level"] == "error"
+    assert f"{report['disk']} records dropped" in kinds["dropped"]["message"]

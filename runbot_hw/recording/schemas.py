@@ -63,10 +63,11 @@ TICK_SCHEMA: dict[str, Any] = {
         },
         "timing": {
             "type": "object",
-            "description": "loop timing of this tick, µs; missed = ticks skipped before it",
+            "description": "loop timing of this tick, µs; record_us = recording the previous "
+            "tick (a tick cannot time its own recording); missed = ticks skipped before it",
             "properties": {
                 "lateness_us": _NUM, "read_us": _NUM, "compute_us": _NUM, "write_us": _NUM,
-                "missed": {"type": "integer"},
+                "record_us": _NUM, "missed": {"type": "integer"},
             },
         },
     },

@@ -2,11 +2,21 @@
 
 A full queue drops the record and counts it rather than blocking the control loop. Chunks are
 small (64 KiB) so a crash loses little and no single ``add_message`` call stalls for long.
+
+A full disk must not cost the log its end: the writer keeps :data:`RESERVE_BYTES` allocated past
+the end of the file (``fallocate`` with ``FALLOC_FL_KEEP_SIZE``, Linux). When that reservation
+can no longer be extended, the disk is full: the writer logs a ``disk_full`` event into the
+reserve, drops ticks and ground truth from then on (counted), and still finishes the file.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import errno
 import json
+import math
+import os
 import queue
 import threading
 import time
@@ -33,6 +43,27 @@ from runbot_hw.recording.schemas import (
 
 CHUNK_SIZE = 64 * 1024
 PROFILE = "runbot"
+RESERVE_BYTES = 1 << 20
+"""Disk space kept allocated past the end of the log, for its last events and summary."""
+
+_FALLOC_FL_KEEP_SIZE = 1
+_DISK_FULL = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
+_libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+_fallocate = getattr(_libc, "fallocate", None)
+if _fallocate is not None:
+    _fallocate.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_longlong, ctypes.c_longlong]
+
+
+def reserve_space(fd: int, offset: int, length: int) -> None:
+    """Allocate disk blocks for ``[offset, offset + length)`` without growing the file.
+
+    Raises OSError: ENOSPC/EDQUOT when the disk is full, EOPNOTSUPP where the filesystem (or
+    the OS) cannot reserve."""
+    if _fallocate is None:
+        raise OSError(errno.EOPNOTSUPP, "fallocate is not available")
+    if _fallocate(fd, _FALLOC_FL_KEEP_SIZE, offset, length) != 0:
+        code = ctypes.get_errno()
+        raise OSError(code, os.strerror(code))
 
 
 def log_path(log_dir: Path, prefix: str = "run") -> Path:
@@ -63,8 +94,15 @@ class Recorder:
     ) -> None:
         self.path = path
         self.paths: list[Path] = []
-        self.dropped = 0
+        self.dropped_queue = 0
+        """Records dropped because the writer fell behind (control thread's count)."""
+        self.dropped_disk = 0
+        """Records dropped because the disk was full (writer thread's count)."""
         self.written = 0
+        self.problem: str | None = None
+        """Why records are being dropped (disk full, write error), for status reports."""
+        self._full = False
+        self._closed = False
         self.rotate_bytes = rotate_bytes
         self.rotate_s = rotate_s
         self._metadata = dict(metadata or {})
@@ -84,6 +122,8 @@ class Recorder:
             raise LogError(f"{path}: cannot create log: {exc.strerror}") from None
         self.paths.append(path)
         self._opened = time.monotonic()
+        self._reserved_to = 0.0
+        full = self._reserve()
         self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library=f"runbot_hw {__version__}")
         self._channels = {
@@ -98,12 +138,45 @@ class Recorder:
         now = time.time_ns()
         for name, data in self._attachments.items():
             self._writer.add_attachment(now, now, name, "application/yaml", data)
+        if full:
+            self._disk_full_event()
+
+    @property
+    def dropped(self) -> int:
+        return self.dropped_queue + self.dropped_disk
+
+    def _reserve(self) -> bool:
+        """Keep RESERVE_BYTES allocated past the end; True when the disk has just filled."""
+        end = self._file.tell()
+        try:
+            reserve_space(self._file.fileno(), end, RESERVE_BYTES)
+            self._reserved_to = end + RESERVE_BYTES
+            return False
+        except OSError as exc:
+            self._reserved_to = math.inf  # full, or this filesystem cannot reserve
+            if exc.errno not in _DISK_FULL:
+                return False
+            self._full = True
+            self.problem = (f"disk full ({exc.strerror}) after {self.written} records; "
+                            "ticks and ground truth are dropped and counted from now on")
+            return True
+
+    def _disk_full_event(self) -> None:
+        self._add(EVENT_TOPIC, time.time_ns(), time.time_ns(), 0, {
+            "kind": "disk_full", "message": f"{self.paths[-1]}: {self.problem}",
+            "tick": None, "level": "error"})
+
+    def _add(self, topic: str, log_ns: int, pub_ns: int, seq: int, body: Any) -> None:
+        self._writer.add_message(self._channels[topic], log_time=log_ns,
+                                 data=orjson.dumps(body), publish_time=pub_ns,
+                                 sequence=seq % 2**32)
+        self.written += 1
 
     def _maybe_rotate(self) -> None:
         """Finish this file and continue in the next when it is big or old enough."""
         too_big = self.rotate_bytes is not None and self._file.tell() >= self.rotate_bytes
         too_old = self.rotate_s is not None and time.monotonic() - self._opened >= self.rotate_s
-        if too_big or too_old:
+        if (too_big or too_old) and not self._full:
             self._writer.finish()
             self._file.close()
             self._open_file(self.path.with_name(f"{self.path.stem}-{len(self.paths):03d}.mcap"))
@@ -116,12 +189,12 @@ class Recorder:
 
     def _put(self, item: tuple[Any, ...]) -> None:
         if self._error is not None:
-            self.dropped += 1
+            self.dropped_queue += 1
             return
         try:
             self._queue.put_nowait(item)
         except queue.Full:
-            self.dropped += 1
+            self.dropped_queue += 1
 
     def tick(self, tick: int, record: TickRecord, timing: dict[str, float | int]) -> None:
         """Queue one tick (called on the control thread; never blocks)."""
@@ -139,18 +212,20 @@ class Recorder:
         try:
             while (item := self._queue.get()) is not None:
                 topic, log_ns, pub_ns, seq, body, timing = item
+                if self._full and topic != EVENT_TOPIC:
+                    self.dropped_disk += 1
+                    continue
                 if topic == TICK_TOPIC:
                     body = tick_message(seq, body, timing)
-                data = orjson.dumps(body)
-                self._writer.add_message(
-                    self._channels[topic], log_time=log_ns, data=data, publish_time=pub_ns,
-                    sequence=seq % 2**32,
-                )
-                self.written += 1
+                self._add(topic, log_ns, pub_ns, seq, body)
+                if self._file.tell() > self._reserved_to - RESERVE_BYTES / 2 and \
+                        self._reserve():
+                    self._disk_full_event()
                 if self.rotate_bytes is not None or self.rotate_s is not None:
                     self._maybe_rotate()
         except BaseException as exc:  # the control thread learns of it in close()
             self._error = exc
+            self.problem = f"writing the log failed: {exc}"
 
     def _put_final(self, item: tuple[Any, ...] | None) -> None:
         """Queue past the drop policy, without hanging if the writer thread has died."""
@@ -163,19 +238,22 @@ class Recorder:
 
     def close(self) -> None:
         """Drain the queue, write the summary and close the file. Idempotent."""
-        if self._file.closed:
+        if self._closed:  # not self._file.closed: that is briefly true while rotating
             return
-        if self.dropped:
-            self._put_final(
-                (EVENT_TOPIC, time.time_ns(), time.time_ns(), 0,
-                 {"kind": "dropped", "message": f"{self.dropped} records dropped (queue full)",
-                  "tick": None, "level": "warning"}, None)
-            )
+        self._closed = True
         self._put_final(None)
         self._thread.join()
+        if self.dropped and self._error is None:
+            why = ", ".join(f"{n} {cause}" for n, cause in (
+                (self.dropped_queue, "while the writer fell behind"),
+                (self.dropped_disk, "on a full disk")) if n)
+            self._add(EVENT_TOPIC, time.time_ns(), time.time_ns(), 0, {
+                "kind": "dropped", "message": f"{self.dropped} records dropped: {why}",
+                "tick": None, "level": "warning"})
         try:
             if self._error is None:
                 self._writer.finish()
+            self._file.truncate()  # give back the reservation past the end
         finally:
             self._file.close()
         if self._error is not None:
