@@ -107,7 +107,7 @@ class Network:
                    rng.uniform(0.01, 0.05, n_hidden + 1))
 
     def forward(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        xb = np.hstack([x, np.ones((len(x), 1))])
+        xb = with_bias(x)
         h = np.tanh(self.steepness_hidden * (xb @ self.w1.T))
         hb = np.hstack([h, np.ones((len(h), 1))])
         return xb, hb, self.steepness_output * (hb @ self.w2)
@@ -117,11 +117,8 @@ class Network:
 
     def gradients(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """d(MSE/2)/dW averaged over the patterns."""
-        xb, hb, out = self.forward(x)
-        err = (out - y) * self.steepness_output / len(y)
-        g2 = hb.T @ err
-        dh = np.outer(err, self.w2[:-1]) * (1.0 - hb[:, :-1] ** 2) * self.steepness_hidden
-        return dh.T @ xb, g2
+        g1, g2, _ = _gradients(self, with_bias(x), y)
+        return g1, g2
 
     def to_weights(self, name: str, inputs: Sequence[str]) -> IMWeights:
         return IMWeights(
@@ -130,6 +127,23 @@ class Network:
             output=tuple(float(v) for v in self.w2),
             steepness_hidden=self.steepness_hidden, steepness_output=self.steepness_output,
         )
+
+
+def with_bias(x: np.ndarray) -> np.ndarray:
+    """The patterns with the bias input (1) as their last column."""
+    return np.hstack([x, np.ones((len(x), 1))])
+
+
+def _gradients(net: Network, xb: np.ndarray,
+               y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """d(MSE/2)/dW over the patterns and, from the same forward pass, the MSE itself."""
+    sh, so, w2 = net.steepness_hidden, net.steepness_output, net.w2
+    h = np.tanh(sh * (xb @ net.w1.T))
+    diff = so * (h @ w2[:-1] + w2[-1]) - y
+    err = diff * (so / len(y))
+    g2 = np.append(h.T @ err, err.sum())
+    dh = np.outer(err, w2[:-1]) * (1.0 - h * h) * sh
+    return dh.T @ xb, g2, float(diff @ diff) / len(y)
 
 
 Progress = Callable[[int, float], None]
@@ -158,7 +172,7 @@ def train_incremental(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
     tanh(x) and these nearly rectangular targets it diverges, so the default here is 0.01.
     A diverging run (non-finite MSE) stops with a ConfigError that says to lower the rate."""
     w1, w2, sh, so = net.w1, net.w2, net.steepness_hidden, net.steepness_output
-    xb_all = np.hstack([x, np.ones((len(x), 1))])
+    xb_all = with_bias(x)
     curve = []
     for epoch in range(epochs):
         with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
@@ -176,20 +190,24 @@ def train_batch(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
                 progress: Progress | None = None,
                 stop_when: Callable[[Network], bool] | None = None) -> list[float]:
     """iRPROP− on whole epochs (FANN defaults: ×1.2, ×0.5, step 0.1 in [1e-6, 50]);
-    ``stop_when(net)``, checked after each epoch, ends training early."""
+    ``stop_when(net)``, checked after each epoch, ends training early.
+
+    One forward pass per epoch: as in FANN, an epoch's MSE is that of the weights it started
+    with, computed with its gradient."""
     params = [net.w1, net.w2]
     steps = [np.full_like(p, 0.1) for p in params]
     prev = [np.zeros_like(p) for p in params]
+    xb = with_bias(x)
     curve = []
     for epoch in range(epochs):
-        grads = net.gradients(x, y)
-        for p, g, s, pg in zip(params, grads, steps, prev):
+        g1, g2, mse = _gradients(net, xb, y)
+        curve.append(mse)
+        for p, g, s, pg in zip(params, (g1, g2), steps, prev):
             sign = np.sign(g * pg)
             s[:] = np.clip(np.where(sign > 0, s * 1.2, np.where(sign < 0, s * 0.5, s)), 1e-6, 50)
             g = np.where(sign < 0, 0.0, g)
             p -= np.sign(g) * s
             pg[:] = g
-        curve.append(net.mse(x, y))
         if progress:
             progress(epoch, curve[-1])
         if stop_when is not None and stop_when(net):
@@ -252,7 +270,7 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
             curve = train_batch(net, xtr, ytr, epochs, report)
         else:
             curve = train_incremental(net, xtr, ytr, epochs, rng, rate=rate, progress=report)
-        result = TrainResult(net, names, curve[-1], net.mse(xte, yte), curve, seed=r,
+        result = TrainResult(net, names, net.mse(xtr, ytr), net.mse(xte, yte), curve, seed=r,
                              seconds=time.perf_counter() - t0)
         if best is None or result.test_mse < best.test_mse:
             best = result
