@@ -20,7 +20,7 @@ from runbot_hw.calibration import load_calibration
 from runbot_hw.config import Config, load_gait, load_gaits, load_im
 from runbot_hw.loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
 from runbot_hw.pipeline import Pipeline
-from runbot_hw.realtime import enter_realtime
+from runbot_hw.realtime import enter_realtime, release_wakeup_latency
 from runbot_hw.recording.writer import Recorder, log_path
 from runbot_hw.safety import SafetyMonitor
 from runbot_hw.service import ControlServer, Notifier, supervise
@@ -148,6 +148,7 @@ async def run_daemon(config: Config, duration_s: float | None = None,
                            else why, result.ticks, "error" if result.fault else "info")
         finally:
             gc.enable()
+            release_wakeup_latency()
             if server is not None:
                 await server.close()
             recorder.close()
