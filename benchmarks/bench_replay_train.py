@@ -2,7 +2,10 @@
 
     .venv/bin/python benchmarks/bench_replay_train.py
 
-1. Replay of a 60 s simulated walk log: simulated seconds per wall second (target >= 100x).
+1. Replay of a 60 s simulated walk log (with its ground-truth messages): simulated seconds
+   per wall second (target >= 100x), best of 5, with the MCAP parsing in a forked reader
+   process (what `runbot replay` does) and all in one process; a fixed pure-Python reference
+   workload timed in the same run, so machines (and a noisy VM's moments) compare.
 2. IM training on the same data: incremental backpropagation (the paper's method) for a fixed
    budget, then batch iRPROP until it reaches the incremental method's held-out MSE; the time
    ratio (target: batch in a tenth of incremental's time).
@@ -25,6 +28,20 @@ from runbot_hw.train import Network, load_dataset, train_batch, train_incrementa
 from runbot_hw.trial import run_trial
 
 
+def reference() -> None:
+    """A fixed pure-Python workload (the interpreter's speed on this machine, right now)."""
+    sum(i * i for i in range(3_000_000))
+
+
+def best_of(n: int, fn) -> float:
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
 def main() -> None:
     print(f"machine: {platform.machine()}, python {platform.python_version()}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -32,13 +49,18 @@ def main() -> None:
         pipeline = build_pipeline(config)
         logs = [run_trial(config, track="level", seed=s, duration_s=60.0,
                           pipeline=pipeline).log for s in range(3)]
-        t0 = time.perf_counter()
-        result, _, _ = replay(logs[0])
-        wall = time.perf_counter() - t0
-        assert result.identical
-        sim_s = result.ticks / config.rate_hz
-        print(f"replay: {result.ticks} ticks ({sim_s:.0f} s) in {wall:.2f} s = "
-              f"{sim_s / wall:.0f}x real time (log read and decode included), bit-exact")
+        ref = best_of(5, reference)
+        for prefetch in (True, False):
+            def run(prefetch: bool = prefetch) -> None:
+                result, _, _ = replay(logs[0], prefetch=prefetch)
+                assert result.identical and result.ticks == 15_000
+            wall = best_of(5, run)
+            sim_s = 15_000 / config.rate_hz
+            how = "reader process" if prefetch else "one process   "
+            print(f"replay, {how}: {sim_s:.0f} s of ticks in {wall:.3f} s = "
+                  f"{sim_s / wall:.0f}x real time (read, decode, check included), bit-exact; "
+                  f"replay / reference = {wall / ref:.2f}")
+        print(f"reference workload: {ref:.3f} s")
 
         data = load_dataset(logs)
         test = data.groups == 2

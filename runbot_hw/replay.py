@@ -8,12 +8,15 @@ that differ. With other settings (``w``, IM weights) it shows what would have ha
 from __future__ import annotations
 
 import csv
+import gc
 import math
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import orjson
 
 from firmware_io.samples import JOINTS, RawSample
@@ -21,7 +24,13 @@ from runbot_hw.calibration import parse_calibration
 from runbot_hw.config import parse_gait, parse_im
 from runbot_hw.errors import LogError
 from runbot_hw.pipeline import Pipeline, TickRecord
-from runbot_hw.recording.reader import LogContents, read_log
+from runbot_hw.recording.reader import (
+    LogContents,
+    can_prefetch,
+    prefetched_messages,
+    read_log,
+    read_summary,
+)
 from runbot_hw.recording.schemas import TICK_TOPIC, TRUTH_TOPIC, tick_message
 from runbot_hw.stages.internal_model import IMWeights
 
@@ -42,12 +51,49 @@ def pipeline_from_log(log: LogContents, source: str) -> Pipeline:
     )
 
 
-def samples(ticks: list[dict[str, Any]]) -> Iterator[RawSample]:
-    """The raw samples of logged tick messages (JSON null back to NaN)."""
-    for t in ticks:
-        raw = t["raw"]
-        analog = {k: math.nan if v is None else float(v) for k, v in raw["analog_v"].items()}
-        yield RawSample(t_ns=t["t_ns"], analog=analog, digital=raw["digital"], seq=raw["seq"])
+Volts = dict[str, float | None]
+
+
+class _Raw(msgspec.Struct):
+    analog_v: Volts
+    digital: int
+    seq: int
+
+
+class _Motors(msgspec.Struct):
+    motor_v: Volts
+
+
+class _Command(msgspec.Struct):
+    motor_v: Volts
+    ubc_pulse_us: float | None
+
+
+class LoggedTick(msgspec.Struct):
+    """The part of a tick message replay needs: the raw sample and the outputs it checks.
+
+    Decoding only these fields skips the rest of the 2 KB message without building it, which
+    makes reading a log about four times faster than decoding whole messages."""
+
+    tick: int
+    t_ns: int
+    raw: _Raw
+    leg: _Motors
+    a_as: float | None
+    a_im: float | None
+    n_ubc: float | None
+    ubc_deg: float | None
+    command: _Command
+
+
+_decode_tick = msgspec.json.Decoder(LoggedTick).decode
+
+
+def raw_sample(t: LoggedTick) -> RawSample:
+    """The raw sample of a logged tick (JSON null back to NaN)."""
+    raw = t.raw
+    analog = {k: math.nan if v is None else v for k, v in raw.analog_v.items()}
+    return RawSample(t_ns=t.t_ns, analog=analog, digital=raw.digital, seq=raw.seq)
 
 
 COMPARED = ("a_as", "a_im", "error", "n_ubc", "ubc_deg")
@@ -68,15 +114,15 @@ def first_difference(logged: dict[str, Any], again: dict[str, Any]) -> str | Non
     return None
 
 
-def _outputs_match(logged: dict[str, Any], rec: TickRecord) -> bool:
+def _outputs_match(logged: LoggedTick, rec: TickRecord) -> bool:
     """The tick's outputs, compared as JSON bytes (so −0.0 is not 0.0): a_AS, a_IM, N_UBC,
     the leg network's motor volts and the command. Every other stage boundary is a function
     of these inputs and the same state, so a mismatch anywhere shows here first or later."""
-    leg, cmd = logged["leg"]["motor_v"], logged["command"]
+    cmd = logged.command
     mine = [rec.a_as, rec.a_im, rec.n_ubc, rec.ubc_deg, *rec.leg.motor_v,
             *rec.command.motor_v.values(), rec.command.ubc_pulse_us]
-    theirs = [logged["a_as"], logged["a_im"], logged["n_ubc"], logged["ubc_deg"],
-              *leg.values(), *cmd["motor_v"].values(), cmd["ubc_pulse_us"]]
+    theirs = [logged.a_as, logged.a_im, logged.n_ubc, logged.ubc_deg,
+              *logged.leg.motor_v.values(), *cmd.motor_v.values(), cmd.ubc_pulse_us]
     return orjson.dumps(mine) == orjson.dumps(theirs)
 
 
@@ -93,14 +139,51 @@ class ReplayResult:
         return self.first_diff_tick is None
 
 
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """No garbage collection while a replay piles up records (they hold no cycles): the
+    collector's passes over a growing heap cost a third of the replay's time."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def replay(
     path: Path, *, w: float | None = None, im: IMWeights | None = None,
-    with_truth: bool = False,
+    with_truth: bool = False, prefetch: bool | None = None,
 ) -> tuple[ReplayResult, Pipeline, LogContents]:
-    """Replay a log; ``with_truth`` also reads the simulator's track sections (for plots)."""
-    log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC} if with_truth else {TICK_TOPIC})
-    ticks = log.topic(TICK_TOPIC)
-    if not ticks:
+    """Replay a log; ``with_truth`` also reads the simulator's track sections (for plots).
+
+    ``prefetch`` parses a finished log in a forked reader process while this one computes;
+    by default it does so when this process runs a single thread (forking is unsafe else).
+    """
+    with _collector_paused():
+        return _replay(path, w, im, with_truth, can_prefetch() if prefetch is None else prefetch)
+
+
+def _messages(path: Path, topics: set[str],
+              prefetch: bool) -> tuple[LogContents, Iterator[tuple[str, bytes]]]:
+    """The log's metadata (and tick count) and a stream of its (topic, data) in file order."""
+    summary = read_summary(path) if prefetch else None
+    if summary is not None:
+        metadata, counts = summary
+        log = LogContents(metadata=metadata, messages={TICK_TOPIC: [None] * counts.get(
+            TICK_TOPIC, 0)})
+        return log, prefetched_messages(path, topics)
+    log = read_log(path, topics, dict.fromkeys(topics, bytes))
+    stream = ((topic, data) for topic in topics for data in log.messages.get(topic, []))
+    return log, stream
+
+
+def _replay(path: Path, w: float | None, im: IMWeights | None, with_truth: bool,
+            prefetch: bool) -> tuple[ReplayResult, Pipeline, LogContents]:
+    log, stream = _messages(path, {TICK_TOPIC, TRUTH_TOPIC} if with_truth else {TICK_TOPIC},
+                            prefetch)
+    if not log.topic(TICK_TOPIC):
         raise LogError(f"{path}: no {TICK_TOPIC} messages to replay")
     pipeline = pipeline_from_log(log, str(path))
     if w is not None:
@@ -108,15 +191,27 @@ def replay(
     if im is not None:
         pipeline = replace(pipeline, im=im)
     state = pipeline.initial_state()
-    result = ReplayResult(records=[], ticks=len(ticks))
-    result.sections = [t.get("section", "") for t in log.topic(TRUTH_TOPIC)]
-    for logged, raw in zip(ticks, samples(ticks)):
-        record, state = pipeline.step(raw, state)
-        result.records.append(record)
+    result = ReplayResult(records=[], ticks=0)
+    ticks: list[LoggedTick] = []
+    truth: list[dict[str, Any]] = []
+    step, records, decode = pipeline.step, result.records, _decode_tick
+    for topic, data in stream:
+        if topic != TICK_TOPIC:
+            truth.append(orjson.loads(data))
+            continue
+        logged = decode(data)
+        ticks.append(logged)
+        record, state = step(raw_sample(logged), state)
+        records.append(record)
         if result.first_diff_tick is None and not _outputs_match(logged, record):
-            again = tick_message(logged["tick"], record, logged["timing"])
-            diff = first_difference(logged, again) or "outputs differ"
-            result.first_diff_tick, result.first_diff = logged["tick"], diff
+            whole = orjson.loads(data)
+            again = tick_message(logged.tick, record, whole["timing"])
+            diff = first_difference(whole, again) or "outputs differ"
+            result.first_diff_tick, result.first_diff = logged.tick, diff
+    log.messages[TICK_TOPIC] = ticks  # type: ignore[assignment]
+    log.messages[TRUTH_TOPIC] = truth
+    result.ticks = len(ticks)
+    result.sections = [t.get("section", "") for t in truth]
     return result, pipeline, log
 
 

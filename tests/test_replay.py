@@ -22,8 +22,8 @@ def test_golden_log_replays_bit_for_bit():
     assert result.identical, (result.first_diff_tick, result.first_diff)
     assert pipeline.w == 0.05 and pipeline.im.name == "sim-level"
     ticks = log.topic(TICK_TOPIC)
-    assert [r.n_ubc for r in result.records] == [t["n_ubc"] for t in ticks]
-    assert len({t["n_ubc"] for t in ticks}) > 100  # the body controller was working
+    assert [r.n_ubc for r in result.records] == [t.n_ubc for t in ticks]
+    assert len({t.n_ubc for t in ticks}) > 100  # the body controller was working
 
 
 def test_changed_w_shows_where_it_differs(capsys):
@@ -68,3 +68,19 @@ def test_replay_refuses_a_log_without_metadata(tmp_path):
         rec.event("start", "nothing")
     with pytest.raises(LogError, match="no /runbot/tick"):
         replay(tmp_path / "bare.mcap")
+
+
+def test_reader_process_and_one_process_replay_alike(tmp_path):
+    forked, _, log_f = replay(GOLDEN, prefetch=True, with_truth=True)
+    inline, _, log_i = replay(GOLDEN, prefetch=False, with_truth=True)
+    assert forked.identical and inline.identical
+    assert forked.records == inline.records and len(forked.records) == 300
+    assert forked.sections == inline.sections and "I" in forked.sections
+    assert log_f.metadata == log_i.metadata
+    # an unfinished file has no summary: the reader process is skipped, the prefix replays
+    cut = tmp_path / "cut.mcap"
+    data = GOLDEN.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    partial, _, log_c = replay(cut, prefetch=True)
+    assert not log_c.complete and 0 < partial.ticks < 300 and partial.identical
+    assert partial.records == forked.records[: partial.ticks]

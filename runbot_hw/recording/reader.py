@@ -6,8 +6,12 @@ it, so this falls back to a linear scan that yields every complete chunk.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
-from collections.abc import Iterator
+import multiprocessing
+import threading
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,10 +50,18 @@ def _linear(path: Path) -> Iterator[Channel | Message | Metadata]:
             return
 
 
-def read_log(path: Path, topics: set[str] | None = None) -> LogContents:
-    """Read a whole log into memory (the logs of this project are minutes, not hours)."""
+Decoder = Callable[[bytes], Any]
+
+
+def read_log(path: Path, topics: set[str] | None = None,
+             decoders: Mapping[str, Decoder] | None = None) -> LogContents:
+    """Read a whole log into memory (the logs of this project are minutes, not hours).
+
+    Messages are decoded by ``decoders[topic]`` where given (e.g. a typed decoder that reads
+    only the fields a caller needs), else into dicts."""
     if not path.exists():
         raise LogError(f"{path}: no such log file")
+    decoding: dict[str, Decoder] = dict(decoders or {})
     out = LogContents()
     try:
         with path.open("rb") as stream:
@@ -58,7 +70,8 @@ def read_log(path: Path, topics: set[str] | None = None) -> LogContents:
                 topics=sorted(topics) if topics is not None else None, log_time_order=False
             ):
                 if topics is None or channel.topic in topics:
-                    out.messages.setdefault(channel.topic, []).append(orjson.loads(message.data))
+                    decode = decoding.get(channel.topic, orjson.loads)
+                    out.messages.setdefault(channel.topic, []).append(decode(message.data))
             for meta in reader.iter_metadata():
                 out.metadata[meta.name] = json.loads(meta.metadata.get("json", "null"))
         return out
@@ -74,8 +87,96 @@ def read_log(path: Path, topics: set[str] | None = None) -> LogContents:
         else:
             topic = channels.get(record.channel_id, "?")
             if topics is None or topic in topics:
-                out.messages.setdefault(topic, []).append(orjson.loads(record.data))
+                decode = decoding.get(topic, orjson.loads)
+                out.messages.setdefault(topic, []).append(decode(record.data))
     return out
+
+
+def read_summary(path: Path) -> tuple[dict[str, Any], dict[str, int]] | None:
+    """A finished log's metadata and message count per topic, from its summary; None when
+    the file is unfinished (or has no statistics)."""
+    try:
+        with path.open("rb") as stream:
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                return None
+            counts: dict[str, int] = {}
+            for channel_id, n in summary.statistics.channel_message_counts.items():
+                topic = summary.channels[channel_id].topic
+                counts[topic] = counts.get(topic, 0) + n
+            metadata = {m.name: json.loads(m.metadata.get("json", "null"))
+                        for m in reader.iter_metadata()}
+            return metadata, counts
+    except (McapError, EOFError, ValueError, MemoryError):
+        return None
+
+
+PIPE_BYTES = 1 << 20
+"""Pipe buffer asked for between the reader process and the replay: the reader can run this
+far ahead while the replay computes (Linux's default of 64 KiB would stall it)."""
+
+
+def _send_messages(path: Path, topics: list[str], conn: Any, batch: int) -> None:
+    """In the child: parse the log and send (topic, data) pairs in batches, then None."""
+    with contextlib.suppress(OSError):  # F_SETPIPE_SZ: Linux; capped by fs/pipe-max-size
+        fcntl.fcntl(conn.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
+    try:
+        items: list[tuple[str, bytes]] = []
+        channels: dict[int, str] = {}
+        wanted = set(topics)
+        # File order, chunk by chunk: the seeking reader's iter_messages decompresses every
+        # chunk before it yields the first message, which would leave nothing to overlap.
+        for record in _linear(path):
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+            elif isinstance(record, Message) and channels.get(record.channel_id) in wanted:
+                items.append((channels[record.channel_id], record.data))
+                if len(items) >= batch:
+                    conn.send(items)
+                    items = []
+        conn.send(items)
+        conn.send(None)
+    except Exception as exc:  # the parent raises it
+        conn.send(f"{path}: reading the log failed: {exc}")
+    finally:
+        conn.close()
+
+
+def can_prefetch() -> bool:
+    """Forking is safe only while this process runs a single thread (a CLI, not a daemon)."""
+    return threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods()
+
+
+def prefetched_messages(path: Path, topics: set[str],
+                        batch: int = 64) -> Iterator[tuple[str, bytes]]:
+    """(topic, data) of a finished log's messages in file order, parsed by a forked child.
+
+    MCAP record parsing is pure Python and about a third of a replay; in a child process it
+    runs on another core while the caller decodes and computes."""
+    ctx = multiprocessing.get_context("fork")
+    receive, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_send_messages, args=(path, sorted(topics), send, batch),
+                        name="mcap-reader", daemon=True)
+    child.start()
+    send.close()
+    try:
+        while True:
+            try:
+                items = receive.recv()
+            except EOFError:
+                raise LogError(f"{path}: the log reader process ended early") from None
+            if items is None:
+                return
+            if isinstance(items, str):
+                raise LogError(items)
+            yield from items
+    finally:
+        receive.close()
+        child.join(5.0)
+        if child.is_alive():
+            child.kill()
+            child.join()
 
 
 @dataclass
