@@ -124,19 +124,30 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             gc.collect()
             gc.freeze()  # start-up objects leave the collector's sight; the loop collects gen 0
             gc.disable()
-            def control() -> LoopResult:
-                if realtime and not board.clocked:
-                    for note in enter_realtime(cpu=cpu):
-                        recorder.event("realtime", note)
-                return loop.run()
+            finished: asyncio.Future[LoopResult] = aio.create_future()
 
-            thread = asyncio.ensure_future(asyncio.to_thread(control))
+            def control() -> None:
+                """The control thread: its own, not an executor's, so that SCHED_FIFO and the
+                CPU pinning end with it."""
+                try:
+                    if realtime and not board.clocked:
+                        for note in enter_realtime(cpu=cpu):
+                            recorder.event("realtime", note)
+                    result = loop.run()
+                except BaseException as exc:  # handed to the awaiting coroutine
+                    aio.call_soon_threadsafe(finished.set_exception, exc)
+                else:
+                    aio.call_soon_threadsafe(finished.set_result, result)
+
+            thread = threading.Thread(target=control, name="runbot-control", daemon=True)
+            thread.start()
             notify.send(READY="1", STATUS=f"running at {config.rate_hz:g} Hz")
             supervisor = asyncio.ensure_future(supervise(loop, notify, 0.25, done))
             try:
-                result = await thread
+                result = await finished
             finally:
                 stop.set()
+                thread.join(5.0)  # at most a tick once stop is set; the board is ours again
                 done.set()
                 notify.send(STOPPING="1")
                 await supervisor
