@@ -107,9 +107,8 @@ def paced(rate: float, seconds: float, work: Callable[[], None] | None) -> dict:
     return {"lateness": lateness, "missed": missed}
 
 
-def control_loop(pipeline, rate: float, seconds: float, log: Path | None) -> dict:
+def control_loop(pipeline, rate: float, seconds: float, recorder: Recorder | None) -> dict:
     board = MockBoard(rate_hz=rate).open()
-    recorder = Recorder(log, {"bench": {"rate": rate}}) if log else None
     loop = ControlLoop(board, pipeline, recorder, RealTimePacer(rate),
                        max_ticks=round(seconds * rate), gc_every=round(rate))
     lateness = []
@@ -122,11 +121,7 @@ def control_loop(pipeline, rate: float, seconds: float, log: Path | None) -> dic
 
     loop.pacer.wait = wait  # type: ignore[method-assign]
     result = loop.run()
-    dropped = 0
-    if recorder:
-        recorder.close()
-        dropped = recorder.dropped
-    return {"lateness": lateness, "missed": result.missed, "dropped": dropped}
+    return {"lateness": lateness, "missed": result.missed}
 
 
 async def asyncio_baseline(rate: float, seconds: float) -> dict[str, float]:
@@ -167,18 +162,23 @@ def report_rate(pipeline, rate: float, seconds: float, rounds: int, tmp: Path,
                 cpu: int | None) -> None:
     """The four variants interleaved, then the asyncio baseline, printed."""
     seg = seconds / rounds
-    variants: dict[str, Callable[[int], dict]] = {
-        "machine floor (clock reader)": lambda i: machine_floor(rate, seg),
-        "empty loop (pacer only)": lambda i: paced(rate, seg, None),
-        "control loop, no log": lambda i: control_loop(pipeline, rate, seg, None),
-        "control loop + MCAP log": lambda i: control_loop(
-            pipeline, rate, seg, tmp / f"loop-{rate:g}-{i}.mcap"),
+    variants: dict[str, Callable[[Recorder | None], dict]] = {
+        "machine floor (clock reader)": lambda rec: machine_floor(rate, seg),
+        "empty loop (pacer only)": lambda rec: paced(rate, seg, None),
+        "control loop, no log": lambda rec: control_loop(pipeline, rate, seg, None),
+        "control loop + MCAP log": lambda rec: control_loop(pipeline, rate, seg, rec),
     }
     totals: dict[str, dict] = {name: {"lateness": [], "missed": 0, "dropped": 0, "max": 0.0}
                                for name in variants}
     for i in range(rounds):
         for name, run in variants.items():
-            r = on_rt_thread(lambda: run(i), cpu)  # noqa: B023 (called at once)
+            # made here, as the daemon does: a writer thread started from the control thread
+            # would inherit its SCHED_FIFO priority and CPU and compete with it
+            rec = Recorder(tmp / f"loop-{rate:g}-{i}.mcap") if "MCAP" in name else None
+            r = on_rt_thread(lambda: run(rec), cpu)  # noqa: B023 (called at once)
+            if rec is not None:
+                rec.close()
+                r["dropped"] = rec.dropped
             t = totals[name]
             t["lateness"] += r.get("lateness", [])
             t["missed"] += r["missed"]
