@@ -540,10 +540,12 @@ def _run(args: argparse.Namespace) -> int:
                                     heartbeat_s=args.heartbeat, cpu=args.cpu))
     loop = result.loop
     print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
+    if result.log_error:
+        print(f"runbot: error: {result.log_error}", file=sys.stderr)
     if loop.fault:
         print(f"runbot: fault, board put in safe-off: {loop.fault}", file=sys.stderr)
         return EXIT_FAULT
-    return 0
+    return EXIT_BOARD if result.log_error else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

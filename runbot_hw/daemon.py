@@ -18,6 +18,7 @@ from typing import Any
 from firmware_io.board import Board, open_board
 from runbot_hw.calibration import load_calibration
 from runbot_hw.config import Config, load_gait, load_gaits, load_im
+from runbot_hw.errors import LogError
 from runbot_hw.loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
 from runbot_hw.pipeline import Pipeline
 from runbot_hw.realtime import enter_realtime, release_wakeup_latency
@@ -68,6 +69,8 @@ def source_files(config: Config) -> dict[str, bytes]:
 class RunResult:
     log: Path
     loop: LoopResult
+    log_error: str | None = None
+    """Why the log could not be finished (the run itself went on), None when it was."""
 
 
 async def run_daemon(config: Config, duration_s: float | None = None,
@@ -82,6 +85,7 @@ async def run_daemon(config: Config, duration_s: float | None = None,
     pins it to ``cpu`` if given.
     """
     pipeline = build_pipeline(config)
+    log_error: str | None = None
     board = open_board(
         config.board, rate_hz=config.rate_hz,
         ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us,
@@ -162,9 +166,12 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             release_wakeup_latency()
             if server is not None:
                 await server.close()
-            recorder.close()
+            try:
+                recorder.close()
+            except LogError as exc:
+                log_error = str(exc)
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM) if handle_signals else ():
             aio.remove_signal_handler(sig)
         board.close()
-    return RunResult(path, result)
+    return RunResult(path, result, log_error)

@@ -73,3 +73,30 @@ def test_mismatched_calibration_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == EXIT_INPUT and "'sim' board, not 'mock://'" in err
     assert not list(tmp_path.glob("*.mcap"))
+
+
+def test_a_log_that_cannot_be_written_ends_with_a_clear_error_and_a_recoverable_file(tmp_path):
+    """Writes fail for real (RLIMIT_FSIZE, EFBIG) where no disk reserve can help: the loop runs
+    its whole duration, the exit status is 3, the message names the file and the way out."""
+    import resource
+    import signal
+    import subprocess
+    import sys
+
+    def small_files() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, 150_000))
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "runbot_hw.cli", "run", "--config", MOCK, "--board", "mock://",
+         "--duration", "2", "--log-dir", str(tmp_path / "logs"), "--no-socket"],
+        preexec_fn=small_files, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 3, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stdout.startswith("500 ticks at 250 Hz")  # the loop did not stop for the log
+    log_file = only_log(tmp_path / "logs")
+    assert f"{log_file}: writing the log failed" in proc.stderr and "recover" in proc.stderr
+    recovered = tmp_path / "recovered.mcap"
+    assert main(["log", "recover", str(log_file), "--out", str(recovered)]) == 0
+    ticks = [t["tick"] for t in read_log(recovered).topic(TICK_TOPIC)]
+    assert 0 < len(ticks) < 500 and ticks == list(range(len(ticks)))

@@ -11,6 +11,7 @@ reserve, drops ticks and ground truth from then on (counted), and still finishes
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import errno
@@ -254,10 +255,18 @@ class Recorder:
             if self._error is None:
                 self._writer.finish()
             self._file.truncate()  # give back the reservation past the end
-        finally:
             self._file.close()
+        except OSError as exc:
+            self._error = self._error or exc
+        finally:
+            if not self._file.closed:  # the buffer cannot be written: close without it
+                with contextlib.suppress(OSError):
+                    self._file.close()
         if self._error is not None:
-            raise LogError(f"{self.path}: writing the log failed: {self._error}") from self._error
+            self.problem = f"writing the log failed: {self._error}"
+            raise LogError(f"{self.paths[-1]}: writing the log failed: {self._error}; "
+                           f"{self.written} records written, `runbot log recover` rebuilds "
+                           "the file") from self._error
 
     def __enter__(self) -> Recorder:
         return self
