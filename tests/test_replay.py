@@ -84,3 +84,22 @@ def test_reader_process_and_one_process_replay_alike(tmp_path):
     partial, _, log_c = replay(cut, prefetch=True)
     assert not log_c.complete and 0 < partial.ticks < 300 and partial.identical
     assert partial.records == forked.records[: partial.ticks]
+
+
+def test_a_reader_process_left_early_ends_by_itself(pipeline, tmp_path):
+    import multiprocessing
+
+    from firmware_io.mock import MockBoard
+    from runbot_hw.loop import ControlLoop, LockstepPacer
+    from runbot_hw.recording.reader import prefetched_messages
+    from runbot_hw.recording.writer import Recorder
+
+    path = tmp_path / "big.mcap"  # ~ 6 MB of messages: more than the pipe holds
+    with Recorder(path, queue_size=5000) as recorder:
+        ControlLoop(MockBoard(lockstep=True).open(), pipeline, recorder, LockstepPacer(),
+                    max_ticks=3000).run()
+    stream = prefetched_messages(path, {TICK_TOPIC}, batch=8)
+    next(stream)
+    (child,) = [p for p in multiprocessing.active_children() if p.name == "mcap-reader"]
+    stream.close()  # the consumer stops reading: the child's next send fails, and it exits
+    assert child.exitcode == 0  # not killed after the 5 s grace

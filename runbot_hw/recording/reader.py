@@ -10,6 +10,7 @@ import contextlib
 import fcntl
 import json
 import multiprocessing
+import signal
 import threading
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -117,8 +118,12 @@ PIPE_BYTES = 1 << 20
 far ahead while the replay computes (Linux's default of 64 KiB would stall it)."""
 
 
-def _send_messages(path: Path, topics: list[str], conn: Any, batch: int) -> None:
-    """In the child: parse the log and send (topic, data) pairs in batches, then None."""
+def _send_messages(path: Path, topics: list[str], conn: Any, batch: int, theirs: Any) -> None:
+    """In the child: parse the log and send (topic, data) pairs in batches, then None.
+
+    The parent owns Ctrl-C; a parent that stops reading closes the pipe, which ends this."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    theirs.close()  # the parent's end: else a parent that stops reading leaves a reader here
     with contextlib.suppress(OSError):  # F_SETPIPE_SZ: Linux; capped by fs/pipe-max-size
         fcntl.fcntl(conn.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
     try:
@@ -137,8 +142,11 @@ def _send_messages(path: Path, topics: list[str], conn: Any, batch: int) -> None
                     items = []
         conn.send(items)
         conn.send(None)
+    except OSError:  # the parent closed the pipe: nobody is reading any more
+        pass
     except Exception as exc:  # the parent raises it
-        conn.send(f"{path}: reading the log failed: {exc}")
+        with contextlib.suppress(OSError):
+            conn.send(f"{path}: reading the log failed: {exc}")
     finally:
         conn.close()
 
@@ -156,7 +164,7 @@ def prefetched_messages(path: Path, topics: set[str],
     runs on another core while the caller decodes and computes."""
     ctx = multiprocessing.get_context("fork")
     receive, send = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_send_messages, args=(path, sorted(topics), send, batch),
+    child = ctx.Process(target=_send_messages, args=(path, sorted(topics), send, batch, receive),
                         name="mcap-reader", daemon=True)
     child.start()
     send.close()
