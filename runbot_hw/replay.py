@@ -141,13 +141,20 @@ class ReplayResult:
 
 @contextmanager
 def _collector_paused() -> Iterator[None]:
-    """No garbage collection while a replay piles up records (they hold no cycles): the
-    collector's passes over a growing heap cost a third of the replay's time."""
+    """Keep the garbage collector off the records a replay piles up.
+
+    They are long-lived and hold no cycles; walking them cost a third of a replay while it
+    ran, and as much again on the first collection after it. So: collect what is there, run
+    with the collector off, and freeze everything at the end (``gc.freeze``, as the daemon
+    does after start-up): later collections skip it, refcounting still frees it. The price:
+    a reference cycle that comes to include one of these objects is never collected."""
     enabled = gc.isenabled()
+    gc.collect()
     gc.disable()
     try:
         yield
     finally:
+        gc.freeze()
         if enabled:
             gc.enable()
 

@@ -75,13 +75,6 @@ def _interneuron_drives(g: tuple[bool, bool], aea: tuple[float, float]) -> tuple
     return ei, fi
 
 
-def _pair(y_e: float, y_f: float, d_e: float, d_f: float) -> tuple[float, float, float, float]:
-    """Leaky step of an extensor/flexor pair; returns new potentials and outputs."""
-    y_e = LEAK_T * y_e + LEAK_1 * d_e
-    y_f = LEAK_T * y_f + LEAK_1 * d_f
-    return y_e, y_f, sigmoid(y_e - THETA), sigmoid(y_f - THETA)
-
-
 def leg_controller(
     sensors: SensorNeurons, angles_deg: Quad, state: LegState, gait: GaitProfile
 ) -> tuple[LegOutputs, LegState]:
@@ -89,23 +82,24 @@ def leg_controller(
     outputs in the same tick."""
     stance = flip_flop(state.stance, sensors, angles_deg, gait)
     drive_ei, drive_fi = _interneuron_drives(stance, sensors.aea)
+    t, t1, es, fs = LEAK_T, LEAK_1, sensors.es, sensors.fs
+    y_ei0, y_fi0, y_em0, y_fm0 = state.y_ei, state.y_fi, state.y_em, state.y_fm
     y_ei, y_fi, u_ei, u_fi = [], [], [], []
     y_em, y_fm, u_em, u_fm = [], [], [], []
-    for j in range(4):
-        ye, yf, ue, uf = _pair(state.y_ei[j], state.y_fi[j], drive_ei[j], drive_fi[j])
+    for j in (0, 1, 2, 3):  # each neuron: y ← T·y + (1 − T)·drive, u = σ(y − Θ)
+        ye = t * y_ei0[j] + t1 * drive_ei[j]
+        yf = t * y_fi0[j] + t1 * drive_fi[j]
+        ue, uf = sigmoid(ye - THETA), sigmoid(yf - THETA)
         y_ei.append(ye)
         y_fi.append(yf)
         u_ei.append(ue)
         u_fi.append(uf)
-        ye, yf, me, mf = _pair(
-            state.y_em[j], state.y_fm[j],
-            W_STRETCH * sensors.es[j] + W_SELF * ue + W_CROSS * uf,
-            W_STRETCH * sensors.fs[j] + W_SELF * uf + W_CROSS * ue,
-        )
+        ye = t * y_em0[j] + t1 * (W_STRETCH * es[j] + W_SELF * ue + W_CROSS * uf)
+        yf = t * y_fm0[j] + t1 * (W_STRETCH * fs[j] + W_SELF * uf + W_CROSS * ue)
         y_em.append(ye)
         y_fm.append(yf)
-        u_em.append(me)
-        u_fm.append(mf)
+        u_em.append(sigmoid(ye - THETA))
+        u_fm.append(sigmoid(yf - THETA))
     gh, gk = gait.gain_hip, gait.gain_knee
     motor_v = (
         gh * (u_em[0] - u_fm[0]),
