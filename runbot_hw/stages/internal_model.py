@@ -10,6 +10,8 @@ output 1. The steepness s per layer is kept because FANN, which the paper traine
 from __future__ import annotations
 
 import math
+import operator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -92,21 +94,27 @@ class InputBuilder:
 
     def __init__(self, weights: IMWeights) -> None:
         ranges = {k: (lo, hi) for k, lo, hi in weights.angle_range_deg}
-        self._picks: list[tuple[int, int, float, float]] = []
+        self._ranges = tuple(ranges.get(name, DEFAULT_ANGLE_RANGE_DEG[name])
+                             for name in ANGLE_INPUTS)
+        # Candidates in one tuple: u_EM per joint (0–3), u_FM (4–7), normalised angles (8–11).
+        order = []
         for name in weights.inputs:
             if name in MOTOR_INPUTS:
                 i = MOTOR_INPUTS.index(name)
-                self._picks.append((0 if i % 2 == 0 else 1, i // 2, 0.0, 0.0))
+                order.append((0 if i % 2 == 0 else 4) + i // 2)
             else:
-                lo, hi = ranges.get(name, DEFAULT_ANGLE_RANGE_DEG[name])
-                self._picks.append((2, ANGLE_INPUTS.index(name), lo, hi))
+                order.append(8 + ANGLE_INPUTS.index(name))
+        pick = operator.itemgetter(*order)
+        self._pick: Callable[[tuple[float, ...]], tuple[float, ...]] = (
+            pick if len(order) > 1 else lambda values: (pick(values),))
 
     def __call__(self, leg: LegOutputs, angles_deg: tuple[float, ...]) -> tuple[float, ...]:
-        sources = (leg.u_em, leg.u_fm, angles_deg)
-        return tuple(
-            sources[src][j] if src < 2 else normalise_angle(angles_deg[j], lo, hi)
-            for src, j, lo, hi in self._picks
-        )
+        (lo0, hi0), (lo1, hi1), (lo2, hi2), (lo3, hi3) = self._ranges
+        return self._pick((
+            *leg.u_em, *leg.u_fm,
+            normalise_angle(angles_deg[0], lo0, hi0), normalise_angle(angles_deg[1], lo1, hi1),
+            normalise_angle(angles_deg[2], lo2, hi2), normalise_angle(angles_deg[3], lo3, hi3),
+        ))
 
 
 def forward(weights: IMWeights, x: tuple[float, ...]) -> float:
