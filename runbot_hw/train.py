@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from runbot_hw.errors import ConfigError, LogError
@@ -49,15 +50,40 @@ class Dataset:
         return self.x[:, [self.names.index(n) for n in names]]
 
 
-def _row(tick: dict[str, Any]) -> list[float]:
-    leg, angles = tick["leg"], tick["sensors"]["angles_deg"]
+Joints = dict[str, float | None]
+
+
+class _Leg(msgspec.Struct):
+    u_em: Joints
+    u_fm: Joints
+
+
+class _Sensors(msgspec.Struct):
+    angles_deg: Joints
+
+
+class _TrainTick(msgspec.Struct):
+    """The fields of a tick message training reads (the rest is skipped, not decoded)."""
+
+    tick: int
+    leg: _Leg
+    sensors: _Sensors
+    n_ubc: float | None
+    a_as: float | None
+
+
+_decode_tick = msgspec.json.Decoder(_TrainTick).decode
+
+
+def _row(tick: _TrainTick) -> list[float]:
+    leg, angles = tick.leg, tick.sensors.angles_deg
     row = []
     for name in MOTOR_INPUTS:
         kind, joint = name.split("_")
-        row.append(float(leg["u_em" if kind == "em" else "u_fm"][joint]))
+        row.append(float((leg.u_em if kind == "em" else leg.u_fm)[joint]))  # type: ignore[arg-type]
     for joint in ANGLE_INPUTS:
         lo, hi = DEFAULT_ANGLE_RANGE_DEG[joint]
-        row.append(min(1.0, max(-1.0, 2.0 * (float(angles[joint]) - lo) / (hi - lo) - 1.0)))
+        row.append(min(1.0, max(-1.0, 2.0 * (float(angles[joint]) - lo) / (hi - lo) - 1.0)))  # type: ignore[arg-type]
     return row
 
 
@@ -65,11 +91,11 @@ def load_dataset(logs: Sequence[Path], skip_s: float = 2.0, rate_hz: float = 250
     """Patterns from level-floor logs with the UBC held at its zero position (N_UBC = 1)."""
     xs, ys, groups = [], [], []
     for i, path in enumerate(logs):
-        log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC})
-        ticks = log.topic(TICK_TOPIC)
+        log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC}, {TICK_TOPIC: _decode_tick})
+        ticks: list[_TrainTick] = log.topic(TICK_TOPIC)  # type: ignore[assignment]
         if len(ticks) < 10:
             raise LogError(f"{path}: only {len(ticks)} tick messages; nothing to train on")
-        moving = next((t["tick"] for t in ticks if t["n_ubc"] != N_ZERO), None)
+        moving = next((t.tick for t in ticks if t.n_ubc != N_ZERO), None)
         if moving is not None:
             raise ConfigError(
                 f"{path}: the UBC moved (N_UBC != 1 from tick {moving}); the model is trained "
@@ -82,7 +108,7 @@ def load_dataset(logs: Sequence[Path], skip_s: float = 2.0, rate_hz: float = 250
             end = min(end, fallen)
         start = round(skip_s * rate_hz)
         rows = [_row(t) for t in ticks[start:end - 1]]
-        target = [float(t["a_as"]) for t in ticks[start + 1:end]]
+        target = [float(t.a_as) for t in ticks[start + 1:end]]  # type: ignore[arg-type]
         if not rows:
             raise LogError(f"{path}: nothing left after dropping the first {skip_s} s")
         xs.append(np.array(rows))
