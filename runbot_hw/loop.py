@@ -217,11 +217,9 @@ class ControlLoop:
         raise ValueError(f"unknown command {name!r}")
 
     def _drain_commands(self) -> None:
-        while True:
-            try:
-                name, arg, future = self._commands.get_nowait()
-            except queue.Empty:
-                return
+        commands = self._commands
+        while not commands.empty():  # one consumer: not empty means get_nowait succeeds
+            name, arg, future = commands.get_nowait()
             try:
                 future.set_result(self._apply(name, arg))
             except Exception as exc:  # the reply carries it; the loop carries on

@@ -185,6 +185,9 @@ class SimBoard(Board):
         else:
             d.qvel[self._vadr["rootx"]] = START_SPEED_MPS * (1.0 + 0.2 * float(rng.normal()))
         mujoco.mj_forward(m, d)
+        self._joint_q = tuple(q[j] for j in JOINTS)
+        self._motors = [(j, self._act[j], self.hidden.motor_sign[j], self.hidden.motor_strength[j])
+                        for j in JOINTS]
         self._pot_gain = [self.hidden.pot_gain_v_per_deg[j] for j in JOINTS]
         self._pot_mid = [self.hidden.pot_mid_v[j] for j in JOINTS]
         self._noise_block: list[list[float]] = []
@@ -212,13 +215,14 @@ class SimBoard(Board):
     # -- board side -----------------------------------------------------------------------
 
     def _read(self) -> RawSample:
-        d, q, h = self.data, self._qadr, self.hidden
+        d, h = self.data, self.hidden
         assert d is not None
+        qpos, (q0, q1, q2, q3) = d.qpos, self._joint_q
         angles = (
-            90.0 + math.degrees(d.qpos[q["lhip"]]),
-            180.0 + math.degrees(d.qpos[q["lknee"]]),
-            90.0 + math.degrees(d.qpos[q["rhip"]]),
-            180.0 + math.degrees(d.qpos[q["rknee"]]),
+            90.0 + math.degrees(qpos[q0]),
+            180.0 + math.degrees(qpos[q1]),
+            90.0 + math.degrees(qpos[q2]),
+            180.0 + math.degrees(qpos[q3]),
         )
         touch = d.sensordata
         contact = (bool(touch[self._touch_adr[0]] > 0.0), bool(touch[self._touch_adr[1]] > 0.0))
@@ -244,11 +248,11 @@ class SimBoard(Board):
     def _write(self, command: RawCommand) -> None:
         m, d, h = self.model, self.data, self.hidden
         assert m is not None and d is not None
-        act = self._act
-        for j in JOINTS:
-            volts = AMPLIFIER_GAIN * h.motor_sign[j] * command.motor_v.get(j, 0.0)
-            ctrl = h.motor_strength[j] * volts / MOTOR_V_MAX
-            d.ctrl[act[j]] = -1.0 if ctrl < -1.0 else 1.0 if ctrl > 1.0 else ctrl
+        act, ctrls, motor_v = self._act, d.ctrl, command.motor_v
+        for j, a, sign, strength in self._motors:
+            volts = AMPLIFIER_GAIN * sign * motor_v.get(j, 0.0)
+            ctrl = strength * volts / MOTOR_V_MAX
+            ctrls[a] = -1.0 if ctrl < -1.0 else 1.0 if ctrl > 1.0 else ctrl
         target = h.ubc_target_deg(command.ubc_pulse_us)
         if self.lean_deg is not None and self.position_m() >= self.lean_from_m:
             target = self.lean_deg
@@ -273,15 +277,17 @@ class SimBoard(Board):
         assert d is not None
         touch = d.sensordata
         contact = (bool(touch[self._touch_adr[0]] > 0.0), bool(touch[self._touch_adr[1]] > 0.0))
-        self._steps += sum(bool(c and not p) for c, p in zip(contact, self._contact_prev))
+        prev = self._contact_prev
+        self._steps += (contact[0] and not prev[0]) + (contact[1] and not prev[1])
         self._contact_prev = contact
         if self._fallen or self.jig:
             return
-        x = float(d.qpos[q["rootx"]])
-        pitch = math.degrees(d.qpos[q["pitch"]])
+        qpos = d.qpos
+        x = float(qpos[q["rootx"]])
+        pitch = math.degrees(qpos[q["pitch"]])
         # The knees hang 0.115 m below the hip, so a hip above FALL_HIP_HEIGHT_M keeps them
         # off the ground: no separate knee check is needed.
-        hip_h = float(d.qpos[q["rootz"]]) + 0.23 - self.ground.height(x)
+        hip_h = float(qpos[q["rootz"]]) + 0.23 - self.ground.height(x)
         if abs(pitch) > FALL_PITCH_DEG or hip_h < FALL_HIP_HEIGHT_M:
             self._fallen = "backward" if pitch < 0 else "forward"
             self._fall_section = self.track.section_at(self.ground.position(x))
