@@ -2,7 +2,7 @@
 
 Messages are JSON with a jsonschema schema, so Foxglove can plot any field. Floats are written
 in their shortest round-trip form (orjson) and so survive bit for bit; NaN and infinities
-become ``null``.
+become ``null`` (orjson writes them so: the encoders below pass floats through as they are).
 """
 
 from __future__ import annotations
@@ -93,11 +93,12 @@ TRUTH_SCHEMA: dict[str, Any] = {
 
 
 def finite(x: float) -> float | None:
+    """JSON's view of a float: NaN and infinities are null."""
     return x if math.isfinite(x) else None
 
 
-def _joints(values: tuple[float, ...]) -> dict[str, float | None]:
-    return {name: finite(v) for name, v in zip(JOINTS, values)}
+def _joints(values: tuple[float, ...]) -> dict[str, float]:
+    return dict(zip(JOINTS, values))
 
 
 def _sides(values: tuple[Any, Any]) -> dict[str, Any]:
@@ -105,43 +106,41 @@ def _sides(values: tuple[Any, Any]) -> dict[str, Any]:
 
 
 def tick_message(tick: int, rec: TickRecord, timing: dict[str, float | int]) -> dict[str, Any]:
-    """The JSON-ready tick message of one pipeline record."""
+    """The dict of one pipeline record that orjson writes as its tick message.
+
+    Values stay Python floats (orjson writes NaN and infinities as null), so this is a few
+    C-level copies rather than a walk over every number."""
+    frame, neurons, leg, command = rec.frame, rec.neurons, rec.leg, rec.command
     return {
         "tick": tick,
         "t_ns": rec.raw.t_ns,
-        "raw": {
-            "analog_v": {k: finite(v) for k, v in rec.raw.analog.items()},
-            "digital": rec.raw.digital,
-            "seq": rec.raw.seq,
-        },
+        "raw": {"analog_v": dict(rec.raw.analog), "digital": rec.raw.digital,
+                "seq": rec.raw.seq},
         "sensors": {
-            "angles_deg": _joints(rec.frame.angles_deg),
-            "contact": _sides(rec.frame.contact),
-            "accel_v": finite(rec.frame.accel_v),
+            "angles_deg": _joints(frame.angles_deg),
+            "contact": _sides(frame.contact),
+            "accel_v": frame.accel_v,
         },
         "neurons": {
-            "es": _joints(rec.neurons.es),
-            "fs": _joints(rec.neurons.fs),
-            "aea": _sides(rec.neurons.aea),
-            "a_as": finite(rec.neurons.a_as),
+            "es": _joints(neurons.es),
+            "fs": _joints(neurons.fs),
+            "aea": _sides(neurons.aea),
+            "a_as": neurons.a_as,
         },
         "leg": {
-            "u_em": _joints(rec.leg.u_em),
-            "u_fm": _joints(rec.leg.u_fm),
-            "u_ei": _joints(rec.leg.u_ei),
-            "u_fi": _joints(rec.leg.u_fi),
-            "stance": _sides(rec.leg.stance),
-            "motor_v": _joints(rec.leg.motor_v),
+            "u_em": _joints(leg.u_em),
+            "u_fm": _joints(leg.u_fm),
+            "u_ei": _joints(leg.u_ei),
+            "u_fi": _joints(leg.u_fi),
+            "stance": _sides(leg.stance),
+            "motor_v": _joints(leg.motor_v),
         },
-        "im_inputs": [finite(v) for v in rec.im_inputs],
-        "a_as": finite(rec.a_as),
-        "a_im": finite(rec.a_im),
-        "error": finite(rec.a_as - rec.a_im),
-        "n_ubc": finite(rec.n_ubc),
-        "ubc_deg": finite(rec.ubc_deg),
-        "command": {
-            "motor_v": {k: finite(v) for k, v in rec.command.motor_v.items()},
-            "ubc_pulse_us": finite(rec.command.ubc_pulse_us),
-        },
+        "im_inputs": list(rec.im_inputs),
+        "a_as": rec.a_as,
+        "a_im": rec.a_im,
+        "error": rec.a_as - rec.a_im,
+        "n_ubc": rec.n_ubc,
+        "ubc_deg": rec.ubc_deg,
+        "command": {"motor_v": dict(command.motor_v), "ubc_pulse_us": command.ubc_pulse_us},
         "timing": timing,
     }
