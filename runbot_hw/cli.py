@@ -170,6 +170,10 @@ def _parser() -> argparse.ArgumentParser:
                        help="seconds of transient dropped from each log (default 2)")
     train.add_argument("--max-patterns", type=int, metavar="N",
                        help="train on a random subset of N patterns (incremental is slow)")
+    train.add_argument("--center-bias", action="store_true",
+                       help="after training, set the output bias so the mean residual on the "
+                       "training patterns is zero (what a converged fit has; any offset makes "
+                       "eq. (2) drift the UBC on the level)")
     train.add_argument("--name", help="model name (default: the output file's stem)")
     train.add_argument("--curve", type=Path, metavar="PNG", help="plot the learning curve")
     train.add_argument("--out", type=Path, required=True, metavar="YAML")
@@ -360,7 +364,7 @@ def _train(args: argparse.Namespace) -> int:
 
     result = train(data, inputs=args.inputs, method=args.method, epochs=args.epochs,
                    restarts=args.restarts, seed=args.seed, max_patterns=args.max_patterns,
-                   rate=args.rate,
+                   rate=args.rate, center_bias=args.center_bias,
                    progress=progress)
     print(file=sys.stderr)
     name = args.name or args.out.stem

@@ -251,17 +251,22 @@ class TrainResult:
     test_curve: list[float] = field(default_factory=list)
     seed: int = 0
     seconds: float = 0.0
+    bias_shift: float | None = None
+    """What centring added to the output (None: not centred)."""
 
 
 def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs: int = 2000,
           rate: float = 0.01,
           restarts: int = 3, seed: int = 0, hidden: int = 3, holdout: float = 0.2,
-          max_patterns: int | None = None,
+          max_patterns: int | None = None, center_bias: bool = False,
           progress: Callable[[int, int, int, float], None] | None = None) -> TrainResult:
     """Train from several seeds, keep the network with the lowest held-out MSE.
 
     The held-out set is the last ``holdout`` share of the logs (whole logs, so it is unseen
-    walking), or of the patterns when there is only one log.
+    walking), or of the patterns when there is only one log. ``center_bias`` then sets the
+    output bias so the mean residual on all training patterns is zero, as it is for a fully
+    converged least-squares fit: a short incremental run leaves an offset, and eq. (2)
+    integrates any offset into a steady drift of the UBC on the level.
     """
     import time
 
@@ -278,6 +283,7 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
     else:
         test = np.arange(len(y)) >= round((1 - holdout) * len(y))
     xtr, ytr, xte, yte = x[~test], y[~test], x[test], y[test]
+    x_all, y_all = xtr, ytr
     rng0 = np.random.default_rng(seed)
     if max_patterns and len(ytr) > max_patterns:
         keep = rng0.choice(len(ytr), max_patterns, replace=False)
@@ -296,8 +302,12 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
             curve = train_batch(net, xtr, ytr, epochs, report)
         else:
             curve = train_incremental(net, xtr, ytr, epochs, rng, rate=rate, progress=report)
+        shift = None
+        if center_bias:
+            shift = float(np.mean(y_all - net.forward(x_all)[2]))
+            net.w2[-1] += shift / net.steepness_output
         result = TrainResult(net, names, net.mse(xtr, ytr), net.mse(xte, yte), curve, seed=r,
-                             seconds=time.perf_counter() - t0)
+                             seconds=time.perf_counter() - t0, bias_shift=shift)
         if best is None or result.test_mse < best.test_mse:
             best = result
     assert best is not None
@@ -314,4 +324,6 @@ def weights_yaml(result: TrainResult, name: str, logs: Sequence[Path], method: s
         "logs": [str(p) for p in logs], "method": method, "epochs": epochs,
         "train_mse": result.train_mse, "test_mse": result.test_mse, "restart": result.seed,
     }
+    if result.bias_shift is not None:
+        data["training"]["output_bias_centred_by"] = result.bias_shift
     return data

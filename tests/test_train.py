@@ -109,3 +109,18 @@ def test_train_im_writes_weights_the_pipeline_loads(walk_logs, tmp_path, capsys)
 def test_dataset_columns_pick_the_inputs():
     data = Dataset(np.arange(24.0).reshape(2, 12), np.zeros(2), np.zeros(2))
     assert data.columns(["lhip", "em_lhip"]).tolist() == [[8.0, 0.0], [20.0, 12.0]]
+
+
+def test_center_bias_leaves_no_mean_residual_on_the_training_walks(walk_logs):
+    data = load_dataset(walk_logs)
+    train_logs = data.groups != data.groups.max()  # the last log is held out
+    x, y = data.x[train_logs], data.y[train_logs]
+    kwargs = {"method": "incremental", "epochs": 2, "restarts": 1, "max_patterns": 1500}
+    plain = train(data, **kwargs)
+    centred = train(data, center_bias=True, **kwargs)
+    offset = float(np.mean(y - plain.network.forward(x)[2]))
+    assert abs(offset) > 1e-3  # a short incremental run leaves an offset ...
+    assert abs(np.mean(y - centred.network.forward(x)[2])) < 1e-12  # ... centring removes it
+    assert centred.bias_shift == pytest.approx(offset, abs=1e-15)
+    np.testing.assert_array_equal(centred.network.w1, plain.network.w1)  # only the bias moved
+    assert centred.train_mse < plain.train_mse

@@ -72,7 +72,7 @@ output:
 - 0.8515923859051416
 - 0.8439396474642885
 - 0.9577618012684709
-- 1.295506745121533
+- 1.2779669296215386
 source: runbot train-im
 training:
   logs:
@@ -88,6 +88,7 @@ training:
   - logs/experiments/walks/sim-tracklevel-seed9-20261214T074447.132818Z.mcap
   method: incremental
   epochs: 60
-  train_mse: 0.02005329688344659
-  test_mse: 0.02075764314468233
+  train_mse: 0.019735266197304882
+  test_mse: 0.02050219453221936
   restart: 0
+  output_bias_centred_by: -0.017539815499994296
