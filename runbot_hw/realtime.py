@@ -26,14 +26,13 @@ _latency_fd: int | None = None
 def hold_wakeup_latency(us: int = 0, device: str = PM_QOS_DEVICE) -> str:
     """Ask the kernel to keep every CPU's wake-up latency at or below ``us`` (PM QoS)."""
     global _latency_fd
-    if _latency_fd is not None:
-        return f"CPU wake-up latency held at {us} µs ({device})"
-    try:
-        fd = os.open(device, os.O_WRONLY)
-    except OSError as exc:
-        return f"CPU wake-up latency not held ({device}: {exc.strerror})"
-    os.write(fd, struct.pack("i", us))
-    _latency_fd = fd
+    if _latency_fd is None:
+        try:
+            fd = os.open(device, os.O_WRONLY)
+        except OSError as exc:
+            return f"CPU wake-up latency not held ({device}: {exc.strerror})"
+        os.write(fd, struct.pack("i", us))
+        _latency_fd = fd
     return f"CPU wake-up latency held at {us} µs ({device})"
 
 

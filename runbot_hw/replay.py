@@ -173,24 +173,23 @@ def replay(
 
 
 def _messages(path: Path, topics: set[str],
-              prefetch: bool) -> tuple[LogContents, Iterator[tuple[str, bytes]]]:
-    """The log's metadata (and tick count) and a stream of its (topic, data) in file order."""
+              prefetch: bool) -> tuple[LogContents, int, Iterator[tuple[str, bytes]]]:
+    """The log's metadata, its tick count and a stream of its (topic, data) in file order."""
     summary = read_summary(path) if prefetch else None
     if summary is not None:
         metadata, counts = summary
-        log = LogContents(metadata=metadata, messages={TICK_TOPIC: [None] * counts.get(
-            TICK_TOPIC, 0)})
-        return log, prefetched_messages(path, topics)
+        return (LogContents(metadata=metadata), counts.get(TICK_TOPIC, 0),
+                prefetched_messages(path, topics))
     log = read_log(path, topics, dict.fromkeys(topics, bytes))
     stream = ((topic, data) for topic in topics for data in log.messages.get(topic, []))
-    return log, stream
+    return log, len(log.topic(TICK_TOPIC)), stream
 
 
 def _replay(path: Path, w: float | None, im: IMWeights | None, with_truth: bool,
             prefetch: bool) -> tuple[ReplayResult, Pipeline, LogContents]:
-    log, stream = _messages(path, {TICK_TOPIC, TRUTH_TOPIC} if with_truth else {TICK_TOPIC},
-                            prefetch)
-    if not log.topic(TICK_TOPIC):
+    log, n_ticks, stream = _messages(
+        path, {TICK_TOPIC, TRUTH_TOPIC} if with_truth else {TICK_TOPIC}, prefetch)
+    if not n_ticks:
         raise LogError(f"{path}: no {TICK_TOPIC} messages to replay")
     pipeline = pipeline_from_log(log, str(path))
     if w is not None:

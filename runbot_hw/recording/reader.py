@@ -51,6 +51,28 @@ def _linear(path: Path) -> Iterator[Channel | Message | Metadata]:
             return
 
 
+def _metadata_value(record: Metadata) -> Any:
+    """What the recorder stored: the value as JSON under the key ``json``."""
+    return json.loads(record.metadata.get("json", "null"))
+
+
+def _linear_messages(path: Path, topics: set[str] | None = None,
+                     metadata: dict[str, Any] | None = None) -> Iterator[tuple[str, bytes]]:
+    """(topic, data) of every complete chunk's messages, in file order, by a linear scan;
+    metadata records go into ``metadata`` when given."""
+    channels: dict[int, str] = {}
+    for record in _linear(path):
+        if isinstance(record, Channel):
+            channels[record.id] = record.topic
+        elif isinstance(record, Metadata):
+            if metadata is not None:
+                metadata[record.name] = _metadata_value(record)
+        else:
+            topic = channels.get(record.channel_id, "?")
+            if topics is None or topic in topics:
+                yield topic, record.data
+
+
 Decoder = Callable[[bytes], Any]
 
 
@@ -74,22 +96,14 @@ def read_log(path: Path, topics: set[str] | None = None,
                     decode = decoding.get(channel.topic, orjson.loads)
                     out.messages.setdefault(channel.topic, []).append(decode(message.data))
             for meta in reader.iter_metadata():
-                out.metadata[meta.name] = json.loads(meta.metadata.get("json", "null"))
+                out.metadata[meta.name] = _metadata_value(meta)
         return out
     except (McapError, EOFError, ValueError, MemoryError):
         pass
     out = LogContents(complete=False)
-    channels: dict[int, str] = {}
-    for record in _linear(path):
-        if isinstance(record, Channel):
-            channels[record.id] = record.topic
-        elif isinstance(record, Metadata):
-            out.metadata[record.name] = json.loads(record.metadata.get("json", "null"))
-        else:
-            topic = channels.get(record.channel_id, "?")
-            if topics is None or topic in topics:
-                decode = decoding.get(topic, orjson.loads)
-                out.messages.setdefault(topic, []).append(decode(record.data))
+    for topic, data in _linear_messages(path, topics, out.metadata):
+        decode = decoding.get(topic, orjson.loads)
+        out.messages.setdefault(topic, []).append(decode(data))
     return out
 
 
@@ -106,8 +120,7 @@ def read_summary(path: Path) -> tuple[dict[str, Any], dict[str, int]] | None:
             for channel_id, n in summary.statistics.channel_message_counts.items():
                 topic = summary.channels[channel_id].topic
                 counts[topic] = counts.get(topic, 0) + n
-            metadata = {m.name: json.loads(m.metadata.get("json", "null"))
-                        for m in reader.iter_metadata()}
+            metadata = {m.name: _metadata_value(m) for m in reader.iter_metadata()}
             return metadata, counts
     except (McapError, EOFError, ValueError, MemoryError):
         return None
@@ -128,18 +141,13 @@ def _send_messages(path: Path, topics: list[str], conn: Any, batch: int, theirs:
         fcntl.fcntl(conn.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
     try:
         items: list[tuple[str, bytes]] = []
-        channels: dict[int, str] = {}
-        wanted = set(topics)
         # File order, chunk by chunk: the seeking reader's iter_messages decompresses every
         # chunk before it yields the first message, which would leave nothing to overlap.
-        for record in _linear(path):
-            if isinstance(record, Channel):
-                channels[record.id] = record.topic
-            elif isinstance(record, Message) and channels.get(record.channel_id) in wanted:
-                items.append((channels[record.channel_id], record.data))
-                if len(items) >= batch:
-                    conn.send(items)
-                    items = []
+        for item in _linear_messages(path, set(topics)):
+            items.append(item)
+            if len(items) >= batch:
+                conn.send(items)
+                items = []
         conn.send(items)
         conn.send(None)
     except OSError:  # the parent closed the pipe: nobody is reading any more

@@ -7,7 +7,6 @@ become ``null`` (orjson writes them so: the encoders below pass floats through a
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from firmware_io.samples import JOINTS
@@ -90,11 +89,6 @@ TRUTH_SCHEMA: dict[str, Any] = {
     "description": "The simulator's ground truth; never read by the controller.",
     "type": "object",
 }
-
-
-def finite(x: float) -> float | None:
-    """JSON's view of a float: NaN and infinities are null."""
-    return x if math.isfinite(x) else None
 
 
 def _joints(values: tuple[float, ...]) -> dict[str, float]:

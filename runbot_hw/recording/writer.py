@@ -163,9 +163,13 @@ class Recorder:
             return True
 
     def _disk_full_event(self) -> None:
-        self._add(EVENT_TOPIC, time.time_ns(), time.time_ns(), 0, {
-            "kind": "disk_full", "message": f"{self.paths[-1]}: {self.problem}",
-            "tick": None, "level": "error"})
+        self._write_event("disk_full", f"{self.paths[-1]}: {self.problem}", "error")
+
+    def _write_event(self, kind: str, message: str, level: str) -> None:
+        """An event written at once, from the writer's side (not through the queue)."""
+        now = time.time_ns()
+        self._add(EVENT_TOPIC, now, now, 0,
+                  {"kind": kind, "message": message, "tick": None, "level": level})
 
     def _add(self, topic: str, log_ns: int, pub_ns: int, seq: int, body: Any) -> None:
         self._writer.add_message(self._channels[topic], log_time=log_ns,
@@ -248,9 +252,7 @@ class Recorder:
             why = ", ".join(f"{n} {cause}" for n, cause in (
                 (self.dropped_queue, "while the writer fell behind"),
                 (self.dropped_disk, "on a full disk")) if n)
-            self._add(EVENT_TOPIC, time.time_ns(), time.time_ns(), 0, {
-                "kind": "dropped", "message": f"{self.dropped} records dropped: {why}",
-                "tick": None, "level": "warning"})
+            self._write_event("dropped", f"{self.dropped} records dropped: {why}", "warning")
         try:
             if self._error is None:
                 self._writer.finish()
