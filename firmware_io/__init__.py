@@ -3,6 +3,7 @@
 from firmware_io.board import Board, board_class, known_schemes, open_board, register_board
 from firmware_io.errors import (
     BoardBusyError,
+    BoardCommandError,
     BoardConfigError,
     BoardDisconnectedError,
     BoardError,
@@ -19,6 +20,7 @@ __all__ = [
     "JOINTS",
     "Board",
     "BoardBusyError",
+    "BoardCommandError",
     "BoardConfigError",
     "BoardDisconnectedError",
     "BoardError",

@@ -7,7 +7,9 @@ entry-point group ``firmware_io.boards`` as ``scheme = "module:Class"``.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from importlib.metadata import entry_points
@@ -15,8 +17,8 @@ from types import TracebackType
 from typing import Any, ClassVar, Self
 from urllib.parse import parse_qsl, urlencode, urlsplit
 
-from firmware_io.errors import BoardConfigError, BoardStateError
-from firmware_io.samples import RawCommand, RawSample, zero_command
+from firmware_io.errors import BoardCommandError, BoardConfigError, BoardStateError
+from firmware_io.samples import PULSE_RANGE_US, RawCommand, RawSample, command_problem, zero_command
 
 ENTRY_POINT_GROUP = "firmware_io.boards"
 
@@ -35,7 +37,10 @@ class Board(ABC):
 
     Subclasses implement :meth:`_open`, :meth:`_close`, :meth:`_read` and :meth:`_write`; the
     base class keeps the open/closed state, makes :meth:`close` idempotent and provides
-    :meth:`safe_off` and the context manager.
+    :meth:`safe_off` and the context manager. When :meth:`_open` fails, the base class calls
+    :meth:`_close` before the error goes on, so ``_close`` must release whatever part of the
+    device a failed ``_open`` took (as pyserial's posix ``open`` does). :meth:`write` refuses
+    a command with a non-finite or absurd value before any driver sees it.
 
     ``clocked`` is True for boards that keep their own time (a simulator stepping in lockstep,
     a board streaming on its own clock): the loop then does not sleep between ticks.
@@ -50,8 +55,12 @@ class Board(ABC):
         rate_hz: float = 250.0,
         ubc_zero_pulse_us: float = DEFAULT_UBC_ZERO_PULSE_US,
     ) -> None:
-        if not rate_hz > 0:
-            raise BoardConfigError(f"rate_hz must be positive, got {rate_hz!r}")
+        if not (isinstance(rate_hz, int | float) and 0 < rate_hz <= 100_000):
+            raise BoardConfigError(f"rate_hz must be a number in (0, 100000] Hz, got {rate_hz!r}")
+        lo, hi = PULSE_RANGE_US
+        if not (isinstance(ubc_zero_pulse_us, int | float) and lo <= ubc_zero_pulse_us <= hi):
+            raise BoardConfigError(
+                f"ubc_zero_pulse_us must be in {lo:g}–{hi:g} µs, got {ubc_zero_pulse_us!r}")
         self.rate_hz = float(rate_hz)
         self.ubc_zero_pulse_us = float(ubc_zero_pulse_us)
         self._is_open = False
@@ -77,7 +86,12 @@ class Board(ABC):
     def open(self) -> Self:
         """Connect to the device. Opening an open board does nothing."""
         if not self._is_open:
-            self._open()
+            try:
+                self._open()
+            except BaseException:
+                with contextlib.suppress(Exception):  # the open error is the one to report
+                    self._close()
+                raise
             self._is_open = True
         return self
 
@@ -93,8 +107,12 @@ class Board(ABC):
         return self._read()
 
     def write(self, command: RawCommand) -> None:
-        """Set the outputs."""
+        """Set the outputs; :class:`BoardCommandError` (nothing written) for a command with a
+        non-finite or out-of-range value."""
         self._require_open("write")
+        problem = command_problem(command)
+        if problem is not None:
+            raise BoardCommandError(f"{type(self).__name__}: refused to write: {problem}")
         self._write(command)
 
     def safe_off(self) -> None:
@@ -191,7 +209,8 @@ def board_class(scheme: str) -> type[Board]:
 
 
 def parse_url(url: str) -> tuple[str, str, dict[str, str]]:
-    """Split a board URL into (scheme, location, query options)."""
+    """Split a board URL into (scheme, location, query options); a repeated option is an
+    error (which one should win is a guess)."""
     parts = urlsplit(url)
     if not parts.scheme:
         raise BoardConfigError(
@@ -199,7 +218,12 @@ def parse_url(url: str) -> tuple[str, str, dict[str, str]]:
             f"known schemes: {', '.join(known_schemes())}"
         )
     location = parts.netloc + parts.path
-    return parts.scheme, location, dict(parse_qsl(parts.query, keep_blank_values=True))
+    options: dict[str, str] = {}
+    for key, value in parse_qsl(parts.query, keep_blank_values=True):
+        if key in options:
+            raise BoardConfigError(f"board URL {url!r} gives option {key!r} more than once")
+        options[key] = value
+    return parts.scheme, location, options
 
 
 def open_board(url: str, **overrides: Any) -> Board:
@@ -214,16 +238,25 @@ def open_board(url: str, **overrides: Any) -> Board:
 
 
 def option(
-    options: Mapping[str, str], key: str, convert: Callable[[str], Any], default: Any
+    options: Mapping[str, str], key: str, convert: Callable[[str], Any], default: Any,
+    lo: float | None = None, hi: float | None = None,
 ) -> Any:
-    """Read one URL option, naming the key and the value when it does not convert."""
+    """Read one URL option, naming the key and the value when it does not convert, is not
+    finite or lies outside ``[lo, hi]``."""
     if key not in options:
         return default
     raw = options[key]
     try:
-        return convert(raw)
-    except (TypeError, ValueError) as exc:
-        raise BoardConfigError(f"board URL option {key}={raw!r} is invalid: {exc}") from exc
+        value = convert(raw)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise BoardConfigError(f"board URL option {key}={raw!r} is invalid: {exc}") from None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise BoardConfigError(f"board URL option {key}={raw!r} is invalid: not a finite number")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        bounds = f"[{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
+        raise BoardConfigError(f"board URL option {key}={raw!r} is invalid: expected a value "
+                               f"in {bounds}")
+    return value
 
 
 def check_options(

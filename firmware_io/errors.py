@@ -38,3 +38,8 @@ class BoardProtocolError(BoardError):
 
 class BoardStateError(BoardError, RuntimeError):
     """The call is not valid in the board's current state (e.g. read before open)."""
+
+
+class BoardCommandError(BoardError, ValueError):
+    """A command no board may be given (a non-finite or out-of-range output); nothing was
+    written."""

@@ -7,9 +7,10 @@ is kept, and faults can be injected at a given tick::
 
     mock://?seed=1&noise=0.002&lockstep=1&fault=nan:accel@200,disconnect@400
 
-Fault kinds: ``disconnect`` (read and write raise from that tick on), ``timeout`` (that one read
-raises), ``stale`` (reads repeat the last sample from then on), ``nan`` (the channel reads NaN),
-``stuck`` (the channel keeps the value it had).
+Fault kinds: ``disconnect`` (read and write, safe-off included, raise from that tick on),
+``timeout`` (that one read raises), ``stale`` (reads repeat the last sample from then on),
+``nan`` (the channel reads NaN), ``stuck`` (the channel keeps the value it had). Several faults
+go into one ``fault=`` list; each takes effect at its tick.
 """
 
 from __future__ import annotations
@@ -132,8 +133,8 @@ class MockBoard(Board):
         allowed = {"seed", "noise", "lockstep", "kinematic", "fault"}
         check_options("mock", location, options, allowed)
         kwargs: dict[str, Any] = {
-            "seed": option(options, "seed", int, 0),
-            "noise_v": option(options, "noise", float, 0.0),
+            "seed": option(options, "seed", int, 0, 0, 2**63 - 1),
+            "noise_v": option(options, "noise", float, 0.0, 0.0, 10.0),
             "lockstep": option(options, "lockstep", flag, False),
             "kinematic": option(options, "kinematic", flag, True),
             "faults": parse_faults(options.get("fault", "")),
@@ -150,6 +151,7 @@ class MockBoard(Board):
         self._tick = 0
         self._last: RawSample | None = None
         self._stuck: dict[str, float] = {}
+        self._gone = False
 
     def _open(self) -> None:
         self._reset_state()
@@ -172,6 +174,7 @@ class MockBoard(Board):
     def _read(self) -> RawSample:
         tick = self._tick
         if self._active("disconnect"):
+            self._gone = True
             raise BoardDisconnectedError(f"mock board disconnected at tick {tick}")
         self._tick += 1
         if any(f.at_tick == tick for f in self.faults if f.kind == "timeout"):
@@ -211,7 +214,9 @@ class MockBoard(Board):
         return analog
 
     def _write(self, command: RawCommand) -> None:
-        if any(f.kind == "disconnect" and f.at_tick < self._tick for f in self.faults):
+        if self._gone or any(f.kind == "disconnect" and f.at_tick < self._tick
+                             for f in self.faults):
+            self._gone = True
             raise BoardDisconnectedError(f"mock board disconnected at tick {self._tick}")
         self.commands.append(command)
         if self.kinematic:

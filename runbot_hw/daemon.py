@@ -1,8 +1,11 @@
 """The daemon: asyncio supervises, a dedicated thread runs the control loop.
 
-SIGINT and SIGTERM stop the loop at the next tick; the board then goes to safe-off and the
-log is finished, whatever ended the run. A fault latches the loop in safe-off until an explicit
-reset over the control socket (runbot_hw.service), which also serves status and settings.
+Every signal whose default action ends the process and that a process can catch
+(:data:`STOP_SIGNALS`: SIGINT, SIGTERM, SIGHUP, SIGQUIT, and SIGUSR1/2, SIGALRM, SIGVTALRM,
+SIGPROF, SIGXCPU, SIGPWR, SIGIO) stops the loop at the next tick; the control thread then puts
+the board in safe-off as its last act, and the log is finished, whatever ended the run. A fault
+latches the loop in safe-off until an explicit reset over the control socket
+(runbot_hw.service), which also serves status and settings.
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import signal
+import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +29,20 @@ from runbot_hw.realtime import enter_realtime, release_wakeup_latency
 from runbot_hw.recording.writer import Recorder, log_path
 from runbot_hw.safety import SafetyMonitor
 from runbot_hw.service import ControlServer, Notifier, supervise
+
+STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
+    getattr(signal, name) for name in (
+        "SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT", "SIGUSR1", "SIGUSR2", "SIGALRM",
+        "SIGVTALRM", "SIGPROF", "SIGXCPU", "SIGPWR", "SIGIO")
+    if hasattr(signal, name))
+"""The signals that end a process by default and can be caught: each ends a run cleanly.
+(SIGXFSZ is left ignored, as Python sets it: a write past the file size limit then fails
+with EFBIG, which the log writer treats like a full disk.)"""
+
+SWITCH_INTERVAL_S = 0.0002
+"""The interpreter's thread switch interval while the daemon runs (Python's default is 5 ms):
+a control thread waking for its tick waits at most this long for a busy asyncio thread to
+give up the GIL, instead of longer than a 4 ms period."""
 
 
 def build_pipeline(config: Config) -> Pipeline:
@@ -105,9 +123,10 @@ async def run_daemon(config: Config, duration_s: float | None = None,
 
     # Signals can only be handled on the main thread (tests run the daemon on another).
     handle_signals = threading.current_thread() is threading.main_thread()
-    for sig in (signal.SIGINT, signal.SIGTERM) if handle_signals else ():
+    for sig in STOP_SIGNALS if handle_signals else ():
         aio.add_signal_handler(sig, on_signal, sig)
     server = None
+    switch_interval = sys.getswitchinterval()
     try:
         board.open()
         recorder = Recorder(path, log_metadata(config, pipeline, board), source_files(config),
@@ -124,6 +143,7 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             if socket_path is not None:
                 server = ControlServer(loop, socket_path)
                 await server.start()
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
             recorder.event("start", f"board {config.board} at {config.rate_hz:g} Hz, w={config.w}")
             gc.collect()
             gc.freeze()  # start-up objects leave the collector's sight; the loop collects gen 0
@@ -132,15 +152,18 @@ async def run_daemon(config: Config, duration_s: float | None = None,
 
             def control() -> None:
                 """The control thread: its own, not an executor's, so that SCHED_FIFO and the
-                CPU pinning end with it."""
+                CPU pinning end with it. Its last act is the final safe-off, so that nothing
+                else ever drives the board beside it."""
                 try:
                     if realtime and not board.clocked:
                         for note in enter_realtime(cpu=cpu):
                             recorder.event("realtime", note)
                     result = loop.run()
                 except BaseException as exc:  # handed to the awaiting coroutine
+                    loop.safe_off(f"end of run after {type(exc).__name__}: {exc}", "error")
                     aio.call_soon_threadsafe(finished.set_exception, exc)
                 else:
+                    loop.safe_off("end of run", level="info")
                     aio.call_soon_threadsafe(finished.set_result, result)
 
             thread = threading.Thread(target=control, name="runbot-control", daemon=True)
@@ -151,17 +174,17 @@ async def run_daemon(config: Config, duration_s: float | None = None,
                 result = await finished
             finally:
                 stop.set()
-                thread.join(5.0)  # at most a tick once stop is set; the board is ours again
                 done.set()
                 notify.send(STOPPING="1")
                 await supervisor
-                loop.safe_off("end of run", level="info")
-            why = ("signal" if signalled else
+                thread.join()  # stop is set: it ends within a tick, safe-off done
+            why = (f"signal {signal.Signals(signalled[0]).name}" if signalled else
                    "duration reached" if loop.max_ticks is not None
                    and loop.tick >= loop.max_ticks else "ended")
             recorder.event("stop", f"{why}; latched fault: {result.fault}" if result.fault
                            else why, result.ticks, "error" if result.fault else "info")
         finally:
+            sys.setswitchinterval(switch_interval)
             gc.enable()
             release_wakeup_latency()
             if server is not None:
@@ -171,7 +194,7 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             except LogError as exc:
                 log_error = str(exc)
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM) if handle_signals else ():
+        for sig in STOP_SIGNALS if handle_signals else ():
             aio.remove_signal_handler(sig)
         board.close()
     return RunResult(path, result, log_error)

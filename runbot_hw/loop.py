@@ -5,8 +5,9 @@ never re-based on "now"), ends each wait with a short spin, and skips overrun ti
 of catching up. :class:`LockstepPacer` does not wait at all, for boards that keep their own
 time (the simulator steps one period per tick).
 
-Any fault (board error, non-finite or stale sample, sensor out of range, overrun streak,
-fall) puts the board in safe-off at once; see :class:`ControlLoop` for what follows.
+Any fault (board error, non-finite, stale or stuck sample, sensor out of range, an output
+that is not finite or beyond its limits, overrun streak, fall, any exception on the tick) puts
+the board in safe-off at once; see :class:`ControlLoop` for what follows.
 """
 
 from __future__ import annotations
@@ -19,10 +20,11 @@ import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future
 from dataclasses import dataclass, replace
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from firmware_io.board import Board
 from firmware_io.errors import BoardError
+from firmware_io.samples import command_problem
 from runbot_hw.pipeline import Pipeline, PipelineState, TickRecord
 from runbot_hw.recording.writer import Recorder
 from runbot_hw.safety import SafetyMonitor, sample_fault
@@ -113,6 +115,38 @@ class TimingStats:
 
 Command = tuple[str, Any, "Future[Any]"]
 
+COMMAND_QUEUE = 16
+"""Commands waiting for the control thread at most; more are refused (``LoopBusy``)."""
+COMMANDS_PER_TICK = 2
+"""Commands applied per tick at most, so that no client can fill a tick with work."""
+BOARD_DESCRIBE_S = 1.0
+"""How often the control thread republishes the board's description for status reports."""
+
+
+class CommandRefused(ValueError):
+    """A command the loop will not apply (unknown, bad argument); nothing changed."""
+
+
+class CommandNotNow(RuntimeError):
+    """A command that is valid but not in the loop's present state (start while latched)."""
+
+
+class LoopBusy(RuntimeError):
+    """The command queue is full: the loop is not keeping up with its clients."""
+
+
+class Snapshot(NamedTuple):
+    """What the control thread publishes after every tick, for status reports from any
+    thread: one tuple, swapped in by one reference assignment."""
+
+    tick: int
+    missed: int
+    fault: str | None
+    running: bool
+    w: float
+    gait: str
+    n_ubc: float
+
 
 class ControlLoop:
     """Runs the pipeline against a board until stopped, the tick budget ends, or a fault.
@@ -120,7 +154,12 @@ class ControlLoop:
     With ``latch=False`` (trials, tests) a fault ends :meth:`run`. With ``latch=True`` (the
     daemon) a fault puts the board in safe-off and the loop keeps its tick rate in a latched
     state, doing nothing else, until a ``reset`` command; it never resumes by itself.
-    Commands (:meth:`submit`) are applied between ticks, on the control thread.
+
+    Any exception raised on a tick (not only board errors) is a fault: safe-off, an event
+    naming it, then as above. Commands (:meth:`submit`) wait in a bounded queue and at most
+    :data:`COMMANDS_PER_TICK` are applied per tick, on the control thread; each one that
+    changes something is logged as an event at the tick it takes effect, so replay can apply
+    it. :meth:`status` reads what the control thread published and never calls into it.
     """
 
     def __init__(
@@ -157,25 +196,42 @@ class ControlLoop:
         self.heartbeat_ns = time.monotonic_ns()
         self.heartbeat_s = heartbeat_s
         self.client_seen_ns = time.monotonic_ns()
+        """Set by whoever hears from a client (any thread): the heartbeat's dead-man switch."""
         self.gc_every = gc_every
         self.timing = TimingStats()
-        self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
+        self._commands: queue.Queue[Command] = queue.Queue(maxsize=COMMAND_QUEUE)
+        self._publish()
+        self.board_description: dict[str, Any] = board.describe()
+        self._described_ns = time.monotonic_ns()
 
-    # -- commands (any thread) ------------------------------------------------------------
+    # -- commands and status (any thread) -------------------------------------------------
 
     def submit(self, name: str, arg: Any = None) -> Future[Any]:
-        """Queue a command for the control thread; the future gets its reply."""
+        """Queue a command for the control thread; the future gets its reply (``LoopBusy``
+        at once when the queue is full)."""
+        self.client_seen_ns = time.monotonic_ns()
         future: Future[Any] = Future()
-        self._commands.put((name, arg, future))
+        try:
+            self._commands.put_nowait((name, arg, future))
+        except queue.Full:
+            future.set_exception(LoopBusy(
+                f"the control loop has {COMMAND_QUEUE} commands waiting; try again"))
         return future
 
+    def _publish(self) -> None:
+        self.snapshot = Snapshot(self.tick, self.missed, self.fault, self.running,
+                                 self.pipeline.w, self.pipeline.gait.name,
+                                 self.state.body.n_ubc)
+
     def status(self) -> dict[str, Any]:
-        state = "latched" if self.fault else "running" if self.running else "stopped"
+        """State, fault, tick, settings, timing, board and log, from what the control thread
+        published; safe from any thread, its cost independent of the run's length."""
+        snap = self.snapshot
+        state = "latched" if snap.fault else "running" if snap.running else "stopped"
         status = {
-            "state": state, "fault": self.fault, "tick": self.tick, "missed": self.missed,
-            "w": self.pipeline.w, "gait": self.pipeline.gait.name,
-            "n_ubc": self.state.body.n_ubc, "timing": self.timing.summary(),
-            "board": self.board.describe(),
+            "state": state, "fault": snap.fault, "tick": snap.tick, "missed": snap.missed,
+            "w": snap.w, "gait": snap.gait, "n_ubc": snap.n_ubc,
+            "timing": self.timing.summary(), "board": self.board_description,
         }
         if self.recorder:
             r = self.recorder
@@ -184,60 +240,73 @@ class ControlLoop:
         return status
 
     def _apply(self, name: str, arg: Any) -> Any:
-        self.client_seen_ns = time.monotonic_ns()
         if name == "heartbeat":
             return {"tick": self.tick}
         if name == "status":
             return self.status()
         if name == "set_w":
-            w = float(arg)
-            if not math.isfinite(w):
-                raise ValueError(f"w must be a finite number, got {arg!r}")
+            w = check_w(arg)
             self.pipeline = self.pipeline.with_w(w)
+            self._event("set_w", f"w = {w!r}", data={"w": w})
             return {"w": w}
         if name == "set_gait":
             if arg not in self.gaits:
-                raise ValueError(f"unknown gait {arg!r}; gaits: {', '.join(self.gaits)}")
-            self.pipeline = replace(self.pipeline, gait=self.gaits[arg])
+                raise CommandRefused(
+                    f"unknown gait {arg!r}; gaits: {', '.join(map(str, self.gaits))}")
+            gait = self.gaits[arg]
+            self.pipeline = replace(self.pipeline, gait=gait)
+            self._event("set_gait", f"gait {arg}", data={"gait": gait.as_dict()})
             return {"gait": arg}
         if name == "estop":
             self._latch("estop requested")
             return {"state": "latched"}
         if name == "stop":
             self.running = False
+            self._event("stop_requested", "stop requested")
             self.safe_off("stop requested")
             return {"state": "stopped"}
         if name == "start":
             if self.fault:
-                raise RuntimeError(f"latched by a fault ({self.fault}); reset first")
+                raise CommandNotNow(f"latched by a fault ({self.fault}); reset first")
             self.running = True
+            self._event("start_requested", "start requested")
             return {"state": "running"}
         if name == "reset":
             return self._reset()
-        raise ValueError(f"unknown command {name!r}")
+        raise CommandRefused(f"unknown command {name!r}")
 
     def _drain_commands(self) -> None:
         commands = self._commands
-        while not commands.empty():  # one consumer: not empty means get_nowait succeeds
-            name, arg, future = commands.get_nowait()
+        for _ in range(COMMANDS_PER_TICK):
             try:
-                future.set_result(self._apply(name, arg))
+                name, arg, future = commands.get_nowait()
+            except queue.Empty:
+                return
+            if not future.set_running_or_notify_cancel():
+                continue  # the client gave up waiting
+            try:
+                result = self._apply(name, arg)
             except Exception as exc:  # the reply carries it; the loop carries on
                 future.set_exception(exc)
+            else:
+                self._publish()  # a status asked after the reply shows the change
+                future.set_result(result)
 
     # -- faults ---------------------------------------------------------------------------
 
-    def _event(self, kind: str, message: str, level: str = "info") -> None:
+    def _event(self, kind: str, message: str, level: str = "info",
+               data: dict[str, Any] | None = None) -> None:
         if self.recorder:
-            self.recorder.event(kind, message, self.tick, level)
+            self.recorder.event(kind, message, self.tick, level, data)
 
     def safe_off(self, why: str, level: str = "warning") -> None:
-        """Motors off, UBC to zero, and an event saying why (or why it failed)."""
+        """Motors off, UBC to zero, and an event saying why (or why it failed). Only on the
+        control thread, or once it has stopped: board drivers are not thread-safe."""
         try:
             self.board.safe_off()
             self._event("safe_off", why, level)
-        except BoardError as exc:
-            self._event("safe_off_failed", f"{why}: {exc}", "error")
+        except Exception as exc:  # a driver bug must not hide that safe-off failed
+            self._event("safe_off_failed", f"{why}: {type(exc).__name__}: {exc}", "error")
 
     def _latch(self, cause: str) -> None:
         if self.fault is None:
@@ -260,11 +329,16 @@ class ControlLoop:
         clock = time.perf_counter_ns
         last_overrun_report = -math.inf
         record_us = 0.0  # the previous tick's recording time: a tick cannot log its own
+        describe_ns = round(BOARD_DESCRIBE_S * 1e9)
         self.pacer.start()
         while not self.stop.is_set() and (self.max_ticks is None or self.tick < self.max_ticks):
             lateness, skipped = self.pacer.wait()
-            self.heartbeat_ns = time.monotonic_ns()
-            self._drain_commands()
+            self.heartbeat_ns = now_ns = time.monotonic_ns()
+            if not self._commands.empty():
+                self._drain_commands()
+            if now_ns - self._described_ns > describe_ns:
+                self._described_ns = now_ns
+                self._describe()
             if skipped:
                 self.missed += skipped
                 now = time.monotonic()
@@ -274,51 +348,99 @@ class ControlLoop:
                                 "warning")
             if self.fault or not self.running:
                 self.tick += 1
+                self._publish()
                 continue
-            cause = safety.check_timing(skipped) if safety else None
-            if cause is None and self.heartbeat_s is not None and \
-                    self.heartbeat_ns - self.client_seen_ns > self.heartbeat_s * 1e9:
-                cause = f"lost heartbeat: no control request for {self.heartbeat_s:g} s"
-            t0 = clock()
-            if cause is None:
-                try:
-                    raw = board.read()
-                except BoardError as exc:
-                    cause = f"board read failed: {exc}"
-            t1 = clock()
-            if cause is None:
-                cause = safety.check_sample(raw) if safety else sample_fault(raw)
-            if cause is None:
-                record, new_state = self.pipeline.step(raw, self.state)
-                cause = safety.check_frame(record.frame) if safety else None
-            t2 = clock()
-            if cause is None:
-                try:
-                    board.write(record.command)
-                except BoardError as exc:
-                    cause = f"board write failed: {exc}"
-            if cause is not None:
+            try:
+                cause = self._tick(board, recorder, safety, clock, lateness, skipped, record_us)
+            except Exception as exc:  # a bug or a driver's surprise: a fault like any other
+                cause = f"internal error on tick {self.tick}: {type(exc).__name__}: {exc}"
+            if isinstance(cause, str):
                 self._latch(cause)
                 if not self.latch:
+                    self._publish()
                     return LoopResult(self.tick, self.missed, cause)
-                self.tick += 1
-                continue
-            self.state = new_state
-            t3 = clock()
-            self.timing.add(lateness / 1e3, (t2 - t1) / 1e3)
-            if recorder:
-                recorder.tick(self.tick, record, {
-                    "lateness_us": lateness / 1e3, "read_us": (t1 - t0) / 1e3,
-                    "compute_us": (t2 - t1) / 1e3, "write_us": (t3 - t2) / 1e3,
-                    "record_us": record_us, "missed": skipped,
-                })
-                truth = board.truth()
-                if truth is not None:
-                    recorder.truth(self.tick, raw.t_ns, truth)
-                record_us = (clock() - t3) / 1e3
-            if self.on_tick:
-                self.on_tick(self.tick, record)
-            if self.gc_every and self.tick % self.gc_every == 0:
-                gc.collect(0)  # young objects only, right after a tick: in the slack time
+            else:
+                record_us = cause
             self.tick += 1
+            self._publish()
         return LoopResult(self.tick, self.missed, self.fault)
+
+    def _describe(self) -> None:
+        try:
+            self.board_description = self.board.describe()
+        except Exception as exc:  # a status detail; never a reason to stop
+            self.board_description = {"error": f"{type(exc).__name__}: {exc}"}
+
+    def _tick(self, board: Board, recorder: Recorder | None, safety: SafetyMonitor | None,
+              clock: Callable[[], int], lateness: int, skipped: int,
+              record_us: float) -> str | float:
+        """One running tick: the fault that stops it, or the time it took to record (µs)."""
+        cause = safety.check_timing(skipped) if safety else None
+        if cause is None and self.heartbeat_s is not None and \
+                self.heartbeat_ns - self.client_seen_ns > self.heartbeat_s * 1e9:
+            cause = f"lost heartbeat: no control request for {self.heartbeat_s:g} s"
+        if cause is not None:
+            return cause
+        t0 = clock()
+        try:
+            raw = board.read()
+        except BoardError as exc:
+            return f"board read failed: {exc}"
+        t1 = clock()
+        cause = safety.check_sample(raw) if safety else sample_fault(raw)
+        if cause is not None:
+            return cause
+        record, new_state = self.pipeline.step(raw, self.state)
+        cause = safety.check_frame(record.frame) if safety else None
+        if cause is None:
+            cause = (safety.check_command(record.command) if safety
+                     else command_fault(record.command))
+        if cause is not None:
+            return cause
+        t2 = clock()
+        try:
+            board.write(record.command)
+        except BoardError as exc:
+            return f"board write failed: {exc}"
+        self.state = new_state
+        t3 = clock()
+        self.timing.add(lateness / 1e3, (t2 - t1) / 1e3)
+        if recorder:
+            recorder.tick(self.tick, record, {
+                "lateness_us": lateness / 1e3, "read_us": (t1 - t0) / 1e3,
+                "compute_us": (t2 - t1) / 1e3, "write_us": (t3 - t2) / 1e3,
+                "record_us": record_us, "missed": skipped,
+            })
+            truth = board.truth()
+            if truth is not None:
+                recorder.truth(self.tick, raw.t_ns, truth)
+            record_us = (clock() - t3) / 1e3
+        if self.on_tick:
+            self.on_tick(self.tick, record)
+        if self.gc_every and self.tick % self.gc_every == 0:
+            gc.collect(0)  # young objects only, right after a tick: in the slack time
+        return record_us
+
+
+W_RANGE = (-1.0, 1.0)
+"""UBC weights w accepted anywhere (config, flags, ``set w``): the paper's are 0–0.2."""
+
+
+def check_w(value: Any) -> float:
+    """w as a float, or :class:`CommandRefused` naming what is wrong with it."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise CommandRefused(f"w must be a number, got {value!r}")
+    try:
+        w = float(value)
+    except OverflowError:
+        raise CommandRefused(f"w is too large: {value!r}") from None
+    lo, hi = W_RANGE
+    if not lo <= w <= hi:  # NaN fails too
+        raise CommandRefused(f"w must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
+    return w
+
+
+def command_fault(command: Any) -> str | None:
+    """A command no board may get (the check without a safety monitor)."""
+    problem = command_problem(command)
+    return None if problem is None else f"refused output: {problem}"

@@ -9,8 +9,11 @@ The control socket speaks JSON lines: ``{"cmd": "status"}``, ``{"cmd": "set", "k
 "value": 0.05}``, ``{"cmd": "set", "key": "gait", "value": "default"}``, and ``start``,
 ``stop``, ``estop``, ``reset``, ``heartbeat`` (with ``runbot run --heartbeat S`` any request
 must arrive at least every S seconds or the loop latches). Each request gets one reply line,
-``{"ok": true, "result": …}`` or ``{"ok": false, "error": "…"}``; a malformed request never
-reaches the loop.
+``{"ok": true, "result": …}`` or ``{"ok": false, "error": "…", "kind": K}`` where K says why:
+``input`` (a malformed or invalid request: it never reaches the loop), ``state`` (valid, but
+not now: start while latched), ``busy`` (the loop's command queue is full, or it did not
+answer in time). ``status`` is served from what the control thread publishes, never by the
+loop itself, so no number of clients can take ticks from it.
 """
 
 from __future__ import annotations
@@ -24,10 +27,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from runbot_hw.loop import ControlLoop
+from runbot_hw.errors import ConfigError
+from runbot_hw.loop import CommandNotNow, CommandRefused, ControlLoop, LoopBusy, check_w
 
 MAX_LINE = 4096
 COMMANDS = {"status", "set", "start", "stop", "estop", "reset", "heartbeat"}
+STATUS_MAX_AGE_S = 0.05
+"""A status reply is rebuilt at most this often; clients asking faster get the same one."""
+REPLY_TIMEOUT_S = 2.0
 
 
 class Notifier:
@@ -102,6 +109,10 @@ def parse_request(line: bytes) -> tuple[str, Any]:
         request = json.loads(line)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"not a JSON line: {exc}") from None
+    except RecursionError:
+        raise ValueError("not a request: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise ValueError(f"not a request: {exc}") from None
     if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
         raise ValueError('expected an object like {"cmd": "status"}')
     cmd = request["cmd"]
@@ -110,9 +121,10 @@ def parse_request(line: bytes) -> tuple[str, Any]:
     if cmd == "set":
         key, value = request.get("key"), request.get("value")
         if key == "w":
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"set w needs a number, got {value!r}")
-            return "set_w", float(value)
+            try:
+                return "set_w", check_w(value)
+            except CommandRefused as exc:
+                raise ValueError(f"set w: {exc}") from None
         if key == "gait":
             if not isinstance(value, str):
                 raise ValueError(f"set gait needs a profile name, got {value!r}")
@@ -128,11 +140,10 @@ class ControlServer:
         self.loop = loop
         self.path = path
         self._server: asyncio.AbstractServer | None = None
+        self._status: tuple[float, dict[str, Any]] = (-1.0, {})
 
     async def start(self) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.path.is_socket():
-            self.path.unlink()
+        prepare_socket_path(self.path)
         self._server = await asyncio.start_unix_server(self._client, str(self.path),
                                                        limit=MAX_LINE)
         os.chmod(self.path, 0o660)
@@ -159,17 +170,36 @@ class ControlServer:
         finally:
             writer.close()
 
+    def status(self) -> dict[str, Any]:
+        """The loop's published status, rebuilt at most every STATUS_MAX_AGE_S."""
+        now = time.monotonic()
+        built, status = self._status
+        if now - built >= STATUS_MAX_AGE_S:
+            status = self.loop.status()
+            self._status = (now, status)
+        return status
+
     async def handle(self, line: bytes) -> dict[str, Any]:
+        self.loop.client_seen_ns = time.monotonic_ns()  # any request is a heartbeat
         try:
             cmd, arg = parse_request(line)
         except ValueError as exc:
-            return {"ok": False, "error": str(exc)}
+            return {"ok": False, "error": str(exc), "kind": "input"}
+        if cmd == "status":
+            return {"ok": True, "result": self.status()}
         try:
-            result = await asyncio.wait_for(asyncio.wrap_future(self.loop.submit(cmd, arg)), 2.0)
+            future = asyncio.wrap_future(self.loop.submit(cmd, arg))
+            result = await asyncio.wait_for(future, REPLY_TIMEOUT_S)
         except TimeoutError:
-            return {"ok": False, "error": "the control loop did not answer within 2 s"}
-        except Exception as exc:
-            return {"ok": False, "error": str(exc)}
+            return {"ok": False, "kind": "busy",
+                    "error": f"the control loop did not answer within {REPLY_TIMEOUT_S:g} s"}
+        except LoopBusy as exc:
+            return {"ok": False, "error": str(exc), "kind": "busy"}
+        except CommandNotNow as exc:
+            return {"ok": False, "error": str(exc), "kind": "state"}
+        except CommandRefused as exc:
+            return {"ok": False, "error": str(exc), "kind": "input"}
+        self._status = (-1.0, {})  # the next status shows what this command changed
         return {"ok": True, "result": result}
 
     @staticmethod
@@ -183,6 +213,30 @@ def default_socket_path() -> Path:
     if runtime:
         return Path(runtime.split(":")[0]) / "control.sock"
     return Path(f"/tmp/runbot-{os.getuid()}") / "control.sock"
+
+
+def prepare_socket_path(path: Path) -> None:
+    """Make ``path`` free for a new control socket, or refuse (:class:`ConfigError`): a path
+    that exists and is not a socket is never removed, and a socket that a running daemon
+    answers on means another daemon is running. A dead socket is removed. Only the default
+    folder (/tmp/runbot-UID, mode 0700) is created; any other folder must exist."""
+    default_dir = Path(f"/tmp/runbot-{os.getuid()}")
+    if path.parent == default_dir and not os.environ.get("RUNTIME_DIRECTORY"):
+        default_dir.mkdir(mode=0o700, exist_ok=True)
+    if not path.parent.is_dir():
+        raise ConfigError(f"{path}: control socket folder {path.parent} does not exist")
+    if path.is_socket():
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+            probe.settimeout(0.5)
+            try:
+                probe.connect(str(path))
+            except OSError:
+                path.unlink()  # nobody listens: left over from a daemon that was killed
+                return
+        raise ConfigError(f"{path}: another daemon is running (it answers on this socket); "
+                          "stop it or pass another --socket")
+    if path.exists() or path.is_symlink():
+        raise ConfigError(f"{path}: exists and is not a socket; refusing to replace it")
 
 
 def request(path: Path, line: dict[str, Any], timeout: float = 5.0) -> dict[str, Any]:

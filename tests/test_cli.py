@@ -1,3 +1,5 @@
+import pytest
+
 from runbot_hw.cli import EXIT_FAULT, EXIT_INPUT, main
 from runbot_hw.config import PROJECT_ROOT
 from runbot_hw.recording.reader import read_log
@@ -42,7 +44,8 @@ def test_fault_ends_in_safe_off_with_exit_status(tmp_path, capsys):
     assert fault["tick"] == 50 and "nan" in fault["message"]
 
 
-def test_sigterm_safe_offs_and_finishes_the_log(tmp_path):
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT", "SIGHUP", "SIGQUIT"])
+def test_a_terminating_signal_safe_offs_and_finishes_the_log(tmp_path, signame):
     import signal
     import subprocess
     import sys
@@ -50,11 +53,11 @@ def test_sigterm_safe_offs_and_finishes_the_log(tmp_path):
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "runbot_hw.cli", "run", "--config", MOCK, "--board", "mock://",
-         "--log-dir", str(tmp_path)],
+         "--log-dir", str(tmp_path), "--socket", str(tmp_path / "control.sock")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     time.sleep(1.5)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(getattr(signal, signame))
     _out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert "Traceback" not in err
@@ -63,7 +66,7 @@ def test_sigterm_safe_offs_and_finishes_the_log(tmp_path):
     kinds = [e["kind"] for e in log.topic(EVENT_TOPIC)]
     assert "safe_off" in kinds
     stop = log.topic(EVENT_TOPIC)[-1]
-    assert stop["kind"] == "stop" and stop["message"] == "signal"
+    assert stop["kind"] == "stop" and stop["message"] == f"signal {signame}"
     assert len(log.topic(TICK_TOPIC)) > 100
 
 

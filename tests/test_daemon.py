@@ -71,10 +71,14 @@ def test_every_fault_latches_safe_off_until_reset(mock_pipeline, fault):
     result = loop.run()
     assert result.fault is not None and cause in result.fault, result.fault
     # safe-off went out in the tick of the fault: the last command is the zero command,
-    # and nothing was written after it although the loop kept ticking
+    # and nothing was written after it although the loop kept ticking; a disconnected board
+    # takes no write at all, safe-off included
     last = board.commands[-1]
-    assert all(last.motor_v[j] == 0.0 for j in JOINTS)
-    assert last.ubc_pulse_us == board.ubc_zero_pulse_us
+    if fault == "disconnect":
+        assert len(board.commands) == 50
+    else:
+        assert all(last.motor_v[j] == 0.0 for j in JOINTS)
+        assert last.ubc_pulse_us == board.ubc_zero_pulse_us
     written = len(board.commands)
     loop.max_ticks += 100
     assert loop.run().fault == result.fault  # still latched: it never resumes by itself

@@ -125,13 +125,13 @@ class SimBoard(Board):
         check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
-            "seed": option(options, "seed", int, 0),
-            "robot": option(options, "robot", int, 0),
-            "noise": option(options, "noise", float, 1.0),
-            "irregularity": option(options, "irregularity", float, 1.0),
+            "seed": option(options, "seed", int, 0, 0, 2**63 - 1),
+            "robot": option(options, "robot", int, 0, 0, 2**63 - 1),
+            "noise": option(options, "noise", float, 1.0, 0.0, 100.0),
+            "irregularity": option(options, "irregularity", float, 1.0, 0.0, 10.0),
             "realtime": option(options, "realtime", flag, False),
-            "lean_deg": option(options, "lean_deg", float, None),
-            "lean_from_m": option(options, "lean_from_m", float, 0.0),
+            "lean_deg": option(options, "lean_deg", float, None, 0.0, 180.0),
+            "lean_from_m": option(options, "lean_from_m", float, 0.0, 0.0, 1000.0),
             "jig": option(options, "jig", flag, False),
         }
         kwargs.update(overrides)

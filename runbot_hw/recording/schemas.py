@@ -74,13 +74,17 @@ TICK_SCHEMA: dict[str, Any] = {
 
 EVENT_SCHEMA: dict[str, Any] = {
     "title": "runbot.Event",
-    "description": "Something that happened: start, stop, fault, safe-off, dropped records.",
+    "description": "Something that happened: start, stop, fault, safe-off, dropped records, "
+    "and run-time changes at the tick they took effect (set_w, set_gait, stop_requested, "
+    "start_requested, reset).",
     "type": "object",
     "properties": {
         "kind": {"type": "string"},
         "message": {"type": "string"},
         "tick": {"type": ["integer", "null"]},
         "level": {"type": "string", "enum": ["info", "warning", "error"]},
+        "data": {"type": "object", "description": "what replay needs of a run-time change: "
+                 "{w} for set_w, {gait: profile} for set_gait"},
     },
 }
 

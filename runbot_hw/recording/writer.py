@@ -205,8 +205,12 @@ class Recorder:
         """Queue one tick (called on the control thread; never blocks)."""
         self._put((TICK_TOPIC, time.time_ns(), record.raw.t_ns, tick, record, timing))
 
-    def event(self, kind: str, message: str, tick: int | None = None, level: str = "info") -> None:
-        body = {"kind": kind, "message": message, "tick": tick, "level": level}
+    def event(self, kind: str, message: str, tick: int | None = None, level: str = "info",
+              data: dict[str, Any] | None = None) -> None:
+        """Queue one event; ``data`` carries what replay needs of it (a new w, a gait)."""
+        body: dict[str, Any] = {"kind": kind, "message": message, "tick": tick, "level": level}
+        if data is not None:
+            body["data"] = data
         now = time.time_ns()
         self._put((EVENT_TOPIC, now, now, tick or 0, body, None))
 
