@@ -25,7 +25,7 @@ from runbot_hw.config import Config, load_gait, load_gaits, load_im
 from runbot_hw.errors import LogError
 from runbot_hw.loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
 from runbot_hw.pipeline import Pipeline
-from runbot_hw.realtime import enter_realtime, release_wakeup_latency
+from runbot_hw.realtime import SWITCH_INTERVAL_S, enter_realtime, release_wakeup_latency
 from runbot_hw.recording.writer import Recorder, log_path
 from runbot_hw.safety import SafetyMonitor
 from runbot_hw.service import ControlServer, Notifier, supervise
@@ -38,12 +38,6 @@ STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
 """The signals that end a process by default and can be caught: each ends a run cleanly.
 (SIGXFSZ is left ignored, as Python sets it: a write past the file size limit then fails
 with EFBIG, which the log writer treats like a full disk.)"""
-
-SWITCH_INTERVAL_S = 0.0002
-"""The interpreter's thread switch interval while the daemon runs (Python's default is 5 ms):
-a control thread waking for its tick waits at most this long for a busy asyncio thread to
-give up the GIL, instead of longer than a 4 ms period."""
-
 
 def build_pipeline(config: Config) -> Pipeline:
     """Load calibration, gait and IM weights named by the config."""
@@ -143,6 +137,8 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             if socket_path is not None:
                 server = ControlServer(loop, socket_path)
                 await server.start()
+            # short even without the real-time measures: a busy asyncio side must hand the GIL
+            # to the waking control thread within 0.1 ms, not Python's default 5 ms
             sys.setswitchinterval(SWITCH_INTERVAL_S)
             recorder.event("start", f"board {config.board} at {config.rate_hz:g} Hz, w={config.w}")
             gc.collect()

@@ -35,6 +35,9 @@ COMMANDS = {"status", "set", "start", "stop", "estop", "reset", "heartbeat"}
 STATUS_MAX_AGE_S = 0.05
 """A status reply is rebuilt at most this often; clients asking faster get the same one."""
 REPLY_TIMEOUT_S = 2.0
+MAX_CLIENTS = 64
+"""Connections served at once; more are told the daemon is busy and closed."""
+
 
 
 class Notifier:
@@ -140,7 +143,8 @@ class ControlServer:
         self.loop = loop
         self.path = path
         self._server: asyncio.AbstractServer | None = None
-        self._status: tuple[float, dict[str, Any]] = (-1.0, {})
+        self._status: tuple[float, dict[str, Any], bytes] = (-1.0, {}, b"")
+        self._clients = 0
 
     async def start(self) -> None:
         prepare_socket_path(self.path)
@@ -155,6 +159,13 @@ class ControlServer:
         self.path.unlink(missing_ok=True)
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        if self._clients >= MAX_CLIENTS:
+            with contextlib.suppress(ConnectionError):
+                await self._reply(writer, {"ok": False, "kind": "busy", "error":
+                                           f"{MAX_CLIENTS} clients connected already"})
+            writer.close()
+            return
+        self._clients += 1
         try:
             while True:
                 try:
@@ -164,20 +175,35 @@ class ControlServer:
                     break
                 if not line:
                     break
+                if line.strip() == b'{"cmd": "status"}':  # what `ctl status` and pollers send
+                    self.loop.client_seen_ns = time.monotonic_ns()
+                    writer.write(self.status_line())
+                    await writer.drain()
+                    continue
                 await self._reply(writer, await self.handle(line))
         except ConnectionError:
             pass
         finally:
+            self._clients -= 1
             writer.close()
 
     def status(self) -> dict[str, Any]:
         """The loop's published status, rebuilt at most every STATUS_MAX_AGE_S."""
         now = time.monotonic()
-        built, status = self._status
+        built, status, _ = self._status
         if now - built >= STATUS_MAX_AGE_S:
             status = self.loop.status()
-            self._status = (now, status)
+            self._status = (now, status, b"")
         return status
+
+    def status_line(self) -> bytes:
+        """The whole reply line to ``status``, encoded once per rebuild."""
+        status = self.status()
+        line = self._status[2]
+        if not line:
+            line = json.dumps({"ok": True, "result": status}).encode() + b"\n"
+            self._status = (self._status[0], status, line)
+        return line
 
     async def handle(self, line: bytes) -> dict[str, Any]:
         self.loop.client_seen_ns = time.monotonic_ns()  # any request is a heartbeat
@@ -199,7 +225,7 @@ class ControlServer:
             return {"ok": False, "error": str(exc), "kind": "state"}
         except CommandRefused as exc:
             return {"ok": False, "error": str(exc), "kind": "input"}
-        self._status = (-1.0, {})  # the next status shows what this command changed
+        self._status = (-1.0, {}, b"")  # the next status shows what this command changed
         return {"ok": True, "result": result}
 
     @staticmethod
