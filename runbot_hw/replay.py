@@ -31,7 +31,7 @@ from runbot_hw.recording.reader import (
     read_log,
     read_summary,
 )
-from runbot_hw.recording.schemas import TICK_TOPIC, TRUTH_TOPIC, tick_message
+from runbot_hw.recording.schemas import EVENT_TOPIC, TICK_TOPIC, TRUTH_TOPIC, tick_message
 from runbot_hw.stages.internal_model import IMWeights
 
 
@@ -181,14 +181,41 @@ def _messages(path: Path, topics: set[str],
         return (LogContents(metadata=metadata), counts.get(TICK_TOPIC, 0),
                 prefetched_messages(path, topics))
     log = read_log(path, topics, dict.fromkeys(topics, bytes))
-    stream = ((topic, data) for topic in topics for data in log.messages.get(topic, []))
+    # events first: each run-time change must be known before the tick it took effect on
+    order = sorted(topics, key=lambda t: t != EVENT_TOPIC)
+    stream = ((topic, data) for topic in order for data in log.messages.get(topic, []))
     return log, len(log.topic(TICK_TOPIC)), stream
+
+
+RUNTIME_EVENTS = ("set_w", "set_gait", "reset")
+"""Events of the control socket that change what the pipeline computes, applied by replay at
+the tick they took effect on (the loop applies commands before that tick's read)."""
+
+
+def _apply_event(event: dict[str, Any], pipeline: Pipeline, state: Any, source: str,
+                 keep_w: bool) -> tuple[Pipeline, Any]:
+    kind, data = event.get("kind"), event.get("data") or {}
+    try:
+        if kind == "set_w" and not keep_w:
+            pipeline = pipeline.with_w(float(data["w"]))
+        elif kind == "set_gait":
+            gait = dict(data["gait"])
+            name = str(gait.pop("name", "logged"))
+            pipeline = replace(pipeline, gait=parse_gait(gait, f"{source} (event set_gait)",
+                                                         name))
+        elif kind == "reset":
+            state = pipeline.initial_state()
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LogError(f"{source}: event {kind!r} at tick {event.get('tick')} cannot be "
+                       f"replayed: {exc}") from None
+    return pipeline, state
 
 
 def _replay(path: Path, w: float | None, im: IMWeights | None, with_truth: bool,
             prefetch: bool) -> tuple[ReplayResult, Pipeline, LogContents]:
     log, n_ticks, stream = _messages(
-        path, {TICK_TOPIC, TRUTH_TOPIC} if with_truth else {TICK_TOPIC}, prefetch)
+        path, {TICK_TOPIC, TRUTH_TOPIC, EVENT_TOPIC} if with_truth else {TICK_TOPIC, EVENT_TOPIC},
+        prefetch)
     if not n_ticks:
         raise LogError(f"{path}: no {TICK_TOPIC} messages to replay")
     pipeline = pipeline_from_log(log, str(path))
@@ -201,12 +228,24 @@ def _replay(path: Path, w: float | None, im: IMWeights | None, with_truth: bool,
     ticks: list[LoggedTick] = []
     truth: list[dict[str, Any]] = []
     step, records, decode = pipeline.step, result.records, _decode_tick
+    pending: list[dict[str, Any]] = []
+    source = str(path)
     for topic, data in stream:
+        if topic == EVENT_TOPIC:
+            event = orjson.loads(data)
+            if event.get("kind") in RUNTIME_EVENTS and isinstance(event.get("tick"), int):
+                pending.append(event)
+            continue
         if topic != TICK_TOPIC:
             truth.append(orjson.loads(data))
             continue
         logged = decode(data)
         ticks.append(logged)
+        if pending and pending[0]["tick"] <= logged.tick:
+            while pending and pending[0]["tick"] <= logged.tick:
+                pipeline, state = _apply_event(pending.pop(0), pipeline, state, source,
+                                               keep_w=w is not None)
+            step = pipeline.step
         record, state = step(raw_sample(logged), state)
         records.append(record)
         if result.first_diff_tick is None and not _outputs_match(logged, record):

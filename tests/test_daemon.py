@@ -263,3 +263,38 @@ def test_sigkill_leaves_a_recoverable_log(tmp_path):
     fixed = read_log(out.out)
     assert fixed.complete and len(fixed.topic(TICK_TOPIC)) == n
     assert fixed.metadata["config"]["board"] == "mock://"
+
+
+def test_runtime_changes_are_logged_and_replayed_bit_for_bit(tmp_path):
+    from runbot_hw.replay import replay
+
+    config = replace(load_config(MOCK), log_dir=tmp_path)
+    sock = tmp_path / "ctl.sock"
+    thread, box = _daemon_thread(config, 3.0, sock)
+    time.sleep(0.5)
+    assert request(sock, {"cmd": "set", "key": "w", "value": 0.15})["ok"]
+    time.sleep(0.3)
+    assert request(sock, {"cmd": "set", "key": "gait", "value": "runbot2_sim"})["ok"]
+    time.sleep(0.3)
+    assert request(sock, {"cmd": "estop"})["ok"]
+    time.sleep(0.1)
+    assert request(sock, {"cmd": "reset"})["ok"]
+    time.sleep(0.3)
+    assert request(sock, {"cmd": "stop"})["ok"]
+    time.sleep(0.1)
+    assert request(sock, {"cmd": "start"})["ok"]
+    thread.join(10)
+    log = read_log(box["result"].log)
+    events = {e["kind"]: e for e in log.topic("/runbot/events")}
+    for kind in ("set_w", "set_gait", "fault", "reset", "stop_requested", "start_requested"):
+        assert kind in events, kind
+    assert events["set_w"]["data"] == {"w": 0.15}
+    assert events["set_gait"]["data"]["gait"]["name"] == "runbot2_sim"
+    ticks = [t["tick"] for t in log.topic(TICK_TOPIC)]
+    assert events["set_w"]["tick"] in ticks  # it took effect on a recorded tick
+    result, pipeline, _ = replay(box["result"].log)
+    assert result.identical, (result.first_diff_tick, result.first_diff)
+    assert pipeline.w == 0.15 and pipeline.gait.name == "runbot2_sim"
+    # without the events the replay would not match: the change is what makes it exact
+    again, _, _ = replay(box["result"].log, w=config.w)
+    assert not again.identical and again.first_diff_tick >= events["set_w"]["tick"]
