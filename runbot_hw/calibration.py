@@ -9,18 +9,26 @@ UBC pulse width is linear in its angle between the two ends.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from firmware_io.samples import FEET, JOINTS, RawCommand, RawSample
+from firmware_io.samples import (
+    FEET,
+    JOINTS,
+    MOTOR_RANGE_V,
+    PULSE_RANGE_US,
+    RawCommand,
+    RawSample,
+)
 from runbot_hw.errors import ConfigError
 from runbot_hw.frames import Command, SensorFrame
 from runbot_hw.yamlfile import Fields, load_yaml
 
 FORMAT_VERSION = 1
+VOLTS = MOTOR_RANGE_V
+"""Bound of every voltage in a calibration (thresholds, zero, motor limits)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,12 +139,6 @@ class Calibration:
         }
 
 
-def _finite(f: Fields, key: str, value: float) -> float:
-    if not math.isfinite(value):
-        raise f.error(key, f"expected a finite number, got {value!r}")
-    return value
-
-
 def load_calibration(path: Path) -> Calibration:
     """Load and validate ``calibration/<robot>.yaml``."""
     return parse_calibration(load_yaml(path, "calibration"), path)
@@ -160,12 +162,12 @@ def parse_calibration(data: Mapping[str, Any], path: Path | str) -> Calibration:
     for name in JOINTS:
         s = js.section(name)
         cal = JointCal(
-            offset_deg=_finite(s, "offset_deg", s.number("offset_deg")),
-            gain_deg_per_v=s.number("gain_deg_per_v"),
-            min_deg=s.number("min_deg"),
-            max_deg=s.number("max_deg"),
+            offset_deg=s.number("offset_deg", lo=-1e4, hi=1e4),
+            gain_deg_per_v=s.number("gain_deg_per_v", lo=-1e4, hi=1e4),
+            min_deg=s.number("min_deg", lo=-360.0, hi=360.0),
+            max_deg=s.number("max_deg", lo=-360.0, hi=360.0),
         )
-        if cal.gain_deg_per_v == 0 or not math.isfinite(cal.gain_deg_per_v):
+        if cal.gain_deg_per_v == 0:
             raise s.error(
                 "gain_deg_per_v", f"expected a finite non-zero gain, got {cal.gain_deg_per_v}"
             )
@@ -180,13 +182,15 @@ def parse_calibration(data: Mapping[str, Any], path: Path | str) -> Calibration:
     for name in FEET:
         s = fs.section(name)
         feet.append(
-            FootCal(s.number("threshold_v"), s.get("contact_below", bool, True))
+            FootCal(s.number("threshold_v", lo=-VOLTS, hi=VOLTS),
+                    s.get("contact_below", bool, True))
         )
         s.done()
     fs.done()
 
     s = f.section("accel")
-    accel = AccelCal(s.number("zero_v"), s.number("scale", 1.0))
+    accel = AccelCal(s.number("zero_v", lo=-VOLTS, hi=VOLTS),
+                     s.number("scale", 1.0, lo=-1e3, hi=1e3))
     if accel.scale == 0:
         raise s.error("scale", "must not be 0")
     s.done()
@@ -198,16 +202,16 @@ def parse_calibration(data: Mapping[str, Any], path: Path | str) -> Calibration:
         sign = s.get("sign", int)
         if sign not in (-1, 1):
             raise s.error("sign", f"expected 1 or -1, got {sign}")
-        motors.append(MotorCal(sign, s.number("limit_v", positive=True)))
+        motors.append(MotorCal(sign, s.number("limit_v", positive=True, hi=VOLTS)))
         s.done()
     ms.done()
 
     s = f.section("ubc")
     ubc = UbcCal(
-        s.number("min_deg", 19.0),
-        s.number("max_deg", 157.4),
-        s.number("pulse_us_at_min", 600.0, positive=True),
-        s.number("pulse_us_at_max", 2400.0, positive=True),
+        s.number("min_deg", 19.0, lo=0.0, hi=180.0),
+        s.number("max_deg", 157.4, lo=0.0, hi=180.0),
+        s.number("pulse_us_at_min", 600.0, lo=PULSE_RANGE_US[0], hi=PULSE_RANGE_US[1]),
+        s.number("pulse_us_at_max", 2400.0, lo=PULSE_RANGE_US[0], hi=PULSE_RANGE_US[1]),
     )
     if not ubc.min_deg < ubc.max_deg:
         raise s.error("max_deg", f"must be above min_deg ({ubc.min_deg})")

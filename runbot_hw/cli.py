@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from firmware_io.board import known_schemes
@@ -18,17 +19,60 @@ from runbot_hw import __version__
 from runbot_hw.calibrate import CalibrationRefused
 from runbot_hw.config import load_config
 from runbot_hw.errors import ConfigError, LogError, RunbotError
+from runbot_hw.stages.body_controller import W_RANGE
 
 EXIT_FAULT = 1
 EXIT_INPUT = 2
 EXIT_BOARD = 3
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
-    return value
+def _number(lo: float | None = None, hi: float | None = None, *,
+            positive: bool = False) -> Callable[[str], float]:
+    """An argparse type: a finite float, > 0 when ``positive``, within [lo, hi]."""
+
+    def convert(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        if positive and not value > 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(
+                f"must be in [{'-inf' if lo is None else f'{lo:g}'}, "
+                f"{'inf' if hi is None else f'{hi:g}'}], got {text}")
+        return value
+
+    return convert
+
+
+def _integer(lo: int = 0, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer within [lo, hi]."""
+
+    def convert(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < lo or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(
+                f"must be an integer in [{lo}, {'inf' if hi is None else hi}], got {text}")
+        return value
+
+    return convert
+
+
+def _w_list(text: str) -> list[float]:
+    """Comma-separated UBC weights, each in W_RANGE."""
+    one = _number(*W_RANGE)
+    return [one(part) for part in text.split(",")]
+
+
+_positive = _number(hi=1e7, positive=True)
+_w = _number(*W_RANGE)
+_seed = _integer(0, 2**63 - 1)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -49,8 +93,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--config", type=Path, help="YAML config (default: config/runbot.yaml)")
     run.add_argument("--board", help="board URL, e.g. mock:// or 'sim://?track=1&seed=3'")
-    run.add_argument("--rate", type=_positive, dest="rate_hz", help="control rate in Hz")
-    run.add_argument("--w", type=float, help="UBC control weight w of eq. (2)")
+    run.add_argument("--rate", type=_number(hi=1000.0, positive=True), dest="rate_hz",
+                     help="control rate in Hz (up to 1000)")
+    run.add_argument("--w", type=_w, help="UBC control weight w of eq. (2)")
     run.add_argument("--calibration", type=Path, help="calibration YAML file")
     run.add_argument("--im", type=Path, help="internal-model weights YAML file")
     run.add_argument("--gait", help="gait profile name in the gaits file")
@@ -63,7 +108,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-rt", action="store_true",
                      help="no SCHED_FIFO/mlockall for the control thread (they are taken when "
                      "permitted, and the log says which)")
-    run.add_argument("--cpu", type=int, metavar="N",
+    run.add_argument("--cpu", type=_integer(0, 4095), metavar="N",
                      help="pin the control thread to CPU N (best one the kernel sends few "
                      "interrupts to; see /proc/interrupts)")
     run.add_argument("--heartbeat", type=_positive, metavar="S",
@@ -110,7 +155,7 @@ def _parser() -> argparse.ArgumentParser:
     cal.add_argument("--out", type=Path, help="output (default calibration/<robot>.yaml)")
     cal.add_argument("--check", type=Path, metavar="YAML",
                      help="compare against this calibration instead of writing one")
-    cal.add_argument("--drive", type=float, default=0.6, metavar="V",
+    cal.add_argument("--drive", type=_number(hi=4.0, positive=True), default=0.6, metavar="V",
                      help="calibration voltage limit (default 0.6 V)")
     cal.add_argument("--config", type=Path)
 
@@ -130,15 +175,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--track", default="level", choices=("1", "2", "3", "4", "5", "level"),
                      help="track of Table 1, or a long level floor (default)")
-    sim.add_argument("--w", type=float, help="UBC control weight w (default from the config)")
-    sim.add_argument("--seed", type=int, default=0, help="trial seed: start pose, noise, ground")
-    sim.add_argument("--robot", type=int, default=0,
+    sim.add_argument("--w", type=_w, help="UBC control weight w (default from the config)")
+    sim.add_argument("--seed", type=_seed, default=0,
+                     help="trial seed: start pose, noise, ground")
+    sim.add_argument("--robot", type=_seed, default=0,
                      help="hidden robot number (0 matches calibration/sim.yaml)")
     sim.add_argument("--duration", type=_positive, default=60.0, help="seconds (default 60)")
     sim.add_argument("--realtime", action="store_true", help="pace to wall-clock time")
-    sim.add_argument("--lean", type=float, metavar="DEG",
+    sim.add_argument("--lean", type=_number(0.0, 180.0), metavar="DEG",
                      help="hold the UBC at DEG degrees, overriding the controller")
-    sim.add_argument("--lean-from", type=float, default=0.0, metavar="M",
+    sim.add_argument("--lean-from", type=_number(0.0, 1000.0), default=0.0, metavar="M",
                      help="track position (m) from which --lean holds (default 0)")
     sim.add_argument("--plot", type=Path, metavar="PNG",
                      help="write joint angles, accelerometer and UBC over time")
@@ -161,14 +207,16 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("logs", nargs="+", type=Path, metavar="LOG")
     train.add_argument("--inputs", default="both", choices=("both", "motor", "sensors"))
     train.add_argument("--method", default="batch", choices=("batch", "incremental"))
-    train.add_argument("--epochs", type=int, default=2000)
-    train.add_argument("--restarts", type=int, default=3, help="seeds tried (default 3)")
+    train.add_argument("--epochs", type=_integer(1, 10**7), default=2000,
+                       help="training epochs (default 2000)")
+    train.add_argument("--restarts", type=_integer(1, 1000), default=3,
+                       help="seeds tried (default 3)")
     train.add_argument("--rate", type=_positive, default=0.01,
                        help="incremental learning rate (default 0.01)")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--skip", type=float, default=2.0, metavar="S",
+    train.add_argument("--seed", type=_seed, default=0, help="seed of the first restart")
+    train.add_argument("--skip", type=_number(0.0, 1e6), default=2.0, metavar="S",
                        help="seconds of transient dropped from each log (default 2)")
-    train.add_argument("--max-patterns", type=int, metavar="N",
+    train.add_argument("--max-patterns", type=_integer(1), metavar="N",
                        help="train on a random subset of N patterns (incremental is slow)")
     train.add_argument("--center-bias", action="store_true",
                        help="after training, set the output bias so the mean residual on the "
@@ -198,7 +246,7 @@ def _parser() -> argparse.ArgumentParser:
         "the logged ones bit for bit; --w or --im show what other settings would have done.",
     )
     rep.add_argument("log", type=Path)
-    rep.add_argument("--w", type=float, help="another UBC control weight")
+    rep.add_argument("--w", type=_w, help="another UBC control weight")
     rep.add_argument("--im", type=Path, help="other internal-model weights (YAML)")
     rep.add_argument("--csv", type=Path, help="write a_AS, a_IM, error, N_UBC per tick")
     rep.add_argument("--plot", type=Path, metavar="PNG", help="Fig. 9: a_AS, a_IM, error, N_UBC")
@@ -216,12 +264,15 @@ def _parser() -> argparse.ArgumentParser:
     )
     exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report"))
     exp.add_argument("--track", action="append", help="track (repeatable; exp1 default 1 and 2)")
-    exp.add_argument("--w", help="comma-separated w values (exp1)")
-    exp.add_argument("--runs", type=int, default=20, help="runs per setting (default 20)")
-    exp.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    exp.add_argument("--w", type=_w_list, help="comma-separated w values (exp1, exp2)")
+    exp.add_argument("--runs", type=_integer(1, 100_000), default=20,
+                     help="runs per setting (default 20)")
+    exp.add_argument("--jobs", type=_integer(1, 256), default=2,
+                     help="worker processes (default 2)")
     exp.add_argument("--im", type=Path, help="internal-model weights (default: the config's)")
     exp.add_argument("--logs", nargs="*", type=Path, help="fig4: training logs")
-    exp.add_argument("--epochs", type=int, default=1500, help="fig4: epochs (default 1500)")
+    exp.add_argument("--epochs", type=_integer(1, 10**7), default=1500,
+                     help="fig4: epochs (default 1500)")
     exp.add_argument("--duration", type=_positive, default=60.0, help="walks: seconds each")
     exp.add_argument("--config", type=Path, help="YAML config (default: config/runbot.yaml)")
     exp.add_argument("--out", type=Path, default=Path("logs/experiments"),
@@ -255,9 +306,16 @@ def _ctl(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise LogError(f"{path}: no daemon answers on this socket ({exc.strerror or exc})") \
             from None
+    except ValueError:
+        raise LogError(f"{path}: the daemon's reply is not JSON") from None
+    if not isinstance(reply, dict) or "ok" not in reply:
+        raise LogError(f"{path}: the daemon's reply is not a control reply: {reply!r:.200}")
     if not reply.get("ok"):
+        kind = reply.get("kind")
         print(f"runbot: {reply.get('error')}", file=sys.stderr)
-        return EXIT_FAULT
+        # a refused request is bad input; valid but not now (latched) a fault; busy a daemon
+        # problem, like no answer at all
+        return {"input": EXIT_INPUT, "state": EXIT_FAULT}.get(kind, EXIT_BOARD)
     result = reply["result"]
     if words[0] == "status":
         from runbot_hw.service import status_line
@@ -463,7 +521,7 @@ def _experiment(args: argparse.Namespace) -> int:
         return 0
     if args.which == "exp1":
         tracks = args.track or ["1", "2"]
-        ws = [float(v) for v in (args.w or "0,0.025,0.05,0.075,0.1,0.15,0.2").split(",")]
+        ws = args.w or [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2]
         table = ex.exp1(config, tracks, ws, args.runs, executor, im=im,
                         progress=ex.progress_bar)
         (out / "exp1.json").write_text(json.dumps(table, indent=1))
@@ -476,7 +534,7 @@ def _experiment(args: argparse.Namespace) -> int:
         return 0
     settings = [("4", 0.1), ("5", 0.05)]
     if args.track:
-        settings = [(t, float(args.w or 0.05)) for t in args.track]
+        settings = [(t, w) for t in args.track for w in (args.w or [0.05])]
     result = ex.exp2(config, settings, args.runs, executor, im=im, progress=ex.progress_bar)
     (out / "exp2.json").write_text(json.dumps(result))
     ex.plot_exp2(result, out / "exp2.png")

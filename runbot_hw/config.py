@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from runbot_hw.errors import ConfigError
+from runbot_hw.stages.body_controller import W_RANGE
 from runbot_hw.stages.gait import GaitProfile
 from runbot_hw.stages.internal_model import DEFAULT_ANGLE_RANGE_DEG, IMWeights
 from runbot_hw.yamlfile import Fields, load_yaml
@@ -50,6 +51,10 @@ class Config:
             raise ConfigError(f"unknown config override(s) {sorted(unknown)}")
         new = dataclasses.replace(self, **changes)
         _check_rate(new.rate_hz, "--rate")
+        lo, hi = W_RANGE
+        if not lo <= new.w <= hi:
+            raise ConfigError(f"--w: w must be a finite number in [{lo:g}, {hi:g}], "
+                              f"got {new.w!r}")
         return new
 
 
@@ -71,10 +76,10 @@ def load_config(path: Path | None = None) -> Config:
         im=f.path("im"),
         gait_file=f.path("gait_file"),
         gait=f.get("gait", str, "default"),
-        w=f.number("w", 0.0),
+        w=f.number("w", 0.0, lo=W_RANGE[0], hi=W_RANGE[1]),
         log_dir=f.path("log_dir"),
-        log_rotate_mb=f.number("log_rotate_mb", 512.0, positive=True),
-        log_rotate_min=f.number("log_rotate_min", 60.0, positive=True),
+        log_rotate_mb=f.number("log_rotate_mb", 512.0, lo=1.0, hi=1e6),
+        log_rotate_min=f.number("log_rotate_min", 60.0, lo=0.1, hi=1e6),
         source=str(path),
     )
     f.done()

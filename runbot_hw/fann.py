@@ -11,11 +11,13 @@ s·x. FANN files carry no input names: they are taken to be in ``inputs`` order 
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
 from runbot_hw.errors import ConfigError
 from runbot_hw.stages.internal_model import ALL_INPUTS, IMWeights
+from runbot_hw.yamlfile import MAX_BYTES
 
 VERSION = "FANN_FLO_2.1"
 LINEAR, SIGMOID_SYMMETRIC = 0, 5
@@ -79,7 +81,29 @@ _PAIR = re.compile(r"\(\s*([-+0-9.eE]+)\s*,\s*([-+0-9.eE]+)\s*(?:,\s*([-+0-9.eE]
 def from_fann(text: str, source: str, name: str,
               inputs: tuple[str, ...] = ALL_INPUTS) -> IMWeights:
     """Parse a FANN 2.x file of a fully connected 3-layer network with a tanh hidden layer
-    and a linear output."""
+    and a linear output; :class:`ConfigError` naming the file and the problem otherwise."""
+    try:
+        weights = _from_fann(text, source, name, inputs)
+    except (ValueError, IndexError, OverflowError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"{source}: malformed FANN file: {exc}") from None
+    numbers = [*(v for row in weights.hidden for v in row), *weights.output]
+    bad = next((v for v in numbers if not math.isfinite(v)), None)
+    if bad is not None:
+        raise ConfigError(f"{source}: FANN file has a non-finite weight ({bad!r})")
+    for what, value in (("hidden", weights.steepness_hidden),
+                        ("output", weights.steepness_output)):
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{source}: the {what} layer's activation steepness must be a "
+                              f"positive number, got {value!r}")
+    problems = weights.shape_problems()
+    if problems:
+        raise ConfigError(f"{source}: FANN network of the wrong shape: {'; '.join(problems)}")
+    return weights
+
+
+def _from_fann(text: str, source: str, name: str, inputs: tuple[str, ...]) -> IMWeights:
     lines = text.splitlines()
     if not lines or lines[0].strip() not in ("FANN_FLO_2.0", "FANN_FLO_2.1"):
         raise ConfigError(f"{source}: not a FANN 2.x floating-point network "
@@ -97,6 +121,9 @@ def from_fann(text: str, source: str, name: str,
     if need("network_type").strip() != "0":
         raise ConfigError(f"{source}: only layered networks (network_type=0) are supported")
     sizes = [int(v) for v in need("layer_sizes").split()]
+    if len(sizes) != 3 or min(sizes) < 2:
+        raise ConfigError(f"{source}: layer_sizes {sizes} is not three layers of at least one "
+                          "neuron each (plus its bias neuron)")
     n_in, n_hid, n_out = sizes[0] - 1, sizes[1] - 1, sizes[2] - 1
     if n_out != 1 or n_in != len(inputs):
         raise ConfigError(f"{source}: layer_sizes {sizes} is not {len(inputs)}-h-1 "
@@ -106,6 +133,9 @@ def from_fann(text: str, source: str, name: str,
                                   "activation_steepness)"))]
     conns = [(int(a), float(b)) for a, b, _ in
              _PAIR.findall(need("connections (connected_to_neuron, weight)"))]
+    if len(neurons) != sum(sizes):
+        raise ConfigError(f"{source}: {len(neurons)} neurons listed, layer_sizes {sizes} "
+                          f"need {sum(sizes)}")
     hidden_neurons = neurons[n_in + 1:n_in + 1 + n_hid]
     out_neuron = neurons[n_in + 2 + n_hid]
     if any(fn != SIGMOID_SYMMETRIC for _, fn, _ in hidden_neurons):
@@ -134,9 +164,18 @@ def from_fann(text: str, source: str, name: str,
 
 def load_fann(path: Path, name: str | None = None) -> IMWeights:
     try:
-        text = path.read_text(encoding="ascii")
+        if path.is_dir():
+            raise ConfigError(f"{path}: is a directory, not a FANN file")
+        with path.open("rb") as f:
+            data = f.read(MAX_BYTES + 1)
+        if len(data) > MAX_BYTES:
+            raise ConfigError(f"{path}: more than {MAX_BYTES} bytes: not a FANN network of "
+                              "this size")
+        text = data.decode("ascii")
     except FileNotFoundError:
         raise ConfigError(f"{path}: FANN file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read FANN file: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read FANN file: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a FANN file (byte {exc.start} is not ASCII)") from None
     return from_fann(text, str(path), name or path.stem)

@@ -28,6 +28,7 @@ from firmware_io.samples import command_problem
 from runbot_hw.pipeline import Pipeline, PipelineState, TickRecord
 from runbot_hw.recording.writer import Recorder
 from runbot_hw.safety import SafetyMonitor, sample_fault
+from runbot_hw.stages.body_controller import W_RANGE
 from runbot_hw.stages.gait import GaitProfile
 
 SPIN_NS = 150_000
@@ -420,10 +421,6 @@ class ControlLoop:
         if self.gc_every and self.tick % self.gc_every == 0:
             gc.collect(0)  # young objects only, right after a tick: in the slack time
         return record_us
-
-
-W_RANGE = (-1.0, 1.0)
-"""UBC weights w accepted anywhere (config, flags, ``set w``): the paper's are 0–0.2."""
 
 
 def check_w(value: Any) -> float:

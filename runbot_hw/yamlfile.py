@@ -4,6 +4,7 @@ through :class:`Fields`."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -14,28 +15,93 @@ from runbot_hw.errors import ConfigError
 
 T = TypeVar("T")
 _REQUIRED: Any = object()
+MAX_BYTES = 1 << 20
+"""No file of the project's formats is near this size; a bigger one is not one of them."""
+MAX_DEPTH = 16
+"""Deepest nesting of mappings and lists any format of the project uses, with room."""
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate and non-string mapping keys (YAML allows both; a
+    duplicate silently overriding the first is how a wrong gain reaches a motor)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            if not isinstance(key, str):
+                raise ConfigError(f"line {line}: key {key!r} is not a string")
+            if key in seen:
+                raise ConfigError(f"line {line}: key '{key}' appears twice in one mapping")
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+def _check_depth(node: yaml.Node) -> None:
+    stack = [(node, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise ConfigError(f"line {node.start_mark.line + 1}: nested deeper than "
+                              f"{MAX_DEPTH} levels")
+        if isinstance(node, yaml.MappingNode):
+            stack.extend((n, depth + 1) for pair in node.value for n in pair)
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((n, depth + 1) for n in node.value)
+
+
+def parse_yaml(data: bytes, where: str, what: str) -> Any:
+    """Decode and parse YAML text strictly; errors name ``where`` (the file) and the line."""
+    if len(data) > MAX_BYTES:
+        raise ConfigError(f"{where}: {what} file is {len(data)} bytes, more than any "
+                          f"{what} file ({MAX_BYTES} at most)")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{where}: {what} file is not UTF-8 text (byte {exc.start}: "
+                          f"{exc.reason})") from None
+    loader = _StrictLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_depth(node)
+        return loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError(f"{where}: malformed YAML in {what} file: {at}{problem}") from None
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {what} file: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{where}: {what} file is nested too deeply") from None
+    finally:
+        loader.dispose()
 
 
 def load_yaml(path: Path, what: str) -> Mapping[str, Any]:
     """Load a YAML mapping from ``path``; ``what`` names the kind of file in errors."""
     try:
-        text = path.read_text(encoding="utf-8")
+        if path.is_dir():
+            raise ConfigError(f"{path}: is a directory, not a {what} file")
+        with path.open("rb") as f:
+            raw = f.read(MAX_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(f"{path}: {what} file not found") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read {what} file: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ConfigError(f"{path}: malformed YAML in {what} file: {where}{problem}") from None
+    data = parse_yaml(raw, str(path), what)
     if not isinstance(data, Mapping):
         raise ConfigError(
             f"{path}: {what} file must be a YAML mapping of keys, got {type(data).__name__}"
         )
     return data
+
+
+def _bound(value: float | None, none: str) -> str:
+    return none if value is None else f"{value:g}"
 
 
 def _type_name(kind: type | tuple[type, ...]) -> str:
@@ -79,12 +145,19 @@ class Fields:
         return self.check(key, value, kind)
 
     def check(self, key: str, value: Any, kind: type[T]) -> T:
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            return float(value)  # type: ignore[return-value]
+        """``value`` as ``kind``; a number must be finite (NaN or infinity never reaches a
+        controller stage) and an int is accepted for a float, a bool never is."""
         if kind in (int, float) and isinstance(value, bool):
             raise self.error(key, f"expected {_type_name(kind)}, got {value!r}")
+        if kind is float and isinstance(value, int):
+            try:
+                return float(value)  # type: ignore[return-value]
+            except OverflowError:
+                raise self.error(key, f"expected a finite number, got {value}") from None
         if not isinstance(value, kind):
             raise self.error(key, f"expected {_type_name(kind)}, got {value!r}")
+        if kind is float and not math.isfinite(value):  # type: ignore[arg-type]
+            raise self.error(key, f"expected a finite number, got {value!r}")
         return value
 
     def number(self, key: str, default: Any = _REQUIRED, *, lo: float | None = None,
@@ -93,7 +166,8 @@ class Fields:
         if positive and not value > 0:
             raise self.error(key, f"expected a positive number, got {value!r}")
         if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise self.error(key, f"expected a number in [{lo}, {hi}], got {value!r}")
+            raise self.error(key, f"expected a number in [{_bound(lo, '-inf')}, "
+                             f"{_bound(hi, 'inf')}], got {value!r}")
         return value
 
     def numbers(self, key: str, length: int | None = None) -> tuple[float, ...]:

@@ -14,6 +14,8 @@ from typing import NamedTuple
 N_MIN = 0.0
 N_MAX = 4.0
 N_ZERO = 1.0
+W_RANGE = (-1.0, 1.0)
+"""UBC weights w accepted anywhere (config, flags, ``set w``, logs): the paper's are 0–0.2."""
 
 
 class BodyState(NamedTuple):

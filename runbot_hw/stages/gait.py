@@ -52,4 +52,16 @@ class GaitProfile:
                 problems.append(f"{name} must be positive, got {getattr(self, name)}")
         if not 0 <= self.aea_fraction < 1:
             problems.append(f"aea_fraction must be in [0, 1), got {self.aea_fraction}")
+        for name in ("min_hip", "max_hip", "min_knee", "max_knee", "touchdown_knee_deg"):
+            if not 0 <= getattr(self, name) <= 360:
+                problems.append(f"{name} must be an angle in [0, 360]°, got {getattr(self, name)}")
+        for name in ("gain_hip", "gain_knee"):
+            if not getattr(self, name) <= 10:
+                problems.append(f"{name} must be at most 10 V, got {getattr(self, name)}")
+        for name in ("hip_alpha", "knee_alpha", "aea_alpha"):
+            if not getattr(self, name) <= 1000:
+                problems.append(f"{name} must be at most 1000 per degree, "
+                                f"got {getattr(self, name)}")
+        if not 0 <= self.touchdown_aea <= 1:
+            problems.append(f"touchdown_aea must be in [0, 1], got {self.touchdown_aea}")
         return problems
