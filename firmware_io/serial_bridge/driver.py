@@ -6,20 +6,24 @@
 
 The device streams samples on its own clock at the control rate, so the board is ``clocked``:
 ``read()`` blocks until the next sample. A reader thread decodes frames, keeps the newest
-sample and counts bad CRC, lost and out-of-order frames.
+sample and counts bad CRC, lost and out-of-order frames. A frame of the wrong size for its
+kind makes the next call fail with ``BoardProtocolError``; frames nobody asked for are kept
+only up to :data:`MAX_PENDING` (and counted). ``close()`` ends and joins the reader thread.
 """
 
 from __future__ import annotations
 
+import binascii
 import struct
 import threading
 import time
+from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
 import serial
 
-from firmware_io.board import Board, flag, open_source, option
+from firmware_io.board import Board, check_options, flag, open_source, option
 from firmware_io.errors import (
     BoardConfigError,
     BoardDisconnectedError,
@@ -29,22 +33,40 @@ from firmware_io.errors import (
 from firmware_io.samples import RawCommand, RawSample
 from firmware_io.serial_bridge import framing, protocol
 
+MAX_PENDING = 16
+"""Replies kept for a caller to collect; older ones are dropped (counted as unsolicited)."""
+SAMPLE_SIZE = struct.calcsize(protocol.SAMPLE_FMT)
+HELLO_REPLY_SIZE = struct.calcsize(protocol.HELLO_REPLY_FMT)
+
+
+def _crc(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE from the standard library, identical to framing.crc16."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
 
 class SerialBridgeBoard(Board):
     scheme = "serial"
     clocked = True
 
-    def __init__(self, *, port: str, baud: int = 115200, watchdog_ms: int = 100,
+    def __init__(self, *, port: str = "", baud: int = 115200, watchdog_ms: int = 100,
                  timeout_s: float = 0.5, protocol_version: int = protocol.VERSION,
-                 emulator: Any = None, **base: Any) -> None:
+                 emulator: Any = None, emulate: Board | None = None,
+                 emulate_realtime: bool = False, **base: Any) -> None:
         super().__init__(**base)
+        if not port and emulator is None and emulate is None:
+            raise BoardConfigError("serial:// needs a port")
         self.port_name = port
         self.baud = baud
         self.watchdog_ms = watchdog_ms
         self.timeout_s = timeout_s
         self.protocol_version = protocol_version
         self.emulator = emulator
-        self.decoder = framing.Decoder()
+        self.emulate = emulate
+        """The board a device emulator relays, started on open (serial://emulate)."""
+        self.emulate_realtime = emulate_realtime
+        self.decoder = framing.Decoder(crc=_crc)
+        self.unsolicited = 0
+        self.malformed = 0
         self.lost = 0
         self.out_of_order = 0
         self.info: dict[str, Any] = {}
@@ -53,27 +75,27 @@ class SerialBridgeBoard(Board):
         self._cond = threading.Condition()
         self._sample: RawSample | None = None
         self._fresh = False
-        self._replies: list[tuple[int, bytes]] = []
+        self._replies: deque[tuple[int, bytes]] = deque()
         self._error: str | None = None
+        self._bad_frame: str | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
         self._last_counter: int | None = None
 
     @classmethod
     def from_url(cls, location: str, options: Mapping[str, str],
                  overrides: Mapping[str, Any]) -> Board:
         kwargs: dict[str, Any] = {
-            "baud": option(options, "baud", int, 115200),
-            "watchdog_ms": option(options, "watchdog_ms", int, 100),
+            "baud": option(options, "baud", int, 115200, 50, 20_000_000),
+            "watchdog_ms": option(options, "watchdog_ms", int, 100, 1, 65535),
         }
-        if location == "emulate":
-            from firmware_io.serial_bridge.emulator import PtyEmulator
-
-            board = open_source(options.get("source", "sim"), options,
-                                {"source", "baud", "watchdog_ms", "realtime"},
-                                float(overrides.get("rate_hz", 250.0)))
-            realtime = option(options, "realtime", flag, False)
-            emulator = PtyEmulator(board, realtime=realtime).start()
-            kwargs.update(port=emulator.port, emulator=emulator)
+        if location == "emulate":  # the other options are the source board's
+            kwargs["emulate"] = open_source(options.get("source", "sim"), options,
+                                            {"source", "baud", "watchdog_ms", "realtime"},
+                                            float(overrides.get("rate_hz", 250.0)))
+            kwargs["emulate_realtime"] = option(options, "realtime", flag, False)
         elif location:
+            check_options("serial", "", options, {"baud", "watchdog_ms"})
             kwargs["port"] = location
         else:
             raise BoardConfigError("serial:// needs a device, e.g. serial:///dev/ttyACM0, "
@@ -87,7 +109,7 @@ class SerialBridgeBoard(Board):
         assert self._port is not None
         self._seq = (self._seq + 1) & 0xFF
         try:
-            self._port.write(framing.encode_frame(kind, self._seq, body))
+            self._port.write(framing.encode_frame(kind, self._seq, body, _crc))
         except (serial.SerialException, OSError) as exc:
             raise BoardDisconnectedError(f"{self.port_name}: write failed: {exc}") from None
 
@@ -95,7 +117,7 @@ class SerialBridgeBoard(Board):
         port = self._port
         assert port is not None
         try:
-            while True:
+            while not self._stop.is_set():
                 data = port.read(port.in_waiting or 1)
                 if not data:
                     continue
@@ -107,7 +129,14 @@ class SerialBridgeBoard(Board):
                 self._cond.notify_all()
 
     def _dispatch(self, kind: int, body: bytes) -> None:
-        if kind == protocol.SAMPLE and len(body) == struct.calcsize(protocol.SAMPLE_FMT):
+        if kind == protocol.SAMPLE and len(body) != SAMPLE_SIZE:
+            with self._cond:
+                self.malformed += 1
+                self._bad_frame = (f"{self.port_name}: malformed SAMPLE frame ({len(body)} "
+                                   f"bytes, expected {SAMPLE_SIZE})")
+                self._cond.notify_all()
+            return
+        if kind == protocol.SAMPLE:
             values = struct.unpack(protocol.SAMPLE_FMT, body)
             t_us, counter = values[0], values[1]
             if self._last_counter is not None:
@@ -124,6 +153,9 @@ class SerialBridgeBoard(Board):
                 self._cond.notify_all()
         else:
             with self._cond:
+                if len(self._replies) >= MAX_PENDING:
+                    self._replies.popleft()
+                    self.unsolicited += 1
                 self._replies.append((kind, bytes(body)))
                 self._cond.notify_all()
 
@@ -144,10 +176,18 @@ class SerialBridgeBoard(Board):
     # -- Board ----------------------------------------------------------------------------
 
     def _open(self) -> None:
+        if self.emulate is not None and self.emulator is None:
+            from firmware_io.serial_bridge.emulator import PtyEmulator
+
+            self.emulator = PtyEmulator(self.emulate, realtime=self.emulate_realtime).start()
+            self.port_name = self.emulator.port
         try:
             self._port = serial.serial_for_url(self.port_name, baudrate=self.baud, timeout=0.05)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise BoardConfigError(f"{self.port_name}: cannot open: {exc}") from None
+        self._stop.clear()
+        self._error = self._bad_frame = None
+        self._replies.clear()
         self._thread = threading.Thread(target=self._reader, name="serial-bridge", daemon=True)
         self._thread.start()
         period_us = round(1e6 / self.rate_hz)
@@ -155,18 +195,27 @@ class SerialBridgeBoard(Board):
                                                         self.protocol_version))
         kind, body = self._await_reply((protocol.HELLO_REPLY,), "HELLO reply")
         if kind == protocol.ERROR:
-            self._close()
             raise BoardProtocolError(
                 f"{self.port_name}: the device refused the handshake: "
                 f"{body[1:].decode(errors='replace')}"
             )
+        if len(body) != HELLO_REPLY_SIZE:
+            raise BoardProtocolError(f"{self.port_name}: malformed HELLO reply ({len(body)} "
+                                     f"bytes, expected {HELLO_REPLY_SIZE})")
         version, board_id, n_analog, n_digital, min_mv, max_mv, zero_us = struct.unpack(
             protocol.HELLO_REPLY_FMT, body)
+        if version != self.protocol_version:
+            raise BoardProtocolError(f"{self.port_name}: the device speaks protocol version "
+                                     f"{version}, not {self.protocol_version}")
         self.info = {"version": version, "board_id": board_id.rstrip(b"\0").decode(),
                      "analog": n_analog, "digital": n_digital, "range_mv": [min_mv, max_mv],
                      "ubc_zero_us": zero_us}
 
     def _close(self) -> None:
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(2.0)  # its reads time out every 50 ms
         if self._port is not None:
             port, self._port = self._port, None
             port.close()
@@ -180,6 +229,9 @@ class SerialBridgeBoard(Board):
             while not self._fresh:
                 if self._error:
                     raise BoardDisconnectedError(self._error)
+                if self._bad_frame:
+                    bad, self._bad_frame = self._bad_frame, None
+                    raise BoardProtocolError(bad)
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise BoardTimeoutError(
@@ -202,9 +254,12 @@ class SerialBridgeBoard(Board):
 
     @property
     def calibration_kind(self) -> str:
-        return self.emulator.io.source.calibration_kind if self.emulator else self.scheme
+        if self.emulator is not None:
+            return self.emulator.io.source.calibration_kind
+        return self.emulate.calibration_kind if self.emulate is not None else self.scheme
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "port": self.port_name, **self.info,
                 "bad_crc": self.decoder.bad_crc, "bad_cobs": self.decoder.bad_cobs,
-                "lost": self.lost, "out_of_order": self.out_of_order}
+                "lost": self.lost, "out_of_order": self.out_of_order,
+                "malformed": self.malformed, "unsolicited": self.unsolicited}

@@ -5,7 +5,8 @@ that starts mid-stream, or meets garbage, resynchronises at the next delimiter. 
 CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over type, seq and body, little-endian.
 
 Plain Python on purpose (no typing, dataclasses or host-only imports) so a MicroPython board
-can run this file unchanged.
+can run this file unchanged. The host passes the standard library's ``binascii.crc_hqx`` (the
+same CRC, in C) as ``crc``; :func:`crc16` is the portable version the device keeps.
 """
 
 DELIMITER = 0
@@ -61,11 +62,11 @@ def cobs_decode(data):
     return bytes(out)
 
 
-def encode_frame(kind, seq, body=b""):
+def encode_frame(kind, seq, body=b"", crc=crc16):
     """One frame, delimiter included."""
     raw = bytes([kind & 0xFF, seq & 0xFF]) + bytes(body)
-    crc = crc16(raw)
-    return cobs_encode(raw + bytes([crc & 0xFF, crc >> 8])) + b"\x00"
+    check = crc(raw)
+    return cobs_encode(raw + bytes([check & 0xFF, check >> 8])) + b"\x00"
 
 
 class Decoder:
@@ -75,7 +76,8 @@ class Decoder:
     (malformed or too short), ``overflow`` (no delimiter within MAX_FRAME bytes).
     """
 
-    def __init__(self):
+    def __init__(self, crc=crc16):
+        self.crc = crc
         self.buffer = bytearray()
         self.bad_crc = 0
         self.bad_cobs = 0
@@ -103,7 +105,7 @@ class Decoder:
             if len(payload) < 4:
                 self.bad_cobs += 1
                 continue
-            if crc16(payload[:-2]) != payload[-2] | (payload[-1] << 8):
+            if self.crc(payload[:-2]) != payload[-2] | (payload[-1] << 8):
                 self.bad_crc += 1
                 continue
             self.frames += 1

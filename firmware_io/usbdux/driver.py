@@ -22,6 +22,7 @@ the pulses when EP4 runs empty, §7), so today the pattern is written once per t
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import hashlib
 import struct
@@ -34,7 +35,7 @@ from typing import Any
 import usb.core
 import usb.util
 
-from firmware_io.board import Board, open_source
+from firmware_io.board import Board, check_options, open_source
 from firmware_io.errors import (
     BoardBusyError,
     BoardConfigError,
@@ -89,10 +90,15 @@ class UsbDuxBoard(Board):
         self._taken = 0
         self._reader_error: BaseException | None = None
         self._stop = threading.Event()
+        self._detached = False
 
     @classmethod
     def from_url(cls, location: str, options: Mapping[str, str],
                  overrides: Mapping[str, Any]) -> Board:
+        if "emulate" not in options:  # with emulate, the rest are the source board's
+            check_options("usbdux", location, options, {"firmware", "sha256", "ad", "da"})
+        elif location:
+            check_options("usbdux", location, {}, set())
         kwargs: dict[str, Any] = {}
         for key, arg in (("ad", "ad_channels"), ("da", "da_channels")):
             if key in options:
@@ -194,6 +200,7 @@ class UsbDuxBoard(Board):
         try:
             if dev.is_kernel_driver_active(p.INTERFACE):
                 dev.detach_kernel_driver(p.INTERFACE)
+                self._detached = True
         except usb.core.USBError as exc:
             raise BoardBusyError(
                 "the USB-DUX is held by a kernel driver (comedi usbdux) that cannot be "
@@ -259,9 +266,14 @@ class UsbDuxBoard(Board):
         self._stop.set()
         if self.threaded and getattr(self, "_reader", None) is not None:
             self._reader.join(2.0)
-        if self.dev is not None:
-            usb.util.dispose_resources(self.dev)
-            self.dev = None
+        dev, self.dev = self.dev, None
+        if dev is not None:
+            with contextlib.suppress(usb.core.USBError):
+                usb.util.dispose_resources(dev)  # releases the claimed interface
+            if self._detached:  # give the device back to the kernel driver we took it from
+                self._detached = False
+                with contextlib.suppress(usb.core.USBError, NotImplementedError):
+                    dev.attach_kernel_driver(p.INTERFACE)
         if self.source is not None:
             self.source.close()
 
@@ -299,12 +311,27 @@ class UsbDuxBoard(Board):
 
 def _channel_map(key: str, text: str) -> dict[str, int]:
     """``lhip:0,lknee:1,...`` from a URL option, naming the option when it does not parse."""
+    names, top = (ANALOG_CHANNELS, 15) if key == "ad" else (JOINTS, 3)
+    out: dict[str, int] = {}
     try:
-        pairs = [item.split(":") for item in text.split(",") if item]
-        return {name.strip(): int(ch) for name, ch in pairs}
-    except ValueError:
-        raise BoardConfigError(f"usbdux:// option {key}={text!r}: expected name:channel,..."
-                               ) from None
+        for item in filter(None, text.split(",")):
+            name, channel = item.split(":")
+            out.setdefault(name.strip(), -1)
+            if out[name.strip()] != -1:
+                raise ValueError(f"{name.strip()!r} is given twice")
+            out[name.strip()] = int(channel)
+    except ValueError as exc:
+        raise BoardConfigError(f"usbdux:// option {key}={text!r}: expected name:channel,... "
+                               f"({exc})") from None
+    unknown = sorted(set(out) - set(names))
+    if unknown:
+        raise BoardConfigError(f"usbdux:// option {key}: unknown names {unknown}; known: "
+                               f"{', '.join(names)}")
+    wrong = {n: c for n, c in out.items() if not 0 <= c <= top}
+    if wrong or len(set(out.values())) != len(out):
+        raise BoardConfigError(f"usbdux:// option {key}: channels must be distinct, 0–{top}; "
+                               f"got {out}")
+    return out
 
 
 class SourceWiring:
