@@ -70,6 +70,23 @@ def _w_list(text: str) -> list[float]:
     return [one(part) for part in text.split(",")]
 
 
+def _output(path: Path | None, what: str, *inputs: Path | None) -> None:
+    """Refuse an output path that would destroy an input or that cannot be written: one of
+    the inputs (also through a link), a directory, a folder that does not exist. Nothing is
+    created as a side effect."""
+    if path is None:
+        return
+    from runbot_hw.recording.reader import same_file
+
+    for source in inputs:
+        if source is not None and same_file(source, path):
+            raise ConfigError(f"{path}: {what} would overwrite the input {source}")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory; {what} needs a file name")
+    if not path.parent.is_dir():
+        raise ConfigError(f"{path}: folder {path.parent} does not exist (for {what})")
+
+
 _positive = _number(hi=1e7, positive=True)
 _w = _number(*W_RANGE)
 _seed = _integer(0, 2**63 - 1)
@@ -344,6 +361,11 @@ def _calibrate(args: argparse.Namespace) -> int:
     from runbot_hw.config import PROJECT_ROOT
 
     config = load_config(args.config)
+    out = args.out or PROJECT_ROOT / "calibration" / f"{args.robot}.yaml"
+    if not args.check:
+        _output(out, "the calibration")
+    else:
+        load_calibration(args.check)  # a bad file is refused before the robot moves
     url = args.board or (config.board + ("&" if "?" in config.board else "?") + "jig=1"
                          if config.board.startswith("sim://") else config.board)
     board = open_board(url, rate_hz=config.rate_hz)
@@ -358,7 +380,6 @@ def _calibrate(args: argparse.Namespace) -> int:
         print(f"{args.check}: " + ("matches the robot" if not problems
                                    else f"{len(problems)} problem(s)"))
         return EXIT_FAULT if problems else 0
-    out = args.out or PROJECT_ROOT / "calibration" / f"{args.robot}.yaml"
     backup = write_calibration(data, out)
     print(f"calibration: {out}" + (f" (previous kept as {backup})" if backup else ""))
     return 0
@@ -370,13 +391,22 @@ def _log(args: argparse.Namespace) -> int:
     from runbot_hw.recording.reader import recover, summarise
 
     if args.action == "info":
-        print(json.dumps(summarise(args.file), indent=1))
+        info = summarise(args.file)
+        print(json.dumps(info, indent=1))
+        if info["problem"]:
+            print(f"runbot: error: {args.file}: {info['problem']}", file=sys.stderr)
+            return EXIT_BOARD
         return 0
     out = args.out or args.file.with_suffix(".recovered.mcap")
     result = recover(args.file, out)
-    print(f"{result.messages} messages recovered into {out}"
-          + (" (the file ended mid-record: the last, unfinished chunk is lost)"
-             if result.chunks_lost else ""))
+    print(f"{result.messages} messages recovered into {out}")
+    if result.status == "unfinished":
+        print(f"runbot: {args.file}: {result.problem}: the last, unfinished chunk is lost",
+              file=sys.stderr)
+    elif result.status == "damaged":
+        print(f"runbot: error: {args.file}: {result.problem}; {result.chunks_skipped} "
+              "chunk(s) skipped, their messages are lost", file=sys.stderr)
+        return EXIT_BOARD
     return 0
 
 
@@ -389,11 +419,13 @@ def _im(args: argparse.Namespace) -> int:
     if args.action == "export":
         if not args.fann:
             raise ConfigError("im export needs --fann OUT.net")
+        _output(args.fann, "im export", args.source)
         args.fann.write_text(to_fann(load_im(args.source)), encoding="ascii")
         print(f"FANN network: {args.fann}")
         return 0
     if not args.out:
         raise ConfigError("im import needs --out F.yaml")
+    _output(args.out, "im import", args.source)
     weights = load_fann(args.source, args.name)
     args.out.write_text(f"# imported from {args.source} by runbot im import\n"
                         + yaml.safe_dump({**weights.as_dict(), "source": str(args.source)},
@@ -409,6 +441,8 @@ def _train(args: argparse.Namespace) -> int:
 
     from runbot_hw.train import load_dataset, train, weights_yaml
 
+    _output(args.out, "train-im --out", *args.logs)
+    _output(args.curve, "train-im --curve", *args.logs, args.out)
     data = load_dataset(args.logs, skip_s=args.skip)
     print(f"{len(data.y)} patterns from {len(args.logs)} log(s)", file=sys.stderr)
     last = [0.0]
@@ -426,7 +460,6 @@ def _train(args: argparse.Namespace) -> int:
                    progress=progress)
     print(file=sys.stderr)
     name = args.name or args.out.stem
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(
         f"# Forward internal model trained by runbot train-im ({args.method}, {args.inputs})\n"
         + yaml.safe_dump(weights_yaml(result, name, args.logs, args.method, args.epochs),
@@ -447,6 +480,9 @@ def _replay(args: argparse.Namespace) -> int:
     from runbot_hw.config import load_im
     from runbot_hw.replay import replay, write_csv
 
+    for path, what in ((args.out, "replay --out"), (args.csv, "replay --csv"),
+                       (args.plot, "replay --plot")):
+        _output(path, what, args.log, args.im)
     im = load_im(args.im) if args.im else None
     result, pipeline, log = replay(args.log, w=args.w, im=im,
                                    with_truth=bool(args.plot or args.csv))
@@ -491,7 +527,11 @@ def _experiment(args: argparse.Namespace) -> int:
     from runbot_hw import experiments as ex
 
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: exists and is not a folder (experiment --out)")
+    if not out.parent.is_dir():
+        raise ConfigError(f"{out}: folder {out.parent} does not exist (experiment --out)")
+    out.mkdir(exist_ok=True)
     executor = ex.ProcessExecutor(args.jobs)
     config = str(args.config) if args.config else None
     im = str(args.im) if args.im else None
@@ -556,6 +596,7 @@ def _sim(args: argparse.Namespace) -> int:
         w=args.w, calibration=args.calibration, im=args.im, gait=args.gait,
         log_dir=args.log_dir,
     )
+    _output(args.plot, "sim --plot")
     options = {"robot": args.robot, "lean_deg": args.lean,
                "lean_from_m": args.lean_from if args.lean is not None else None}
     result = run_trial(config, track=args.track, seed=args.seed, duration_s=args.duration,
@@ -641,6 +682,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAULT
     except (BoardError, LogError, RunbotError) as exc:
         print(f"runbot: error: {exc}", file=sys.stderr)
+        return EXIT_BOARD
+    except OSError as exc:  # an output that cannot be written, a device gone mid-run
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"runbot: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_BOARD
     except KeyboardInterrupt:
         return 130

@@ -28,7 +28,7 @@ from runbot_hw.pipeline import Pipeline
 from runbot_hw.realtime import SWITCH_INTERVAL_S, enter_realtime, release_wakeup_latency
 from runbot_hw.recording.writer import Recorder, log_path
 from runbot_hw.safety import SafetyMonitor
-from runbot_hw.service import ControlServer, Notifier, supervise
+from runbot_hw.service import ControlServer, Notifier, prepare_socket_path, supervise
 
 STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
     getattr(signal, name) for name in (
@@ -98,6 +98,8 @@ async def run_daemon(config: Config, duration_s: float | None = None,
     """
     pipeline = build_pipeline(config)
     log_error: str | None = None
+    if socket_path is not None:
+        prepare_socket_path(socket_path)  # refused before the board is touched
     board = open_board(
         config.board, rate_hz=config.rate_hz,
         ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us,

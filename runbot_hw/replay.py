@@ -180,7 +180,7 @@ def _messages(path: Path, topics: set[str],
         metadata, counts = summary
         return (LogContents(metadata=metadata), counts.get(TICK_TOPIC, 0),
                 prefetched_messages(path, topics))
-    log = read_log(path, topics, dict.fromkeys(topics, bytes))
+    log = read_log(path, topics, dict.fromkeys(topics, bytes), strict=True)
     # events first: each run-time change must be known before the tick it took effect on
     order = sorted(topics, key=lambda t: t != EVENT_TOPIC)
     stream = ((topic, data) for topic in order for data in log.messages.get(topic, []))
@@ -239,7 +239,11 @@ def _replay(path: Path, w: float | None, im: IMWeights | None, with_truth: bool,
         if topic != TICK_TOPIC:
             truth.append(orjson.loads(data))
             continue
-        logged = decode(data)
+        try:
+            logged = decode(data)
+        except msgspec.MsgspecError as exc:
+            raise LogError(f"{path}: tick message {len(ticks)} is not a runbot tick: "
+                           f"{exc}") from None
         ticks.append(logged)
         if pending and pending[0]["tick"] <= logged.tick:
             while pending and pending[0]["tick"] <= logged.tick:

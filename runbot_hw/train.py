@@ -91,7 +91,7 @@ def load_dataset(logs: Sequence[Path], skip_s: float = 2.0, rate_hz: float = 250
     """Patterns from level-floor logs with the UBC held at its zero position (N_UBC = 1)."""
     xs, ys, groups = [], [], []
     for i, path in enumerate(logs):
-        log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC}, {TICK_TOPIC: _decode_tick})
+        log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC}, {TICK_TOPIC: _decode_tick}, strict=True)
         ticks: list[_TrainTick] = log.topic(TICK_TOPIC)  # type: ignore[assignment]
         if len(ticks) < 10:
             raise LogError(f"{path}: only {len(ticks)} tick messages; nothing to train on")

@@ -8,7 +8,7 @@ import pytest
 from runbot_hw.cli import EXIT_FAULT, main
 from runbot_hw.config import PROJECT_ROOT, load_config
 from runbot_hw.errors import LogError
-from runbot_hw.recording.reader import read_log
+from runbot_hw.recording.reader import read_log, recover
 from runbot_hw.recording.schemas import TICK_TOPIC
 from runbot_hw.replay import replay
 from runbot_hw.trial import run_trial
@@ -77,12 +77,18 @@ def test_reader_process_and_one_process_replay_alike(tmp_path):
     assert forked.records == inline.records and len(forked.records) == 300
     assert forked.sections == inline.sections and "I" in forked.sections
     assert log_f.metadata == log_i.metadata
-    # an unfinished file has no summary: the reader process is skipped, the prefix replays
+    # an unfinished file is refused (replay never vouches for part of a run); once
+    # recovered, its prefix replays as the whole log did
     cut = tmp_path / "cut.mcap"
     data = GOLDEN.read_bytes()
     cut.write_bytes(data[: len(data) * 2 // 3])
-    partial, _, log_c = replay(cut, prefetch=True)
-    assert not log_c.complete and 0 < partial.ticks < 300 and partial.identical
+    for prefetch in (True, False):
+        with pytest.raises(LogError, match="unfinished.*log recover"):
+            replay(cut, prefetch=prefetch)
+    recovered = recover(cut, tmp_path / "fixed.mcap")
+    assert recovered.status == "unfinished" and recovered.messages > 0
+    partial, _, log_c = replay(recovered.out, prefetch=True)
+    assert log_c.complete and 0 < partial.ticks < 300 and partial.identical
     assert partial.records == forked.records[: partial.ticks]
 
 

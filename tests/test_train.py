@@ -95,8 +95,12 @@ def test_both_input_sets_beat_motor_only_and_sensors_only(walk_logs):
 
 def test_train_im_writes_weights_the_pipeline_loads(walk_logs, tmp_path, capsys):
     out = tmp_path / "im" / "trained.yaml"
-    code = main(["train-im", *map(str, walk_logs), "--epochs", "50", "--restarts", "1",
-                 "--out", str(out), "--curve", str(tmp_path / "curve.png")])
+    args = ["train-im", *map(str, walk_logs), "--epochs", "50", "--restarts", "1",
+            "--out", str(out), "--curve", str(tmp_path / "curve.png")]
+    assert main(args) == 2  # the folder is not there, and is not made as a side effect
+    assert "does not exist" in capsys.readouterr().err and not out.parent.exists()
+    out.parent.mkdir()
+    code = main(args)
     assert code == 0
     weights = load_im(out)
     assert weights.name == "trained" and len(weights.hidden) == 3

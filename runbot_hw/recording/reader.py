@@ -1,7 +1,9 @@
-"""Reading runbot logs: ticks, events and metadata, from finished or unfinished files.
+"""Reading MCAP logs: ticks, events and metadata, from finished, unfinished or damaged files.
 
-A file whose writer never called ``finish()`` has no summary; the seeking reader cannot open
-it, so this falls back to a linear scan that yields every complete chunk.
+Every reader scans linearly and checks every CRC (chunks and the data section): a file whose
+writer never called ``finish()`` gives every complete chunk and says it is unfinished; a
+damaged one (a CRC, a chunk that does not decompress, a record that does not parse) says
+where. A file that does not start with the MCAP magic is refused outright.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import contextlib
 import fcntl
 import json
 import multiprocessing
+import os
 import signal
 import threading
 from collections.abc import Callable, Iterator, Mapping
@@ -18,50 +21,137 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Metadata
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from runbot_hw.errors import LogError
+from runbot_hw.recording.schemas import TICK_TOPIC
+
+MAGIC = b"\x89MCAP0\r\n"
+
+COMPLETE, UNFINISHED, DAMAGED = "complete", "unfinished", "damaged"
+
+
+@dataclass
+class ScanState:
+    """How far a linear scan got: ``complete`` (footer reached, every CRC right),
+    ``unfinished`` (the file ends mid-record: a writer that was killed, or a truncated copy)
+    or ``damaged`` (a CRC that does not match, a chunk that does not decompress, a record that
+    does not parse); ``problem`` says what and where."""
+
+    status: str = COMPLETE
+    problem: str | None = None
+    chunks_skipped: int = 0
+
+    def complete_scan(self) -> bool:
+        return self.status == COMPLETE
+
+    def fail(self, status: str, problem: str) -> None:
+        if self.status == COMPLETE:
+            self.status, self.problem = status, problem
 
 
 @dataclass
 class LogContents:
     """Decoded messages per topic, in file order, and the metadata records."""
 
-    messages: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    messages: dict[str, list[Any]] = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
-    complete: bool = True
+    status: str = COMPLETE
+    problem: str | None = None
 
-    def topic(self, name: str) -> list[dict[str, Any]]:
+    @property
+    def complete(self) -> bool:
+        return self.status == COMPLETE
+
+    def topic(self, name: str) -> list[Any]:
         return self.messages.get(name, [])
 
 
-def _linear(path: Path) -> Iterator[Channel | Message | Metadata]:
+def check_mcap(path: Path) -> int:
+    """The file's size, or :class:`LogError` naming why it is no MCAP file at all."""
+    try:
+        if path.is_dir():
+            raise LogError(f"{path}: is a directory, not an MCAP log")
+        with path.open("rb") as f:
+            head = f.read(len(MAGIC))
+            size = os.fstat(f.fileno()).st_size
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such log file") from None
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read: {exc.strerror}") from None
+    if not head:
+        raise LogError(f"{path}: empty file, not an MCAP log")
+    if head != MAGIC[:len(head)] or len(head) < len(MAGIC):
+        raise LogError(f"{path}: not an MCAP file (it starts with {head!r})")
+    return size
+
+
+def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Iterator[Any]:
+    """Every record in file order, chunks broken up with their CRCs checked. A problem ends
+    the scan and is recorded in ``state``; with ``skip_bad_chunks`` a chunk that fails its
+    CRC or does not decompress is skipped (and counted) instead, since its length is intact."""
+    size = check_mcap(path)
     with path.open("rb") as stream:
+        reader = StreamReader(stream, skip_magic=False, emit_chunks=True, validate_crcs=True,
+                              record_size_limit=size)
         try:
-            for record in StreamReader(stream, skip_magic=False, emit_chunks=True).records:
+            for record in reader.records:
                 if isinstance(record, Chunk):
-                    yield from (r for r in breakup_chunk(record)
-                                if isinstance(r, Channel | Message))
-                elif isinstance(record, Channel | Message | Metadata):
+                    try:
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except Exception as exc:  # CRC, zstd/lz4 and record errors alike
+                        where = f"a chunk ending near byte {stream.tell()}"
+                        if not skip_bad_chunks:
+                            state.fail(DAMAGED, f"damaged: {where}: {_reason(exc)}")
+                            return
+                        state.chunks_skipped += 1
+                        state.fail(DAMAGED, f"damaged: {where}: {_reason(exc)} (skipped)")
+                        continue
+                    yield from inner
+                else:
                     yield record
-        except (McapError, EOFError, ValueError):
-            return
+            if stream.read(1):
+                state.fail(DAMAGED, f"damaged: bytes after the footer at byte "
+                                    f"{stream.tell() - 1}")
+        except (EndOfFile, EOFError):
+            state.fail(UNFINISHED, f"unfinished: the file ends mid-record at byte {size} "
+                                   "(a writer that was killed, or a truncated copy)")
+        except Exception as exc:  # struct, CRC, magic or record-length errors
+            state.fail(DAMAGED, f"damaged near byte {stream.tell()}: {_reason(exc)}")
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text if isinstance(exc, McapError) else f"{type(exc).__name__}: {text}"
+
+
+def _linear(path: Path, state: ScanState | None = None
+            ) -> Iterator[Channel | Message | Metadata]:
+    yield from (r for r in _records(path, state or ScanState())
+                if isinstance(r, Channel | Message | Metadata))
 
 
 def _metadata_value(record: Metadata) -> Any:
-    """What the recorder stored: the value as JSON under the key ``json``."""
-    return json.loads(record.metadata.get("json", "null"))
+    """What the recorder stored: the value as JSON under the key ``json``; a foreign file's
+    metadata as its string map."""
+    if "json" not in record.metadata:
+        return dict(record.metadata)
+    try:
+        return json.loads(record.metadata["json"])
+    except ValueError:
+        return dict(record.metadata)
 
 
 def _linear_messages(path: Path, topics: set[str] | None = None,
-                     metadata: dict[str, Any] | None = None) -> Iterator[tuple[str, bytes]]:
+                     metadata: dict[str, Any] | None = None,
+                     state: ScanState | None = None) -> Iterator[tuple[str, bytes]]:
     """(topic, data) of every complete chunk's messages, in file order, by a linear scan;
-    metadata records go into ``metadata`` when given."""
+    metadata records go into ``metadata`` when given, how far the scan got into ``state``."""
     channels: dict[int, str] = {}
-    for record in _linear(path):
+    for record in _linear(path, state):
         if isinstance(record, Channel):
             channels[record.id] = record.topic
         elif isinstance(record, Metadata):
@@ -77,40 +167,44 @@ Decoder = Callable[[bytes], Any]
 
 
 def read_log(path: Path, topics: set[str] | None = None,
-             decoders: Mapping[str, Decoder] | None = None) -> LogContents:
-    """Read a whole log into memory (the logs of this project are minutes, not hours).
+             decoders: Mapping[str, Decoder] | None = None, *,
+             strict: bool = False) -> LogContents:
+    """Read a whole log into memory (the logs of this project are minutes, not hours), by a
+    linear scan that checks every CRC.
 
     Messages are decoded by ``decoders[topic]`` where given (e.g. a typed decoder that reads
-    only the fields a caller needs), else into dicts."""
-    if not path.exists():
-        raise LogError(f"{path}: no such log file")
+    only the fields a caller needs), else as JSON. An unfinished or damaged file gives what
+    was readable, with ``status`` and ``problem`` saying why it stopped; with ``strict`` it
+    is a :class:`LogError` instead (replay and training need the whole run)."""
     decoding: dict[str, Decoder] = dict(decoders or {})
     out = LogContents()
-    try:
-        with path.open("rb") as stream:
-            reader = make_reader(stream)
-            for _, channel, message in reader.iter_messages(
-                topics=sorted(topics) if topics is not None else None, log_time_order=False
-            ):
-                if topics is None or channel.topic in topics:
-                    decode = decoding.get(channel.topic, orjson.loads)
-                    out.messages.setdefault(channel.topic, []).append(decode(message.data))
-            for meta in reader.iter_metadata():
-                out.metadata[meta.name] = _metadata_value(meta)
-        return out
-    except (McapError, EOFError, ValueError, MemoryError):
-        pass
-    out = LogContents(complete=False)
-    for topic, data in _linear_messages(path, topics, out.metadata):
+    state = ScanState()
+    for topic, data in _linear_messages(path, topics, out.metadata, state):
         decode = decoding.get(topic, orjson.loads)
-        out.messages.setdefault(topic, []).append(decode(data))
+        try:
+            out.messages.setdefault(topic, []).append(decode(data))
+        except Exception as exc:  # foreign or damaged content: say which message
+            n = len(out.messages[topic])
+            raise LogError(f"{path}: message {n} on {topic} cannot be decoded: "
+                           f"{_reason(exc)}") from None
+    out.status, out.problem = state.status, state.problem
+    if strict:
+        require_complete(out, path)
     return out
+
+
+def require_complete(log: LogContents, path: Path) -> None:
+    """:class:`LogError` unless the log was read whole with every CRC right."""
+    if not log.complete:
+        raise LogError(f"{path}: {log.problem}; `runbot log recover {path}` rebuilds what is "
+                       "readable")
 
 
 def read_summary(path: Path) -> tuple[dict[str, Any], dict[str, int]] | None:
     """A finished log's metadata and message count per topic, from its summary; None when
     the file is unfinished (or has no statistics)."""
     try:
+        check_mcap(path)
         with path.open("rb") as stream:
             reader = make_reader(stream)
             summary = reader.get_summary()
@@ -122,7 +216,9 @@ def read_summary(path: Path) -> tuple[dict[str, Any], dict[str, int]] | None:
                 counts[topic] = counts.get(topic, 0) + n
             metadata = {m.name: _metadata_value(m) for m in reader.iter_metadata()}
             return metadata, counts
-    except (McapError, EOFError, ValueError, MemoryError):
+    except LogError:
+        raise
+    except Exception:  # no usable summary: the caller scans the file instead
         return None
 
 
@@ -141,14 +237,18 @@ def _send_messages(path: Path, topics: list[str], conn: Any, batch: int, theirs:
         fcntl.fcntl(conn.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
     try:
         items: list[tuple[str, bytes]] = []
+        state = ScanState()
         # File order, chunk by chunk: the seeking reader's iter_messages decompresses every
         # chunk before it yields the first message, which would leave nothing to overlap.
-        for item in _linear_messages(path, set(topics)):
+        for item in _linear_messages(path, set(topics), state=state):
             items.append(item)
             if len(items) >= batch:
                 conn.send(items)
                 items = []
         conn.send(items)
+        if not state.complete_scan():
+            conn.send(f"{path}: {state.problem}; `runbot log recover {path}` rebuilds what "
+                      "is readable")
         conn.send(None)
     except OSError:  # the parent closed the pipe: nobody is reading any more
         pass
@@ -198,67 +298,116 @@ def prefetched_messages(path: Path, topics: set[str],
 @dataclass
 class Recovered:
     messages: int
-    chunks_lost: bool
+    status: str
+    problem: str | None
     out: Path
+    chunks_skipped: int = 0
+
+    @property
+    def chunks_lost(self) -> bool:
+        return self.status != COMPLETE
+
+
+def same_file(a: Path, b: Path) -> bool:
+    """True when ``a`` and ``b`` name one file (also through links)."""
+    try:
+        return a.resolve() == b.resolve() or (b.exists() and os.path.samefile(a, b))
+    except OSError:
+        return False
 
 
 def recover(path: Path, out: Path) -> Recovered:
-    """Rebuild an unfinished log (the writer died before ``finish()``) by a linear scan:
-    every complete chunk's messages, the schemas, channels, metadata and attachments that were
-    written, into a new, finished file."""
+    """Rebuild a log by a linear scan: every message of every chunk whose CRC is right, the
+    schemas, channels, metadata and attachments, into a new, finished file. For an unfinished
+    file (the writer was killed) that loses only the last, unfinished chunk; for a damaged one
+    the chunks that fail their CRC are skipped and counted.
+
+    The output is written beside ``out`` and renamed into place when finished; it may not be
+    the input."""
     from mcap.records import Attachment, Schema
     from mcap.writer import CompressionType, Writer
 
-    if not path.exists():
-        raise LogError(f"{path}: no such log file")
+    check_mcap(path)
+    if same_file(path, out):
+        raise LogError(f"{out}: is the log being recovered; pass another output")
+    if out.is_dir():
+        raise LogError(f"{out}: is a directory; pass a file name for the recovered log")
+    if not out.parent.is_dir():
+        raise LogError(f"{out}: folder {out.parent} does not exist")
     schemas: dict[int, int] = {}
     channels: dict[int, int] = {}
     count = 0
-    truncated = False
-    with path.open("rb") as src, out.open("wb") as dst:
-        writer = Writer(dst, compression=CompressionType.ZSTD)
-        writer.start(profile="runbot", library="runbot_hw log recover")
-        records = StreamReader(src, skip_magic=False, emit_chunks=True).records
-        pending: list[Any] = []
-        try:
-            for record in records:
-                pending.extend(breakup_chunk(record) if isinstance(record, Chunk) else [record])
-                for r in pending:
-                    if isinstance(r, Schema) and r.id not in schemas:
-                        schemas[r.id] = writer.register_schema(r.name, r.encoding, r.data)
-                    elif isinstance(r, Channel) and r.id not in channels:
-                        channels[r.id] = writer.register_channel(
-                            r.topic, r.message_encoding, schemas.get(r.schema_id, 0), r.metadata)
-                    elif isinstance(r, Message) and r.channel_id in channels:
-                        writer.add_message(channels[r.channel_id], r.log_time, r.data,
-                                           r.publish_time, r.sequence)
-                        count += 1
-                    elif isinstance(r, Metadata):
-                        writer.add_metadata(r.name, r.metadata)
-                    elif isinstance(r, Attachment):
-                        writer.add_attachment(r.create_time, r.log_time, r.name, r.media_type,
-                                              r.data)
-                pending.clear()
-        except (McapError, EOFError, ValueError):
-            truncated = True
-        writer.finish()
-    return Recovered(count, truncated, out)
+    state = ScanState()
+    partial = out.with_name(f".{out.name}.partial")
+    try:
+        with partial.open("wb") as dst:
+            writer = Writer(dst, compression=CompressionType.ZSTD)
+            writer.start(profile="runbot", library="runbot_hw log recover")
+            for r in _records(path, state, skip_bad_chunks=True):
+                if isinstance(r, Schema) and r.id not in schemas:
+                    schemas[r.id] = writer.register_schema(r.name, r.encoding, r.data)
+                elif isinstance(r, Channel) and r.id not in channels:
+                    channels[r.id] = writer.register_channel(
+                        r.topic, r.message_encoding, schemas.get(r.schema_id, 0), r.metadata)
+                elif isinstance(r, Message) and r.channel_id in channels:
+                    writer.add_message(channels[r.channel_id], r.log_time, r.data,
+                                       r.publish_time, r.sequence)
+                    count += 1
+                elif isinstance(r, Metadata):
+                    writer.add_metadata(r.name, r.metadata)
+                elif isinstance(r, Attachment):
+                    writer.add_attachment(r.create_time, r.log_time, r.name, r.media_type,
+                                          r.data)
+            writer.finish()
+        partial.replace(out)
+    except OSError as exc:
+        partial.unlink(missing_ok=True)
+        raise LogError(f"{out}: cannot write the recovered log: {exc.strerror}") from None
+    return Recovered(count, state.status, state.problem, out, state.chunks_skipped)
 
 
 def summarise(path: Path) -> dict[str, Any]:
     """What ``runbot log info`` prints: topics, ticks, time span, events, metadata."""
-    log = read_log(path)
+    log = read_log(path, None, _TOLERANT)
     ticks = log.topic("/runbot/tick")
     events = log.topic("/runbot/events")
+    ticks = [t for t in ticks if isinstance(t, dict) and isinstance(t.get("t_ns"), int)]
+    events = [e for e in events if isinstance(e, dict)]
     span = (ticks[-1]["t_ns"] - ticks[0]["t_ns"]) / 1e9 if len(ticks) > 1 else 0.0
-    missed = sum(int(t.get("timing", {}).get("missed", 0) or 0) for t in ticks)
+    missed = sum(_count(t.get("timing", {})) for t in ticks)
     return {
         "file": str(path),
         "complete": log.complete,
+        "status": log.status,
+        "problem": log.problem,
         "topics": {topic: len(msgs) for topic, msgs in log.messages.items()},
+        "runbot_log": TICK_TOPIC in log.messages,
         "ticks": len(ticks),
         "span_s": span,
         "missed_ticks": missed,
         "metadata": sorted(log.metadata),
         "events": [f"{e.get('kind')}@{e.get('tick')}: {e.get('message')}" for e in events],
     }
+
+
+def _json_or_raw(data: bytes) -> Any:
+    """A message as JSON where it is JSON, else its size (a foreign file's other encodings)."""
+    try:
+        return orjson.loads(data)
+    except orjson.JSONDecodeError:
+        return len(data)
+
+
+class _Tolerant(dict):  # type: ignore[type-arg]
+    """Decoders for ``log info``: every topic decoded as JSON where it is, never an error."""
+
+    def get(self, key: Any, default: Any = None) -> Any:
+        return _json_or_raw
+
+
+_TOLERANT = _Tolerant()
+
+
+def _count(timing: Any) -> int:
+    value = timing.get("missed", 0) if isinstance(timing, dict) else 0
+    return value if isinstance(value, int) and not isinstance(value, bool) else 0

@@ -117,8 +117,11 @@ class Recorder:
     def _open_file(self, path: Path) -> None:
         """Start a file: header, schemas, channels, metadata and attachments."""
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
+            path.parent.mkdir(exist_ok=True)  # the log folder itself, never its parents
             self._file = path.open("wb")
+        except FileNotFoundError:
+            raise LogError(f"{path}: cannot create log: folder {path.parent.parent} does not "
+                           "exist") from None
         except OSError as exc:
             raise LogError(f"{path}: cannot create log: {exc.strerror}") from None
         self.paths.append(path)
