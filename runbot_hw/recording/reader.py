@@ -15,6 +15,7 @@ import multiprocessing
 import os
 import signal
 import threading
+import zlib
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +24,7 @@ from typing import Any
 import orjson
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Message, Metadata
+from mcap.records import Channel, Chunk, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from runbot_hw.errors import LogError
@@ -94,6 +95,7 @@ def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Ite
     the scan and is recorded in ``state``; with ``skip_bad_chunks`` a chunk that fails its
     CRC or does not decompress is skipped (and counted) instead, since its length is intact."""
     size = check_mcap(path)
+    footer: Footer | None = None
     with path.open("rb") as stream:
         reader = StreamReader(stream, skip_magic=False, emit_chunks=True, validate_crcs=True,
                               record_size_limit=size)
@@ -112,7 +114,13 @@ def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Ite
                         continue
                     yield from inner
                 else:
+                    if isinstance(record, Footer):
+                        footer = record
                     yield record
+            if footer is not None and footer.summary_crc and footer.summary_start:
+                problem = _summary_crc_problem(stream, footer, size)
+                if problem:
+                    state.fail(DAMAGED, f"damaged: {problem}")
             if stream.read(1):
                 state.fail(DAMAGED, f"damaged: bytes after the footer at byte "
                                     f"{stream.tell() - 1}")
@@ -121,6 +129,26 @@ def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Ite
                                    "(a writer that was killed, or a truncated copy)")
         except Exception as exc:  # struct, CRC, magic or record-length errors
             state.fail(DAMAGED, f"damaged near byte {stream.tell()}: {_reason(exc)}")
+
+
+FOOTER_BYTES = 1 + 8 + 8 + 8 + 4
+"""A footer record: opcode, length, summary_start, summary_offset_start, summary_crc."""
+
+
+def _summary_crc_problem(stream: Any, footer: Footer, size: int) -> str | None:
+    """The summary CRC covers the summary section up to the footer's summary_crc field, which
+    StreamReader does not check (a flipped byte in a summary would pass unnoticed)."""
+    end = size - len(MAGIC) - 4
+    if not 0 < footer.summary_start <= end:
+        return f"the footer's summary offset {footer.summary_start} lies outside the file"
+    here = stream.tell()
+    stream.seek(footer.summary_start)
+    crc = zlib.crc32(stream.read(end - footer.summary_start))
+    stream.seek(here)
+    if crc != footer.summary_crc:
+        return (f"the summary section fails its CRC (stored {footer.summary_crc:#010x}, "
+                f"computed {crc:#010x})")
+    return None
 
 
 def _reason(exc: BaseException) -> str:
@@ -341,7 +369,7 @@ def recover(path: Path, out: Path) -> Recovered:
     partial = out.with_name(f".{out.name}.partial")
     try:
         with partial.open("wb") as dst:
-            writer = Writer(dst, compression=CompressionType.ZSTD)
+            writer = Writer(dst, compression=CompressionType.ZSTD, enable_data_crcs=True)
             writer.start(profile="runbot", library="runbot_hw log recover")
             for r in _records(path, state, skip_bad_chunks=True):
                 if isinstance(r, Schema) and r.id not in schemas:

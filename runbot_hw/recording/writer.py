@@ -128,7 +128,8 @@ class Recorder:
         self._opened = time.monotonic()
         self._reserved_to = 0.0
         full = self._reserve()
-        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
+                              enable_data_crcs=True)  # the header, metadata and attachments
         self._writer.start(profile=PROFILE, library=f"runbot_hw {__version__}")
         self._channels = {
             TICK_TOPIC: self._channel(TICK_TOPIC, TICK_SCHEMA),
