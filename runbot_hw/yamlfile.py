@@ -39,9 +39,15 @@ class _StrictLoader(yaml.SafeLoader):
 
 
 def _check_depth(node: yaml.Node) -> None:
+    """Refuse nesting deeper than MAX_DEPTH; each node is walked once, so aliases that share
+    a node many times over (a "billion laughs" file) cost nothing."""
     stack = [(node, 1)]
+    seen: set[int] = set()
     while stack:
         node, depth = stack.pop()
+        if id(node) in seen:
+            continue
+        seen.add(id(node))
         if depth > MAX_DEPTH:
             raise ConfigError(f"line {node.start_mark.line + 1}: nested deeper than "
                               f"{MAX_DEPTH} levels")
@@ -61,8 +67,9 @@ def parse_yaml(data: bytes, where: str, what: str) -> Any:
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{where}: {what} file is not UTF-8 text (byte {exc.start}: "
                           f"{exc.reason})") from None
-    loader = _StrictLoader(text)
+    loader: _StrictLoader | None = None
     try:
+        loader = _StrictLoader(text)  # its reader checks the characters at once
         node = loader.get_single_node()
         if node is None:
             return None
@@ -78,7 +85,8 @@ def parse_yaml(data: bytes, where: str, what: str) -> Any:
     except RecursionError:
         raise ConfigError(f"{where}: {what} file is nested too deeply") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def load_yaml(path: Path, what: str) -> Mapping[str, Any]:

@@ -83,7 +83,7 @@ def test_reader_process_and_one_process_replay_alike(tmp_path):
     data = GOLDEN.read_bytes()
     cut.write_bytes(data[: len(data) * 2 // 3])
     for prefetch in (True, False):
-        with pytest.raises(LogError, match="unfinished.*log recover"):
+        with pytest.raises(LogError, match=r"unfinished.*log recover"):
             replay(cut, prefetch=prefetch)
     recovered = recover(cut, tmp_path / "fixed.mcap")
     assert recovered.status == "unfinished" and recovered.messages > 0
