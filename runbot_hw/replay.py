@@ -22,7 +22,8 @@ import orjson
 from firmware_io.samples import JOINTS, RawSample
 from runbot_hw.calibration import parse_calibration
 from runbot_hw.config import parse_gait, parse_im
-from runbot_hw.errors import LogError
+from runbot_hw.errors import ConfigError, LogError
+from runbot_hw.loop import CommandRefused, check_w
 from runbot_hw.pipeline import Pipeline, TickRecord
 from runbot_hw.recording.reader import (
     LogContents,
@@ -41,14 +42,18 @@ def pipeline_from_log(log: LogContents, source: str) -> Pipeline:
     missing = [k for k in ("calibration", "gait", "im_weights", "controller") if k not in md]
     if missing:
         raise LogError(f"{source}: log lacks metadata {missing}; it cannot be replayed")
-    gait = dict(md["gait"])
-    name = str(gait.pop("name", "logged"))
-    return Pipeline(
-        calibration=parse_calibration(md["calibration"], f"{source} (metadata calibration)"),
-        gait=parse_gait(gait, f"{source} (metadata gait)", name),
-        im=parse_im(md["im_weights"], f"{source} (metadata im_weights)"),
-        w=float(md["controller"]["w"]),
-    )
+    try:
+        gait = dict(md["gait"])
+        name = str(gait.pop("name", "logged"))
+        return Pipeline(
+            calibration=parse_calibration(md["calibration"],
+                                          f"{source} (metadata calibration)"),
+            gait=parse_gait(gait, f"{source} (metadata gait)", name),
+            im=parse_im(md["im_weights"], f"{source} (metadata im_weights)"),
+            w=check_w(md["controller"]["w"]),
+        )
+    except (ConfigError, CommandRefused, KeyError, TypeError, ValueError) as exc:
+        raise LogError(f"{source}: the log's settings cannot be read back: {exc}") from None
 
 
 Volts = dict[str, float | None]

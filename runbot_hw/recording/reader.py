@@ -22,9 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-from mcap.exceptions import EndOfFile, McapError
+from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Footer, Message, Metadata
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from runbot_hw.errors import LogError
@@ -96,11 +97,24 @@ def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Ite
     CRC or does not decompress is skipped (and counted) instead, since its length is intact."""
     size = check_mcap(path)
     footer: Footer | None = None
+    first = True
     with path.open("rb") as stream:
+        stream.seek(len(MAGIC))
+        opcode = stream.read(1)
+        stream.seek(0)
+        if opcode and opcode[0] != Opcode.HEADER:
+            state.fail(DAMAGED, "not an MCAP log: no Header record after the magic")
+            return
         reader = StreamReader(stream, skip_magic=False, emit_chunks=True, validate_crcs=True,
                               record_size_limit=size)
         try:
             for record in reader.records:
+                if first:
+                    first = False
+                    if not isinstance(record, Header):
+                        state.fail(DAMAGED, "not an MCAP log: no Header record after the "
+                                            "magic")
+                        return
                 if isinstance(record, Chunk):
                     try:
                         inner = breakup_chunk(record, validate_crc=True)
@@ -124,11 +138,15 @@ def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Ite
             if stream.read(1):
                 state.fail(DAMAGED, f"damaged: bytes after the footer at byte "
                                     f"{stream.tell() - 1}")
-        except (EndOfFile, EOFError):
-            state.fail(UNFINISHED, f"unfinished: the file ends mid-record at byte {size} "
-                                   "(a writer that was killed, or a truncated copy)")
         except Exception as exc:  # struct, CRC, magic or record-length errors
-            state.fail(DAMAGED, f"damaged near byte {stream.tell()}: {_reason(exc)}")
+            if isinstance(exc, EndOfFile | EOFError | RecordLengthLimitExceeded) or \
+                    stream.tell() >= size:  # a record that runs past the end of the file
+                state.fail(UNFINISHED, f"unfinished: the file ends mid-record at byte {size} "
+                                       "(a writer that was killed, or a truncated copy)")
+            elif first:
+                state.fail(DAMAGED, "not an MCAP log: no Header record after the magic")
+            else:
+                state.fail(DAMAGED, f"damaged near byte {stream.tell()}: {_reason(exc)}")
 
 
 FOOTER_BYTES = 1 + 8 + 8 + 8 + 4
@@ -196,19 +214,19 @@ Decoder = Callable[[bytes], Any]
 
 def read_log(path: Path, topics: set[str] | None = None,
              decoders: Mapping[str, Decoder] | None = None, *,
-             strict: bool = False) -> LogContents:
+             strict: bool = False, default: Decoder = orjson.loads) -> LogContents:
     """Read a whole log into memory (the logs of this project are minutes, not hours), by a
     linear scan that checks every CRC.
 
     Messages are decoded by ``decoders[topic]`` where given (e.g. a typed decoder that reads
-    only the fields a caller needs), else as JSON. An unfinished or damaged file gives what
-    was readable, with ``status`` and ``problem`` saying why it stopped; with ``strict`` it
-    is a :class:`LogError` instead (replay and training need the whole run)."""
+    only the fields a caller needs), else by ``default`` (JSON). An unfinished or damaged file
+    gives what was readable, with ``status`` and ``problem`` saying why it stopped; with
+    ``strict`` it is a :class:`LogError` instead (replay and training need the whole run)."""
     decoding: dict[str, Decoder] = dict(decoders or {})
     out = LogContents()
     state = ScanState()
     for topic, data in _linear_messages(path, topics, out.metadata, state):
-        decode = decoding.get(topic, orjson.loads)
+        decode = decoding.get(topic, default)
         try:
             out.messages.setdefault(topic, []).append(decode(data))
         except Exception as exc:  # foreign or damaged content: say which message
@@ -357,7 +375,7 @@ def recover(path: Path, out: Path) -> Recovered:
 
     check_mcap(path)
     if same_file(path, out):
-        raise LogError(f"{out}: is the log being recovered; pass another output")
+        raise LogError(f"{out}: is the input log; pass another output")
     if out.is_dir():
         raise LogError(f"{out}: is a directory; pass a file name for the recovered log")
     if not out.parent.is_dir():
@@ -396,7 +414,7 @@ def recover(path: Path, out: Path) -> Recovered:
 
 def summarise(path: Path) -> dict[str, Any]:
     """What ``runbot log info`` prints: topics, ticks, time span, events, metadata."""
-    log = read_log(path, None, _TOLERANT)
+    log = read_log(path, default=_json_or_raw)
     ticks = log.topic("/runbot/tick")
     events = log.topic("/runbot/events")
     ticks = [t for t in ticks if isinstance(t, dict) and isinstance(t.get("t_ns"), int)]
@@ -424,16 +442,6 @@ def _json_or_raw(data: bytes) -> Any:
         return orjson.loads(data)
     except orjson.JSONDecodeError:
         return len(data)
-
-
-class _Tolerant(dict):  # type: ignore[type-arg]
-    """Decoders for ``log info``: every topic decoded as JSON where it is, never an error."""
-
-    def get(self, key: Any, default: Any = None) -> Any:
-        return _json_or_raw
-
-
-_TOLERANT = _Tolerant()
 
 
 def _count(timing: Any) -> int:
