@@ -68,6 +68,7 @@ def flood_main(sock: str, clients: int, seconds: float) -> None:
 
 def run_case(clients: int, seconds: float, rate: float, workdir: Path) -> dict[str, float]:
     logs = workdir / f"logs-{clients}"
+    logs.mkdir(parents=True)
     sock = workdir / f"ctl-{clients}.sock"
     daemon = subprocess.Popen(
         [sys.executable, "-m", "runbot_hw.cli", "run", "--config",
@@ -86,10 +87,12 @@ def run_case(clients: int, seconds: float, rate: float, workdir: Path) -> dict[s
             capture_output=True, text=True, check=True).stdout
         served = json.loads(out)
     try:
-        daemon.communicate(timeout=seconds + 30)
+        _, err = daemon.communicate(timeout=seconds + 30)
     except subprocess.TimeoutExpired:
         daemon.send_signal(signal.SIGTERM)
-        daemon.communicate()
+        _, err = daemon.communicate()
+    if daemon.returncode != 0:
+        raise SystemExit(f"the daemon failed (exit {daemon.returncode}): {err.strip()}")
     (path,) = logs.glob("run-*.mcap")
     ticks = read_log(path, {TICK_TOPIC}).topic(TICK_TOPIC)
     late = [t["timing"]["lateness_us"] for t in ticks]

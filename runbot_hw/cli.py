@@ -292,7 +292,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="fig4: epochs (default 1500)")
     exp.add_argument("--duration", type=_positive, default=60.0, help="walks: seconds each")
     exp.add_argument("--config", type=Path, help="YAML config (default: config/runbot.yaml)")
-    exp.add_argument("--out", type=Path, default=Path("logs/experiments"),
+    exp.add_argument("--out", type=Path,
                      help="directory for PNG, CSV and JSON (default logs/experiments)")
     return parser
 
@@ -526,7 +526,9 @@ def _experiment(args: argparse.Namespace) -> int:
 
     from runbot_hw import experiments as ex
 
-    out: Path = args.out
+    out: Path = args.out or Path("logs/experiments")
+    if args.out is None:  # the default folder is made as needed; a given one must have a home
+        out.mkdir(parents=True, exist_ok=True)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out}: exists and is not a folder (experiment --out)")
     if not out.parent.is_dir():
@@ -651,8 +653,34 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_BOARD if result.log_error else 0
 
 
+class Stopped(KeyboardInterrupt):
+    """A terminating signal turned into an exception, so that every ``with board`` and
+    ``finally`` on the way out runs (safe-off, a finished log) as for Ctrl-C."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stopped(signum: int, _frame: object) -> None:
+    raise Stopped(signum)
+
+
+def _stop_on_signals() -> None:
+    """For the commands other than ``run`` (whose daemon handles signals itself)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for name in ("SIGTERM", "SIGHUP", "SIGQUIT"):
+        signal.signal(getattr(signal, name), _raise_stopped)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command != "run":
+        _stop_on_signals()
     try:
         if args.command == "run":
             return _run(args)
@@ -687,6 +715,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"runbot: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_BOARD
+    except Stopped as exc:
+        print(f"runbot: stopped by signal {exc.signum}", file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
         return 130
     raise AssertionError(f"unhandled command {args.command}")

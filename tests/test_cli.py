@@ -103,3 +103,23 @@ def test_a_log_that_cannot_be_written_ends_with_a_clear_error_and_a_recoverable_
     assert main(["log", "recover", str(log_file), "--out", str(recovered)]) == 0
     ticks = [t["tick"] for t in read_log(recovered).topic(TICK_TOPIC)]
     assert 0 < len(ticks) < 500 and ticks == list(range(len(ticks)))
+
+
+def test_sigterm_ends_a_sim_trial_with_a_finished_log(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "runbot_hw.cli", "sim", "--duration", "60", "--realtime",
+         "--log-dir", str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGTERM)
+    _out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in err
+    (path,) = tmp_path.glob("sim-*.mcap")
+    log = read_log(path)
+    assert log.complete and len(log.topic(TICK_TOPIC)) > 100
