@@ -55,6 +55,11 @@ def test_yaml_number_mutations_are_refused_or_finite(tmp_path, kind, index, valu
     path, load = FILES[kind]
     bad = tmp_path / path.name
     bad.write_text(mutate_number(path.read_text(), index, value))
+    refused_by_name_or_finite(load, bad)
+
+
+def refused_by_name_or_finite(load, bad):
+    """Loading ``bad`` is a ConfigError naming the file, or gives only finite numbers."""
     try:
         loaded = load(bad)
     except ConfigError as exc:
@@ -80,12 +85,7 @@ def test_yaml_byte_damage_is_refused_or_finite(tmp_path, kind, data):
         raw[at:at] = data.draw(st.binary(min_size=1, max_size=8))
     bad = tmp_path / path.name
     bad.write_bytes(bytes(raw))
-    try:
-        loaded = load(bad)
-    except ConfigError as exc:
-        assert str(bad) in str(exc)
-        return
-    all_finite(loaded)
+    refused_by_name_or_finite(load, bad)
 
 
 STRUCTURAL = {
