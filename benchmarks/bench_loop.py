@@ -39,10 +39,10 @@ from pathlib import Path
 
 from firmware_io.mock import MockBoard
 from runbot_hw.config import PROJECT_ROOT, load_config
-from runbot_hw.daemon import build_pipeline
 from runbot_hw.loop import ControlLoop, RealTimePacer
 from runbot_hw.realtime import enter_realtime
 from runbot_hw.recording.writer import Recorder
+from runbot_hw.session import build_pipeline
 
 
 def pct(values, q):

@@ -17,7 +17,7 @@ import time
 
 from firmware_io.mock import MockBoard
 from runbot_hw.config import PROJECT_ROOT, load_config
-from runbot_hw.daemon import build_pipeline
+from runbot_hw.session import build_pipeline
 
 
 def reference_workload() -> float:

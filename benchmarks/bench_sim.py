@@ -25,9 +25,9 @@ import numpy as np
 
 from firmware_io.board import open_board
 from runbot_hw.config import load_config
-from runbot_hw.daemon import build_pipeline
 from runbot_hw.loop import ControlLoop, LockstepPacer
 from runbot_hw.recording.writer import Recorder
+from runbot_hw.session import build_pipeline
 
 
 def main() -> None:

@@ -30,7 +30,7 @@ _PIPELINE = None
 
 def _trial(job: tuple[str, int, float, float | None, float]) -> dict[str, Any]:
     global _PIPELINE
-    from runbot_hw.daemon import build_pipeline
+    from runbot_hw.session import build_pipeline
 
     track, seed, duration, lean, lean_from = job
     config = load_config().replace(w=0.0)

@@ -35,7 +35,8 @@ from typing import Any
 from firmware_io.board import Board
 from firmware_io.samples import FEET, JOINTS, RawCommand
 from runbot_hw import __version__
-from runbot_hw.errors import ConfigError, RunbotError
+from runbot_hw.errors import RunbotError
+from runbot_hw.yamlfile import write_yaml
 
 STOPS_DEG = {"lhip": (54.0, 126.0), "rhip": (54.0, 126.0),
              "lknee": (90.0, 180.0), "rknee": (90.0, 180.0)}
@@ -287,27 +288,9 @@ class Procedure:
 
 
 def write_calibration(data: Mapping[str, Any], path: Path) -> Path | None:
-    """Write the YAML; an existing file is kept as ``<name>.yaml.bak``. The new file is
-    written beside the old one and renamed into place, so a failure leaves the old one."""
-    import yaml
-
-    if path.is_dir():
-        raise ConfigError(f"{path}: is a directory; pass a file name for the calibration")
-    if not path.parent.is_dir():
-        raise ConfigError(f"{path}: folder {path.parent} does not exist")
-    partial = path.with_name(f".{path.name}.partial")
-    text = "# written by runbot calibrate\n" + yaml.safe_dump(dict(data), sort_keys=False)
-    try:
-        partial.write_text(text, encoding="utf-8")
-        backup = None
-        if path.exists():
-            backup = path.with_suffix(path.suffix + ".bak")
-            path.replace(backup)
-        partial.replace(path)
-    except OSError as exc:
-        partial.unlink(missing_ok=True)
-        raise ConfigError(f"{path}: cannot write the calibration: {exc.strerror}") from None
-    return backup
+    """Write the YAML; an existing file is kept as ``<name>.yaml.bak``, the new one written
+    beside it and renamed into place, so a failure leaves the old one."""
+    return write_yaml(path, data, "written by runbot calibrate", backup=True)
 
 
 def drift(measured: Mapping[str, Any], reference: Any, max_deg: float = 2.0) -> list[str]:

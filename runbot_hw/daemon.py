@@ -12,23 +12,24 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import logging
 import signal
 import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from firmware_io.board import Board, open_board
-from runbot_hw.calibration import load_calibration
-from runbot_hw.config import Config, load_gait, load_gaits, load_im
+from firmware_io.board import open_board
+from runbot_hw.config import Config, load_gaits
 from runbot_hw.errors import LogError
 from runbot_hw.loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
-from runbot_hw.pipeline import Pipeline
 from runbot_hw.realtime import SWITCH_INTERVAL_S, enter_realtime, release_wakeup_latency
 from runbot_hw.recording.writer import Recorder, log_path
 from runbot_hw.safety import SafetyMonitor
 from runbot_hw.service import ControlServer, Notifier, prepare_socket_path, supervise
+from runbot_hw.session import build_pipeline, log_metadata, source_files
+
+log = logging.getLogger(__name__)
 
 STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
     getattr(signal, name) for name in (
@@ -38,44 +39,6 @@ STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
 """The signals that end a process by default and can be caught: each ends a run cleanly.
 (SIGXFSZ is left ignored, as Python sets it: a write past the file size limit then fails
 with EFBIG, which the log writer treats like a full disk.)"""
-
-def build_pipeline(config: Config) -> Pipeline:
-    """Load calibration, gait and IM weights named by the config."""
-    return Pipeline(
-        calibration=load_calibration(config.calibration),
-        gait=load_gait(config.gait_file, config.gait),
-        im=load_im(config.im),
-        w=config.w,
-    )
-
-
-def log_metadata(config: Config, pipeline: Pipeline, board: Board) -> dict[str, Any]:
-    """What a log needs to explain itself (and to be replayed)."""
-    return {
-        "config": config.as_dict(),
-        **pipeline_metadata(pipeline),
-        "board": board.describe(),
-    }
-
-
-def pipeline_metadata(pipeline: Pipeline) -> dict[str, Any]:
-    """Calibration, gait, IM weights and w in the layouts their parsers read back (replay)."""
-    return {
-        "calibration": pipeline.calibration.as_dict(),
-        "gait": pipeline.gait.as_dict(),
-        "im_weights": pipeline.im.as_dict(),
-        "controller": {"w": pipeline.w},
-    }
-
-
-def source_files(config: Config) -> dict[str, bytes]:
-    """The YAML files as they were, attached to the log."""
-    files: dict[str, bytes] = {}
-    for path in (Path(config.source), config.calibration, config.gait_file, config.im):
-        if path.is_file():
-            files[path.name] = path.read_bytes()
-    return files
-
 
 @dataclass
 class RunResult:
@@ -143,6 +106,9 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             # to the waking control thread within 0.1 ms, not Python's default 5 ms
             sys.setswitchinterval(SWITCH_INTERVAL_S)
             recorder.event("start", f"board {config.board} at {config.rate_hz:g} Hz, w={config.w}")
+            log.info(f"board {config.board} at {config.rate_hz:g} Hz, w = {config.w:g}; "
+                     f"calibration {config.calibration}; socket "
+                     f"{socket_path if socket_path is not None else 'none'}; log {path}")
             gc.collect()
             gc.freeze()  # start-up objects leave the collector's sight; the loop collects gen 0
             gc.disable()

@@ -11,7 +11,6 @@ cores, and a cluster executor (Ray, Dask) only has to provide the same ``map``.
 
 from __future__ import annotations
 
-import sys
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -67,7 +66,7 @@ _pipelines: dict[tuple[Any, ...], Any] = {}
 
 def run_spec(spec: TrialSpec) -> dict[str, Any]:
     """Run one trial; returns the outcome plus the UBC angle over track position."""
-    from runbot_hw.daemon import build_pipeline
+    from runbot_hw.session import build_pipeline
     from runbot_hw.trial import run_trial
 
     config = load_config(Path(spec.config) if spec.config else None)
@@ -100,18 +99,6 @@ def run_all(specs: list[TrialSpec], executor: Executor, label: str,
         if progress:
             progress(label, i, len(specs))
     return results
-
-
-def progress_bar(label: str, done: int, total: int) -> None:
-    """A bar redrawn in place on a terminal; a line per 10 % elsewhere (logs, CI)."""
-    width = 30
-    filled = round(width * done / total)
-    bar = f"{label}: [{'#' * filled}{'.' * (width - filled)}] {done}/{total}"
-    if sys.stderr.isatty():
-        sys.stderr.write("\r" + bar + ("\n" if done == total else ""))
-    elif done == total or done % max(1, total // 10) == 0:
-        sys.stderr.write(bar + "\n")
-    sys.stderr.flush()
 
 
 # -- training walks -------------------------------------------------------------------------

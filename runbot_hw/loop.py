@@ -25,10 +25,10 @@ from typing import Any, NamedTuple, Protocol
 from firmware_io.board import Board
 from firmware_io.errors import BoardError
 from firmware_io.samples import command_problem
+from runbot_hw.commands import CommandNotNow, CommandRefused, LoopBusy, check_w
 from runbot_hw.pipeline import Pipeline, PipelineState, TickRecord
 from runbot_hw.recording.writer import Recorder
 from runbot_hw.safety import SafetyMonitor, sample_fault
-from runbot_hw.stages.body_controller import W_RANGE
 from runbot_hw.stages.gait import GaitProfile
 
 SPIN_NS = 150_000
@@ -122,18 +122,6 @@ COMMANDS_PER_TICK = 2
 """Commands applied per tick at most, so that no client can fill a tick with work."""
 BOARD_DESCRIBE_S = 1.0
 """How often the control thread republishes the board's description for status reports."""
-
-
-class CommandRefused(ValueError):
-    """A command the loop will not apply (unknown, bad argument); nothing changed."""
-
-
-class CommandNotNow(RuntimeError):
-    """A command that is valid but not in the loop's present state (start while latched)."""
-
-
-class LoopBusy(RuntimeError):
-    """The command queue is full: the loop is not keeping up with its clients."""
 
 
 class Snapshot(NamedTuple):
@@ -421,20 +409,6 @@ class ControlLoop:
         if self.gc_every and self.tick % self.gc_every == 0:
             gc.collect(0)  # young objects only, right after a tick: in the slack time
         return record_us
-
-
-def check_w(value: Any) -> float:
-    """w as a float, or :class:`CommandRefused` naming what is wrong with it."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise CommandRefused(f"w must be a number, got {value!r}")
-    try:
-        w = float(value)
-    except OverflowError:
-        raise CommandRefused(f"w is too large: {value!r}") from None
-    lo, hi = W_RANGE
-    if not lo <= w <= hi:  # NaN fails too
-        raise CommandRefused(f"w must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
-    return w
 
 
 def command_fault(command: Any) -> str | None:

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from runbot_hw.errors import RunbotError
 
@@ -78,21 +79,44 @@ def plot_curves(curves: dict[str, list[float]], path: Path, title: str) -> Path:
     return _save(fig, path, title)
 
 
-def plot_replay(result: ReplayResult, path: Path, rate_hz: float, title: str) -> Path:
-    """Fig. 9: a_AS and a_IM, their difference, N_UBC over time, track sections marked."""
+def plot_replay(result: ReplayResult, path: Path, rate_hz: float, title: str,
+                logged: Sequence[Any] | None = None, window: tuple[int, int] | None = None,
+                ) -> Path:
+    """Fig. 9: a_AS and a_IM, their difference, N_UBC over time, track sections marked.
+
+    With ``logged`` (the log's own ticks, when a setting changed) the logged a_IM, error and
+    N_UBC are drawn dashed under the replayed ones; ``window`` is the tick range shown."""
     plt = pyplot()
-    recs = result.records
-    t = [i / rate_hz for i in range(len(recs))]
+    lo, hi = window or (0, len(result.records))
+    recs = result.records[lo:hi]
+    t = [(lo + i) / rate_hz for i in range(len(recs))]
     fig, axes = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
     axes[0].plot(t, [r.a_as for r in recs], lw=0.6, label="a_AS")
-    axes[0].plot(t, [r.a_im for r in recs], lw=0.6, label="a_IM")
+    axes[0].plot(t, [r.a_im for r in recs], lw=0.6, label="a_IM" + (" (replayed)" if logged
+                                                                    else ""))
+    axes[1].plot(t, [r.a_as - r.a_im for r in recs], lw=0.5, color="tab:purple",
+                 label="replayed" if logged else None)
+    axes[2].plot(t, [r.n_ubc for r in recs], color="tab:red",
+                 label="replayed" if logged else None)
+    if logged:
+        old = logged[lo:hi]
+        nan = float("nan")
+        axes[0].plot(t, [nan if x.a_im is None else x.a_im for x in old], lw=0.6, ls="--",
+                     color="tab:gray", label="a_IM (logged)")
+        axes[1].plot(t, [nan if x.a_as is None or x.a_im is None else x.a_as - x.a_im
+                         for x in old], lw=0.5, ls="--", color="tab:gray", label="logged")
+        axes[2].plot(t, [nan if x.n_ubc is None else x.n_ubc for x in old], ls="--",
+                     color="tab:gray", label="logged")
+        for ax in axes[1:]:
+            ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     axes[0].set_ylabel("accelerometer neuron")
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[1].plot(t, [r.a_as - r.a_im for r in recs], lw=0.5, color="tab:purple")
+    axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     axes[1].axhline(0.0, color="black", lw=0.5)
     axes[1].set_ylabel("a_AS − a_IM")
-    axes[2].plot(t, [r.n_ubc for r in recs], color="tab:red")
+    axes[2].axhline(1.0, color="black", lw=0.5, ls=":")
+    axes[2].annotate("UBC zero (N = 1)", (t[0] if t else 0.0, 1.0), fontsize=7,
+                     xytext=(2, 2), textcoords="offset points")
     axes[2].set_ylabel("N_UBC")
     axes[2].set_xlabel("time (s)")
-    _mark_sections(axes, t, result.sections)
+    _mark_sections(axes, t, result.sections[lo:hi])
     return _save(fig, path, title)

@@ -21,9 +21,9 @@ import orjson
 
 from firmware_io.samples import JOINTS, RawSample
 from runbot_hw.calibration import parse_calibration
+from runbot_hw.commands import CommandRefused, check_w
 from runbot_hw.config import parse_gait, parse_im
 from runbot_hw.errors import ConfigError, LogError
-from runbot_hw.loop import CommandRefused, check_w
 from runbot_hw.pipeline import Pipeline, TickRecord
 from runbot_hw.recording.reader import (
     LogContents,
@@ -269,12 +269,16 @@ def _replay(path: Path, w: float | None, im: IMWeights | None, with_truth: bool,
     return result, pipeline, log
 
 
-def write_csv(result: ReplayResult, path: Path, rate_hz: float) -> None:
+def write_csv(result: ReplayResult, path: Path, rate_hz: float,
+              window: tuple[int, int] | None = None) -> None:
+    """One row per replayed tick (those in ``window``, a tick range, when given)."""
+    lo, hi = window or (0, len(result.records))
     with path.open("w", newline="", encoding="utf-8") as f:
         out = csv.writer(f)
         out.writerow(["tick", "t_s", "a_as", "a_im", "error", "n_ubc", "ubc_deg",
                       *(f"motor_v_{j}" for j in JOINTS), "section"])
-        for i, r in enumerate(result.records):
+        for i in range(lo, hi):
+            r = result.records[i]
             section = result.sections[i] if i < len(result.sections) else ""
             out.writerow([i, i / rate_hz, r.a_as, r.a_im, r.a_as - r.a_im, r.n_ubc, r.ubc_deg,
                           *r.leg.motor_v, section])

@@ -27,11 +27,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from runbot_hw.commands import CommandNotNow, CommandRefused, LoopBusy, from_request
 from runbot_hw.errors import ConfigError
-from runbot_hw.loop import CommandNotNow, CommandRefused, ControlLoop, LoopBusy, check_w
+from runbot_hw.loop import ControlLoop
 
 MAX_LINE = 4096
-COMMANDS = {"status", "set", "start", "stop", "estop", "reset", "heartbeat"}
 STATUS_MAX_AGE_S = 0.05
 """A status reply is rebuilt at most this often; clients asking faster get the same one."""
 REPLY_TIMEOUT_S = 2.0
@@ -116,24 +116,7 @@ def parse_request(line: bytes) -> tuple[str, Any]:
         raise ValueError("not a request: nested too deeply") from None
     except ValueError as exc:  # e.g. an integer of more digits than Python converts
         raise ValueError(f"not a request: {exc}") from None
-    if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
-        raise ValueError('expected an object like {"cmd": "status"}')
-    cmd = request["cmd"]
-    if cmd not in COMMANDS:
-        raise ValueError(f"unknown command {cmd!r}; commands: {', '.join(sorted(COMMANDS))}")
-    if cmd == "set":
-        key, value = request.get("key"), request.get("value")
-        if key == "w":
-            try:
-                return "set_w", check_w(value)
-            except CommandRefused as exc:
-                raise ValueError(f"set w: {exc}") from None
-        if key == "gait":
-            if not isinstance(value, str):
-                raise ValueError(f"set gait needs a profile name, got {value!r}")
-            return "set_gait", value
-        raise ValueError(f"set: unknown key {key!r}; keys: w, gait")
-    return cmd, None
+    return from_request(request)
 
 
 class ControlServer:

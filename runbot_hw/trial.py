@@ -13,10 +13,10 @@ from urllib.parse import urlencode
 from firmware_io.board import open_board
 from firmware_io.sim.board import Outcome, SimBoard
 from runbot_hw.config import Config
-from runbot_hw.daemon import build_pipeline, log_metadata, source_files
 from runbot_hw.loop import ControlLoop, LockstepPacer, RealTimePacer
 from runbot_hw.pipeline import Pipeline, TickRecord
 from runbot_hw.recording.writer import Recorder, log_path
+from runbot_hw.session import build_pipeline, log_metadata, source_files
 
 
 @dataclass

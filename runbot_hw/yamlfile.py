@@ -207,3 +207,28 @@ class Fields:
                 f"{self.file}: unknown key '{self.prefix}{unknown[0]}'"
                 + (f"; known keys here: {known}" if known else "")
             )
+
+
+def write_yaml(path: Path, data: Mapping[str, Any], header: str, *,
+               backup: bool = False) -> Path | None:
+    """Write ``data`` as YAML under a ``# header`` comment, atomically: the text goes to a
+    file beside ``path`` that is renamed into place, so a failure leaves the old file whole.
+    With ``backup`` an existing file is kept as ``<name>.bak`` (returned)."""
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory; pass a file name")
+    if not path.parent.is_dir():
+        raise ConfigError(f"{path}: folder {path.parent} does not exist")
+    text = "".join(f"# {line}\n" for line in header.splitlines()) + yaml.safe_dump(
+        dict(data), sort_keys=False, width=100, allow_unicode=True)
+    partial = path.with_name(f".{path.name}.partial")
+    saved = None
+    try:
+        partial.write_text(text, encoding="utf-8")
+        if backup and path.exists():
+            saved = path.with_suffix(path.suffix + ".bak")
+            path.replace(saved)
+        partial.replace(path)
+    except OSError as exc:
+        partial.unlink(missing_ok=True)
+        raise ConfigError(f"{path}: cannot write: {exc.strerror}") from None
+    return saved

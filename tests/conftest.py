@@ -6,8 +6,8 @@ import pytest
 
 from firmware_io.mock import MockBoard
 from runbot_hw.config import PROJECT_ROOT, load_config
-from runbot_hw.daemon import build_pipeline
 from runbot_hw.pipeline import Pipeline
+from runbot_hw.session import build_pipeline
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ from runbot_hw.calibrate import CalibrationRefused, Procedure, drift
 from runbot_hw.calibration import load_calibration, parse_calibration
 from runbot_hw.cli import EXIT_FAULT, main
 from runbot_hw.config import PROJECT_ROOT, load_config
-from runbot_hw.daemon import build_pipeline
+from runbot_hw.session import build_pipeline
 from runbot_hw.trial import run_trial
 
 ROBOT = 3  # not the default robot: its pots, signs and levels differ from calibration/sim.yaml

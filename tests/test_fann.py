@@ -46,7 +46,7 @@ def test_fann_steepness_is_kept():
 
 def test_cli_export_import(tmp_path, capsys):
     net, back = tmp_path / "t2.net", tmp_path / "t2.yaml"
-    assert main(["im", "export", str(TABLE2), "--fann", str(net)]) == 0
+    assert main(["im", "export", str(TABLE2), "-o", str(net)]) == 0
     assert main(["im", "import", str(net), "--out", str(back)]) == 0
     assert load_im(back).hidden == load_im(TABLE2).hidden
 

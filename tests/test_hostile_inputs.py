@@ -22,10 +22,11 @@ from firmware_io.board import Board, open_board
 from firmware_io.errors import BoardConfigError
 from runbot_hw.calibration import load_calibration
 from runbot_hw.config import PROJECT_ROOT, load_config, load_gaits, load_im
-from runbot_hw.daemon import build_pipeline
 from runbot_hw.errors import ConfigError
 from runbot_hw.fann import from_fann, load_fann, to_fann
-from runbot_hw.service import COMMANDS, parse_request, request
+from runbot_hw.commands import BY_NAME, REQUESTS
+from runbot_hw.service import parse_request, request
+from runbot_hw.session import build_pipeline
 
 CAL = PROJECT_ROOT / "calibration"
 MOCK = PROJECT_ROOT / "config" / "mock.yaml"
@@ -260,7 +261,7 @@ BAD_FLAGS = [
     ("sim", "--lean", "nan"), ("sim", "--lean", "400"), ("sim", "--w", "inf"),
     ("train-im", "x.mcap", "--out", "o.yaml", "--epochs", "-1"),
     ("train-im", "x.mcap", "--out", "o.yaml", "--restarts", "0"),
-    ("train-im", "x.mcap", "--out", "o.yaml", "--rate", "nan"),
+    ("train-im", "x.mcap", "--out", "o.yaml", "--learning-rate", "nan"),
     ("train-im", "x.mcap", "--out", "o.yaml", "--max-patterns", "0"),
     ("experiment", "exp1", "--runs", "-1"), ("experiment", "exp1", "--jobs", "0"),
     ("experiment", "exp1", "--w", "0.1,nan"), ("experiment", "exp1", "--w", "0.1,,0.2"),
@@ -298,7 +299,7 @@ json_values = st.recursive(
     json_values.map(lambda v: json.dumps(v).encode()),
     st.builds(lambda cmd, key, value: json.dumps({"cmd": cmd, "key": key, "value": value}
                                                  ).encode(),
-              st.sampled_from([*sorted(COMMANDS), "fly", ""]),
+              st.sampled_from([*sorted(REQUESTS), "fly", ""]),
               st.sampled_from(["w", "gait", "x"]), json_values)))
 def test_socket_lines_parse_or_are_refused_with_a_reason(line):
     try:
@@ -306,7 +307,7 @@ def test_socket_lines_parse_or_are_refused_with_a_reason(line):
     except ValueError as exc:
         assert str(exc)
         return
-    assert cmd in COMMANDS | {"set_w", "set_gait"}
+    assert cmd in BY_NAME
     if cmd == "set_w":
         assert -1.0 <= arg <= 1.0
 

@@ -191,7 +191,7 @@ def test_no_command_overwrites_its_input(tmp_path, capsys):
     im = PROJECT_ROOT / "calibration" / "im" / "paper-table2.yaml"
     copy = tmp_path / "im.yaml"
     copy.write_bytes(im.read_bytes())
-    code, err = run_cli(capsys, "im", "export", str(copy), "--fann", str(copy))
+    code, err = run_cli(capsys, "im", "export", str(copy), "--out", str(copy))
     assert code == 2 and copy.read_bytes() == im.read_bytes()
 
 

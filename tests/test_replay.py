@@ -37,7 +37,7 @@ def test_changed_w_shows_where_it_differs(capsys):
 def test_a_fresh_sim_log_replays_and_a_tiny_w_change_shows(tmp_path):
     # recorded now with the body controller on; w changed in the 4th digit already differs
     config = replace(load_config(), log_dir=tmp_path)
-    from runbot_hw.daemon import build_pipeline
+    from runbot_hw.session import build_pipeline
 
     pipeline = build_pipeline(config).with_w(0.05)
     run = run_trial(config, track="level", seed=1, duration_s=1.0, pipeline=pipeline)

@@ -16,9 +16,9 @@ from firmware_io.serial_bridge import framing
 from firmware_io.serial_bridge.driver import SerialBridgeBoard
 from firmware_io.serial_bridge.emulator import PtyEmulator
 from runbot_hw.config import PROJECT_ROOT, load_config
-from runbot_hw.daemon import build_pipeline
 from runbot_hw.loop import ControlLoop, LockstepPacer
 from runbot_hw.safety import SafetyMonitor
+from runbot_hw.session import build_pipeline
 
 frames = st.tuples(st.integers(0, 255), st.integers(0, 255), st.binary(max_size=200))
 

@@ -25,9 +25,9 @@ from firmware_io.sim.tracks import (
 )
 from runbot_hw.calibration import MotorCal, load_calibration
 from runbot_hw.config import PROJECT_ROOT, load_config
-from runbot_hw.daemon import build_pipeline
 from runbot_hw.recording.reader import read_log
 from runbot_hw.recording.schemas import TICK_TOPIC, TRUTH_TOPIC
+from runbot_hw.session import build_pipeline
 from runbot_hw.trial import run_trial
 
 CONFIG = load_config()

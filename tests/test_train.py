@@ -8,8 +8,8 @@ import yaml
 
 from runbot_hw.cli import main
 from runbot_hw.config import load_config, load_im
-from runbot_hw.daemon import build_pipeline
 from runbot_hw.errors import ConfigError
+from runbot_hw.session import build_pipeline
 from runbot_hw.stages.internal_model import forward
 from runbot_hw.train import Dataset, Network, load_dataset, train, train_batch, train_incremental
 from runbot_hw.trial import run_trial
@@ -96,7 +96,7 @@ def test_both_input_sets_beat_motor_only_and_sensors_only(walk_logs):
 def test_train_im_writes_weights_the_pipeline_loads(walk_logs, tmp_path, capsys):
     out = tmp_path / "im" / "trained.yaml"
     args = ["train-im", *map(str, walk_logs), "--epochs", "50", "--restarts", "1",
-            "--out", str(out), "--curve", str(tmp_path / "curve.png")]
+            "--out", str(out), "--plot", str(tmp_path / "curve.png")]
     assert main(args) == 2  # the folder is not there, and is not made as a side effect
     assert "does not exist" in capsys.readouterr().err and not out.parent.exists()
     out.parent.mkdir()

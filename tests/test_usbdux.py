@@ -18,8 +18,8 @@ from firmware_io.usbdux import protocol as p
 from firmware_io.usbdux.driver import UsbDuxBoard
 from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend
 from runbot_hw.config import load_config
-from runbot_hw.daemon import build_pipeline
 from runbot_hw.loop import ControlLoop, LockstepPacer
+from runbot_hw.session import build_pipeline
 from runbot_hw.trial import run_trial
 
 IMAGE = bytes(range(256)) * 7  # 1792 bytes: the emulator runs any image, like the FX2 loader

@@ -25,7 +25,16 @@ import orjson
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from runbot_hw.errors import LogError
@@ -46,6 +55,8 @@ class ScanState:
     status: str = COMPLETE
     problem: str | None = None
     chunks_skipped: int = 0
+    chunks: list[tuple[str, int, int]] = field(default_factory=list)
+    """Each chunk read: (compression, stored bytes, uncompressed bytes)."""
 
     def complete_scan(self) -> bool:
         return self.status == COMPLETE
@@ -126,6 +137,8 @@ def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Ite
                         state.chunks_skipped += 1
                         state.fail(DAMAGED, f"damaged: {where}: {_reason(exc)} (skipped)")
                         continue
+                    state.chunks.append((record.compression, len(record.data),
+                                         record.uncompressed_size))
                     yield from inner
                 else:
                     if isinstance(record, Footer):
@@ -370,7 +383,6 @@ def recover(path: Path, out: Path) -> Recovered:
 
     The output is written beside ``out`` and renamed into place when finished; it may not be
     the input."""
-    from mcap.records import Attachment, Schema
     from mcap.writer import CompressionType, Writer
 
     check_mcap(path)
@@ -447,3 +459,220 @@ def _json_or_raw(data: bytes) -> Any:
 def _count(timing: Any) -> int:
     value = timing.get("missed", 0) if isinstance(timing, dict) else 0
     return value if isinstance(value, int) and not isinstance(value, bool) else 0
+
+
+# -- log tools: info, cat, export, merge ----------------------------------------------------
+
+EVENT_TOPIC = "/runbot/events"
+
+
+def describe(path: Path) -> dict[str, Any]:
+    """What ``runbot log info`` shows, from one linear scan: size, time range, compression
+    and chunking, per topic its count, rate, schema and encoding, attachments, metadata, and
+    for a runbot log the run's outcome and faults. Times are integer nanoseconds."""
+    state = ScanState()
+    size = check_mcap(path)
+    header: dict[str, str] = {}
+    schemas: dict[int, tuple[str, str]] = {}
+    channels: dict[int, dict[str, Any]] = {}
+    attachments: list[dict[str, Any]] = []
+    metadata: list[str] = []
+    events: list[dict[str, Any]] = []
+    first = last = None
+    for r in _records(path, state):
+        if isinstance(r, Header):
+            header = {"profile": r.profile, "library": r.library}
+        elif isinstance(r, Schema):
+            schemas[r.id] = (r.name, r.encoding)
+        elif isinstance(r, Channel) and r.id not in channels:
+            name, encoding = schemas.get(r.schema_id, ("", ""))
+            channels[r.id] = {"topic": r.topic, "encoding": r.message_encoding,
+                              "schema": name or None, "schema_encoding": encoding or None,
+                              "messages": 0, "first_ns": None, "last_ns": None}
+        elif isinstance(r, Message):
+            c = channels.get(r.channel_id)
+            if c is None:
+                state.fail(DAMAGED, f"damaged: a message on channel {r.channel_id}, which no "
+                                    "Channel record defines")
+                continue
+            c["messages"] += 1
+            c["first_ns"] = r.log_time if c["first_ns"] is None else min(c["first_ns"],
+                                                                         r.log_time)
+            c["last_ns"] = r.log_time if c["last_ns"] is None else max(c["last_ns"],
+                                                                       r.log_time)
+            first = r.log_time if first is None else min(first, r.log_time)
+            last = r.log_time if last is None else max(last, r.log_time)
+            if c["topic"] == EVENT_TOPIC:
+                with contextlib.suppress(ValueError):
+                    event = orjson.loads(r.data)
+                    if isinstance(event, dict):
+                        events.append(event)
+        elif isinstance(r, Attachment):
+            attachments.append({"name": r.name, "media_type": r.media_type,
+                                "bytes": len(r.data)})
+        elif isinstance(r, Metadata):
+            metadata.append(r.name)
+    topics: dict[str, dict[str, Any]] = {}
+    for c in channels.values():
+        t = topics.setdefault(c["topic"], {**c, "messages": 0, "first_ns": None,
+                                           "last_ns": None})
+        t["messages"] += c["messages"]
+        for key, pick in (("first_ns", min), ("last_ns", max)):
+            if c[key] is not None:
+                t[key] = c[key] if t[key] is None else pick(t[key], c[key])
+    for t in topics.values():
+        span = (t["last_ns"] - t["first_ns"]) / 1e9 if t["messages"] > 1 else 0.0
+        t["rate_hz"] = (t["messages"] - 1) / span if span > 0 else None
+    compressions = sorted({c for c, _, _ in state.chunks} or {""})
+    faults = [e for e in events if e.get("kind") in ("fault", "safe_off_failed", "disk_full")]
+    outcome = next((e.get("message") for e in reversed(events)
+                    if e.get("kind") in ("outcome", "stop")), None)
+    return {
+        "file": str(path), "bytes": size, **header,
+        "status": state.status, "problem": state.problem,
+        "runbot_log": TICK_TOPIC in topics,
+        "start_ns": first, "end_ns": last,
+        "duration_s": (last - first) / 1e9 if first is not None and last is not None else 0.0,
+        "chunks": len(state.chunks),
+        "compression": [c or "none" for c in compressions] if state.chunks else [],
+        "chunk_bytes": sum(n for _, n, _ in state.chunks),
+        "uncompressed_bytes": sum(n for _, _, n in state.chunks),
+        "topics": topics,
+        "attachments": attachments,
+        "metadata": metadata,
+        "outcome": outcome,
+        "faults": [f"{e.get('kind')}@{e.get('tick')}: {e.get('message')}" for e in faults],
+    }
+
+
+@dataclass(frozen=True)
+class LoggedMessage:
+    topic: str
+    log_ns: int
+    publish_ns: int
+    sequence: int
+    data: bytes
+    encoding: str
+
+
+def messages(path: Path, topics: set[str] | None = None, start_s: float | None = None,
+             end_s: float | None = None, state: ScanState | None = None,
+             clock: str = "log") -> Iterator[LoggedMessage]:
+    """Every message in file order, of ``topics``, with ``start_s <= t < end_s`` where given:
+    seconds after the first message of those topics, of its ``log`` time (when it was recorded) or its
+    ``publish`` time (in a runbot log: the board's sample time, simulated time for a lockstep
+    simulator); how far the scan got goes into ``state``."""
+    publish = clock == "publish"
+    channels: dict[int, tuple[str, str]] = {}
+    origin: int | None = None
+    lo = hi = None
+    for r in _records(path, state or ScanState()):
+        if isinstance(r, Channel):
+            channels.setdefault(r.id, (r.topic, r.message_encoding))
+        elif isinstance(r, Message):
+            topic, encoding = channels.get(r.channel_id, ("?", ""))
+            if topics is not None and topic not in topics:
+                continue
+            t = r.publish_time if publish else r.log_time
+            if origin is None:
+                origin = t
+                lo = None if start_s is None else origin + round(start_s * 1e9)
+                hi = None if end_s is None else origin + round(end_s * 1e9)
+            if (lo is not None and t < lo) or (hi is not None and t >= hi):
+                continue
+            yield LoggedMessage(topic, r.log_time, r.publish_time, r.sequence, r.data,
+                                encoding)
+
+
+def merge(parts: list[Path], out: Path) -> Recovered:
+    """Join the parts of a rotated run (or any MCAP files) into one, in the order given:
+    schemas and channels matched by content, every message, the metadata and attachments of
+    each name once (the first part's). ``out`` may not be one of the parts."""
+    from mcap.writer import CompressionType, Writer
+
+    if not parts:
+        raise LogError("log merge needs at least one part")
+    for part in parts:
+        check_mcap(part)
+        if same_file(part, out):
+            raise LogError(f"{out}: is one of the parts being merged; pass another output")
+    if out.is_dir() or not out.parent.is_dir():
+        raise LogError(f"{out}: not a file in an existing folder")
+    count = 0
+    worst = ScanState()
+    partial = out.with_name(f".{out.name}.partial")
+    try:
+        with partial.open("wb") as dst:
+            writer = Writer(dst, compression=CompressionType.ZSTD, enable_data_crcs=True)
+            writer.start(profile="runbot", library="runbot_hw log merge")
+            schema_ids: dict[tuple[str, str, bytes], int] = {}
+            channel_ids: dict[tuple[str, str, int], int] = {}
+            seen_meta: set[str] = set()
+            seen_att: set[str] = set()
+            for part in parts:
+                state = ScanState()
+                schemas: dict[int, int] = {}
+                channels: dict[int, int] = {}
+                for r in _records(part, state):
+                    if isinstance(r, Schema):
+                        key = (r.name, r.encoding, bytes(r.data))
+                        if key not in schema_ids:
+                            schema_ids[key] = writer.register_schema(r.name, r.encoding,
+                                                                     r.data)
+                        schemas[r.id] = schema_ids[key]
+                    elif isinstance(r, Channel) and r.id not in channels:
+                        ckey = (r.topic, r.message_encoding, schemas.get(r.schema_id, 0))
+                        if ckey not in channel_ids:
+                            channel_ids[ckey] = writer.register_channel(
+                                r.topic, r.message_encoding, ckey[2], r.metadata)
+                        channels[r.id] = channel_ids[ckey]
+                    elif isinstance(r, Message) and r.channel_id in channels:
+                        writer.add_message(channels[r.channel_id], r.log_time, r.data,
+                                           r.publish_time, r.sequence)
+                        count += 1
+                    elif isinstance(r, Metadata) and r.name not in seen_meta:
+                        if r.name != "log_part":
+                            seen_meta.add(r.name)
+                            writer.add_metadata(r.name, r.metadata)
+                    elif isinstance(r, Attachment) and r.name not in seen_att:
+                        seen_att.add(r.name)
+                        writer.add_attachment(r.create_time, r.log_time, r.name,
+                                              r.media_type, r.data)
+                if state.status != COMPLETE:
+                    raise LogError(f"{part}: {state.problem}; recover it first "
+                                   f"(`runbot log recover {part}`)")
+            writer.finish()
+        partial.replace(out)
+    except OSError as exc:
+        partial.unlink(missing_ok=True)
+        raise LogError(f"{out}: cannot write the merged log: {exc.strerror}") from None
+    except LogError:
+        partial.unlink(missing_ok=True)
+        raise
+    return Recovered(count, worst.status, worst.problem, out)
+
+
+def pick(value: Any, fields: list[list[str]]) -> dict[str, Any]:
+    """The named fields of a decoded message (``a.b`` for nested keys), None where absent."""
+    out: dict[str, Any] = {}
+    for path in fields:
+        v = value
+        for key in path:
+            v = v.get(key) if isinstance(v, dict) else None
+        out[".".join(path)] = v
+    return out
+
+
+def flatten(value: Any, prefix: str = "") -> dict[str, Any]:
+    """A decoded message as ``{"a.b": leaf}`` columns (lists indexed ``a.0``)."""
+    if isinstance(value, dict):
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            out.update(flatten(v, f"{prefix}{k}."))
+        return out
+    if isinstance(value, list):
+        out = {}
+        for i, v in enumerate(value):
+            out.update(flatten(v, f"{prefix}{i}."))
+        return out
+    return {prefix[:-1] or "value": value}

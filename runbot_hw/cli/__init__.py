@@ -1,0 +1,114 @@
+"""The ``runbot`` command: one module per command, the only package that prints.
+
+    common.py       exit statuses, argument types, the settings group, output checks, logging
+    run.py          run (the daemon), safe-off
+    ctl.py          ctl: one request to a running daemon
+    sim.py          sim: one trial on the simulated RunBot
+    calibrate.py    calibrate
+    log.py          log info | cat | export | merge | recover
+    im.py           im export | import (FANN files)
+    train_im.py     train-im
+    replay.py       replay
+    experiment.py   experiment walks | fig4 | exp1 | exp2 | report
+
+Each module's ``register(subparsers)`` adds its parser and sets ``func``. Exit status: 0 done,
+1 a fault (the run ended on one, a check failed, a request refused in the present state),
+2 bad input, 3 a board or log error; every error is one line naming what is wrong.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from collections.abc import Sequence
+
+from firmware_io.errors import BoardConfigError, BoardError
+from runbot_hw import __version__
+from runbot_hw.calibrate import CalibrationRefused
+from runbot_hw.cli import calibrate, ctl, experiment, im, replay, run, sim, train_im
+from runbot_hw.cli import log as log_command
+from runbot_hw.cli.common import (
+    EXIT_BOARD,
+    EXIT_FAULT,
+    EXIT_INPUT,
+    EXIT_OK,
+    log,
+    setup_logging,
+)
+from runbot_hw.errors import ConfigError, LogError, RunbotError
+
+__all__ = ["EXIT_BOARD", "EXIT_FAULT", "EXIT_INPUT", "EXIT_OK", "main", "parser"]
+
+MODULES = (run, ctl, sim, calibrate, log_command, im, train_im, replay, experiment)
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(
+        prog="runbot",
+        description="Controller for RunBot, a reflexive neural biped with an efference-copy "
+        "body controller (Schröder-Schetelig et al. 2010). Exit status: 0 done, 1 a fault, "
+        "2 bad input, 3 a board or log error.")
+    top.add_argument("--version", action="version", version=f"runbot_hw {__version__}")
+    top.add_argument("-v", "--verbose", action="count", default=0,
+                     help="more messages on stderr (debug)")
+    top.add_argument("-q", "--quiet", action="count", default=0,
+                     help="fewer messages: -q warnings and errors, -qq errors only")
+    sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in MODULES:
+        module.register(sub)
+    return top
+
+
+class Stopped(KeyboardInterrupt):
+    """A terminating signal turned into an exception, so that every ``with board`` and
+    ``finally`` on the way out runs (safe-off, a finished log) as for Ctrl-C."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stopped(signum: int, _frame: object) -> None:
+    raise Stopped(signum)
+
+
+def _stop_on_signals() -> None:
+    """For the commands other than ``run`` (whose daemon handles signals itself)."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for name in ("SIGTERM", "SIGHUP", "SIGQUIT"):
+        signal.signal(getattr(signal, name), _raise_stopped)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    setup_logging(args.verbose - args.quiet)
+    if args.command != "run":
+        _stop_on_signals()
+    try:
+        return int(args.func(args))
+    except (ConfigError, BoardConfigError) as exc:
+        log.error(str(exc))
+        return EXIT_INPUT
+    except CalibrationRefused as exc:
+        log.error(f"calibration refused: {exc}")
+        return EXIT_FAULT
+    except (BoardError, LogError, RunbotError) as exc:
+        log.error(str(exc))
+        return EXIT_BOARD
+    except OSError as exc:  # an output that cannot be written, a device gone mid-run
+        where = f"{exc.filename}: " if exc.filename else ""
+        log.error(f"{where}{exc.strerror or exc}")
+        return EXIT_BOARD
+    except Stopped as exc:
+        log.warning(f"stopped by signal {exc.signum}")
+        return 128 + exc.signum
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

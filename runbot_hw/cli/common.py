@@ -1,0 +1,203 @@
+"""What several commands share: exit statuses, argument types, the settings group, output
+checks and the messages logger.
+
+Results go to stdout with ``print``; messages (what a command is doing, warnings, errors) go
+to stderr through the ``runbot`` logger, so ``-v/-q`` apply to them and, under systemd, they
+reach the journal with their level.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, ClassVar
+
+from runbot_hw.config import Config, load_config
+from runbot_hw.errors import ConfigError
+from runbot_hw.stages.body_controller import W_RANGE
+
+EXIT_OK = 0
+EXIT_FAULT = 1
+"""The run ended on a fault (board in safe-off), a check failed, or a request was refused in
+the present state."""
+EXIT_INPUT = 2
+"""Bad input: a file, a URL, a flag, a refused request."""
+EXIT_BOARD = 3
+"""A board or log error: no device, no daemon, a damaged log, an output that cannot be
+written."""
+
+log = logging.getLogger("runbot")
+
+
+# -- argument types --------------------------------------------------------------------------
+
+def number(lo: float | None = None, hi: float | None = None, *,
+           positive: bool = False) -> Callable[[str], float]:
+    """An argparse type: a finite float, > 0 when ``positive``, within [lo, hi]."""
+
+    def convert(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        if positive and not value > 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(
+                f"must be in [{'-inf' if lo is None else f'{lo:g}'}, "
+                f"{'inf' if hi is None else f'{hi:g}'}], got {text}")
+        return value
+
+    return convert
+
+
+def integer(lo: int = 0, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer within [lo, hi]."""
+
+    def convert(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < lo or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(
+                f"must be an integer in [{lo}, {'inf' if hi is None else hi}], got {text}")
+        return value
+
+    return convert
+
+
+positive = number(hi=1e7, positive=True)
+w_value = number(*W_RANGE)
+seed = integer(0, 2**63 - 1)
+
+
+def w_list(text: str) -> list[float]:
+    """Comma-separated UBC weights, each in W_RANGE."""
+    return [w_value(part) for part in text.split(",")]
+
+
+# -- argument groups -------------------------------------------------------------------------
+
+SETTINGS = ("config", "board", "calibration", "im", "gait", "w", "log_dir")
+
+
+def add_settings(parser: argparse.ArgumentParser, *names: str, sweep_w: bool = False) -> None:
+    """The controller settings a command takes (a subset of :data:`SETTINGS`), one
+    definition for every command: a config file and the overrides of its keys."""
+    group = parser.add_argument_group("settings (override the config file)")
+    helps: dict[str, tuple[dict[str, Any], str]] = {
+        "config": ({"type": Path, "metavar": "YAML"},
+                   "YAML config (default: the shipped config/runbot.yaml)"),
+        "board": ({"metavar": "URL"}, "board URL, e.g. mock://, 'sim://?track=1&seed=3', "
+                  "usbdux://, serial:///dev/ttyACM0"),
+        "calibration": ({"type": Path, "metavar": "YAML"}, "calibration file of the robot"),
+        "im": ({"type": Path, "metavar": "YAML"}, "internal-model weights file"),
+        "gait": ({"metavar": "NAME"}, "gait profile name in the config's gaits file"),
+        "w": ({"type": w_list if sweep_w else w_value, "metavar": "W[,W...]" if sweep_w
+               else "W"}, "UBC control weight w of eq. (2)"
+              + (", comma-separated to sweep" if sweep_w else "")),
+        "log_dir": ({"type": Path, "metavar": "DIR"}, "folder for the MCAP logs"),
+    }
+    for name in names:
+        kwargs, text = helps[name]
+        group.add_argument("--" + name.replace("_", "-"), help=text, **kwargs)
+
+
+def settings(args: argparse.Namespace) -> Config:
+    """The config file with the command's overrides applied."""
+    overrides = {name: getattr(args, name, None) for name in SETTINGS if name != "config"}
+    if isinstance(overrides.get("w"), list):
+        overrides["w"] = None  # a sweep: each run sets its own
+    overrides["rate_hz"] = getattr(args, "rate_hz", None)
+    return load_config(getattr(args, "config", None)).replace(**overrides)
+
+
+def add_out(parser: argparse.ArgumentParser, what: str, *, required: bool = False,
+            metavar: str = "FILE") -> None:
+    """``-o/--out``: every command's output file has this name."""
+    parser.add_argument("-o", "--out", type=Path, required=required, metavar=metavar,
+                        help=what)
+
+
+def check_output(path: Path | None, what: str, *inputs: Path | None) -> None:
+    """Refuse an output path that would destroy an input or cannot be written: one of the
+    inputs (also through a link), a directory, a folder that does not exist. Nothing is
+    created as a side effect."""
+    if path is None:
+        return
+    from runbot_hw.recording.reader import same_file
+
+    for source in inputs:
+        if source is not None and same_file(source, path):
+            raise ConfigError(f"{path}: {what} would overwrite the input {source}")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory; {what} needs a file name")
+    if not path.parent.is_dir():
+        raise ConfigError(f"{path}: folder {path.parent} does not exist (for {what})")
+
+
+# -- messages --------------------------------------------------------------------------------
+
+class _Formatter(logging.Formatter):
+    """``runbot: error: …`` on a terminal or in a file; with a syslog priority prefix
+    (``<3>``) when stderr is the journal, which then keeps the level."""
+
+    PRIORITY: ClassVar[dict[int, int]] = {
+        logging.DEBUG: 7, logging.INFO: 6, logging.WARNING: 4, logging.ERROR: 3,
+        logging.CRITICAL: 2}
+
+    def __init__(self, journal: bool) -> None:
+        super().__init__()
+        self.journal = journal
+
+    def format(self, record: logging.LogRecord) -> str:
+        level = "" if record.levelno == logging.INFO else f"{record.levelname.lower()}: "
+        text = f"runbot: {level}{record.getMessage()}"
+        if self.journal:
+            return f"<{self.PRIORITY.get(record.levelno, 6)}>{text}"
+        return text
+
+
+class _StderrHandler(logging.Handler):
+    """Writes to whatever ``sys.stderr`` is when the message comes (not when set up)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            sys.stderr.write(self.format(record) + "\n")
+            sys.stderr.flush()
+        except (OSError, ValueError):  # stderr closed: nowhere left to say it
+            pass
+
+
+def stderr_is_journal() -> bool:
+    """systemd sets $JOURNAL_STREAM to the device:inode of the stream it connected."""
+    stream = os.environ.get("JOURNAL_STREAM", "")
+    try:
+        st = os.fstat(sys.stderr.fileno())
+    except (OSError, ValueError):
+        return False
+    return stream == f"{st.st_dev}:{st.st_ino}"
+
+
+def setup_logging(verbosity: int) -> None:
+    """-q: warnings and errors; default: also what a command does; -v: also debug."""
+    level = {-1: logging.WARNING, 0: logging.INFO}.get(verbosity, logging.DEBUG)
+    if verbosity < -1:
+        level = logging.ERROR
+    handler = _StderrHandler()
+    handler.setFormatter(_Formatter(stderr_is_journal()))
+    root = logging.getLogger("runbot")
+    root.handlers[:] = [handler]
+    root.setLevel(level)
+    root.propagate = False
+    logging.getLogger("runbot_hw").handlers[:] = [handler]
+    logging.getLogger("runbot_hw").setLevel(level)
+    logging.getLogger("runbot_hw").propagate = False

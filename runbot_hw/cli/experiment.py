@@ -1,0 +1,108 @@
+"""``runbot experiment``: the paper's experiments on the simulated RunBot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from runbot_hw.cli.common import add_out, add_settings, integer, positive
+from runbot_hw.errors import ConfigError
+
+
+def register(sub: Any) -> None:
+    exp = sub.add_parser(
+        "experiment", help="the paper's experiments on the simulated RunBot",
+        description="walks: level walks with the UBC at zero, logged for train-im. "
+        "fig4: learning curves by input set. exp1: Fig. 8, section of fall per w. "
+        "exp2: Fig. 10, UBC equilibrium over track position. report: walks, fig4, exp1 and "
+        "exp2 with the defaults, written to docs/experiments.md with its figures.")
+    exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report"),
+                     help="the experiment to run")
+    exp.add_argument("--track", action="append", metavar="N",
+                     help="track of Table 1 (repeatable; exp1 default 1 and 2, exp2 4 and 5)")
+    add_settings(exp, "config", "im", "w", sweep_w=True)
+    exp.add_argument("--runs", type=integer(1, 100_000), default=20,
+                     help="runs per setting (default 20)")
+    exp.add_argument("--jobs", type=integer(1, 256), default=2,
+                     help="worker processes (default 2)")
+    exp.add_argument("--logs", nargs="*", type=Path, metavar="LOG",
+                     help="fig4: training logs (from `experiment walks`)")
+    exp.add_argument("--epochs", type=integer(1, 10**7), default=1500,
+                     help="fig4: epochs (default 1500)")
+    exp.add_argument("--duration", type=positive, default=60.0, metavar="S",
+                     help="walks: seconds each (default 60)")
+    add_out(exp, "folder for PNG, CSV and JSON (default logs/experiments)", metavar="DIR")
+    exp.set_defaults(func=experiment_command)
+
+
+def _out_folder(out: Path | None) -> Path:
+    folder = out or Path("logs/experiments")
+    if out is None:  # the default folder is made as needed; a given one must have a home
+        folder.mkdir(parents=True, exist_ok=True)
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"{folder}: exists and is not a folder (experiment --out)")
+    if not folder.parent.is_dir():
+        raise ConfigError(f"{folder}: folder {folder.parent} does not exist (experiment --out)")
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
+def experiment_command(args: argparse.Namespace) -> int:
+    from runbot_hw import experiments as ex
+    from runbot_hw.progress import progress_bar
+
+    out = _out_folder(args.out)
+    executor = ex.ProcessExecutor(args.jobs)
+    config = str(args.config) if args.config else None
+    im = str(args.im) if args.im else None
+    if args.which == "report":
+        from runbot_hw.report import write_report
+
+        path = write_report(executor, runs=args.runs, config=config, progress=progress_bar)
+        print(f"report: {path}")
+        return 0
+    if args.which == "walks":
+        logs = ex.training_walks(config, range(args.runs), args.duration, out / "walks",
+                                 executor, progress_bar)
+        print("\n".join(map(str, logs)))
+        return 0
+    if args.which == "fig4":
+        from runbot_hw.plots import plot_curves
+
+        if not args.logs:
+            raise ConfigError("experiment fig4 needs --logs LOG ... (from `experiment walks`)")
+        rows, curves = ex.fig4(args.logs, epochs=args.epochs)
+        for row in rows:
+            print(f"{row['inputs']:8s} train MSE {row['train_mse']:.5f}  "
+                  f"held-out MSE {row['test_mse']:.5f}")
+        plot_curves(curves, out / "fig4.png", "Fig. 4: IM learning curves by input set")
+        (out / "fig4.json").write_text(json.dumps(rows, indent=1))
+        print(f"plot: {out / 'fig4.png'}")
+        return 0
+    if args.which == "exp1":
+        tracks = args.track or ["1", "2"]
+        ws = args.w or [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2]
+        table = ex.exp1(config, tracks, ws, args.runs, executor, im=im, progress=progress_bar)
+        (out / "exp1.json").write_text(json.dumps(table, indent=1))
+        ex.write_exp1_csv(table, out / "exp1.csv")
+        ex.plot_exp1(table, out / "exp1.png")
+        for c in table["cells"]:
+            print(f"track {c['track']} w={c['w']:<6g} success {c['success']:5.0%}  "
+                  + " ".join(f"{k}:{v}" for k, v in c["counts"].items() if v))
+        print(f"plot: {out / 'exp1.png'}; table: {out / 'exp1.csv'}")
+        return 0
+    settings = [("4", 0.1), ("5", 0.05)]
+    if args.track:
+        settings = [(t, w) for t in args.track for w in (args.w or [0.05])]
+    result = ex.exp2(config, settings, args.runs, executor, im=im, progress=progress_bar)
+    (out / "exp2.json").write_text(json.dumps(result))
+    ex.plot_exp2(result, out / "exp2.png")
+    for c in result["curves"]:
+        eq, lvl = c["equilibrium_part_iv_deg"], c["level_mean_deg"]
+        print(f"track {c['track']} w={c['w']:g}: {c['n']} of {args.runs} reached G; "
+              f"UBC in part IV {eq if eq is None else f'{eq:.1f}°'}, "
+              f"on the level {lvl if lvl is None else f'{lvl:.1f}°'}")
+    print(f"plot: {out / 'exp2.png'}")
+    return 0

@@ -1,0 +1,89 @@
+"""``runbot run`` (the daemon) and ``runbot safe-off`` (its ExecStopPost=)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+from pathlib import Path
+from typing import Any
+
+from firmware_io.board import known_schemes
+from runbot_hw.cli.common import (
+    EXIT_BOARD,
+    EXIT_FAULT,
+    add_settings,
+    integer,
+    log,
+    number,
+    positive,
+    settings,
+)
+
+
+def register(sub: Any) -> None:
+    run = sub.add_parser(
+        "run", help="run the controller against a board and log to MCAP",
+        description="Run read → pipeline → write → record at a fixed rate until --duration "
+        "ends or a terminating signal arrives; then put the board in safe-off and finish the "
+        "log. A fault latches the board in safe-off until `runbot ctl reset`. Board URL "
+        f"schemes: {', '.join(known_schemes())}.")
+    add_settings(run, "config", "board", "calibration", "im", "gait", "w", "log_dir")
+    run.add_argument("--rate", type=number(hi=1000.0, positive=True), dest="rate_hz",
+                     metavar="HZ", help="control rate in Hz (up to 1000)")
+    run.add_argument("--duration", type=positive, metavar="S",
+                     help="seconds of control ticks, then stop (default: until a signal)")
+    run.add_argument("--socket", type=Path, metavar="PATH",
+                     help="control socket (default $RUNTIME_DIRECTORY/control.sock, "
+                     "else /tmp/runbot-UID/control.sock)")
+    run.add_argument("--no-socket", action="store_true", help="serve no control socket")
+    run.add_argument("--no-rt", action="store_true",
+                     help="no SCHED_FIFO/mlockall for the control thread (they are taken when "
+                     "permitted, and the log says which)")
+    run.add_argument("--cpu", type=integer(0, 4095), metavar="N",
+                     help="pin the control thread to CPU N (best one the kernel sends few "
+                     "interrupts to; see /proc/interrupts)")
+    run.add_argument("--heartbeat", type=positive, metavar="S",
+                     help="latch in safe-off when no control request (e.g. `runbot ctl "
+                     "heartbeat`) arrives for S seconds: a supervisor's dead-man switch")
+    run.add_argument("--exit-on-fault", action="store_true",
+                     help="end the run on a fault (exit 1) instead of latching in safe-off "
+                     "until `runbot ctl reset`")
+    run.set_defaults(func=run_command)
+
+    off = sub.add_parser(
+        "safe-off", help="put a board in safe-off and exit (for ExecStopPost=)",
+        description="Open the board, set all motors to 0 V and the UBC to its zero position, "
+        "close it. The board keeps its last outputs when the daemon dies; this is the cure.")
+    add_settings(off, "config", "board", "calibration")
+    off.set_defaults(func=safe_off_command)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    from runbot_hw.daemon import run_daemon
+    from runbot_hw.service import default_socket_path
+
+    config = settings(args)
+    socket_path = None if args.no_socket else (args.socket or default_socket_path())
+    result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
+                                    latch=not args.exit_on_fault, realtime=not args.no_rt,
+                                    heartbeat_s=args.heartbeat, cpu=args.cpu))
+    loop = result.loop
+    print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
+    if result.log_error:
+        log.error(result.log_error)
+    if loop.fault:
+        log.error(f"fault, board put in safe-off: {loop.fault}")
+        return EXIT_FAULT
+    return EXIT_BOARD if result.log_error else 0
+
+
+def safe_off_command(args: argparse.Namespace) -> int:
+    from firmware_io.board import open_board
+    from runbot_hw.calibration import load_calibration
+
+    config = settings(args)
+    calibration = load_calibration(config.calibration)
+    with open_board(config.board, ubc_zero_pulse_us=calibration.ubc_zero_pulse_us) as board:
+        board.safe_off()
+    print(f"{config.board}: motors 0 V, UBC at its zero position")
+    return 0

@@ -1,0 +1,77 @@
+"""``runbot sim``: one trial of the controller against the simulated RunBot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from runbot_hw.cli.common import add_settings, check_output, number, positive, seed, settings
+
+if TYPE_CHECKING:
+    from firmware_io.sim.board import Outcome
+
+
+def register(sub: Any) -> None:
+    sim = sub.add_parser(
+        "sim", help="one trial of the simulated RunBot on a track",
+        description="Run the controller against sim:// in lockstep (or --realtime) until the "
+        "robot falls, reaches the end of the track (G), or --duration ends. Prints the outcome, "
+        "mean speed and steps, and writes the MCAP log (with the simulator's ground truth on "
+        "/sim/truth).")
+    sim.add_argument("--track", default="level", choices=("1", "2", "3", "4", "5", "level"),
+                     help="track of Table 1, or a long level floor (default)")
+    sim.add_argument("--seed", type=seed, default=0,
+                     help="trial seed: start pose, noise, ground (default 0)")
+    sim.add_argument("--robot", type=seed, default=0,
+                     help="hidden robot number (0 matches calibration/sim.yaml)")
+    sim.add_argument("--duration", type=positive, default=60.0, metavar="S",
+                     help="seconds (default 60)")
+    sim.add_argument("--realtime", action="store_true", help="pace to wall-clock time")
+    sim.add_argument("--lean", type=number(0.0, 180.0), metavar="DEG",
+                     help="hold the UBC at DEG degrees, overriding the controller")
+    sim.add_argument("--lean-from", type=number(0.0, 1000.0), default=0.0, metavar="M",
+                     help="track position (m) from which --lean holds (default 0)")
+    sim.add_argument("--plot", type=Path, metavar="PNG",
+                     help="write joint angles, accelerometer and UBC over time")
+    sim.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    sim.add_argument("--no-log", action="store_true", help="do not write an MCAP log")
+    add_settings(sim, "config", "calibration", "im", "gait", "w", "log_dir")
+    sim.set_defaults(func=sim_command)
+
+
+def verdict(o: Outcome) -> str:
+    if o.reached_end:
+        return f"reached G after {o.time_s:.1f} s"
+    if o.fell:
+        return f"fell {o.fall_direction} in section {o.section} after {o.time_s:.1f} s"
+    return f"walking after {o.time_s:.1f} s (section {o.section})"
+
+
+def sim_command(args: argparse.Namespace) -> int:
+    from runbot_hw.trial import run_trial
+
+    config = settings(args)
+    check_output(args.plot, "sim --plot")
+    options = {"robot": args.robot, "lean_deg": args.lean,
+               "lean_from_m": args.lean_from if args.lean is not None else None}
+    result = run_trial(config, track=args.track, seed=args.seed, duration_s=args.duration,
+                       realtime=args.realtime, log=not args.no_log, board_options=options)
+    o = result.outcome
+    if args.plot:
+        from runbot_hw.plots import plot_trial
+
+        plot_trial(result, args.plot,
+                   f"track {args.track}, seed {args.seed}, w = {config.w:g}: {verdict(o)}")
+    if args.json:
+        print(json.dumps({**o.as_dict(), "log": str(result.log) if result.log else None,
+                          "plot": str(args.plot) if args.plot else None}))
+    else:
+        print(f"{verdict(o)}; {o.distance_m:.2f} m at {o.mean_speed_mps:.3f} m/s mean, "
+              f"{o.steps} steps")
+        if result.log:
+            print(f"log: {result.log}")
+        if args.plot:
+            print(f"plot: {args.plot}")
+    return 0

@@ -1,0 +1,76 @@
+"""``runbot train-im``: train the forward internal model from level-floor logs."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from runbot_hw.cli.common import add_out, check_output, integer, log, number, positive, seed
+
+
+def register(sub: Any) -> None:
+    train = sub.add_parser(
+        "train-im", help="train the forward internal model from level-floor logs",
+        description="Train the 12-3-1 internal model as the paper did: drop the transient, "
+        "shuffle, weights from [0.01, 0.05], target = a_AS of the next tick; incremental "
+        "backpropagation (weights updated after each pattern) or batch iRPROP (fast); "
+        "several seeds, the best on held-out logs kept. The logs must be walks with the UBC "
+        "fixed at zero (w = 0), e.g. from `runbot experiment walks`.")
+    train.add_argument("logs", nargs="+", type=Path, metavar="LOG",
+                       help="MCAP logs of level walks (the last one is held out)")
+    add_out(train, "the weights file to write", required=True, metavar="YAML")
+    train.add_argument("--inputs", default="both", choices=("both", "motor", "sensors"),
+                       help="input set: efference copy and angles (both), or one of them")
+    train.add_argument("--method", default="batch", choices=("batch", "incremental"),
+                       help="batch iRPROP (default) or the paper's incremental backprop")
+    train.add_argument("--epochs", type=integer(1, 10**7), default=2000,
+                       help="training epochs (default 2000)")
+    train.add_argument("--restarts", type=integer(1, 1000), default=3,
+                       help="seeds tried (default 3)")
+    train.add_argument("--learning-rate", type=positive, default=0.01, metavar="ETA",
+                       help="incremental learning rate (default 0.01)")
+    train.add_argument("--seed", type=seed, default=0, help="seed of the first restart")
+    train.add_argument("--skip", type=number(0.0, 1e6), default=2.0, metavar="S",
+                       help="seconds of transient dropped from each log (default 2)")
+    train.add_argument("--max-patterns", type=integer(1), metavar="N",
+                       help="train on a random subset of N patterns (incremental is slow)")
+    train.add_argument("--center-bias", action="store_true",
+                       help="after training, set the output bias so the mean residual on the "
+                       "training patterns is zero (what a converged fit has; any offset makes "
+                       "eq. (2) drift the UBC on the level)")
+    train.add_argument("--name", help="model name (default: the output file's stem)")
+    train.add_argument("--plot", type=Path, metavar="PNG", help="plot the learning curve")
+    train.set_defaults(func=train_command)
+
+
+def train_command(args: argparse.Namespace) -> int:
+    from runbot_hw.progress import Progress
+    from runbot_hw.train import load_dataset, train, weights_yaml
+    from runbot_hw.yamlfile import write_yaml
+
+    check_output(args.out, "train-im --out", *args.logs)
+    check_output(args.plot, "train-im --plot", *args.logs, args.out)
+    data = load_dataset(args.logs, skip_s=args.skip)
+    log.info(f"{len(data.y)} patterns from {len(args.logs)} log(s)")
+    bar = Progress("train-im")
+
+    def progress(restart: int, epoch: int, epochs: int, mse: float) -> None:
+        bar.update(restart * epochs + epoch + 1, args.restarts * epochs,
+                   f"seed {restart + 1}/{args.restarts} MSE {mse:.5f}")
+
+    result = train(data, inputs=args.inputs, method=args.method, epochs=args.epochs,
+                   restarts=args.restarts, seed=args.seed, max_patterns=args.max_patterns,
+                   rate=args.learning_rate, center_bias=args.center_bias, progress=progress)
+    name = args.name or args.out.stem
+    write_yaml(args.out, weights_yaml(result, name, args.logs, args.method, args.epochs),
+               f"Forward internal model trained by runbot train-im ({args.method}, "
+               f"{args.inputs})")
+    print(f"train MSE {result.train_mse:.5f}, held-out MSE {result.test_mse:.5f} "
+          f"({result.seconds:.1f} s); weights: {args.out}")
+    if args.plot:
+        from runbot_hw.plots import plot_curves
+
+        plot_curves({args.inputs: result.curve}, args.plot, f"train-im {name}")
+        print(f"learning curve: {args.plot}")
+    return 0

@@ -1,0 +1,52 @@
+"""The assembly every runner of the controller shares: the daemon, sim trials, experiments,
+replay and the CLI. A config names files; this builds the pipeline from them and says what a
+log needs to explain itself (metadata, the YAML files as attachments).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from firmware_io.board import Board
+from runbot_hw.calibration import load_calibration
+from runbot_hw.config import Config, load_gait, load_im
+from runbot_hw.pipeline import Pipeline
+
+
+def build_pipeline(config: Config) -> Pipeline:
+    """Load calibration, gait and IM weights named by the config."""
+    return Pipeline(
+        calibration=load_calibration(config.calibration),
+        gait=load_gait(config.gait_file, config.gait),
+        im=load_im(config.im),
+        w=config.w,
+    )
+
+
+def log_metadata(config: Config, pipeline: Pipeline, board: Board) -> dict[str, Any]:
+    """What a log needs to explain itself (and to be replayed)."""
+    return {
+        "config": config.as_dict(),
+        **pipeline_metadata(pipeline),
+        "board": board.describe(),
+    }
+
+
+def pipeline_metadata(pipeline: Pipeline) -> dict[str, Any]:
+    """Calibration, gait, IM weights and w in the layouts their parsers read back (replay)."""
+    return {
+        "calibration": pipeline.calibration.as_dict(),
+        "gait": pipeline.gait.as_dict(),
+        "im_weights": pipeline.im.as_dict(),
+        "controller": {"w": pipeline.w},
+    }
+
+
+def source_files(config: Config) -> dict[str, bytes]:
+    """The YAML files as they were, attached to the log."""
+    files: dict[str, bytes] = {}
+    for path in (Path(config.source), config.calibration, config.gait_file, config.im):
+        if path.is_file():
+            files[path.name] = path.read_bytes()
+    return files
