@@ -206,13 +206,17 @@ def _metadata_value(record: Metadata) -> Any:
 
 def _linear_messages(path: Path, topics: set[str] | None = None,
                      metadata: dict[str, Any] | None = None,
-                     state: ScanState | None = None) -> Iterator[tuple[str, bytes]]:
+                     state: ScanState | None = None,
+                     encodings: dict[str, str] | None = None) -> Iterator[tuple[str, bytes]]:
     """(topic, data) of every complete chunk's messages, in file order, by a linear scan;
-    metadata records go into ``metadata`` when given, how far the scan got into ``state``."""
+    metadata records go into ``metadata`` when given, how far the scan got into ``state``,
+    each topic's message encoding into ``encodings``."""
     channels: dict[int, str] = {}
     for record in _linear(path, state):
         if isinstance(record, Channel):
             channels[record.id] = record.topic
+            if encodings is not None:
+                encodings.setdefault(record.topic, record.message_encoding)
         elif isinstance(record, Metadata):
             if metadata is not None:
                 metadata[record.name] = _metadata_value(record)
@@ -232,14 +236,16 @@ def read_log(path: Path, topics: set[str] | None = None,
     linear scan that checks every CRC.
 
     Messages are decoded by ``decoders[topic]`` where given (e.g. a typed decoder that reads
-    only the fields a caller needs), else by ``default`` (JSON). An unfinished or damaged file
+    only the fields a caller needs), else by ``default`` (JSON) on JSON channels; messages of
+    other encodings are kept as bytes. An unfinished or damaged file
     gives what was readable, with ``status`` and ``problem`` saying why it stopped; with
     ``strict`` it is a :class:`LogError` instead (replay and training need the whole run)."""
     decoding: dict[str, Decoder] = dict(decoders or {})
     out = LogContents()
     state = ScanState()
-    for topic, data in _linear_messages(path, topics, out.metadata, state):
-        decode = decoding.get(topic, default)
+    encodings: dict[str, str] = {}
+    for topic, data in _linear_messages(path, topics, out.metadata, state, encodings):
+        decode = decoding.get(topic) or (default if encodings.get(topic) == "json" else bytes)
         try:
             out.messages.setdefault(topic, []).append(decode(data))
         except Exception as exc:  # foreign or damaged content: say which message
@@ -273,6 +279,8 @@ def read_summary(path: Path) -> tuple[dict[str, Any], dict[str, int]] | None:
             for channel_id, n in summary.statistics.channel_message_counts.items():
                 topic = summary.channels[channel_id].topic
                 counts[topic] = counts.get(topic, 0) + n
+            if not summary.metadata_indexes:  # metadata may be there, unindexed: scan instead
+                return None
             metadata = {m.name: _metadata_value(m) for m in reader.iter_metadata()}
             return metadata, counts
     except LogError:
