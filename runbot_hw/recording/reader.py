@@ -567,9 +567,9 @@ def messages(path: Path, topics: set[str] | None = None, start_s: float | None =
              end_s: float | None = None, state: ScanState | None = None,
              clock: str = "log") -> Iterator[LoggedMessage]:
     """Every message in file order, of ``topics``, with ``start_s <= t < end_s`` where given:
-    seconds after the first message of those topics, of its ``log`` time (when it was recorded) or its
-    ``publish`` time (in a runbot log: the board's sample time, simulated time for a lockstep
-    simulator); how far the scan got goes into ``state``."""
+    seconds after the first message of those topics, of its ``log`` time (when it was
+    recorded) or its ``publish`` time (in a runbot log: the board's sample time, simulated
+    time for a lockstep simulator); how far the scan got goes into ``state``."""
     publish = clock == "publish"
     channels: dict[int, tuple[str, str]] = {}
     origin: int | None = None
