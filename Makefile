@@ -17,9 +17,10 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/runbot sim --track 1 --w 0.05 --duration 30 --plot logs/sim-walk.png
 
-## test: lint, then the whole test suite
+## test: lint, type check, then the whole test suite
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/pytest
 
 ## bench: the benchmarks (a few minutes); results go into docs/benchmarks.md by hand

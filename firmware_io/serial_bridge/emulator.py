@@ -23,7 +23,7 @@ class SourceIO:
 
     def __init__(self, source: Board) -> None:
         self.source = source
-        self.motors = (0.0, 0.0, 0.0, 0.0)
+        self.motors: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
         self.ubc_us = source.ubc_zero_pulse_us
         self.digital = 0
 

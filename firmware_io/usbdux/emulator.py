@@ -21,7 +21,7 @@ import errno
 import struct
 from collections.abc import Callable
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, NoReturn
 
 import usb.backend
 import usb.core
@@ -274,7 +274,7 @@ class UsbDuxBackend(usb.backend.IBackend):
             raise usb.core.USBError("endpoint not in this alternate setting",
                                     errno=errno.EINVAL)
 
-    def _timeout(self) -> None:
+    def _timeout(self) -> NoReturn:
         raise usb.core.USBTimeoutError("Operation timed out", error_code=-7,
                                        errno=errno.ETIMEDOUT)
 
