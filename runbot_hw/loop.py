@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future
 from dataclasses import dataclass, replace
+from enum import Enum
 from typing import Any, NamedTuple, Protocol
 
 from firmware_io.board import Board
@@ -124,14 +125,23 @@ BOARD_DESCRIBE_S = 1.0
 """How often the control thread republishes the board's description for status reports."""
 
 
+class Mode(Enum):
+    """What the loop does on a tick: drive (running), nothing (stopped by a command), or
+    nothing until an explicit reset (latched by a fault)."""
+
+    RUNNING = "running"
+    STOPPED = "stopped"
+    LATCHED = "latched"
+
+
 class Snapshot(NamedTuple):
     """What the control thread publishes after every tick, for status reports from any
     thread: one tuple, swapped in by one reference assignment."""
 
     tick: int
     missed: int
+    mode: Mode
     fault: str | None
-    running: bool
     w: float
     gait: str
     n_ubc: float
@@ -180,8 +190,10 @@ class ControlLoop:
         self.state: PipelineState = pipeline.initial_state()
         self.tick = 0
         self.missed = 0
+        self.mode = Mode.RUNNING
         self.fault: str | None = None
-        self.running = True
+        """Why the loop is latched (None unless ``mode`` is LATCHED)."""
+        self._after_reset = Mode.RUNNING
         self.heartbeat_ns = time.monotonic_ns()
         self.heartbeat_s = heartbeat_s
         self.client_seen_ns = time.monotonic_ns()
@@ -208,7 +220,7 @@ class ControlLoop:
         return future
 
     def _publish(self) -> None:
-        self.snapshot = Snapshot(self.tick, self.missed, self.fault, self.running,
+        self.snapshot = Snapshot(self.tick, self.missed, self.mode, self.fault,
                                  self.pipeline.w, self.pipeline.gait.name,
                                  self.state.body.n_ubc)
 
@@ -216,9 +228,8 @@ class ControlLoop:
         """State, fault, tick, settings, timing, board and log, from what the control thread
         published; safe from any thread, its cost independent of the run's length."""
         snap = self.snapshot
-        state = "latched" if snap.fault else "running" if snap.running else "stopped"
         status = {
-            "state": state, "fault": snap.fault, "tick": snap.tick, "missed": snap.missed,
+            "state": snap.mode.value, "fault": snap.fault, "tick": snap.tick, "missed": snap.missed,
             "w": snap.w, "gait": snap.gait, "n_ubc": snap.n_ubc,
             "timing": self.timing.summary(), "board": self.board_description,
         }
@@ -250,14 +261,17 @@ class ControlLoop:
             self._latch("estop requested")
             return {"state": "latched"}
         if name == "stop":
-            self.running = False
+            if self.mode is Mode.LATCHED:
+                self._after_reset = Mode.STOPPED
+            else:
+                self.mode = Mode.STOPPED
             self._event("stop_requested", "stop requested")
             self.safe_off("stop requested")
             return {"state": "stopped"}
         if name == "start":
-            if self.fault:
+            if self.mode is Mode.LATCHED:
                 raise CommandNotNow(f"latched by a fault ({self.fault}); reset first")
-            self.running = True
+            self.mode = Mode.RUNNING
             self._event("start_requested", "start requested")
             return {"state": "running"}
         if name == "reset":
@@ -298,18 +312,20 @@ class ControlLoop:
             self._event("safe_off_failed", f"{why}: {type(exc).__name__}: {exc}", "error")
 
     def _latch(self, cause: str) -> None:
-        if self.fault is None:
-            self.fault = cause
+        if self.mode is not Mode.LATCHED:
+            self._after_reset, self.mode, self.fault = self.mode, Mode.LATCHED, cause
             self._event("fault", cause, "error")
             self.safe_off(f"after fault: {cause}")
 
     def _reset(self) -> dict[str, Any]:
         cleared, self.fault = self.fault, None
+        if self.mode is Mode.LATCHED:
+            self.mode = self._after_reset
         self.state = self.pipeline.initial_state()
         if self.safety:
             self.safety.reset()
         self._event("reset", f"cleared: {cleared}" if cleared else "nothing latched")
-        return {"state": "running" if self.running else "stopped", "cleared": cleared}
+        return {"state": self.mode.value, "cleared": cleared}
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -335,7 +351,7 @@ class ControlLoop:
                     last_overrun_report = now
                     self._event("overrun", f"{skipped} tick(s) skipped, {self.missed} in all",
                                 "warning")
-            if self.fault or not self.running:
+            if self.mode is not Mode.RUNNING:
                 self.tick += 1
                 self._publish()
                 continue

@@ -299,3 +299,30 @@ def test_runtime_changes_are_logged_and_replayed_bit_for_bit(tmp_path):
     # without the events the replay would not match: the change is what makes it exact
     again, _, _ = replay(box["result"].log, w=config.w)
     assert not again.identical and again.first_diff_tick >= events["set_w"]["tick"]
+
+
+def test_loop_modes_stop_latch_reset_start(mock_pipeline):
+    from runbot_hw.loop import Mode
+
+    board = MockBoard(lockstep=True).open()
+    loop = ControlLoop(board, mock_pipeline, None, LockstepPacer(), max_ticks=3, latch=True)
+
+    def step(command=None):
+        reply = loop.submit(command) if command else None
+        loop.max_ticks = loop.tick + 2
+        loop.run()
+        return reply.result() if reply else None
+
+    step()
+    assert loop.mode is Mode.RUNNING
+    assert step("stop")["state"] == "stopped"
+    n = len(board.commands)
+    step()
+    assert len(board.commands) == n  # stopped: nothing driven
+    assert step("estop")["state"] == "latched"
+    assert step("reset") == {"state": "stopped", "cleared": "estop requested"}  # as before
+    assert step("start")["state"] == "running"
+    step("estop")
+    step("stop")  # while latched: remembered for after the reset
+    assert loop.mode is Mode.LATCHED and loop.status()["state"] == "latched"
+    assert step("reset")["state"] == "stopped"
