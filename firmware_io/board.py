@@ -14,7 +14,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from importlib.metadata import entry_points
 from types import TracebackType
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar, Protocol, Self
 from urllib.parse import parse_qsl, urlencode, urlsplit
 
 from firmware_io.errors import BoardCommandError, BoardConfigError, BoardStateError
@@ -30,6 +30,20 @@ BUILTIN_BOARDS: dict[str, str] = {
 }
 
 DEFAULT_UBC_ZERO_PULSE_US = 1500.0
+
+
+class Jig(Protocol):
+    """The calibration jig, where a board can move it (the simulator's): it holds the trunk
+    level with the feet free, lowers the robot onto its feet, and tilts the trunk."""
+
+    def stand(self) -> None:
+        """Lower the robot until it stands on both feet."""
+
+    def lift(self) -> None:
+        """Lift it back, feet free."""
+
+    def tilt(self, pitch_deg: float) -> None:
+        """Pitch the trunk (positive: front down); 0 is level."""
 
 
 class Board(ABC):
@@ -124,6 +138,10 @@ class Board(ABC):
         """Which kind of robot electronics the board's volts come from (matched against the
         calibration's ``board``): its scheme, unless it relays another board's signals."""
         return self.scheme
+
+    def jig_control(self) -> Jig | None:
+        """The calibration jig this board can move, or None: a person moves the real one."""
+        return None
 
     def truth(self) -> dict[str, Any] | None:
         """Ground truth a simulator knows about itself, for the log only; None on hardware."""

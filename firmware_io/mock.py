@@ -25,6 +25,7 @@ from typing import Any
 
 from firmware_io.board import Board, check_options, flag, option
 from firmware_io.errors import BoardConfigError, BoardDisconnectedError, BoardTimeoutError
+from firmware_io.robot import JOINT_RANGE_DEG
 from firmware_io.samples import ANALOG_CHANNELS, JOINTS, RawCommand, RawSample
 
 FAULT_KINDS = ("disconnect", "timeout", "stale", "nan", "stuck")
@@ -36,12 +37,7 @@ FOOT_LIFTED_V = 4.0
 ACCEL_ZERO_V = 0.5
 ACCEL_V_PER_MS2 = 0.05
 
-JOINT_LIMITS_DEG: dict[str, tuple[float, float]] = {
-    "lhip": (54.0, 126.0),
-    "rhip": (54.0, 126.0),
-    "lknee": (90.0, 180.0),
-    "rknee": (90.0, 180.0),
-}
+JOINT_LIMITS_DEG = JOINT_RANGE_DEG
 DEG_PER_S_PER_V = {"lhip": 100.0, "rhip": 100.0, "lknee": 150.0, "rknee": 150.0}
 TOUCHDOWN_HIP_DEG = 99.0
 TOUCHDOWN_KNEE_DEG = 172.0

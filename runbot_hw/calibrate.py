@@ -33,13 +33,13 @@ from pathlib import Path
 from typing import Any
 
 from firmware_io.board import Board
-from firmware_io.samples import FEET, JOINTS, RawCommand
+from firmware_io.robot import JOINT_RANGE_DEG, UBC_PULSE_US, UBC_RANGE_DEG
+from firmware_io.samples import FEET, JOINTS, PULSE_RANGE_US, RawCommand
 from runbot_hw import __version__
 from runbot_hw.errors import RunbotError
 from runbot_hw.yamlfile import write_yaml
 
-STOPS_DEG = {"lhip": (54.0, 126.0), "rhip": (54.0, 126.0),
-             "lknee": (90.0, 180.0), "rknee": (90.0, 180.0)}
+STOPS_DEG = JOINT_RANGE_DEG
 SATURATED_V = 4.05
 MIN_SPREAD_V = 0.2
 MIN_FOOT_SPREAD_V = 0.5
@@ -47,6 +47,51 @@ MIN_FOOT_SPREAD_V = 0.5
 
 class CalibrationRefused(RunbotError):
     """A step measured something implausible; the message says what to check."""
+
+
+# -- the arithmetic, pure ----------------------------------------------------------------------
+
+def joint_map(joint: str, v_a: float, v_b: float, v_hint: float,
+              hint_deg: float) -> tuple[dict[str, float], bool]:
+    """From the two stop readings and a reading known to lie near ``hint_deg``: the linear
+    map of the joint's pot and whether stop A is the upper stop."""
+    if abs(v_a - v_b) < MIN_SPREAD_V:
+        raise CalibrationRefused(
+            f"{joint}: the pot moved only {abs(v_a - v_b) * 1000:.0f} mV between the "
+            "stops: a flat signal. Is the pot connected, and does the motor turn?")
+    lo, hi = STOPS_DEG[joint]
+    a_is_upper = abs(v_hint - v_a) < abs(v_hint - v_b)
+    if hint_deg < (lo + hi) / 2:
+        a_is_upper = not a_is_upper
+    v_hi, v_lo = (v_a, v_b) if a_is_upper else (v_b, v_a)
+    gain = (hi - lo) / (v_hi - v_lo)
+    offset = hi - gain * v_hi
+    return ({"offset_deg": round(offset, 6), "gain_deg_per_v": round(gain, 6),
+             "min_deg": lo, "max_deg": hi}, a_is_upper)
+
+
+def foot_switch(foot: str, v_open: float, v_closed: float) -> dict[str, Any]:
+    """The threshold halfway between the lifted and the standing reading."""
+    if abs(v_open - v_closed) < MIN_FOOT_SPREAD_V:
+        raise CalibrationRefused(
+            f"{foot}: the switch reads {v_open:.2f} V lifted and {v_closed:.2f} V "
+            "standing: no change. Is the switch connected, and does the foot touch?")
+    return {"threshold_v": round((v_open + v_closed) / 2, 4),
+            "contact_below": bool(v_closed < v_open)}
+
+
+def tilt_sensitivity(v_back: float, v_forward: float, tilt_deg: float) -> float:
+    """Volts per m/s² from readings leaning back and forward by ``tilt_deg``: leaning back
+    by θ puts +g·sin θ along the forward axis, leaning forward −g·sin θ."""
+    return (v_back - v_forward) / (2 * 9.80665 * math.sin(math.radians(tilt_deg)))
+
+
+def accel_map(v_rest: float, sensitivity: float, v_as_per_ms2: float,
+              v_as_at_rest: float) -> dict[str, float]:
+    """Zero and scale so that V_AS reads ``v_as_at_rest`` at rest and changes
+    ``v_as_per_ms2`` per m/s²."""
+    scale = v_as_per_ms2 / sensitivity
+    return {"zero_v": round(v_rest - v_as_at_rest / scale, 6), "scale": round(scale, 6)}
 
 
 @dataclass
@@ -63,7 +108,8 @@ class Procedure:
     v_as_per_ms2: float = 0.2
     v_as_at_rest: float = 0.5
     ubc: Mapping[str, float] = field(default_factory=lambda: {
-        "min_deg": 19.0, "max_deg": 157.4, "pulse_us_at_min": 600.0, "pulse_us_at_max": 2400.0})
+        "min_deg": UBC_RANGE_DEG[0], "max_deg": UBC_RANGE_DEG[1],
+        "pulse_us_at_min": UBC_PULSE_US[0], "pulse_us_at_max": UBC_PULSE_US[1]})
     ask: Callable[[str], str] | None = None
     """Interactive mode: shows a prompt, returns the answer ('' = go on, 'r' = redo)."""
     say: Callable[[str], None] = print
@@ -118,22 +164,8 @@ class Procedure:
 
     def _joint_cal(self, joint: str, v_a: float, v_b: float, v_hint: float,
                    hint_deg: float) -> tuple[dict[str, float], bool]:
-        """From the two stop readings and a reading known to lie near ``hint_deg``: the
-        linear map and whether stop A is the upper stop."""
         self._check_channel(joint, v_a, v_b, v_hint)
-        if abs(v_a - v_b) < MIN_SPREAD_V:
-            raise CalibrationRefused(
-                f"{joint}: the pot moved only {abs(v_a - v_b) * 1000:.0f} mV between the "
-                "stops: a flat signal. Is the pot connected, and does the motor turn?")
-        lo, hi = STOPS_DEG[joint]
-        a_is_upper = abs(v_hint - v_a) < abs(v_hint - v_b)
-        if hint_deg < (lo + hi) / 2:
-            a_is_upper = not a_is_upper
-        v_hi, v_lo = (v_a, v_b) if a_is_upper else (v_b, v_a)
-        gain = (hi - lo) / (v_hi - v_lo)
-        offset = hi - gain * v_hi
-        return ({"offset_deg": round(offset, 6), "gain_deg_per_v": round(gain, 6),
-                 "min_deg": lo, "max_deg": hi}, a_is_upper)
+        return joint_map(joint, v_a, v_b, v_hint, hint_deg)
 
     def joints(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """Steps 1–3: pots and motor signs; each step checks what it measured."""
@@ -179,21 +211,11 @@ class Procedure:
         self._stand()
         standing = self._step("RunBot standing", lambda: self._hold(straight, self.settle_s))
         self._lift()
-        feet = {}
-        for foot in FEET:
-            v_open, v_closed = lifted[foot], standing[foot]
-            if abs(v_open - v_closed) < MIN_FOOT_SPREAD_V:
-                raise CalibrationRefused(
-                    f"{foot}: the switch reads {v_open:.2f} V lifted and {v_closed:.2f} V "
-                    "standing: no change. Is the switch connected, and does the foot touch?")
-            feet[foot] = {"threshold_v": round((v_open + v_closed) / 2, 4),
-                          "contact_below": bool(v_closed < v_open)}
+        feet = {foot: foot_switch(foot, lifted[foot], standing[foot]) for foot in FEET}
         self._check_channel("accel", lifted["accel"])
         sensitivity = self._step("accelerometer at known tilts", self._tilt_sensitivity)
-        scale = self.v_as_per_ms2 / sensitivity
-        accel = {"zero_v": round(lifted["accel"] - self.v_as_at_rest / scale, 6),
-                 "scale": round(scale, 6)}
-        return feet, accel
+        return feet, accel_map(lifted["accel"], sensitivity, self.v_as_per_ms2,
+                               self.v_as_at_rest)
 
     TILT_DEG = 20.0
 
@@ -201,19 +223,19 @@ class Procedure:
         """Volts per m/s² along the sensor's axis, from tilting the jig ±20° (gravity is the
         known input), averaged long enough to beat the 2 mV converter steps; the data-sheet
         value where the jig cannot tilt."""
-        if not hasattr(self.board, "jig_pitch_deg"):
+        jig = self.board.jig_control()
+        if jig is None:
             self.say(f"  no tilting jig: data-sheet sensitivity "
                      f"{self.accel_sensitivity_v_per_ms2:g} V/(m/s²) used")
             return self.accel_sensitivity_v_per_ms2
         readings = {}
         for pitch in (-self.TILT_DEG, self.TILT_DEG):
-            self.board.jig_pitch_deg = pitch
+            jig.tilt(pitch)
             readings[pitch] = self._hold({}, 2 * self.settle_s)["accel"]
-        self.board.jig_pitch_deg = 0.0
+        jig.tilt(0.0)
         self._hold({}, 0.5)
-        # leaning back by θ puts +g·sin θ along the forward axis, leaning forward −g·sin θ
-        g_component = 9.80665 * math.sin(math.radians(self.TILT_DEG))
-        sensitivity = (readings[-self.TILT_DEG] - readings[self.TILT_DEG]) / (2 * g_component)
+        sensitivity = tilt_sensitivity(readings[-self.TILT_DEG], readings[self.TILT_DEG],
+                                       self.TILT_DEG)
         if abs(sensitivity) < 0.2 * self.accel_sensitivity_v_per_ms2:
             raise CalibrationRefused(
                 f"accel: tilting ±{self.TILT_DEG:g}° changed it by only "
@@ -222,8 +244,9 @@ class Procedure:
         return sensitivity
 
     def _stand(self) -> None:
-        if hasattr(self.board, "jig_height_m"):
-            self.board.jig_height_m = 0.225  # the simulator's jig lowers RunBot onto its feet
+        jig = self.board.jig_control()
+        if jig is not None:
+            jig.stand()
         elif self.ask:
             self.ask("put RunBot down on its feet, then Enter")
         else:
@@ -231,8 +254,9 @@ class Procedure:
                                      "calibrate the foot switches interactively")
 
     def _lift(self) -> None:
-        if hasattr(self.board, "jig_height_m"):
-            self.board.jig_height_m = 0.40
+        jig = self.board.jig_control()
+        if jig is not None:
+            jig.lift()
         elif self.ask:
             self.ask("lift RunBot back into the jig, then Enter")
 
@@ -253,7 +277,7 @@ class Procedure:
                 except ValueError:
                     self.say(f"  {answer!r} is not a number")
                     continue
-                if not 400.0 <= value <= 2600.0:
+                if not PULSE_RANGE_US[0] <= value <= PULSE_RANGE_US[1]:
                     self.say(f"  {value:g} µs is outside what an RC servo takes (400–2600)")
                     continue
                 out[key] = value

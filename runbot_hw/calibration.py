@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_io.robot import UBC_PULSE_US, UBC_RANGE_DEG
 from firmware_io.samples import (
     FEET,
     JOINTS,
@@ -60,10 +61,10 @@ class MotorCal:
 
 @dataclass(frozen=True, slots=True)
 class UbcCal:
-    min_deg: float = 19.0
-    max_deg: float = 157.4
-    pulse_us_at_min: float = 600.0
-    pulse_us_at_max: float = 2400.0
+    min_deg: float = UBC_RANGE_DEG[0]
+    max_deg: float = UBC_RANGE_DEG[1]
+    pulse_us_at_min: float = UBC_PULSE_US[0]
+    pulse_us_at_max: float = UBC_PULSE_US[1]
 
     def pulse_us(self, angle_deg: float) -> float:
         lo, hi = self.min_deg, self.max_deg
@@ -208,10 +209,12 @@ def parse_calibration(data: Mapping[str, Any], path: Path | str) -> Calibration:
 
     s = f.section("ubc")
     ubc = UbcCal(
-        s.number("min_deg", 19.0, lo=0.0, hi=180.0),
-        s.number("max_deg", 157.4, lo=0.0, hi=180.0),
-        s.number("pulse_us_at_min", 600.0, lo=PULSE_RANGE_US[0], hi=PULSE_RANGE_US[1]),
-        s.number("pulse_us_at_max", 2400.0, lo=PULSE_RANGE_US[0], hi=PULSE_RANGE_US[1]),
+        s.number("min_deg", UBC_RANGE_DEG[0], lo=0.0, hi=180.0),
+        s.number("max_deg", UBC_RANGE_DEG[1], lo=0.0, hi=180.0),
+        s.number("pulse_us_at_min", UBC_PULSE_US[0], lo=PULSE_RANGE_US[0],
+                 hi=PULSE_RANGE_US[1]),
+        s.number("pulse_us_at_max", UBC_PULSE_US[1], lo=PULSE_RANGE_US[0],
+                 hi=PULSE_RANGE_US[1]),
     )
     if not ubc.min_deg < ubc.max_deg:
         raise s.error("max_deg", f"must be above min_deg ({ubc.min_deg})")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import pytest
@@ -185,3 +186,26 @@ def test_cli_writes_the_file_keeps_a_backup_and_checks(tmp_path, capsys):
     code = main(["calibrate", "--auto", "--board", url,
                  "--check", str(PROJECT_ROOT / "calibration" / "sim.yaml")])
     assert code == EXIT_FAULT and "drift:" in capsys.readouterr().out
+
+
+def test_calibration_arithmetic_by_hand():
+    from runbot_hw.calibrate import accel_map, foot_switch, joint_map, tilt_sensitivity
+
+    # knee: stops read 1.0 V and 3.0 V; at rest (straight, ~180°) it read 2.9 V
+    cal, a_is_upper = joint_map("lknee", 3.0, 1.0, 2.9, 180.0)
+    assert a_is_upper and cal["gain_deg_per_v"] == 45.0 and cal["offset_deg"] == 45.0
+    # the same with the pot mounted the other way round
+    cal, a_is_upper = joint_map("lknee", 3.0, 1.0, 1.1, 180.0)
+    assert not a_is_upper and cal["gain_deg_per_v"] == -45.0 and cal["offset_deg"] == 225.0
+    with pytest.raises(CalibrationRefused, match="flat signal"):
+        joint_map("lhip", 2.0, 2.1, 2.0, 126.0)
+    assert foot_switch("lfoot", 3.3, 0.1) == {"threshold_v": 1.7, "contact_below": True}
+    with pytest.raises(CalibrationRefused, match="no change"):
+        foot_switch("rfoot", 1.0, 1.2)
+    # 0.0306 V/(m/s²) seen as ±g·sin 20° around 1.65 V
+    g = 9.80665 * math.sin(math.radians(20.0))
+    s = tilt_sensitivity(1.65 + 0.0306 * g, 1.65 - 0.0306 * g, 20.0)
+    assert s == pytest.approx(0.0306)
+    m = accel_map(1.65, 0.0306, 0.2, 0.5)
+    assert (1.65 - m["zero_v"]) * m["scale"] == pytest.approx(0.5)
+    assert 0.0306 * m["scale"] == pytest.approx(0.2)

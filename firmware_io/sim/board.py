@@ -319,6 +319,9 @@ class SimBoard(Board):
             mean_speed_mps=distance / t if t > 0 else 0.0, steps=self._steps,
         )
 
+    def jig_control(self) -> SimJig | None:
+        return SimJig(self) if self.jig else None
+
     def truth(self) -> dict[str, Any]:
         """The simulator's ground truth for the log (never for the controller)."""
         d, q = self.data, self._qadr
@@ -346,3 +349,22 @@ class SimBoard(Board):
             "fallen": self.fallen,
             "steps": self._steps,
         }
+
+
+class SimJig:
+    """The simulated calibration jig: springs that hold the trunk at a height and pitch."""
+
+    STAND_M = 0.225
+    """Hip height at which both feet rest on the ground."""
+
+    def __init__(self, board: SimBoard) -> None:
+        self.board = board
+
+    def stand(self) -> None:
+        self.board.jig_height_m = self.STAND_M
+
+    def lift(self) -> None:
+        self.board.jig_height_m = JIG_HEIGHT_M
+
+    def tilt(self, pitch_deg: float) -> None:
+        self.board.jig_pitch_deg = pitch_deg

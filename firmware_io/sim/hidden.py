@@ -13,18 +13,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_io.robot import JOINT_RANGE_DEG, UBC_PULSE_US, UBC_RANGE_DEG
+
 JOINTS = ("lhip", "lknee", "rhip", "rknee")
 MID_DEG = {"lhip": 90.0, "rhip": 90.0, "lknee": 135.0, "rknee": 135.0}
-JOINT_RANGE_DEG = {"lhip": (54.0, 126.0), "rhip": (54.0, 126.0),
-                   "lknee": (90.0, 180.0), "rknee": (90.0, 180.0)}
 POT_V_PER_DEG = 0.02
 ACCEL_ZERO_V = 1.65
 ACCEL_V_PER_MS2 = 0.0306
 """300 mV/g, an ADXL335-class analog MEMS accelerometer at 3.3 V."""
 FOOT_CONTACT_V = 0.1
 FOOT_OPEN_V = 3.3
-UBC_MIN_DEG, UBC_MAX_DEG = 19.0, 157.4
-UBC_PULSE_AT_MIN_US, UBC_PULSE_AT_MAX_US = 600.0, 2400.0
+UBC_MIN_DEG, UBC_MAX_DEG = UBC_RANGE_DEG
+UBC_PULSE_AT_MIN_US, UBC_PULSE_AT_MAX_US = UBC_PULSE_US
 AD_RANGE_V = 4.096
 AD_LSB_V = 2 * AD_RANGE_V / 4096
 """12-bit bipolar ±4.096 V, the USB-DUX D's widest input range."""

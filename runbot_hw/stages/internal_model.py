@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+from firmware_io.robot import JOINT_RANGE_DEG
 from runbot_hw.stages.leg_controller import LegOutputs
 
 MOTOR_INPUTS: tuple[str, ...] = (
@@ -22,9 +23,8 @@ MOTOR_INPUTS: tuple[str, ...] = (
 )
 ANGLE_INPUTS: tuple[str, ...] = ("lhip", "lknee", "rhip", "rknee")
 ALL_INPUTS: tuple[str, ...] = MOTOR_INPUTS + ANGLE_INPUTS
-DEFAULT_ANGLE_RANGE_DEG: dict[str, tuple[float, float]] = {
-    "lhip": (54.0, 126.0), "rhip": (54.0, 126.0), "lknee": (90.0, 180.0), "rknee": (90.0, 180.0),
-}
+DEFAULT_ANGLE_RANGE_DEG = JOINT_RANGE_DEG
+"""The default normalisation range of each angle input: the joint's mechanical range."""
 
 
 @dataclass(frozen=True, slots=True)
