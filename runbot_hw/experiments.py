@@ -116,17 +116,20 @@ def training_walks(config_path: str | None, seeds: Iterable[int], duration_s: fl
 # -- Fig. 4 ---------------------------------------------------------------------------------
 
 def fig4(logs: list[Path], epochs: int = 1500, restarts: int = 2
-         ) -> tuple[list[dict[str, Any]], dict[str, list[float]]]:
-    """Train the IM on each input set: (rows of train/held-out MSE, learning curves)."""
+         ) -> tuple[list[dict[str, Any]], dict[str, list[float]], dict[str, list[float]]]:
+    """Train the IM on each input set: (rows of train/held-out MSE, training curves,
+    held-out curves)."""
     from runbot_hw.train import load_dataset, train
 
     data = load_dataset(logs)
-    rows, curves = [], {}
+    rows, curves, held_out = [], {}, {}
     for inputs in ("motor", "sensors", "both"):
-        r = train(data, inputs=inputs, method="batch", epochs=epochs, restarts=restarts)
+        r = train(data, inputs=inputs, method="batch", epochs=epochs, restarts=restarts,
+                  held_out_curve=True)
         curves[inputs] = r.curve
+        held_out[inputs] = r.test_curve
         rows.append({"inputs": inputs, "train_mse": r.train_mse, "test_mse": r.test_mse})
-    return rows, curves
+    return rows, curves, held_out
 
 
 # -- experiment 1 ---------------------------------------------------------------------------
@@ -171,7 +174,8 @@ def plot_exp1(table: dict[str, Any], path: Path) -> Path:
     plt = pyplot()
     tracks = table["tracks"]
     fig, axes = plt.subplots(1, len(tracks), figsize=(6 * len(tracks), 4.5), squeeze=False)
-    colours = plt.get_cmap("viridis")(np.linspace(0, 1, len(OUTCOME_ORDER)))
+    # a qualitative palette: neighbouring sections must not look alike
+    colours = plt.get_cmap("tab10")(np.arange(len(OUTCOME_ORDER)) % 10)
     for ax, t in zip(axes[0], tracks):
         cells = [c for c in table["cells"] if c["track"] == t]
         labels = [f"{c['w']:g}" for c in cells]
@@ -185,7 +189,9 @@ def plot_exp1(table: dict[str, Any], path: Path) -> Path:
         ax.set_title(f"track #{t}: section of fall, G = reached the end")
         ax.set_xlabel("w")
         ax.set_ylabel(f"runs (of {table['runs']})")
-        ax.legend(title="section", fontsize=8, ncol=2)
+        ax.yaxis.get_major_locator().set_params(integer=True)
+        ax.legend(title="section", fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                  borderaxespad=0)
     fig.suptitle("Experiment 1 (Fig. 8) on the simulated RunBot")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -222,24 +228,34 @@ def exp2(config_path: str | None, settings: list[tuple[str, float]], runs: int,
     return out
 
 
+MIN_RUNS_FOR_BAND = 5
+"""Fig. 10 draws a ±1 std band only for settings with at least this many successful runs."""
+
+
 def plot_exp2(result: dict[str, Any], path: Path) -> Path:
     from runbot_hw.plots import pyplot
 
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(9, 4.5))
+    fig, ax = plt.subplots(figsize=(10, 4.8))
     for c in result["curves"]:
+        if not c["n"]:
+            continue
         pos, mean, std = (np.array(c[k]) for k in ("pos_m", "mean_deg", "std_deg"))
         label = f"track #{c['track']}, w = {c['w']:g}, n = {c['n']}"
-        ax.plot(pos, mean, label=label)
-        ax.fill_between(pos, mean - std, mean + std, alpha=0.25)
+        (line,) = ax.plot(pos, mean, label=label)
+        if c["n"] >= MIN_RUNS_FOR_BAND:  # a spread of fewer runs says little
+            ax.fill_between(pos, mean - std, mean + std, alpha=0.25, color=line.get_color())
     for x, name in ((0.0, "I"), (2.14, "II"), (2.94, "III"), (3.74, "IV")):
         ax.axvline(x, color="grey", lw=0.5, ls="--")
-        ax.text(x, ax.get_ylim()[1], f" {name}", va="top")
-    ax.axhline(54.5, color="black", lw=0.5, ls=":")
-    ax.set_xlabel("track position (m)")
+        ax.annotate(name, (x, 1.0), xycoords=("data", "axes fraction"), xytext=(2, 2),
+                    textcoords="offset points", fontsize=9)
+    ax.axhline(54.5, color="black", lw=0.6, ls=":", label="UBC zero (54.5°)")
+    ax.set_xlabel("position along the track (m) — not time")
     ax.set_ylabel("UBC angle (deg), mean ± std")
-    ax.set_title("Experiment 2 (Fig. 10): UBC equilibrium on the simulated RunBot")
-    ax.legend(fontsize=8)
+    ax.set_title("Experiment 2 (Fig. 10): UBC equilibrium on the simulated RunBot", pad=16)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    fig.text(0.01, 0.01, f"x: track position of the robot; bands ±1 std where n ≥ "
+             f"{MIN_RUNS_FOR_BAND} runs reached G", fontsize=7, color="dimgrey")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

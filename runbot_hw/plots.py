@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from firmware_io.robot import UBC_RANGE_DEG
 from runbot_hw.errors import RunbotError
 
 if TYPE_CHECKING:
@@ -34,26 +35,46 @@ def plot_trial(result: TrialResult, path: Path, title: str) -> Path:
     for i, name in enumerate(names):
         axes[0].plot(s.t_s, [a[i] for a in s.angles_deg], lw=0.8, label=name)
     axes[0].set_ylabel("joint angle (deg)")
-    axes[0].legend(loc="upper right", ncol=4, fontsize=8)
+    _legend_outside(axes[0])
     axes[1].plot(s.t_s, s.a_as, lw=0.6, label="a_AS (measured, eq. 3)")
     axes[1].plot(s.t_s, s.a_im, lw=0.6, label="a_IM (predicted)")
     axes[1].set_ylabel("accelerometer neuron")
-    axes[1].legend(loc="upper right", fontsize=8)
-    axes[2].plot(s.t_s, s.ubc_deg, color="tab:red", lw=1.0)
+    _legend_outside(axes[1])
+    axes[2].plot(s.t_s, s.ubc_deg, color="tab:red", lw=1.0, label="UBC")
+    _mark_ubc_zero(axes[2], UBC_ZERO_DEG, "UBC zero (N = 1)")
     axes[2].set_ylabel("UBC angle (deg)")
     axes[2].set_xlabel("time (s)")
+    _legend_outside(axes[2])
     _mark_sections(axes, s.t_s, s.section)
     return _save(fig, path, title)
 
 
+UBC_ZERO_DEG = UBC_RANGE_DEG[0] + (UBC_RANGE_DEG[1] - UBC_RANGE_DEG[0]) / 4
+"""N_UBC = 1 on the linear map of the nominal UBC range (body_controller)."""
+
+
+def _legend_outside(ax, **kwargs) -> None:  # type: ignore[no-untyped-def]
+    """The legend right of the axes, never over the data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0,
+              **kwargs)
+
+
+def _mark_ubc_zero(ax, value: float, label: str) -> None:  # type: ignore[no-untyped-def]
+    ax.axhline(value, color="black", lw=0.6, ls=":", label=label)
+
+
 def _mark_sections(axes, t: list[float], sections: list[str]) -> None:  # type: ignore[no-untyped-def]
-    """A dashed line on every axis where the track section changes, labelled on the last."""
-    for i in range(1, min(len(sections), len(t))):
-        if sections[i] != sections[i - 1]:
-            for ax in axes:
-                ax.axvline(t[i], color="grey", lw=0.5, ls="--")
-            axes[-1].text(t[i], axes[-1].get_ylim()[1], f" {sections[i]}", va="top",
-                          fontsize=8)
+    """A dashed line on every axis where the track section changes, each labelled with the
+    section entered, above the top axes (so no label sits on the data)."""
+    top = axes[0]
+    for i in range(min(len(sections), len(t))):
+        if i == 0 or sections[i] != sections[i - 1]:
+            if i:
+                for ax in axes:
+                    ax.axvline(t[i], color="grey", lw=0.5, ls="--")
+            top.annotate(sections[i], (t[i], 1.0), xycoords=("data", "axes fraction"),
+                         xytext=(2, 2), textcoords="offset points", fontsize=8,
+                         color="dimgrey")
 
 
 def _save(fig, path: Path, title: str) -> Path:  # type: ignore[no-untyped-def]
@@ -66,16 +87,23 @@ def _save(fig, path: Path, title: str) -> Path:  # type: ignore[no-untyped-def]
     return path
 
 
-def plot_curves(curves: dict[str, list[float]], path: Path, title: str) -> Path:
-    """Learning curves (MSE per epoch, log scale), one per input set (Fig. 4)."""
+def plot_curves(curves: dict[str, list[float]], path: Path, title: str,
+                held_out: dict[str, list[float]] | None = None) -> Path:
+    """Learning curves (MSE per epoch, log scale), one per input set (Fig. 4): the training
+    set solid, the held-out walks dashed in the same colour."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(8.5, 4.5))
     for label, curve in curves.items():
-        ax.plot(range(1, len(curve) + 1), curve, label=label)
+        (line,) = ax.plot(range(1, len(curve) + 1), curve, label=f"{label}: training")
+        test = (held_out or {}).get(label)
+        if test:
+            ax.plot(range(1, len(test) + 1), test, ls="--", color=line.get_color(),
+                    label=f"{label}: held out")
     ax.set_yscale("log")
     ax.set_xlabel("epoch")
-    ax.set_ylabel("MSE (training set)")
-    ax.legend()
+    ax.set_ylabel("MSE")
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    _legend_outside(ax)
     return _save(fig, path, title)
 
 
@@ -107,15 +135,13 @@ def plot_replay(result: ReplayResult, path: Path, rate_hz: float, title: str,
                          for x in old], lw=0.5, ls="--", color="tab:gray", label="logged")
         axes[2].plot(t, [nan if x.n_ubc is None else x.n_ubc for x in old], ls="--",
                      color="tab:gray", label="logged")
-        for ax in axes[1:]:
-            ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+        _legend_outside(axes[1])
     axes[0].set_ylabel("accelerometer neuron")
-    axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    _legend_outside(axes[0])
     axes[1].axhline(0.0, color="black", lw=0.5)
     axes[1].set_ylabel("a_AS − a_IM")
-    axes[2].axhline(1.0, color="black", lw=0.5, ls=":")
-    axes[2].annotate("UBC zero (N = 1)", (t[0] if t else 0.0, 1.0), fontsize=7,
-                     xytext=(2, 2), textcoords="offset points")
+    _mark_ubc_zero(axes[2], 1.0, "UBC zero (N = 1)")
+    _legend_outside(axes[2])
     axes[2].set_ylabel("N_UBC")
     axes[2].set_xlabel("time (s)")
     _mark_sections(axes, t, result.sections[lo:hi])

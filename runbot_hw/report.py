@@ -23,9 +23,10 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
     walks_dir = Path(load_config(Path(config) if config else None).log_dir) / "report-walks"
     t0 = time.perf_counter()
     logs = ex.training_walks(config, range(10), 40.0, walks_dir, executor, progress)
-    rows, curves = ex.fig4(logs)
+    rows, curves, held_out = ex.fig4(logs)
     fig4 = [(r["inputs"], r["train_mse"], r["test_mse"]) for r in rows]
-    plot_curves(curves, figures / "fig4.png", "Fig. 4: IM learning curves by input set (sim)")
+    plot_curves(curves, figures / "fig4.png", "Fig. 4: IM learning curves by input set (sim)",
+                held_out)
     t1 = time.perf_counter()
     table = ex.exp1(config, ["1", "2"], W_GRID, runs, executor, progress=progress)
     ex.plot_exp1(table, figures / "fig8.png")

@@ -191,7 +191,8 @@ def _incremental_epoch(w1: np.ndarray, w2: np.ndarray, sh: float, so: float,
 
 def train_incremental(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
                       rng: np.random.Generator, rate: float = 0.01,
-                      progress: Progress | None = None) -> list[float]:
+                      progress: Progress | None = None,
+                      after_epoch: Callable[[Network], object] | None = None) -> list[float]:
     """Standard backpropagation, weights updated after each pattern, patterns shuffled.
 
     FANN's default learning rate, 0.7, suits its steepness-0.5 activations; with the paper's
@@ -206,9 +207,11 @@ def train_incremental(net: Network, x: np.ndarray, y: np.ndarray, epochs: int,
         curve.append(net.mse(x, y))
         if not np.isfinite(curve[-1]):
             raise ConfigError(f"incremental training diverged in epoch {epoch + 1} at learning "
-                              f"rate {rate:g}: lower --rate")
+                              f"rate {rate:g}: lower --learning-rate")
         if progress:
             progress(epoch, curve[-1])
+        if after_epoch is not None:
+            after_epoch(net)
     return curve
 
 
@@ -259,6 +262,7 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
           rate: float = 0.01,
           restarts: int = 3, seed: int = 0, hidden: int = 3, holdout: float = 0.2,
           max_patterns: int | None = None, center_bias: bool = False,
+          held_out_curve: bool = False,
           progress: Callable[[int, int, int, float], None] | None = None) -> TrainResult:
     """Train from several seeds, keep the network with the lowest held-out MSE.
 
@@ -266,7 +270,8 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
     walking), or of the patterns when there is only one log. ``center_bias`` then sets the
     output bias so the mean residual on all training patterns is zero, as it is for a fully
     converged least-squares fit: a short incremental run leaves an offset, and eq. (2)
-    integrates any offset into a steady drift of the UBC on the level.
+    integrates any offset into a steady drift of the UBC on the level. ``held_out_curve``
+    also records the held-out MSE after every epoch (one more forward pass each, for Fig. 4).
     """
     import time
 
@@ -298,16 +303,25 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
             if progress:
                 progress(r, epoch, epochs, mse)
 
+        test_curve: list[float] = []
+
+        def watch(net: Network, into: list[float] = test_curve) -> bool:
+            into.append(net.mse(xte, yte))
+            return False
+
+        after = watch if held_out_curve else None
         if method == "batch":
-            curve = train_batch(net, xtr, ytr, epochs, report)
+            curve = train_batch(net, xtr, ytr, epochs, report, stop_when=after)
         else:
-            curve = train_incremental(net, xtr, ytr, epochs, rng, rate=rate, progress=report)
+            curve = train_incremental(net, xtr, ytr, epochs, rng, rate=rate, progress=report,
+                                      after_epoch=after)
         shift = None
         if center_bias:
             shift = float(np.mean(y_all - net.forward(x_all)[2]))
             net.w2[-1] += shift / net.steepness_output
-        result = TrainResult(net, names, net.mse(xtr, ytr), net.mse(xte, yte), curve, seed=r,
-                             seconds=time.perf_counter() - t0, bias_shift=shift)
+        result = TrainResult(net, names, net.mse(xtr, ytr), net.mse(xte, yte), curve,
+                             test_curve, seed=r, seconds=time.perf_counter() - t0,
+                             bias_shift=shift)
         if best is None or result.test_mse < best.test_mse:
             best = result
     assert best is not None

@@ -73,11 +73,12 @@ def experiment_command(args: argparse.Namespace) -> int:
 
         if not args.logs:
             raise ConfigError("experiment fig4 needs --logs LOG ... (from `experiment walks`)")
-        rows, curves = ex.fig4(args.logs, epochs=args.epochs)
+        rows, curves, held_out = ex.fig4(args.logs, epochs=args.epochs)
         for row in rows:
             print(f"{row['inputs']:8s} train MSE {row['train_mse']:.5f}  "
                   f"held-out MSE {row['test_mse']:.5f}")
-        plot_curves(curves, out / "fig4.png", "Fig. 4: IM learning curves by input set")
+        plot_curves(curves, out / "fig4.png", "Fig. 4: IM learning curves by input set",
+                    held_out)
         (out / "fig4.json").write_text(json.dumps(rows, indent=1))
         print(f"plot: {out / 'fig4.png'}")
         return 0

@@ -71,6 +71,7 @@ def train_command(args: argparse.Namespace) -> int:
     if args.plot:
         from runbot_hw.plots import plot_curves
 
-        plot_curves({args.inputs: result.curve}, args.plot, f"train-im {name}")
+        plot_curves({args.inputs: result.curve}, args.plot, f"train-im {name}",
+                    {args.inputs: result.test_curve} if result.test_curve else None)
         print(f"learning curve: {args.plot}")
     return 0
