@@ -67,7 +67,7 @@ def test_both_methods_learn_a_known_function(method):
 def test_a_diverging_incremental_run_says_to_lower_the_rate():
     x, y = synthetic()
     net = Network.initial(3, 3, np.random.default_rng(1))
-    with pytest.raises(ConfigError, match=r"diverged.*lower --rate"):
+    with pytest.raises(ConfigError, match=r"diverged.*lower --learning-rate"):
         train_incremental(net, 50.0 * x, 50.0 * y, 5, np.random.default_rng(1), rate=5.0)
 
 
