@@ -26,7 +26,13 @@ from typing import Any, NamedTuple, Protocol
 from firmware_io.board import Board
 from firmware_io.errors import BoardError
 from firmware_io.samples import command_problem
-from runbot_hw.commands import CommandNotNow, CommandRefused, LoopBusy, check_w
+from runbot_hw.commands import (
+    BY_NAME,
+    CommandNotNow,
+    CommandRefused,
+    LoopBusy,
+    check_argument,
+)
 from runbot_hw.pipeline import Pipeline, PipelineState, TickRecord
 from runbot_hw.recording.writer import Recorder
 from runbot_hw.safety import SafetyMonitor, sample_fault
@@ -240,43 +246,55 @@ class ControlLoop:
         return status
 
     def _apply(self, name: str, arg: Any) -> Any:
-        if name == "heartbeat":
-            return {"tick": self.tick}
-        if name == "status":
-            return self.status()
-        if name == "set_w":
-            w = check_w(arg)
-            self.pipeline = self.pipeline.with_w(w)
-            self._event("set_w", f"w = {w!r}", data={"w": w})
-            return {"w": w}
-        if name == "set_gait":
-            if arg not in self.gaits:
-                raise CommandRefused(
-                    f"unknown gait {arg!r}; gaits: {', '.join(map(str, self.gaits))}")
-            gait = self.gaits[arg]
-            self.pipeline = replace(self.pipeline, gait=gait)
-            self._event("set_gait", f"gait {arg}", data={"gait": gait.as_dict()})
-            return {"gait": arg}
-        if name == "estop":
-            self._latch("estop requested")
-            return {"state": "latched"}
-        if name == "stop":
-            if self.mode is Mode.LATCHED:
-                self._after_reset = Mode.STOPPED
-            else:
-                self.mode = Mode.STOPPED
-            self._event("stop_requested", "stop requested")
-            self.safe_off("stop requested")
-            return {"state": "stopped"}
-        if name == "start":
-            if self.mode is Mode.LATCHED:
-                raise CommandNotNow(f"latched by a fault ({self.fault}); reset first")
-            self.mode = Mode.RUNNING
-            self._event("start_requested", "start requested")
-            return {"state": "running"}
-        if name == "reset":
-            return self._reset()
-        raise CommandRefused(f"unknown command {name!r}")
+        """Apply one command of the table in runbot_hw.commands (its argument checked
+        there), through the ``_cmd_<name>`` method of the same name."""
+        command = BY_NAME.get(name)
+        if command is None:
+            raise CommandRefused(f"unknown command {name!r}")
+        return getattr(self, f"_cmd_{name}")(check_argument(command, arg))
+
+    def _cmd_heartbeat(self, _arg: None) -> dict[str, Any]:
+        return {"tick": self.tick}
+
+    def _cmd_status(self, _arg: None) -> dict[str, Any]:
+        return self.status()
+
+    def _cmd_set_w(self, w: float) -> dict[str, Any]:
+        self.pipeline = self.pipeline.with_w(w)
+        self._event("set_w", f"w = {w!r}", data={"w": w})
+        return {"w": w}
+
+    def _cmd_set_gait(self, name: str) -> dict[str, Any]:
+        if name not in self.gaits:
+            raise CommandRefused(
+                f"unknown gait {name!r}; gaits: {', '.join(map(str, self.gaits))}")
+        gait = self.gaits[name]
+        self.pipeline = replace(self.pipeline, gait=gait)
+        self._event("set_gait", f"gait {name}", data={"gait": gait.as_dict()})
+        return {"gait": name}
+
+    def _cmd_estop(self, _arg: None) -> dict[str, Any]:
+        self._latch("estop requested")
+        return {"state": self.mode.value}
+
+    def _cmd_stop(self, _arg: None) -> dict[str, Any]:
+        if self.mode is Mode.LATCHED:
+            self._after_reset = Mode.STOPPED  # stays latched; stopped once reset
+        else:
+            self.mode = Mode.STOPPED
+        self._event("stop_requested", "stop requested")
+        self.safe_off("stop requested")
+        return {"state": self.mode.value}
+
+    def _cmd_start(self, _arg: None) -> dict[str, Any]:
+        if self.mode is Mode.LATCHED:
+            raise CommandNotNow(f"latched by a fault ({self.fault}); reset first")
+        self.mode = Mode.RUNNING
+        self._event("start_requested", "start requested")
+        return {"state": self.mode.value}
+
+    def _cmd_reset(self, _arg: None) -> dict[str, Any]:
+        return self._reset()
 
     def _drain_commands(self) -> None:
         commands = self._commands

@@ -326,3 +326,31 @@ def test_loop_modes_stop_latch_reset_start(mock_pipeline):
     step("stop")  # while latched: remembered for after the reset
     assert loop.mode is Mode.LATCHED and loop.status()["state"] == "latched"
     assert step("reset")["state"] == "stopped"
+
+
+def test_every_command_of_the_table_has_a_handler_in_the_loop():
+    from runbot_hw.commands import COMMANDS
+
+    for command in COMMANDS:
+        assert callable(getattr(ControlLoop, f"_cmd_{command.name}", None)), command.name
+
+
+def test_ctl_prints_the_human_line_or_only_json(tmp_path, capsys):
+    from runbot_hw.cli import main
+
+    config = replace(load_config(MOCK), log_dir=tmp_path)
+    sock = tmp_path / "ctl.sock"
+    thread, _ = _daemon_thread(config, 2.0, sock)
+    assert main(["ctl", "status", "--socket", str(sock)]) == 0
+    plain = capsys.readouterr().out.strip().splitlines()
+    assert len(plain) == 1 and plain[0].startswith("running tick ")
+    assert main(["ctl", "--json", "status", "--socket", str(sock)]) == 0
+    status = json.loads(capsys.readouterr().out)
+    assert status["state"] == "running" and "timing" in status
+    assert main(["ctl", "set", "w", "0.5", "--socket", str(sock)]) == 0
+    assert capsys.readouterr().out.strip() == "w 0.5"
+    assert main(["ctl", "set", "w", "nan", "--socket", str(sock)]) == 2
+    assert main(["ctl", "estop", "--socket", str(sock)]) == 0
+    assert main(["ctl", "start", "--socket", str(sock)]) == 1  # latched: not now
+    assert "reset first" in capsys.readouterr().err
+    thread.join(10)

@@ -17,7 +17,7 @@ from mcap.writer import Writer
 
 from runbot_hw.config import PROJECT_ROOT
 from runbot_hw.errors import LogError
-from runbot_hw.recording.reader import read_log, recover, summarise
+from runbot_hw.recording.reader import describe, read_log, recover
 from runbot_hw.recording.schemas import TICK_TOPIC
 from runbot_hw.replay import replay
 
@@ -89,7 +89,7 @@ def test_any_flipped_byte_of_a_fresh_log_is_reported_as_damage(fresh_log, tmp_pa
     assert not log.complete, at
     with pytest.raises(LogError):
         replay(bad)
-    info = summarise(bad)
+    info = describe(bad)
     assert info["problem"]
     result = recover(bad, tmp_path / "fixed.mcap")
     assert read_log(result.out).complete
@@ -161,15 +161,18 @@ def test_a_foreign_mcap_file_is_reported_as_not_ours(tmp_path, capsys):
     foreign_log(other)
     code, err = run_cli(capsys, "log", "info", str(other))
     assert code == 0
-    info = summarise(other)
-    assert info["complete"] and not info["runbot_log"] and info["topics"]["/blob"] == 20
+    info = describe(other)
+    assert info["status"] == "complete" and not info["runbot_log"]
+    assert info["topics"]["/blob"]["messages"] == 20
     code, err = run_cli(capsys, "replay", str(other))
     assert code == 3 and "no /runbot/tick messages" in one_error_line(err)
     code, err = run_cli(capsys, "train-im", str(other), "--out", str(tmp_path / "im.yaml"))
     assert code == 3
     code, err = run_cli(capsys, "log", "recover", str(other), "-o", str(tmp_path / "r.mcap"))
     assert code == 0
-    assert summarise(tmp_path / "r.mcap")["topics"] == info["topics"]
+    again = describe(tmp_path / "r.mcap")["topics"]
+    assert {t: v["messages"] for t, v in again.items()} == \
+        {t: v["messages"] for t, v in info["topics"].items()}
 
 
 def test_no_command_overwrites_its_input(tmp_path, capsys):

@@ -391,82 +391,85 @@ def recover(path: Path, out: Path) -> Recovered:
 
     The output is written beside ``out`` and renamed into place when finished; it may not be
     the input."""
-    from mcap.writer import CompressionType, Writer
-
     check_mcap(path)
     if same_file(path, out):
         raise LogError(f"{out}: is the input log; pass another output")
+    state = ScanState()
+    count = _copy([path], out, "runbot_hw log recover", [state], skip_bad_chunks=True)
+    return Recovered(count, state.status, state.problem, out, state.chunks_skipped)
+
+
+class _Copier:
+    """Copies records into a writer: schemas and channels matched by content (so the parts
+    of one run share them), metadata and attachments of each name once."""
+
+    def __init__(self, writer: Any) -> None:
+        self.writer = writer
+        self.schema_ids: dict[tuple[str, str, bytes], int] = {}
+        self.channel_ids: dict[tuple[str, str, int, tuple[tuple[str, str], ...]], int] = {}
+        self.seen: set[tuple[str, str]] = set()
+        self.messages = 0
+
+    def copy(self, records: Iterator[Any]) -> None:
+        w = self.writer
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for r in records:
+            if isinstance(r, Schema):
+                key = (r.name, r.encoding, bytes(r.data))
+                if key not in self.schema_ids:
+                    self.schema_ids[key] = w.register_schema(r.name, r.encoding, r.data)
+                schemas[r.id] = self.schema_ids[key]
+            elif isinstance(r, Channel) and r.id not in channels:
+                ckey = (r.topic, r.message_encoding, schemas.get(r.schema_id, 0),
+                        tuple(sorted(r.metadata.items())))
+                if ckey not in self.channel_ids:
+                    self.channel_ids[ckey] = w.register_channel(r.topic, r.message_encoding,
+                                                                ckey[2], r.metadata)
+                channels[r.id] = self.channel_ids[ckey]
+            elif isinstance(r, Message) and r.channel_id in channels:
+                w.add_message(channels[r.channel_id], r.log_time, r.data, r.publish_time,
+                              r.sequence)
+                self.messages += 1
+            elif isinstance(r, Metadata) and r.name != "log_part" and \
+                    ("metadata", r.name) not in self.seen:
+                self.seen.add(("metadata", r.name))
+                w.add_metadata(r.name, r.metadata)
+            elif isinstance(r, Attachment) and ("attachment", r.name) not in self.seen:
+                self.seen.add(("attachment", r.name))
+                w.add_attachment(r.create_time, r.log_time, r.name, r.media_type, r.data)
+
+
+def _copy(sources: list[Path], out: Path, library: str, states: list[ScanState],
+          skip_bad_chunks: bool = False, require_complete: bool = False) -> int:
+    """Copy every readable record of ``sources`` into a new file ``out``, written beside it
+    and renamed into place when finished; the message count."""
+    from mcap.writer import CompressionType, Writer
+
     if out.is_dir():
-        raise LogError(f"{out}: is a directory; pass a file name for the recovered log")
+        raise LogError(f"{out}: is a directory; pass a file name")
     if not out.parent.is_dir():
         raise LogError(f"{out}: folder {out.parent} does not exist")
-    schemas: dict[int, int] = {}
-    channels: dict[int, int] = {}
-    count = 0
-    state = ScanState()
     partial = out.with_name(f".{out.name}.partial")
     try:
         with partial.open("wb") as dst:
             writer = Writer(dst, compression=CompressionType.ZSTD, enable_data_crcs=True)
-            writer.start(profile="runbot", library="runbot_hw log recover")
-            for r in _records(path, state, skip_bad_chunks=True):
-                if isinstance(r, Schema) and r.id not in schemas:
-                    schemas[r.id] = writer.register_schema(r.name, r.encoding, r.data)
-                elif isinstance(r, Channel) and r.id not in channels:
-                    channels[r.id] = writer.register_channel(
-                        r.topic, r.message_encoding, schemas.get(r.schema_id, 0), r.metadata)
-                elif isinstance(r, Message) and r.channel_id in channels:
-                    writer.add_message(channels[r.channel_id], r.log_time, r.data,
-                                       r.publish_time, r.sequence)
-                    count += 1
-                elif isinstance(r, Metadata):
-                    writer.add_metadata(r.name, r.metadata)
-                elif isinstance(r, Attachment):
-                    writer.add_attachment(r.create_time, r.log_time, r.name, r.media_type,
-                                          r.data)
+            writer.start(profile="runbot", library=library)
+            copier = _Copier(writer)
+            for source, state in zip(sources, states):
+                copier.copy(_records(source, state, skip_bad_chunks=skip_bad_chunks))
+                if require_complete and state.status != COMPLETE:
+                    raise LogError(f"{source}: {state.problem}; recover it first "
+                                   f"(`runbot log recover {source}`)")
             writer.finish()
         partial.replace(out)
     except OSError as exc:
         partial.unlink(missing_ok=True)
-        raise LogError(f"{out}: cannot write the recovered log: {exc.strerror}") from None
-    return Recovered(count, state.status, state.problem, out, state.chunks_skipped)
-
-
-def summarise(path: Path) -> dict[str, Any]:
-    """What ``runbot log info`` prints: topics, ticks, time span, events, metadata."""
-    log = read_log(path, default=_json_or_raw)
-    ticks = log.topic("/runbot/tick")
-    events = log.topic("/runbot/events")
-    ticks = [t for t in ticks if isinstance(t, dict) and isinstance(t.get("t_ns"), int)]
-    events = [e for e in events if isinstance(e, dict)]
-    span = (ticks[-1]["t_ns"] - ticks[0]["t_ns"]) / 1e9 if len(ticks) > 1 else 0.0
-    missed = sum(_count(t.get("timing", {})) for t in ticks)
-    return {
-        "file": str(path),
-        "complete": log.complete,
-        "status": log.status,
-        "problem": log.problem,
-        "topics": {topic: len(msgs) for topic, msgs in log.messages.items()},
-        "runbot_log": TICK_TOPIC in log.messages,
-        "ticks": len(ticks),
-        "span_s": span,
-        "missed_ticks": missed,
-        "metadata": sorted(log.metadata),
-        "events": [f"{e.get('kind')}@{e.get('tick')}: {e.get('message')}" for e in events],
-    }
-
-
-def _json_or_raw(data: bytes) -> Any:
-    """A message as JSON where it is JSON, else its size (a foreign file's other encodings)."""
-    try:
-        return orjson.loads(data)
-    except orjson.JSONDecodeError:
-        return len(data)
-
-
-def _count(timing: Any) -> int:
-    value = timing.get("missed", 0) if isinstance(timing, dict) else 0
-    return value if isinstance(value, int) and not isinstance(value, bool) else 0
+        raise LogError(f"{out}: cannot write: {exc.strerror}") from None
+    except LogError:
+        partial.unlink(missing_ok=True)
+        raise
+    return copier.messages
 
 
 # -- log tools: info, cat, export, merge ----------------------------------------------------
@@ -596,68 +599,15 @@ def merge(parts: list[Path], out: Path) -> Recovered:
     """Join the parts of a rotated run (or any MCAP files) into one, in the order given:
     schemas and channels matched by content, every message, the metadata and attachments of
     each name once (the first part's). ``out`` may not be one of the parts."""
-    from mcap.writer import CompressionType, Writer
-
     if not parts:
         raise LogError("log merge needs at least one part")
     for part in parts:
         check_mcap(part)
         if same_file(part, out):
             raise LogError(f"{out}: is one of the parts being merged; pass another output")
-    if out.is_dir() or not out.parent.is_dir():
-        raise LogError(f"{out}: not a file in an existing folder")
-    count = 0
-    worst = ScanState()
-    partial = out.with_name(f".{out.name}.partial")
-    try:
-        with partial.open("wb") as dst:
-            writer = Writer(dst, compression=CompressionType.ZSTD, enable_data_crcs=True)
-            writer.start(profile="runbot", library="runbot_hw log merge")
-            schema_ids: dict[tuple[str, str, bytes], int] = {}
-            channel_ids: dict[tuple[str, str, int], int] = {}
-            seen_meta: set[str] = set()
-            seen_att: set[str] = set()
-            for part in parts:
-                state = ScanState()
-                schemas: dict[int, int] = {}
-                channels: dict[int, int] = {}
-                for r in _records(part, state):
-                    if isinstance(r, Schema):
-                        key = (r.name, r.encoding, bytes(r.data))
-                        if key not in schema_ids:
-                            schema_ids[key] = writer.register_schema(r.name, r.encoding,
-                                                                     r.data)
-                        schemas[r.id] = schema_ids[key]
-                    elif isinstance(r, Channel) and r.id not in channels:
-                        ckey = (r.topic, r.message_encoding, schemas.get(r.schema_id, 0))
-                        if ckey not in channel_ids:
-                            channel_ids[ckey] = writer.register_channel(
-                                r.topic, r.message_encoding, ckey[2], r.metadata)
-                        channels[r.id] = channel_ids[ckey]
-                    elif isinstance(r, Message) and r.channel_id in channels:
-                        writer.add_message(channels[r.channel_id], r.log_time, r.data,
-                                           r.publish_time, r.sequence)
-                        count += 1
-                    elif isinstance(r, Metadata) and r.name not in seen_meta:
-                        if r.name != "log_part":
-                            seen_meta.add(r.name)
-                            writer.add_metadata(r.name, r.metadata)
-                    elif isinstance(r, Attachment) and r.name not in seen_att:
-                        seen_att.add(r.name)
-                        writer.add_attachment(r.create_time, r.log_time, r.name,
-                                              r.media_type, r.data)
-                if state.status != COMPLETE:
-                    raise LogError(f"{part}: {state.problem}; recover it first "
-                                   f"(`runbot log recover {part}`)")
-            writer.finish()
-        partial.replace(out)
-    except OSError as exc:
-        partial.unlink(missing_ok=True)
-        raise LogError(f"{out}: cannot write the merged log: {exc.strerror}") from None
-    except LogError:
-        partial.unlink(missing_ok=True)
-        raise
-    return Recovered(count, worst.status, worst.problem, out)
+    count = _copy(parts, out, "runbot_hw log merge", [ScanState() for _ in parts],
+                  require_complete=True)
+    return Recovered(count, COMPLETE, None, out)
 
 
 def pick(value: Any, fields: list[list[str]]) -> dict[str, Any]:
