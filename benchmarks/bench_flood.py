@@ -72,7 +72,7 @@ def run_case(clients: int, seconds: float, rate: float, workdir: Path) -> dict[s
     sock = workdir / f"ctl-{clients}.sock"
     daemon = subprocess.Popen(
         [sys.executable, "-m", "runbot_hw.cli", "run", "--config",
-         str(ROOT / "config" / "mock.yaml"), "--board", "mock://", "--rate", str(rate),
+         "mock", "--board", "mock://", "--rate", str(rate),
          "--duration", str(seconds), "--log-dir", str(logs), "--socket", str(sock)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for _ in range(500):

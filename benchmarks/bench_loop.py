@@ -38,7 +38,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from firmware_io.mock import MockBoard
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import SHIPPED, load_config
 from runbot_hw.loop import ControlLoop, RealTimePacer
 from runbot_hw.realtime import enter_realtime
 from runbot_hw.recording.writer import Recorder
@@ -211,7 +211,7 @@ def main() -> None:
     parser.add_argument("--rates", default="1000,250", help="comma-separated rates in Hz")
     parser.add_argument("--cpu", type=int, help="pin the timed thread to this CPU")
     args = parser.parse_args()
-    pipeline = build_pipeline(load_config(PROJECT_ROOT / "config" / "mock.yaml"))
+    pipeline = build_pipeline(load_config(SHIPPED / "config" / "mock.yaml"))
     rounds = max(1, round(args.seconds / args.round))
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, python "
           f"{platform.python_version()}; {args.seconds:g} s per variant in {rounds} rounds")

@@ -16,7 +16,7 @@ import statistics
 import time
 
 from firmware_io.mock import MockBoard
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import SHIPPED, load_config
 from runbot_hw.session import build_pipeline
 
 
@@ -48,7 +48,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--ticks", type=int, default=20_000)
     args = parser.parse_args()
-    pipeline = build_pipeline(load_config(PROJECT_ROOT / "config" / "mock.yaml"))
+    pipeline = build_pipeline(load_config(SHIPPED / "config" / "mock.yaml"))
     board = MockBoard(lockstep=True, noise_v=0.005, seed=1).open()
     samples, state = [], pipeline.initial_state()
     for _ in range(args.ticks):

@@ -88,9 +88,15 @@ class Calibration:
     def check_board(self, scheme: str) -> None:
         """Refuse to drive a board this calibration was not made for."""
         if self.board != scheme:
+            from runbot_hw.config import DEFAULT_CALIBRATIONS
+
+            hint = (f"--calibration {DEFAULT_CALIBRATIONS[scheme]} (shipped)"
+                    if scheme in DEFAULT_CALIBRATIONS else
+                    f"a calibration of this robot (`runbot calibrate --board {scheme}://... "
+                    "-o robot.yaml`, then --calibration robot.yaml)")
             raise ConfigError(
                 f"{self.source}: calibration of robot '{self.robot}' is for a '{self.board}' "
-                f"board, not '{scheme}://'; pass the matching --calibration"
+                f"board, not '{scheme}://'; pass {hint}"
             )
 
     def to_sensors(self, raw: RawSample) -> SensorFrame:

@@ -1,7 +1,10 @@
 """The daemon's configuration: one YAML file, CLI flags override it.
 
-Relative paths in a config file are relative to that file. Without ``--config`` the bundled
-``config/runbot.yaml`` is used. Errors name the file, the key and what was expected.
+A file value is a bare name of a shipped file (``calibration: sim``, ``im: paper-table2``,
+``gait_file: gaits``; see :func:`shipped_file`) or a path, relative to the config file's
+folder. Without ``--config`` the shipped ``config/runbot.yaml`` is used; without ``log_dir``
+logs go to ``./logs`` in the working folder. Errors name the file, the key and what was
+expected.
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +23,31 @@ from runbot_hw.stages.internal_model import DEFAULT_ANGLE_RANGE_DEG, IMWeights
 from runbot_hw.yamlfile import Fields, load_yaml
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_CONFIG = PROJECT_ROOT / "config" / "runbot.yaml"
+"""The source tree (tests, docs and benchmarks live there; nothing installed needs it)."""
+SHIPPED = Path(str(resources.files("runbot_hw") / "shipped"))
+"""Configs, calibrations, gait profiles and IM weights that come with the package."""
+DEFAULT_CONFIG = SHIPPED / "config" / "runbot.yaml"
+SHIPPED_FOLDERS = {"calibration": "calibration", "im": "calibration/im",
+                   "gait_file": "calibration", "config": "config"}
+DEFAULT_CALIBRATIONS = {"sim": "sim", "mock": "mock"}
+"""The shipped calibration for each kind of robot electronics that has one."""
+
+
+def shipped_file(key: str, name: str) -> Path:
+    """The shipped file a bare name stands for (``calibration: sim`` →
+    shipped/calibration/sim.yaml)."""
+    return SHIPPED / SHIPPED_FOLDERS[key] / f"{name}.yaml"
+
+
+def is_bare_name(value: str) -> bool:
+    """A value with no folder and no suffix names a shipped file."""
+    return "/" not in value and "\\" not in value and not value.endswith((".yaml", ".yml")) \
+        and value not in ("", ".", "..")
+
+
+def shipped_names(key: str) -> list[str]:
+    folder = SHIPPED / SHIPPED_FOLDERS[key]
+    return sorted(p.stem for p in folder.glob("*.yaml"))
 MAX_RATE_HZ = 1000.0
 
 
@@ -72,18 +100,40 @@ def load_config(path: Path | None = None) -> Config:
     config = Config(
         rate_hz=rate,
         board=f.get("board", str, "mock://"),
-        calibration=f.path("calibration"),
-        im=f.path("im"),
-        gait_file=f.path("gait_file"),
+        calibration=_file(f, "calibration"),
+        im=_file(f, "im"),
+        gait_file=_file(f, "gait_file"),
         gait=f.get("gait", str, "default"),
         w=f.number("w", 0.0, lo=W_RANGE[0], hi=W_RANGE[1]),
-        log_dir=f.path("log_dir"),
+        log_dir=f.path("log_dir") if f.has("log_dir") else Path("logs"),
         log_rotate_mb=f.number("log_rotate_mb", 512.0, lo=1.0, hi=1e6),
         log_rotate_min=f.number("log_rotate_min", 60.0, lo=0.1, hi=1e6),
         source=str(path),
     )
     f.done()
     return config
+
+
+def _file(f: Fields, key: str) -> Path:
+    """A file key: a bare name of a shipped file, or a path relative to the config's folder."""
+    value = f.get(key, str)
+    if not is_bare_name(value):
+        return f.path(key)
+    path = shipped_file(key, value)
+    if not path.is_file():
+        raise f.error(key, f"no shipped file named {value!r}; shipped: "
+                      f"{', '.join(shipped_names(key))} (or give a path, e.g. ./{value}.yaml)")
+    return path
+
+
+def resolve_file(key: str, value: Path) -> Path:
+    """A command-line file option: a bare name of a shipped file, or a path as given."""
+    text = str(value)
+    if is_bare_name(text) and not value.exists():
+        path = shipped_file(key, text)
+        if path.is_file():
+            return path
+    return value
 
 
 def load_gait(path: Path, name: str) -> GaitProfile:

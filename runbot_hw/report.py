@@ -9,10 +9,11 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from runbot_hw import experiments as ex
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import load_config
 from runbot_hw.plots import plot_curves
 
-DOCS = PROJECT_ROOT / "docs"
+DOCS = Path("docs")
+"""The report's folder, in the working folder (the source tree's docs/ when run there)."""
 W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2]
 
 

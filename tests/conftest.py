@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from firmware_io.mock import MockBoard
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import SHIPPED, load_config
 from runbot_hw.pipeline import Pipeline
 from runbot_hw.session import build_pipeline
 
@@ -13,7 +13,7 @@ from runbot_hw.session import build_pipeline
 @pytest.fixture(scope="session")
 def pipeline() -> Pipeline:
     """The mock board's pipeline (config/mock.yaml)."""
-    return build_pipeline(load_config(PROJECT_ROOT / "config" / "mock.yaml"))
+    return build_pipeline(load_config(SHIPPED / "config" / "mock.yaml"))
 
 
 @pytest.fixture

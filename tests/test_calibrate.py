@@ -15,7 +15,7 @@ from firmware_io.sim.hidden import HiddenRobot
 from runbot_hw.calibrate import CalibrationRefused, Procedure, drift
 from runbot_hw.calibration import load_calibration, parse_calibration
 from runbot_hw.cli import EXIT_FAULT, main
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import SHIPPED, load_config
 from runbot_hw.session import build_pipeline
 from runbot_hw.trial import run_trial
 
@@ -97,7 +97,7 @@ def test_contacts_of_a_walk_are_classified_and_the_robot_walks(auto_cal, tmp_pat
 def test_the_default_file_matches_robot_zero_and_a_reversed_pot_is_reported():
     board = open_board("sim://?jig=1&robot=0").open()
     measured = Procedure(board, say=quiet).run("sim", "sim")
-    shipped = load_calibration(PROJECT_ROOT / "calibration" / "sim.yaml")
+    shipped = load_calibration(SHIPPED / "calibration" / "sim.yaml")
     assert drift(measured, shipped) == []
     joints = list(shipped.joints)
     joints[2] = replace(joints[2], gain_deg_per_v=-joints[2].gain_deg_per_v)
@@ -184,7 +184,7 @@ def test_cli_writes_the_file_keeps_a_backup_and_checks(tmp_path, capsys):
     assert out.with_suffix(".yaml.bak").exists()
     assert main(["calibrate", "--auto", "--board", url, "--check", str(out)]) == 0
     code = main(["calibrate", "--auto", "--board", url,
-                 "--check", str(PROJECT_ROOT / "calibration" / "sim.yaml")])
+                 "--check", str(SHIPPED / "calibration" / "sim.yaml")])
     assert code == EXIT_FAULT and "drift:" in capsys.readouterr().out
 
 

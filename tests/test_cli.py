@@ -1,11 +1,11 @@
 import pytest
 
 from runbot_hw.cli import EXIT_FAULT, EXIT_INPUT, main
-from runbot_hw.config import PROJECT_ROOT
+from runbot_hw.config import SHIPPED
 from runbot_hw.recording.reader import read_log
 from runbot_hw.recording.schemas import EVENT_TOPIC, TICK_TOPIC
 
-MOCK = str(PROJECT_ROOT / "config" / "mock.yaml")
+MOCK = str(SHIPPED / "config" / "mock.yaml")
 
 
 def only_log(log_dir):
@@ -70,12 +70,28 @@ def test_a_terminating_signal_safe_offs_and_finishes_the_log(tmp_path, signame):
     assert len(log.topic(TICK_TOPIC)) > 100
 
 
-def test_mismatched_calibration_is_refused(tmp_path, capsys):
-    # the default config carries the simulated robot's calibration
-    code = main(["run", "--board", "mock://", "--duration", "1", "--log-dir", str(tmp_path)])
+def test_a_board_brings_its_calibration_but_a_mismatch_is_refused(tmp_path, capsys):
+    from runbot_hw.recording.reader import read_log as read
+
+    # the default config carries the simulated robot's calibration; --board mock:// alone
+    # takes the shipped mock calibration instead
+    code = main(["run", "--board", "mock://", "--duration", "0.2", "--no-socket",
+                 "--log-dir", str(tmp_path)])
+    assert code == 0, capsys.readouterr().err
+    (log,) = tmp_path.glob("*.mcap")
+    assert read(log).metadata["calibration"]["board"] == "mock"
+    log.unlink()
+    # a calibration given for another kind of board is still refused, naming what to pass
+    code = main(["run", "--board", "mock://", "--calibration", "sim", "--duration", "1",
+                 "--no-socket", "--log-dir", str(tmp_path)])
     err = capsys.readouterr().err
     assert code == EXIT_INPUT and "'sim' board, not 'mock://'" in err
+    assert "--calibration mock (shipped)" in err
     assert not list(tmp_path.glob("*.mcap"))
+    code = main(["run", "--board", "usbdux://", "--duration", "1", "--no-socket",
+                 "--log-dir", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == EXIT_INPUT and "runbot calibrate --board usbdux://" in err
 
 
 def test_a_log_that_cannot_be_written_ends_with_a_clear_error_and_a_recoverable_file(tmp_path):

@@ -10,17 +10,17 @@ import yaml
 
 from runbot_hw.calibration import load_calibration
 from runbot_hw.cli import EXIT_INPUT, main
-from runbot_hw.config import PROJECT_ROOT, load_config, load_im
+from runbot_hw.config import SHIPPED, load_config, load_im
 from runbot_hw.errors import ConfigError
 
-CAL = PROJECT_ROOT / "calibration" / "mock.yaml"
-IM = PROJECT_ROOT / "calibration" / "im" / "paper-table2.yaml"
+CAL = SHIPPED / "calibration" / "mock.yaml"
+IM = SHIPPED / "calibration" / "im" / "paper-table2.yaml"
 
 
 def write_config(tmp_path: Path, **changes) -> Path:
     data = {
         "rate_hz": 250, "board": "mock://", "calibration": str(CAL), "im": str(IM),
-        "gait_file": str(PROJECT_ROOT / "calibration" / "gaits.yaml"), "gait": "default",
+        "gait_file": str(SHIPPED / "calibration" / "gaits.yaml"), "gait": "default",
         "w": 0.05, "log_dir": str(tmp_path / "logs"),
     }
     data.update(changes)

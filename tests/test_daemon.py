@@ -19,7 +19,7 @@ import pytest
 
 from firmware_io.mock import MockBoard, MockFault
 from firmware_io.samples import JOINTS
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import SHIPPED, load_config
 from runbot_hw.daemon import run_daemon
 from runbot_hw.loop import ControlLoop, LockstepPacer
 from runbot_hw.recording.reader import read_log, recover
@@ -28,7 +28,7 @@ from runbot_hw.safety import SafetyMonitor
 from runbot_hw.service import Notifier, parse_request, request
 from runbot_hw.session import build_pipeline
 
-MOCK = PROJECT_ROOT / "config" / "mock.yaml"
+MOCK = SHIPPED / "config" / "mock.yaml"
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,12 @@ from pathlib import Path
 import pytest
 
 from runbot_hw.cli import EXIT_INPUT, main
-from runbot_hw.config import PROJECT_ROOT, load_im
+from runbot_hw.config import PROJECT_ROOT, SHIPPED, load_im
 from runbot_hw.errors import ConfigError
 from runbot_hw.fann import from_fann, to_fann
 from runbot_hw.stages.internal_model import forward
 
-TABLE2 = PROJECT_ROOT / "calibration" / "im" / "paper-table2.yaml"
+TABLE2 = SHIPPED / "calibration" / "im" / "paper-table2.yaml"
 
 
 def test_table2_numbering_is_fanns():

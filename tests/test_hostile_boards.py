@@ -27,7 +27,7 @@ from firmware_io.serial_bridge.driver import MAX_PENDING, SerialBridgeBoard
 from firmware_io.serial_bridge.emulator import PtyEmulator
 from firmware_io.usbdux.driver import UsbDuxBoard
 from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import SHIPPED, load_config
 from runbot_hw.loop import ControlLoop, LockstepPacer
 from runbot_hw.recording.reader import read_log
 from runbot_hw.recording.schemas import EVENT_TOPIC
@@ -35,7 +35,7 @@ from runbot_hw.safety import SafetyMonitor
 from runbot_hw.session import build_pipeline
 from runbot_hw.stages.internal_model import IMWeights
 
-MOCK_CONFIG = PROJECT_ROOT / "config" / "mock.yaml"
+MOCK_CONFIG = SHIPPED / "config" / "mock.yaml"
 MOCK = str(MOCK_CONFIG)
 NAN, INF = math.nan, math.inf
 BAD_COMMANDS = [

@@ -22,14 +22,14 @@ from firmware_io.board import Board, open_board
 from firmware_io.errors import BoardConfigError
 from runbot_hw.calibration import load_calibration
 from runbot_hw.commands import BY_NAME, REQUESTS
-from runbot_hw.config import PROJECT_ROOT, load_config, load_gaits, load_im
+from runbot_hw.config import PROJECT_ROOT, SHIPPED, load_config, load_gaits, load_im
 from runbot_hw.errors import ConfigError
 from runbot_hw.fann import from_fann, load_fann, to_fann
 from runbot_hw.service import parse_request, request
 from runbot_hw.session import build_pipeline
 
-CAL = PROJECT_ROOT / "calibration"
-MOCK = PROJECT_ROOT / "config" / "mock.yaml"
+CAL = SHIPPED / "calibration"
+MOCK = SHIPPED / "config" / "mock.yaml"
 FILES = {
     "calibration": (CAL / "sim.yaml", load_calibration),
     "gaits": (CAL / "gaits.yaml", load_gaits),

@@ -15,14 +15,14 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from runbot_hw.config import PROJECT_ROOT
+from runbot_hw.config import PROJECT_ROOT, SHIPPED
 from runbot_hw.errors import LogError
 from runbot_hw.recording.reader import describe, read_log, recover
 from runbot_hw.recording.schemas import TICK_TOPIC
 from runbot_hw.replay import replay
 
 GOLDEN = PROJECT_ROOT / "tests" / "data" / "golden-sim-track1.mcap"
-MOCK = str(PROJECT_ROOT / "config" / "mock.yaml")
+MOCK = str(SHIPPED / "config" / "mock.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -191,7 +191,7 @@ def test_no_command_overwrites_its_input(tmp_path, capsys):
         code, err = run_cli(capsys, *argv)
         assert code in (2, 3) and "input" in one_error_line(err), (argv, err)
         assert log.read_bytes() == before, argv
-    im = PROJECT_ROOT / "calibration" / "im" / "paper-table2.yaml"
+    im = SHIPPED / "calibration" / "im" / "paper-table2.yaml"
     copy = tmp_path / "im.yaml"
     copy.write_bytes(im.read_bytes())
     code, err = run_cli(capsys, "im", "export", str(copy), "--out", str(copy))

@@ -2,7 +2,7 @@ import dataclasses
 
 import pytest
 
-from runbot_hw.config import PROJECT_ROOT, load_im
+from runbot_hw.config import SHIPPED, load_im
 from runbot_hw.stages.internal_model import (
     ALL_INPUTS,
     IMState,
@@ -11,7 +11,7 @@ from runbot_hw.stages.internal_model import (
     normalise_angle,
 )
 
-TABLE2 = load_im(PROJECT_ROOT / "calibration" / "im" / "paper-table2.yaml")
+TABLE2 = load_im(SHIPPED / "calibration" / "im" / "paper-table2.yaml")
 
 
 def test_table2_file_holds_the_paper_numbers():

@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from firmware_io.mock import MockBoard
-from runbot_hw.config import PROJECT_ROOT, load_gait
+from runbot_hw.config import SHIPPED, load_gait
 from runbot_hw.loop import ControlLoop, LockstepPacer
 
 
@@ -36,7 +36,7 @@ def test_replaying_the_samples_reproduces_the_outputs(pipeline):
 def test_leg_network_alternates_on_the_mock(pipeline):
     result, records, board = run_mock(pipeline, 5 * 250)
     assert result.fault is None and result.ticks == 1250
-    gait = load_gait(PROJECT_ROOT / "calibration" / "gaits.yaml", "default")
+    gait = load_gait(SHIPPED / "calibration" / "gaits.yaml", "default")
     theta = gait.aea_deg
     # the order in which the hips cross their AEA threshold going forward
     crossings = []

@@ -77,13 +77,13 @@ FULL_DISK_RUN = """
 import json, sys
 from pathlib import Path
 from firmware_io.mock import MockBoard
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import PROJECT_ROOT, SHIPPED, load_config
 from runbot_hw.session import build_pipeline
 from runbot_hw.loop import ControlLoop, LockstepPacer
 from runbot_hw.recording.writer import Recorder
 from runbot_hw.service import status_line
 
-pipeline = build_pipeline(load_config(PROJECT_ROOT / "config" / "mock.yaml"))
+pipeline = build_pipeline(load_config(SHIPPED / "config" / "mock.yaml"))
 board = MockBoard(lockstep=True, noise_v=0.05, seed=1).open()
 recorder = Recorder(Path(sys.argv[1]) / "run.mcap", queue_size=100_000)
 loop = ControlLoop(board, pipeline, recorder, LockstepPacer(), max_ticks=30_000)

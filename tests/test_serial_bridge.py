@@ -15,7 +15,7 @@ from firmware_io.samples import JOINTS, RawCommand
 from firmware_io.serial_bridge import framing
 from firmware_io.serial_bridge.driver import SerialBridgeBoard
 from firmware_io.serial_bridge.emulator import PtyEmulator
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import SHIPPED, load_config
 from runbot_hw.loop import ControlLoop, LockstepPacer
 from runbot_hw.safety import SafetyMonitor
 from runbot_hw.session import build_pipeline
@@ -120,7 +120,7 @@ def test_version_mismatch_is_refused_clearly():
 
 
 def test_unplugged_mid_run_latches_safe_off():
-    pipeline = build_pipeline(load_config(PROJECT_ROOT / "config" / "mock.yaml"))
+    pipeline = build_pipeline(load_config(SHIPPED / "config" / "mock.yaml"))
     board = bridge(realtime=False).open()
     loop = ControlLoop(board, pipeline, None, LockstepPacer(), max_ticks=400, latch=True,
                        safety=SafetyMonitor(pipeline.calibration, 250.0))

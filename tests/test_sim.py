@@ -24,7 +24,7 @@ from firmware_io.sim.tracks import (
     track,
 )
 from runbot_hw.calibration import MotorCal, load_calibration
-from runbot_hw.config import PROJECT_ROOT, load_config
+from runbot_hw.config import SHIPPED, load_config
 from runbot_hw.recording.reader import read_log
 from runbot_hw.recording.schemas import TICK_TOPIC, TRUTH_TOPIC
 from runbot_hw.session import build_pipeline
@@ -103,7 +103,7 @@ def test_model_numbers_match_the_readme():
 
 
 def test_shipped_calibration_is_robot_zero():
-    shipped = yaml.safe_load((PROJECT_ROOT / "calibration" / "sim.yaml").read_text())
+    shipped = yaml.safe_load((SHIPPED / "calibration" / "sim.yaml").read_text())
     exact = calibration_data(HiddenRobot.draw(0))
     for key in ("joints", "feet", "accel", "motors", "ubc"):
         assert shipped[key] == exact[key], key
@@ -199,5 +199,5 @@ def test_ground_truth_goes_to_its_own_topic(sim_pipeline, tmp_path):
 
 
 def test_calibration_file_loads():
-    cal = load_calibration(PROJECT_ROOT / "calibration" / "sim.yaml")
+    cal = load_calibration(SHIPPED / "calibration" / "sim.yaml")
     assert cal.board == "sim" and cal.motors[2].sign == -1

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from runbot_hw.cli.common import EXIT_FAULT, add_out, add_settings, check_output, number
-from runbot_hw.config import load_config
+from runbot_hw.config import load_config, resolve_file
 
 
 def register(sub: Any) -> None:
@@ -26,7 +26,7 @@ def register(sub: Any) -> None:
                      "sim://?jig=1)")
     cal.add_argument("--robot", default="robot", help="robot name written into the file")
     cal.add_argument("--auto", action="store_true", help="no prompts")
-    add_out(cal, "output (default calibration/<robot>.yaml; the old file is kept as .bak)",
+    add_out(cal, "output (default ./<robot>.yaml; an old file is kept as .bak)",
             metavar="YAML")
     cal.add_argument("--check", type=Path, metavar="YAML",
                      help="compare against this calibration instead of writing one")
@@ -39,10 +39,9 @@ def calibrate_command(args: argparse.Namespace) -> int:
     from firmware_io.board import open_board
     from runbot_hw.calibrate import Procedure, drift, write_calibration
     from runbot_hw.calibration import load_calibration
-    from runbot_hw.config import PROJECT_ROOT
 
-    config = load_config(args.config)
-    out = args.out or PROJECT_ROOT / "calibration" / f"{args.robot}.yaml"
+    config = load_config(resolve_file("config", args.config) if args.config else None)
+    out = args.out or Path(f"{args.robot}.yaml")
     if not args.check:
         check_output(out, "the calibration")
     else:

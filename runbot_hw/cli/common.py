@@ -17,7 +17,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 
-from runbot_hw.config import Config, load_config
+from runbot_hw.config import (
+    DEFAULT_CALIBRATIONS,
+    Config,
+    load_config,
+    resolve_file,
+    shipped_file,
+)
 from runbot_hw.errors import ConfigError
 from runbot_hw.stages.body_controller import W_RANGE
 
@@ -112,12 +118,39 @@ def add_settings(parser: argparse.ArgumentParser, *names: str, sweep_w: bool = F
 
 
 def settings(args: argparse.Namespace) -> Config:
-    """The config file with the command's overrides applied."""
+    """The config file with the command's overrides applied. Bare names of shipped files
+    work on the command line too (``--calibration mock``, ``--config mock``); a board chosen
+    by ``--board`` without ``--calibration`` brings its kind's shipped calibration when the
+    config's is for another kind (``--board mock://`` alone works)."""
     overrides = {name: getattr(args, name, None) for name in SETTINGS if name != "config"}
     if isinstance(overrides.get("w"), list):
         overrides["w"] = None  # a sweep: each run sets its own
+    for key in ("calibration", "im"):
+        value = overrides.get(key)
+        if value is not None:
+            overrides[key] = resolve_file(key, value)
     overrides["rate_hz"] = getattr(args, "rate_hz", None)
-    return load_config(getattr(args, "config", None)).replace(**overrides)
+    config_path = getattr(args, "config", None)
+    if config_path is not None:
+        config_path = resolve_file("config", config_path)
+    config = load_config(config_path).replace(**overrides)
+    if overrides.get("board") is not None and overrides.get("calibration") is None:
+        config = config.replace(calibration=matching_calibration(config))
+    return config
+
+
+def matching_calibration(config: Config) -> Path:
+    """The config's calibration if it fits the board's kind, else the shipped one for that
+    kind (when there is one; else the config's, which the daemon then refuses by name)."""
+    from firmware_io.board import open_board
+    from runbot_hw.calibration import load_calibration
+
+    kind = open_board(config.board, rate_hz=config.rate_hz).calibration_kind
+    if load_calibration(config.calibration).board == kind or kind not in DEFAULT_CALIBRATIONS:
+        return config.calibration
+    path = shipped_file("calibration", DEFAULT_CALIBRATIONS[kind])
+    log.debug(f"board {config.board}: using the shipped calibration {path}")
+    return path
 
 
 def add_out(parser: argparse.ArgumentParser, what: str, *, required: bool = False,

@@ -1,0 +1,13 @@
+# The default config: runbot run / runbot sim against the simulated RunBot.
+# A bare name (sim, sim-level, gaits) is a file shipped with runbot_hw; a path (./x.yaml,
+# ../calibration/robot.yaml, /etc/runbot/robot.yaml) is relative to this file's folder.
+rate_hz: 250
+board: sim://?track=level
+calibration: sim        # the simulated robot's; `runbot calibrate` makes one for a real robot
+im: sim-level           # trained on the simulated robot; paper-table2 is the paper's (Table 2)
+gait_file: gaits
+gait: default
+w: 0.0
+# log_dir: /var/log/runbot   # default: ./logs in the working folder (the unit passes --log-dir)
+log_rotate_mb: 512      # the log continues in a new file past this size...
+log_rotate_min: 60      # ...or this age
