@@ -105,7 +105,7 @@ def load_config(path: Path | None = None) -> Config:
         gait_file=_file(f, "gait_file"),
         gait=f.get("gait", str, "default"),
         w=f.number("w", 0.0, lo=W_RANGE[0], hi=W_RANGE[1]),
-        log_dir=f.path("log_dir") if f.has("log_dir") else Path("logs"),
+        log_dir=f.path("log_dir") if f.has("log_dir") else Path("logs").absolute(),
         log_rotate_mb=f.number("log_rotate_mb", 512.0, lo=1.0, hi=1e6),
         log_rotate_min=f.number("log_rotate_min", 60.0, lo=0.1, hi=1e6),
         source=str(path),

@@ -21,7 +21,7 @@ def pyplot():  # type: ignore[no-untyped-def]
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError as exc:
-        raise RunbotError("plotting needs matplotlib: pip install 'runbot_hw[plot]'") from exc
+        raise RunbotError(f"plotting needs matplotlib, which cannot be imported: {exc}") from exc
     return plt
 
 

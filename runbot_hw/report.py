@@ -46,7 +46,7 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
         f"Exp. 2 {t3 - t2:.0f} s). Regenerate with `.venv/bin/runbot experiment report`.",
         "The controller, the IM and the body controller are the daemon's own; the robot is",
         "`sim://` (firmware_io/sim/README.md) seen through its calibration. The IM used in Exp. 1",
-        "and 2 is the config's (`calibration/im/sim-level.yaml`), trained by `runbot train-im` on",
+        "and 2 is the config's (shipped `sim-level`), trained by `runbot train-im` on",
         "ten 40 s level walks with the UBC at zero, as the paper did.",
         "",
         "## Fig. 4: learning curves by input set",
