@@ -22,6 +22,7 @@ from pathlib import Path
 from firmware_io.board import open_board
 from runbot_hw.config import Config, load_gaits
 from runbot_hw.errors import LogError
+from runbot_hw.live import LiveView
 from runbot_hw.loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
 from runbot_hw.realtime import SWITCH_INTERVAL_S, enter_realtime, release_wakeup_latency
 from runbot_hw.recording.writer import Recorder, log_path
@@ -51,7 +52,8 @@ class RunResult:
 async def run_daemon(config: Config, duration_s: float | None = None,
                      socket_path: Path | None = None, notify: Notifier | None = None,
                      latch: bool = True, realtime: bool = True,
-                     heartbeat_s: float | None = None, cpu: int | None = None) -> RunResult:
+                     heartbeat_s: float | None = None, cpu: int | None = None,
+                     live: LiveView | None = None) -> RunResult:
     """Run the controller until ``duration_s`` of ticks or a signal.
 
     A fault latches the loop in safe-off (``latch``) until ``runbot ctl reset``; with
@@ -90,7 +92,8 @@ async def run_daemon(config: Config, duration_s: float | None = None,
         board.open()
         recorder = Recorder(path, log_metadata(config, pipeline, board), source_files(config),
                             rotate_bytes=round(config.log_rotate_mb * 2**20),
-                            rotate_s=config.log_rotate_min * 60.0)
+                            rotate_s=config.log_rotate_min * 60.0,
+                            taps=[live.tap] if live else None)
         try:
             pacer = LockstepPacer() if board.clocked else RealTimePacer(config.rate_hz)
             max_ticks = None if duration_s is None else round(duration_s * config.rate_hz)
@@ -99,6 +102,7 @@ async def run_daemon(config: Config, duration_s: float | None = None,
                 safety=SafetyMonitor(pipeline.calibration, config.rate_hz), gaits=gaits,
                 heartbeat_s=heartbeat_s, gc_every=round(config.rate_hz),
             )
+            loop.live = live
             if socket_path is not None:
                 server = ControlServer(loop, socket_path)
                 await server.start()
@@ -157,6 +161,8 @@ async def run_daemon(config: Config, duration_s: float | None = None,
                 recorder.close()
             except LogError as exc:
                 log_error = str(exc)
+            if live is not None:
+                live.close()
     finally:
         for sig in STOP_SIGNALS if handle_signals else ():
             aio.remove_signal_handler(sig)

@@ -207,6 +207,8 @@ class ControlLoop:
         self.gc_every = gc_every
         self.timing = TimingStats()
         self._commands: queue.Queue[Command] = queue.Queue(maxsize=COMMAND_QUEUE)
+        self.live: Any = None
+        """A live view (runbot_hw.live) whose status ``status`` reports, if any."""
         self._publish()
         self.board_description: dict[str, Any] = board.describe()
         self._described_ns = time.monotonic_ns()
@@ -243,6 +245,8 @@ class ControlLoop:
             r = self.recorder
             status["log"] = {"file": str(r.paths[-1]), "written": r.written,
                              "dropped": r.dropped, "problem": r.problem}
+        if self.live is not None:
+            status["live"] = self.live.status()
         return status
 
     def _apply(self, name: str, arg: Any) -> Any:

@@ -13,6 +13,7 @@ from urllib.parse import urlencode
 from firmware_io.board import open_board
 from firmware_io.sim.board import Outcome, SimBoard
 from runbot_hw.config import Config
+from runbot_hw.live import LiveView
 from runbot_hw.loop import ControlLoop, LockstepPacer, RealTimePacer
 from runbot_hw.pipeline import Pipeline, TickRecord
 from runbot_hw.recording.writer import Recorder, log_path
@@ -58,6 +59,7 @@ def run_trial(
     pipeline: Pipeline | None = None,
     board_options: dict[str, Any] | None = None,
     stop: threading.Event | None = None,
+    live: LiveView | None = None,
 ) -> TrialResult:
     """Run one trial; ``config.w`` is the body controller's weight."""
     pipeline = pipeline or build_pipeline(config)
@@ -91,7 +93,7 @@ def run_trial(
                                 {**log_metadata(config, pipeline, board), "trial": {
                                     "track": track, "seed": seed, "w": pipeline.w,
                                     "duration_s": duration_s}},
-                                source_files(config))
+                                source_files(config), taps=[live.tap] if live else None)
             recorder.event("start", f"{url} w={pipeline.w}")
         try:
             pacer = RealTimePacer(config.rate_hz) if realtime else LockstepPacer()

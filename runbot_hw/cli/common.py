@@ -153,6 +153,25 @@ def matching_calibration(config: Config) -> Path:
     return path
 
 
+def add_live(parser: argparse.ArgumentParser) -> None:
+    """``--live [HOST:]PORT``: serve the run to Foxglove (runbot_hw.live)."""
+    parser.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="[HOST:]PORT",
+                        help="serve the run's topics live to Foxglove over its WebSocket "
+                        "protocol (default 127.0.0.1:8765; only loopback unless a host is "
+                        "given); open Foxglove, 'Open connection', ws://HOST:PORT")
+
+
+def start_live(text: str | None) -> Any:
+    """The live view for ``--live``, or None."""
+    if text is None:
+        return None
+    from runbot_hw.live import LiveView, parse_address
+
+    view = LiveView(parse_address(text))
+    log.info(f"live view: ws://{view.address.host}:{view.port} (Foxglove: Open connection)")
+    return view
+
+
 def add_out(parser: argparse.ArgumentParser, what: str, *, required: bool = False,
             metavar: str = "FILE") -> None:
     """``-o/--out``: every command's output file has this name."""

@@ -11,12 +11,14 @@ from firmware_io.board import known_schemes
 from runbot_hw.cli.common import (
     EXIT_BOARD,
     EXIT_FAULT,
+    add_live,
     add_settings,
     integer,
     log,
     number,
     positive,
     settings,
+    start_live,
 )
 
 
@@ -48,6 +50,7 @@ def register(sub: Any) -> None:
     run.add_argument("--exit-on-fault", action="store_true",
                      help="end the run on a fault (exit 1) instead of latching in safe-off "
                      "until `runbot ctl reset`")
+    add_live(run)
     run.set_defaults(func=run_command)
 
     off = sub.add_parser(
@@ -66,7 +69,8 @@ def run_command(args: argparse.Namespace) -> int:
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
     result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
                                     latch=not args.exit_on_fault, realtime=not args.no_rt,
-                                    heartbeat_s=args.heartbeat, cpu=args.cpu))
+                                    heartbeat_s=args.heartbeat, cpu=args.cpu,
+                                    live=start_live(args.live)))
     loop = result.loop
     print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
     if result.log_error:

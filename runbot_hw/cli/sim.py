@@ -7,7 +7,17 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from runbot_hw.cli.common import add_settings, check_output, number, positive, seed, settings
+from runbot_hw.cli.common import (
+    add_live,
+    add_settings,
+    check_output,
+    number,
+    positive,
+    seed,
+    settings,
+    start_live,
+)
+from runbot_hw.errors import ConfigError
 
 if TYPE_CHECKING:
     from firmware_io.sim.board import Outcome
@@ -29,6 +39,9 @@ def register(sub: Any) -> None:
     sim.add_argument("--duration", type=positive, default=60.0, metavar="S",
                      help="seconds (default 60)")
     sim.add_argument("--realtime", action="store_true", help="pace to wall-clock time")
+    add_live(sim)
+    sim.add_argument("--fast", action="store_true",
+                     help="with --live: run as fast as the simulator goes, not in real time")
     sim.add_argument("--lean", type=number(0.0, 180.0), metavar="DEG",
                      help="hold the UBC at DEG degrees, overriding the controller")
     sim.add_argument("--lean-from", type=number(0.0, 1000.0), default=0.0, metavar="M",
@@ -54,10 +67,19 @@ def sim_command(args: argparse.Namespace) -> int:
 
     config = settings(args)
     check_output(args.plot, "sim --plot")
+    if args.live is not None and args.no_log:
+        raise ConfigError("sim --live serves what is logged: drop --no-log")
+    live = start_live(args.live)
+    realtime = args.realtime or (live is not None and not args.fast)
     options = {"robot": args.robot, "lean_deg": args.lean,
                "lean_from_m": args.lean_from if args.lean is not None else None}
-    result = run_trial(config, track=args.track, seed=args.seed, duration_s=args.duration,
-                       realtime=args.realtime, log=not args.no_log, board_options=options)
+    try:
+        result = run_trial(config, track=args.track, seed=args.seed, duration_s=args.duration,
+                           realtime=realtime, log=not args.no_log, board_options=options,
+                           live=live)
+    finally:
+        if live is not None:
+            live.close()
     o = result.outcome
     if args.plot:
         from runbot_hw.plots import plot_trial

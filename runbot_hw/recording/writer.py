@@ -21,7 +21,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -92,8 +92,12 @@ class Recorder:
         queue_size: int = 4096,
         rotate_bytes: int | None = None,
         rotate_s: float | None = None,
+        taps: list[Callable[[str, bytes, int], None]] | None = None,
     ) -> None:
         self.path = path
+        self.taps = list(taps or [])
+        """Called on the writer thread with (topic, encoded message, log time ns) for each
+        message written: the live view. They must not block or raise."""
         self.paths: list[Path] = []
         self.dropped_queue = 0
         """Records dropped because the writer fell behind (control thread's count)."""
@@ -176,10 +180,12 @@ class Recorder:
                   {"kind": kind, "message": message, "tick": None, "level": level})
 
     def _add(self, topic: str, log_ns: int, pub_ns: int, seq: int, body: Any) -> None:
-        self._writer.add_message(self._channels[topic], log_time=log_ns,
-                                 data=orjson.dumps(body), publish_time=pub_ns,
-                                 sequence=seq % 2**32)
+        data = orjson.dumps(body)
+        self._writer.add_message(self._channels[topic], log_time=log_ns, data=data,
+                                 publish_time=pub_ns, sequence=seq % 2**32)
         self.written += 1
+        for tap in self.taps:
+            tap(topic, data, log_ns)
 
     def _maybe_rotate(self) -> None:
         """Finish this file and continue in the next when it is big or old enough."""

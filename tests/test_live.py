@@ -1,0 +1,105 @@
+"""The live view: a WebSocket client speaking the Foxglove protocol subscribes to a running
+daemon's /runbot/tick and decodes what arrives against the log's own schema."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import threading
+from dataclasses import replace
+
+import pytest
+
+from runbot_hw.config import SHIPPED, load_config
+from runbot_hw.daemon import run_daemon
+from runbot_hw.errors import ConfigError
+from runbot_hw.live import LiveView, parse_address
+from runbot_hw.recording.schemas import TICK_SCHEMA
+
+websockets = pytest.importorskip("websockets")
+
+
+def conforms(value, schema) -> bool:
+    """The schema's declared types, checked recursively (the subset our schemas use)."""
+    kinds = schema.get("type")
+    if kinds is not None:
+        names = kinds if isinstance(kinds, list) else [kinds]
+        python = {"object": dict, "array": list, "integer": int, "number": (int, float),
+                  "string": str, "null": type(None), "boolean": bool}
+        if not any(isinstance(value, python[n]) for n in names):
+            return False
+    if isinstance(value, dict):
+        for key, sub in schema.get("properties", {}).items():
+            if key in value and not conforms(value[key], sub):
+                return False
+    return True
+
+
+async def first_ticks(port: int, n: int) -> tuple[dict, list[dict]]:
+    async with websockets.connect(f"ws://127.0.0.1:{port}",
+                                  subprotocols=["foxglove.sdk.v1"]) as ws:
+        channels: dict = {}
+        while not channels:
+            message = json.loads(await asyncio.wait_for(ws.recv(), 5))
+            if message["op"] == "advertise":
+                channels = {c["topic"]: c for c in message["channels"]}
+        tick = channels["/runbot/tick"]
+        await ws.send(json.dumps({"op": "subscribe",
+                                  "subscriptions": [{"id": 1, "channelId": tick["id"]}]}))
+        ticks = []
+        while len(ticks) < n:
+            data = await asyncio.wait_for(ws.recv(), 5)
+            if isinstance(data, bytes):
+                op, subscription, _time = struct.unpack_from("<BIQ", data)
+                assert op == 1 and subscription == 1
+                ticks.append(json.loads(data[13:]))
+        return tick, ticks
+
+
+def test_a_foxglove_client_sees_live_ticks_with_the_logs_schema(tmp_path):
+    live = LiveView(parse_address("0"))
+    config = replace(load_config(SHIPPED / "config" / "mock.yaml"), log_dir=tmp_path)
+    box = {}
+    daemon = threading.Thread(target=lambda: box.setdefault(
+        "r", asyncio.run(run_daemon(config, 3.0, live=live))))
+    daemon.start()
+    channel, ticks = asyncio.run(first_ticks(live.port, 20))
+    daemon.join(15)
+    assert channel["encoding"] == "json" and channel["schemaEncoding"] == "jsonschema"
+    assert json.loads(channel["schema"]) == TICK_SCHEMA
+    assert all(conforms(t, TICK_SCHEMA) for t in ticks)
+    numbers = [t["tick"] for t in ticks]
+    assert numbers == sorted(numbers) and len(set(numbers)) == 20
+    assert box["r"].loop.fault is None
+    assert live.status()["published"] >= 20
+
+
+def test_live_addresses():
+    assert str(parse_address("8765")) == "127.0.0.1:8765"
+    assert str(parse_address("0.0.0.0:9000")) == "0.0.0.0:9000"
+    assert str(parse_address("[::1]:9000")) == "::1:9000"
+    for bad in ("x", "1:2:x", "70000"):
+        with pytest.raises(ConfigError, match="--live"):
+            parse_address(bad)
+    taken = LiveView(parse_address("0"))
+    with pytest.raises(ConfigError, match="cannot serve there"):
+        LiveView(parse_address(str(taken.port)))
+    taken.close()
+
+
+def test_sim_live_paces_in_real_time_unless_fast(tmp_path, capsys):
+    import time
+
+    from runbot_hw.cli import main
+
+    assert main(["sim", "--live", "0", "--no-log", "--duration", "1"]) == 2
+    assert "drop --no-log" in capsys.readouterr().err
+    t0 = time.monotonic()
+    assert main(["sim", "--live", "0", "--duration", "1", "--log-dir", str(tmp_path)]) == 0
+    assert time.monotonic() - t0 >= 0.95  # 1 s of simulated time took 1 s
+    assert "live view: ws://127.0.0.1:" in capsys.readouterr().err
+    t0 = time.monotonic()
+    assert main(["sim", "--live", "0", "--fast", "--duration", "3", "--log-dir",
+                 str(tmp_path)]) == 0
+    assert time.monotonic() - t0 < 2.5
