@@ -301,7 +301,8 @@ class Procedure:
             "board": board_kind,
             "created": datetime.now(UTC).isoformat(timespec="seconds"),
             "software": f"runbot_hw {__version__}",
-            "board_id": str(self.board.describe().get("board_id", self.board.describe())),
+            "board_id": str(self.board.describe().get("board_id")
+                            or f"{self.board.scheme}:{type(self.board).__name__}"),
             "notes": "runbot calibrate" + (" --auto" if self.ask is None else ""),
             "joints": joints,
             "feet": feet,

@@ -103,8 +103,8 @@ def run_trial(
             outcome = board.outcome()
             board.safe_off()
             if recorder:
-                recorder.event("outcome", str(outcome.as_dict()), result.ticks,
-                               "warning" if outcome.fell else "info")
+                recorder.event("outcome", outcome.summary(), result.ticks,
+                               "warning" if outcome.fell else "info", outcome.as_dict())
         finally:
             if recorder:
                 recorder.close()

@@ -130,5 +130,5 @@ def test_full_disk_drops_with_a_count_and_an_event_and_finishes_the_log(tmp_path
     ticks = [t["tick"] for t in log.topic(TICK_TOPIC)]
     assert ticks == list(range(len(ticks))) and len(ticks) + report["disk"] == 30_000
     kinds = {e["kind"]: e for e in log.topic(EVENT_TOPIC)}
-    assert kinds["disk_full"]["level"] == "error"
+    assert kinds["disk_full"]["level"] == 4  # foxglove.Log ERROR
     assert f"{report['disk']} records dropped" in kinds["dropped"]["message"]

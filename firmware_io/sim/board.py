@@ -74,6 +74,17 @@ class Outcome:
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def summary(self) -> str:
+        """One line a person reads: how the trial ended."""
+        if self.reached_end:
+            end = f"reached G after {self.time_s:.1f} s"
+        elif self.fell:
+            end = f"fell {self.fall_direction} in section {self.section} after {self.time_s:.1f} s"
+        else:
+            end = f"walking after {self.time_s:.1f} s (section {self.section})"
+        return (f"{end}; {self.distance_m:.2f} m at {self.mean_speed_mps:.3f} m/s mean, "
+                f"{self.steps} steps")
+
 
 class SimBoard(Board):
     """Simulated RunBot: DA volts in, AD volts out, one control period per write."""

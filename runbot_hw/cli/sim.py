@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from runbot_hw.cli.common import (
     add_live,
@@ -18,9 +18,6 @@ from runbot_hw.cli.common import (
     start_live,
 )
 from runbot_hw.errors import ConfigError
-
-if TYPE_CHECKING:
-    from firmware_io.sim.board import Outcome
 
 
 def register(sub: Any) -> None:
@@ -54,14 +51,6 @@ def register(sub: Any) -> None:
     sim.set_defaults(func=sim_command)
 
 
-def verdict(o: Outcome) -> str:
-    if o.reached_end:
-        return f"reached G after {o.time_s:.1f} s"
-    if o.fell:
-        return f"fell {o.fall_direction} in section {o.section} after {o.time_s:.1f} s"
-    return f"walking after {o.time_s:.1f} s (section {o.section})"
-
-
 def sim_command(args: argparse.Namespace) -> int:
     from runbot_hw.trial import run_trial
 
@@ -85,13 +74,13 @@ def sim_command(args: argparse.Namespace) -> int:
         from runbot_hw.plots import plot_trial
 
         plot_trial(result, args.plot,
-                   f"track {args.track}, seed {args.seed}, w = {config.w:g}: {verdict(o)}")
+                   f"track {args.track}, seed {args.seed}, w = {config.w:g}: "
+                   f"{o.summary().split(';')[0]}")
     if args.json:
         print(json.dumps({**o.as_dict(), "log": str(result.log) if result.log else None,
                           "plot": str(args.plot) if args.plot else None}))
     else:
-        print(f"{verdict(o)}; {o.distance_m:.2f} m at {o.mean_speed_mps:.3f} m/s mean, "
-              f"{o.steps} steps")
+        print(o.summary())
         if result.log:
             print(f"log: {result.log}")
         if args.plot:

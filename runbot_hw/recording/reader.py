@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import json
 import multiprocessing
 import os
 import signal
@@ -38,7 +37,7 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from runbot_hw.errors import LogError
-from runbot_hw.recording.schemas import TICK_TOPIC
+from runbot_hw.recording.schemas import TICK_TOPIC, unflatten_metadata
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -194,13 +193,11 @@ def _linear(path: Path, state: ScanState | None = None
 
 
 def _metadata_value(record: Metadata) -> Any:
-    """What the recorder stored: the value as JSON under the key ``json``; a foreign file's
-    metadata as its string map."""
-    if "json" not in record.metadata:
-        return dict(record.metadata)
+    """What the recorder stored (a flat map of JSON values, or older, the whole value as JSON
+    under ``json``); a foreign file's metadata as its string map."""
     try:
-        return json.loads(record.metadata["json"])
-    except ValueError:
+        return unflatten_metadata(dict(record.metadata))
+    except (ValueError, TypeError, AttributeError):
         return dict(record.metadata)
 
 

@@ -7,6 +7,7 @@ become ``null`` (orjson writes them so: the encoders below pass floats through a
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 from firmware_io.samples import JOINTS
@@ -18,7 +19,11 @@ TRUTH_TOPIC = "/sim/truth"
 
 _NUM = {"type": ["number", "null"]}
 _JOINT_MAP = {"type": "object", "properties": dict.fromkeys(JOINTS, _NUM)}
-_SIDES = {"type": "object", "properties": {"left": {}, "right": {}}}
+_BOOL = {"type": "boolean"}
+_STR = {"type": "string"}
+_CONTACT = {"type": "object", "properties": {"left": _BOOL, "right": _BOOL},
+            "required": ["left", "right"]}
+_NUM_SIDES = {"type": "object", "properties": {"left": _NUM, "right": _NUM}}
 
 TICK_SCHEMA: dict[str, Any] = {
     "title": "runbot.Tick",
@@ -37,17 +42,18 @@ TICK_SCHEMA: dict[str, Any] = {
         },
         "sensors": {
             "type": "object",
-            "properties": {"angles_deg": _JOINT_MAP, "contact": _SIDES, "accel_v": _NUM},
+            "properties": {"angles_deg": _JOINT_MAP, "contact": _CONTACT, "accel_v": _NUM},
         },
         "neurons": {
             "type": "object",
-            "properties": {"es": _JOINT_MAP, "fs": _JOINT_MAP, "aea": _SIDES, "a_as": _NUM},
+            "properties": {"es": _JOINT_MAP, "fs": _JOINT_MAP, "aea": _NUM_SIDES,
+                           "a_as": _NUM},
         },
         "leg": {
             "type": "object",
             "properties": {
                 "u_em": _JOINT_MAP, "u_fm": _JOINT_MAP, "u_ei": _JOINT_MAP, "u_fi": _JOINT_MAP,
-                "stance": _SIDES, "motor_v": _JOINT_MAP,
+                "stance": _CONTACT, "motor_v": _JOINT_MAP,
             },
         },
         "im_inputs": {"type": "array", "items": _NUM},
@@ -72,26 +78,71 @@ TICK_SCHEMA: dict[str, Any] = {
     },
 }
 
+LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+"""foxglove.Log's levels (0 is unknown)."""
+
 EVENT_SCHEMA: dict[str, Any] = {
-    "title": "runbot.Event",
+    "title": "foxglove.Log",
     "description": "Something that happened: start, stop, fault, safe-off, dropped records, "
     "and run-time changes at the tick they took effect (set_w, set_gait, stop_requested, "
-    "start_requested, reset).",
+    "start_requested, reset). Foxglove's Log schema (its Log panel shows these) plus kind, "
+    "tick and data.",
     "type": "object",
     "properties": {
-        "kind": {"type": "string"},
-        "message": {"type": "string"},
+        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
+                                                       "nsec": {"type": "integer"}},
+                      "required": ["sec", "nsec"]},
+        "level": {"type": "integer", "enum": [0, *LOG_LEVELS.values()],
+                  "description": "1 debug, 2 info, 3 warning, 4 error, 5 fatal"},
+        "message": _STR,
+        "name": _STR,
+        "file": _STR,
+        "line": {"type": "integer"},
+        "kind": _STR,
         "tick": {"type": ["integer", "null"]},
-        "level": {"type": "string", "enum": ["info", "warning", "error"]},
         "data": {"type": "object", "description": "what replay needs of a run-time change: "
-                 "{w} for set_w, {gait: profile} for set_gait"},
+                 "{w} for set_w, {gait: profile} for set_gait; the outcome of a trial"},
     },
+    "required": ["timestamp", "level", "message", "name", "kind"],
 }
+
+
+def event_body(kind: str, message: str, tick: int | None, level: str, t_ns: int,
+               data: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One /runbot/events message (foxglove.Log plus kind, tick and data)."""
+    body: dict[str, Any] = {
+        "timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+        "level": LOG_LEVELS.get(level, 0), "message": message, "name": "runbot",
+        "file": "", "line": 0, "kind": kind, "tick": tick,
+    }
+    if data is not None:
+        body["data"] = data
+    return body
+
+
+_JOINTS_DEG = {"type": "object", "properties": {j: {"type": "number"} for j in JOINTS}}
 
 TRUTH_SCHEMA: dict[str, Any] = {
     "title": "runbot.SimTruth",
     "description": "The simulator's ground truth; never read by the controller.",
     "type": "object",
+    "properties": {
+        "t_s": {"type": "number", "description": "simulated time, s"},
+        "x_m": {"type": "number", "description": "trunk position along the boom's path, m"},
+        "z_m": {"type": "number", "description": "hip height, m"},
+        "pitch_deg": {"type": "number", "description": "trunk pitch, positive front down"},
+        "speed_mps": {"type": "number"},
+        "track_pos_m": {"type": "number", "description": "distance along the track, m"},
+        "part": {"type": "string", "description": "part of Table 1's track (I–IV)"},
+        "section": {"type": "string", "description": "section (I, II, A–F, G)"},
+        "slope_deg": {"type": "number"},
+        "joints_deg": _JOINTS_DEG,
+        "ubc_deg": {"type": "number"},
+        "contact": _CONTACT,
+        "fallen": {"type": "boolean"},
+        "steps": {"type": "integer"},
+    },
+    "required": ["t_s", "x_m", "track_pos_m", "section", "contact", "fallen"],
 }
 
 
@@ -142,3 +193,39 @@ def tick_message(tick: int, rec: TickRecord, timing: dict[str, float | int]) -> 
         "command": {"motor_v": dict(command.motor_v), "ubc_pulse_us": command.ubc_pulse_us},
         "timing": timing,
     }
+
+
+def flat_metadata(value: Any) -> dict[str, str]:
+    """A metadata record as a flat string map a viewer can show: one entry per leaf, keyed by
+    its dotted path, each value JSON (so it reads back exactly); lists stay whole. A value
+    that is not a mapping is the one entry ``value``."""
+    if not isinstance(value, dict):
+        return {"value": json.dumps(value)}
+    out: dict[str, str] = {}
+
+    def walk(node: dict[str, Any], prefix: str) -> None:
+        for key, item in node.items():
+            if isinstance(item, dict) and item and all("." not in str(k) for k in item):
+                walk(item, f"{prefix}{key}.")
+            else:
+                out[f"{prefix}{key}"] = json.dumps(item)
+
+    walk(value, "")
+    return out
+
+
+def unflatten_metadata(entries: dict[str, str]) -> Any:
+    """The inverse of :func:`flat_metadata`; also reads the older layout, the whole value as
+    JSON under ``json``."""
+    if set(entries) == {"json"}:
+        return json.loads(entries["json"])
+    if set(entries) == {"value"}:
+        return json.loads(entries["value"])
+    out: dict[str, Any] = {}
+    for key, text in entries.items():
+        node = out
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = json.loads(text)
+    return out

@@ -39,6 +39,8 @@ from runbot_hw.recording.schemas import (
     TICK_TOPIC,
     TRUTH_SCHEMA,
     TRUTH_TOPIC,
+    event_body,
+    flat_metadata,
     tick_message,
 )
 
@@ -143,7 +145,7 @@ class Recorder:
         part = {"part": len(self.paths), "previous": str(self.paths[-2]) if len(self.paths) > 1
                 else None}
         for name, value in {**self._metadata, "log_part": part}.items():
-            self._writer.add_metadata(name, {"json": json.dumps(value, sort_keys=True)})
+            self._writer.add_metadata(name, flat_metadata(value))
         now = time.time_ns()
         for name, data in self._attachments.items():
             self._writer.add_attachment(now, now, name, "application/yaml", data)
@@ -176,8 +178,7 @@ class Recorder:
     def _write_event(self, kind: str, message: str, level: str) -> None:
         """An event written at once, from the writer's side (not through the queue)."""
         now = time.time_ns()
-        self._add(EVENT_TOPIC, now, now, 0,
-                  {"kind": kind, "message": message, "tick": None, "level": level})
+        self._add(EVENT_TOPIC, now, now, 0, event_body(kind, message, None, level, now))
 
     def _add(self, topic: str, log_ns: int, pub_ns: int, seq: int, body: Any) -> None:
         data = orjson.dumps(body)
@@ -218,11 +219,9 @@ class Recorder:
     def event(self, kind: str, message: str, tick: int | None = None, level: str = "info",
               data: dict[str, Any] | None = None) -> None:
         """Queue one event; ``data`` carries what replay needs of it (a new w, a gait)."""
-        body: dict[str, Any] = {"kind": kind, "message": message, "tick": tick, "level": level}
-        if data is not None:
-            body["data"] = data
         now = time.time_ns()
-        self._put((EVENT_TOPIC, now, now, tick or 0, body, None))
+        self._put((EVENT_TOPIC, now, now, tick or 0,
+                   event_body(kind, message, tick, level, now, data), None))
 
     def truth(self, tick: int, t_ns: int, body: dict[str, Any]) -> None:
         self._put((TRUTH_TOPIC, time.time_ns(), t_ns, tick, body, None))
