@@ -103,3 +103,19 @@ def test_sim_live_paces_in_real_time_unless_fast(tmp_path, capsys):
     assert main(["sim", "--live", "0", "--fast", "--duration", "3", "--log-dir",
                  str(tmp_path)]) == 0
     assert time.monotonic() - t0 < 2.5
+
+
+def test_the_foxglove_layout_is_current_and_plots_fields_of_the_schema():
+    from runbot_hw.config import PROJECT_ROOT
+    from runbot_hw.foxglove_layout import PLOTS, layout_json
+
+    shipped = (PROJECT_ROOT / "docs" / "foxglove-layout.json").read_text()
+    assert shipped == layout_json()  # regenerate: python -m runbot_hw.foxglove_layout
+    for _title, series, _unit in PLOTS:
+        for path, _label in series:
+            topic, _, field = path.partition(".")
+            assert topic == "/runbot/tick"
+            node = TICK_SCHEMA
+            for key in field.split("."):
+                node = node["properties"][key]  # a KeyError names a field the log lacks
+    assert '"panelType": "Log"' in shipped
