@@ -32,7 +32,13 @@ from runbot_hw.recording.reader import (
     read_log,
     read_summary,
 )
-from runbot_hw.recording.schemas import EVENT_TOPIC, TICK_TOPIC, TRUTH_TOPIC, tick_message
+from runbot_hw.recording.schemas import (
+    EVENT_TOPIC,
+    TICK_TOPIC,
+    TRUTH_TOPIC,
+    tick_message,
+    tick_struct,
+)
 from runbot_hw.stages.internal_model import IMWeights
 
 
@@ -56,39 +62,13 @@ def pipeline_from_log(log: LogContents, source: str) -> Pipeline:
         raise LogError(f"{source}: the log's settings cannot be read back: {exc}") from None
 
 
-Volts = dict[str, float | None]
-
-
-class _Raw(msgspec.Struct):
-    analog_v: Volts
-    digital: int
-    seq: int
-
-
-class _Motors(msgspec.Struct):
-    motor_v: Volts
-
-
-class _Command(msgspec.Struct):
-    motor_v: Volts
-    ubc_pulse_us: float | None
-
-
-class LoggedTick(msgspec.Struct):
-    """The part of a tick message replay needs: the raw sample and the outputs it checks.
-
-    Decoding only these fields skips the rest of the 2 KB message without building it, which
-    makes reading a log about four times faster than decoding whole messages."""
-
-    tick: int
-    t_ns: int
-    raw: _Raw
-    leg: _Motors
-    a_as: float | None
-    a_im: float | None
-    n_ubc: float | None
-    ubc_deg: float | None
-    command: _Command
+LoggedTick: Any = tick_struct("LoggedTick", {
+    "tick": True, "t_ns": True, "raw": True, "leg": {"motor_v": True}, "a_as": True,
+    "a_im": True, "n_ubc": True, "ubc_deg": True, "command": True,
+})
+"""The part of a tick message replay needs: the raw sample and the outputs it checks.
+Decoding only these fields skips the rest of the 2 KB message without building it, which
+makes reading a log about four times faster than decoding whole messages."""
 
 
 _decode_tick = msgspec.json.Decoder(LoggedTick).decode

@@ -22,7 +22,7 @@ import numpy as np
 
 from runbot_hw.errors import ConfigError, LogError
 from runbot_hw.recording.reader import read_log
-from runbot_hw.recording.schemas import TICK_TOPIC, TRUTH_TOPIC
+from runbot_hw.recording.schemas import TICK_TOPIC, TRUTH_TOPIC, tick_struct
 from runbot_hw.stages.internal_model import (
     ALL_INPUTS,
     ANGLE_INPUTS,
@@ -50,26 +50,11 @@ class Dataset:
         return self.x[:, [self.names.index(n) for n in names]]
 
 
-Joints = dict[str, float | None]
-
-
-class _Leg(msgspec.Struct):
-    u_em: Joints
-    u_fm: Joints
-
-
-class _Sensors(msgspec.Struct):
-    angles_deg: Joints
-
-
-class _TrainTick(msgspec.Struct):
-    """The fields of a tick message training reads (the rest is skipped, not decoded)."""
-
-    tick: int
-    leg: _Leg
-    sensors: _Sensors
-    n_ubc: float | None
-    a_as: float | None
+_TrainTick: Any = tick_struct("TrainTick", {
+    "tick": True, "leg": {"u_em": True, "u_fm": True}, "sensors": {"angles_deg": True},
+    "n_ubc": True, "a_as": True,
+})
+"""The fields of a tick message training reads (the rest is skipped, not decoded)."""
 
 
 _decode_tick = msgspec.json.Decoder(_TrainTick).decode

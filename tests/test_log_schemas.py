@@ -92,3 +92,33 @@ def test_flat_metadata_round_trips_exactly():
     assert unflatten_metadata(flat) == value
     assert unflatten_metadata(flat_metadata([1, 2])) == [1, 2]
     assert unflatten_metadata({"json": '{"old": 1}'}) == {"old": 1}  # logs before the change
+
+
+def test_the_tick_encoder_writes_exactly_the_one_definition(pipeline):
+    """tick_message is hand-written for speed; it must produce TICK_FIELDS, no more, no less,
+    with each leaf of its declared kind (the schema and the decoders derive from it)."""
+    from firmware_io.mock import MockBoard
+    from runbot_hw.recording.schemas import TICK_FIELDS, tick_message
+
+    board = MockBoard(lockstep=True).open()
+    record, _ = pipeline.step(board.read(), pipeline.initial_state())
+    message = tick_message(0, record, {"lateness_us": 1.0, "read_us": 1.0, "compute_us": 1.0,
+                                       "write_us": 1.0, "record_us": 0.0, "missed": 0})
+    kinds = {"int": lambda v: isinstance(v, int) and not isinstance(v, bool),
+             "num": lambda v: isinstance(v, float | int) and not isinstance(v, bool),
+             "joints": lambda v: set(v) == {"lhip", "lknee", "rhip", "rknee"},
+             "volts": lambda v: isinstance(v, dict) and v,
+             "flags": lambda v: set(v) == {"left", "right"}
+             and all(isinstance(x, bool) for x in v.values()),
+             "sides": lambda v: set(v) == {"left", "right"},
+             "nums": lambda v: isinstance(v, list) and len(v) == 12}
+
+    def check(value, fields, path=""):
+        assert set(value) == set(fields), path
+        for key, kind in fields.items():
+            if isinstance(kind, dict):
+                check(value[key], kind, f"{path}.{key}")
+            else:
+                assert kinds[kind](value[key]), f"{path}.{key}: {value[key]!r} is not {kind}"
+
+    check(message, TICK_FIELDS)

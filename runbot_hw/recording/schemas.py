@@ -25,58 +25,78 @@ _CONTACT = {"type": "object", "properties": {"left": _BOOL, "right": _BOOL},
             "required": ["left", "right"]}
 _NUM_SIDES = {"type": "object", "properties": {"left": _NUM, "right": _NUM}}
 
+TICK_FIELDS: dict[str, Any] = {
+    "tick": "int", "t_ns": "int",
+    "raw": {"analog_v": "volts", "digital": "int", "seq": "int"},
+    "sensors": {"angles_deg": "joints", "contact": "flags", "accel_v": "num"},
+    "neurons": {"es": "joints", "fs": "joints", "aea": "sides", "a_as": "num"},
+    "leg": {"u_em": "joints", "u_fm": "joints", "u_ei": "joints", "u_fi": "joints",
+            "stance": "flags", "motor_v": "joints"},
+    "im_inputs": "nums",
+    "a_as": "num", "a_im": "num", "error": "num", "n_ubc": "num", "ubc_deg": "num",
+    "command": {"motor_v": "joints", "ubc_pulse_us": "num"},
+    "timing": {"lateness_us": "num", "read_us": "num", "compute_us": "num", "write_us": "num",
+               "record_us": "num", "missed": "int"},
+}
+"""The tick message, defined once: its JSON Schema (:data:`TICK_SCHEMA`) and the decoders of
+replay and train-im (:func:`tick_struct`) derive from it, and a test holds
+:func:`tick_message`'s output to it. Leaf kinds: ``int``; ``num`` (a float, null for NaN);
+``joints`` (one num per joint); ``volts`` (a num per analog channel); ``flags`` (left/right
+booleans); ``sides`` (left/right nums); ``nums`` (a list of nums)."""
+
+_DESCRIPTIONS = {
+    "t_ns": "board sample time, ns",
+    "timing": "loop timing of this tick, µs; record_us = recording the previous tick (a tick "
+              "cannot time its own recording); missed = ticks skipped before it",
+}
+_KIND_SCHEMA: dict[str, dict[str, Any]] = {
+    "int": {"type": "integer"}, "num": _NUM, "joints": _JOINT_MAP,
+    "volts": {"type": "object", "additionalProperties": _NUM}, "flags": _CONTACT,
+    "sides": _NUM_SIDES, "nums": {"type": "array", "items": _NUM},
+}
+_Num = float | None
+_KIND_TYPE: dict[str, Any] = {
+    "int": int, "num": _Num, "joints": dict[str, _Num], "volts": dict[str, _Num],
+    "flags": dict[str, bool], "sides": dict[str, _Num], "nums": list[_Num],
+}
+
+
+def _schema_of(fields: dict[str, Any]) -> dict[str, Any]:
+    props: dict[str, Any] = {}
+    for key, kind in fields.items():
+        props[key] = _schema_of(kind) if isinstance(kind, dict) else _KIND_SCHEMA[kind]
+        if key in _DESCRIPTIONS:
+            props[key] = {**props[key], "description": _DESCRIPTIONS[key]}
+    return {"type": "object", "properties": props}
+
+
 TICK_SCHEMA: dict[str, Any] = {
     "title": "runbot.Tick",
     "description": "One control tick: every stage boundary of the pipeline, plus loop timing.",
-    "type": "object",
-    "properties": {
-        "tick": {"type": "integer"},
-        "t_ns": {"type": "integer", "description": "board sample time, ns"},
-        "raw": {
-            "type": "object",
-            "properties": {
-                "analog_v": {"type": "object", "additionalProperties": _NUM},
-                "digital": {"type": "integer"},
-                "seq": {"type": "integer"},
-            },
-        },
-        "sensors": {
-            "type": "object",
-            "properties": {"angles_deg": _JOINT_MAP, "contact": _CONTACT, "accel_v": _NUM},
-        },
-        "neurons": {
-            "type": "object",
-            "properties": {"es": _JOINT_MAP, "fs": _JOINT_MAP, "aea": _NUM_SIDES,
-                           "a_as": _NUM},
-        },
-        "leg": {
-            "type": "object",
-            "properties": {
-                "u_em": _JOINT_MAP, "u_fm": _JOINT_MAP, "u_ei": _JOINT_MAP, "u_fi": _JOINT_MAP,
-                "stance": _CONTACT, "motor_v": _JOINT_MAP,
-            },
-        },
-        "im_inputs": {"type": "array", "items": _NUM},
-        "a_as": _NUM,
-        "a_im": _NUM,
-        "error": _NUM,
-        "n_ubc": _NUM,
-        "ubc_deg": _NUM,
-        "command": {
-            "type": "object",
-            "properties": {"motor_v": _JOINT_MAP, "ubc_pulse_us": _NUM},
-        },
-        "timing": {
-            "type": "object",
-            "description": "loop timing of this tick, µs; record_us = recording the previous "
-            "tick (a tick cannot time its own recording); missed = ticks skipped before it",
-            "properties": {
-                "lateness_us": _NUM, "read_us": _NUM, "compute_us": _NUM, "write_us": _NUM,
-                "record_us": _NUM, "missed": {"type": "integer"},
-            },
-        },
-    },
+    **_schema_of(TICK_FIELDS),
 }
+
+
+def tick_struct(name: str, wanted: dict[str, Any],
+                fields: dict[str, Any] | None = None) -> type:
+    """A msgspec Struct that decodes only the ``wanted`` part of a tick message (``True``
+    for a whole field, a dict for part of a group), typed from :data:`TICK_FIELDS`; the rest
+    of the message is skipped without being built."""
+    import msgspec
+
+    fields = TICK_FIELDS if fields is None else fields
+    members: list[tuple[str, Any]] = []
+    for key, want in wanted.items():
+        kind = fields[key]  # a KeyError names a field the tick does not have
+        if isinstance(kind, dict):
+            sub = kind if want is True else want
+            members.append((key, tick_struct(f"{name}_{key}",
+                                             {k: True for k in sub} if want is True else sub,
+                                             kind)))
+        else:
+            members.append((key, _KIND_TYPE[kind]))
+    return msgspec.defstruct(name, members)
+
 
 LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 """foxglove.Log's levels (0 is unknown)."""
