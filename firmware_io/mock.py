@@ -37,7 +37,6 @@ FOOT_LIFTED_V = 4.0
 ACCEL_ZERO_V = 0.5
 ACCEL_V_PER_MS2 = 0.05
 
-JOINT_LIMITS_DEG = JOINT_RANGE_DEG
 DEG_PER_S_PER_V = {"lhip": 100.0, "rhip": 100.0, "lknee": 150.0, "rknee": 150.0}
 TOUCHDOWN_HIP_DEG = 99.0
 TOUCHDOWN_KNEE_DEG = 172.0
@@ -222,7 +221,7 @@ class MockBoard(Board):
         stance_hip = f"{self.stance}hip"
         before = self.angles_deg[stance_hip]
         for joint in JOINTS:
-            lo, hi = JOINT_LIMITS_DEG[joint]
+            lo, hi = JOINT_RANGE_DEG[joint]
             volts = command.motor_v.get(joint, 0.0)
             angle = self.angles_deg[joint] + DEG_PER_S_PER_V[joint] * volts * dt
             self.angles_deg[joint] = min(hi, max(lo, angle))

@@ -39,7 +39,6 @@ from runbot_hw import __version__
 from runbot_hw.errors import RunbotError
 from runbot_hw.yamlfile import write_yaml
 
-STOPS_DEG = JOINT_RANGE_DEG
 SATURATED_V = 4.05
 MIN_SPREAD_V = 0.2
 MIN_FOOT_SPREAD_V = 0.5
@@ -59,7 +58,7 @@ def joint_map(joint: str, v_a: float, v_b: float, v_hint: float,
         raise CalibrationRefused(
             f"{joint}: the pot moved only {abs(v_a - v_b) * 1000:.0f} mV between the "
             "stops: a flat signal. Is the pot connected, and does the motor turn?")
-    lo, hi = STOPS_DEG[joint]
+    lo, hi = JOINT_RANGE_DEG[joint]
     a_is_upper = abs(v_hint - v_a) < abs(v_hint - v_b)
     if hint_deg < (lo + hi) / 2:
         a_is_upper = not a_is_upper

@@ -59,7 +59,8 @@ async def run_daemon(config: Config, duration_s: float | None = None,
     A fault latches the loop in safe-off (``latch``) until ``runbot ctl reset``; with
     ``latch=False`` a fault ends the run. SIGINT/SIGTERM: safe-off, finish the log, return.
     ``realtime`` takes SCHED_FIFO and mlockall for the control thread where permitted, and
-    pins it to ``cpu`` if given.
+    pins it to ``cpu`` if given. ``live`` is a live view fed by the log's writer; the caller
+    owns it (and closes it).
     """
     pipeline = build_pipeline(config)
     log_error: str | None = None
@@ -161,8 +162,6 @@ async def run_daemon(config: Config, duration_s: float | None = None,
                 recorder.close()
             except LogError as exc:
                 log_error = str(exc)
-            if live is not None:
-                live.close()
     finally:
         for sig in STOP_SIGNALS if handle_signals else ():
             aio.remove_signal_handler(sig)

@@ -16,19 +16,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from runbot_hw.errors import ConfigError
-from runbot_hw.recording.schemas import (
-    EVENT_SCHEMA,
-    EVENT_TOPIC,
-    TICK_SCHEMA,
-    TICK_TOPIC,
-    TRUTH_SCHEMA,
-    TRUTH_TOPIC,
-)
+from runbot_hw.recording.schemas import TOPIC_SCHEMAS
 
 DEFAULT_ADDRESS = "127.0.0.1:8765"
 BACKLOG = 1024
 """Messages the SDK keeps per client; past that a slow client loses its oldest ones."""
-SCHEMAS = {TICK_TOPIC: TICK_SCHEMA, EVENT_TOPIC: EVENT_SCHEMA, TRUTH_TOPIC: TRUTH_SCHEMA}
 
 
 @dataclass(frozen=True)
@@ -93,7 +85,7 @@ class LiveView:
                 topic, message_encoding="json", context=self._context,
                 schema=foxglove.Schema(name=schema["title"], encoding="jsonschema",
                                        data=json.dumps(schema).encode()))
-            for topic, schema in SCHEMAS.items()
+            for topic, schema in TOPIC_SCHEMAS.items()
         }
         try:
             self._server = foxglove.start_server(

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 from firmware_io.robot import UBC_RANGE_DEG
 from runbot_hw.errors import RunbotError
+from runbot_hw.stages.body_controller import N_ZERO, ubc_angle_deg
 
 if TYPE_CHECKING:
     from runbot_hw.replay import ReplayResult
@@ -49,8 +50,8 @@ def plot_trial(result: TrialResult, path: Path, title: str) -> Path:
     return _save(fig, path, title)
 
 
-UBC_ZERO_DEG = UBC_RANGE_DEG[0] + (UBC_RANGE_DEG[1] - UBC_RANGE_DEG[0]) / 4
-"""N_UBC = 1 on the linear map of the nominal UBC range (body_controller)."""
+UBC_ZERO_DEG = ubc_angle_deg(N_ZERO, *UBC_RANGE_DEG)
+"""N_UBC = 1 on the body controller's map of the nominal UBC range."""
 
 
 def _legend_outside(ax, **kwargs) -> None:  # type: ignore[no-untyped-def]

@@ -154,13 +154,14 @@ class ControlServer:
                 try:
                     line = await reader.readline()
                 except (ValueError, asyncio.LimitOverrunError):
-                    await self._reply(writer, {"ok": False, "error": "request line too long"})
+                    await self._reply(writer, {"ok": False, "kind": "input",
+                                               "error": "request line too long"})
                     break
                 if not line:
                     break
                 if line.strip() == b'{"cmd": "status"}':  # what `ctl status` and pollers send
                     self.loop.client_seen_ns = time.monotonic_ns()
-                    writer.write(self.status_line())
+                    writer.write(self.status_reply())
                     await writer.drain()
                     continue
                 await self._reply(writer, await self.handle(line))
@@ -179,7 +180,7 @@ class ControlServer:
             self._status = (now, status, b"")
         return status
 
-    def status_line(self) -> bytes:
+    def status_reply(self) -> bytes:
         """The whole reply line to ``status``, encoded once per rebuild."""
         status = self.status()
         line = self._status[2]

@@ -12,6 +12,7 @@ from typing import Any, TypeVar
 import yaml
 
 from runbot_hw.errors import ConfigError
+from runbot_hw.outputs import output_problem, replacing
 
 T = TypeVar("T")
 _REQUIRED: Any = object()
@@ -214,21 +215,18 @@ def write_yaml(path: Path, data: Mapping[str, Any], header: str, *,
     """Write ``data`` as YAML under a ``# header`` comment, atomically: the text goes to a
     file beside ``path`` that is renamed into place, so a failure leaves the old file whole.
     With ``backup`` an existing file is kept as ``<name>.bak`` (returned)."""
-    if path.is_dir():
-        raise ConfigError(f"{path}: is a directory; pass a file name")
-    if not path.parent.is_dir():
-        raise ConfigError(f"{path}: folder {path.parent} does not exist")
+    problem = output_problem(path)
+    if problem:
+        raise ConfigError(f"{path}: {problem}")
     text = "".join(f"# {line}\n" for line in header.splitlines()) + yaml.safe_dump(
         dict(data), sort_keys=False, width=100, allow_unicode=True)
-    partial = path.with_name(f".{path.name}.partial")
     saved = None
     try:
-        partial.write_text(text, encoding="utf-8")
-        if backup and path.exists():
-            saved = path.with_suffix(path.suffix + ".bak")
-            path.replace(saved)
-        partial.replace(path)
+        with replacing(path) as partial:
+            partial.write_text(text, encoding="utf-8")
+            if backup and path.exists():
+                saved = path.with_suffix(path.suffix + ".bak")
+                path.replace(saved)
     except OSError as exc:
-        partial.unlink(missing_ok=True)
         raise ConfigError(f"{path}: cannot write: {exc.strerror}") from None
     return saved

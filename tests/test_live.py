@@ -66,6 +66,7 @@ def test_a_foxglove_client_sees_live_ticks_with_the_logs_schema(tmp_path):
     daemon.start()
     channel, ticks = asyncio.run(first_ticks(live.port, 20))
     daemon.join(15)
+    live.close()
     assert channel["encoding"] == "json" and channel["schemaEncoding"] == "jsonschema"
     assert json.loads(channel["schema"]) == TICK_SCHEMA
     assert all(conforms(t, TICK_SCHEMA) for t in ticks)

@@ -74,16 +74,18 @@ class Outcome:
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
-    def summary(self) -> str:
-        """One line a person reads: how the trial ended."""
+    def verdict(self) -> str:
+        """How the trial ended, in a few words."""
         if self.reached_end:
-            end = f"reached G after {self.time_s:.1f} s"
-        elif self.fell:
-            end = f"fell {self.fall_direction} in section {self.section} after {self.time_s:.1f} s"
-        else:
-            end = f"walking after {self.time_s:.1f} s (section {self.section})"
-        return (f"{end}; {self.distance_m:.2f} m at {self.mean_speed_mps:.3f} m/s mean, "
-                f"{self.steps} steps")
+            return f"reached G after {self.time_s:.1f} s"
+        if self.fell:
+            return f"fell {self.fall_direction} in section {self.section} after {self.time_s:.1f} s"
+        return f"walking after {self.time_s:.1f} s (section {self.section})"
+
+    def summary(self) -> str:
+        """One line a person reads: how the trial ended, how far and how fast."""
+        return (f"{self.verdict()}; {self.distance_m:.2f} m at {self.mean_speed_mps:.3f} m/s "
+                f"mean, {self.steps} steps")
 
 
 class SimBoard(Board):

@@ -185,15 +185,14 @@ def check_output(path: Path | None, what: str, *inputs: Path | None) -> None:
     created as a side effect."""
     if path is None:
         return
-    from runbot_hw.recording.reader import same_file
+    from runbot_hw.outputs import output_problem, same_file
 
     for source in inputs:
         if source is not None and same_file(source, path):
             raise ConfigError(f"{path}: {what} would overwrite the input {source}")
-    if path.is_dir():
-        raise ConfigError(f"{path}: is a directory; {what} needs a file name")
-    if not path.parent.is_dir():
-        raise ConfigError(f"{path}: folder {path.parent} does not exist (for {what})")
+    problem = output_problem(path)
+    if problem:
+        raise ConfigError(f"{path}: {problem} (for {what})")
 
 
 # -- messages --------------------------------------------------------------------------------

@@ -67,10 +67,14 @@ def run_command(args: argparse.Namespace) -> int:
 
     config = settings(args)
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
-    result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
-                                    latch=not args.exit_on_fault, realtime=not args.no_rt,
-                                    heartbeat_s=args.heartbeat, cpu=args.cpu,
-                                    live=start_live(args.live)))
+    live = start_live(args.live)
+    try:
+        result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
+                                        latch=not args.exit_on_fault, realtime=not args.no_rt,
+                                        heartbeat_s=args.heartbeat, cpu=args.cpu, live=live))
+    finally:
+        if live is not None:
+            live.close()
     loop = result.loop
     print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
     if result.log_error:

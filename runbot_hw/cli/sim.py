@@ -74,8 +74,7 @@ def sim_command(args: argparse.Namespace) -> int:
         from runbot_hw.plots import plot_trial
 
         plot_trial(result, args.plot,
-                   f"track {args.track}, seed {args.seed}, w = {config.w:g}: "
-                   f"{o.summary().split(';')[0]}")
+                   f"track {args.track}, seed {args.seed}, w = {config.w:g}: {o.verdict()}")
     if args.json:
         print(json.dumps({**o.as_dict(), "log": str(result.log) if result.log else None,
                           "plot": str(args.plot) if args.plot else None}))

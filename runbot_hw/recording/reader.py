@@ -37,6 +37,7 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from runbot_hw.errors import LogError
+from runbot_hw.outputs import output_problem, replacing, same_file
 from runbot_hw.recording.schemas import TICK_TOPIC, unflatten_metadata
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -56,9 +57,6 @@ class ScanState:
     chunks_skipped: int = 0
     chunks: list[tuple[str, int, int]] = field(default_factory=list)
     """Each chunk read: (compression, stored bytes, uncompressed bytes)."""
-
-    def complete_scan(self) -> bool:
-        return self.status == COMPLETE
 
     def fail(self, status: str, problem: str) -> None:
         if self.status == COMPLETE:
@@ -119,12 +117,7 @@ def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Ite
                               record_size_limit=size)
         try:
             for record in reader.records:
-                if first:
-                    first = False
-                    if not isinstance(record, Header):
-                        state.fail(DAMAGED, "not an MCAP log: no Header record after the "
-                                            "magic")
-                        return
+                first = False  # the opcode check above made it the Header
                 if isinstance(record, Chunk):
                     try:
                         inner = breakup_chunk(record, validate_crc=True)
@@ -159,10 +152,6 @@ def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Ite
                 state.fail(DAMAGED, "not an MCAP log: no Header record after the magic")
             else:
                 state.fail(DAMAGED, f"damaged near byte {stream.tell()}: {_reason(exc)}")
-
-
-FOOTER_BYTES = 1 + 8 + 8 + 8 + 4
-"""A footer record: opcode, length, summary_start, summary_offset_start, summary_crc."""
 
 
 def _summary_crc_problem(stream: Any, footer: Footer, size: int) -> str | None:
@@ -310,7 +299,7 @@ def _send_messages(path: Path, topics: list[str], conn: Any, batch: int, theirs:
                 conn.send(items)
                 items = []
         conn.send(items)
-        if not state.complete_scan():
+        if state.status != COMPLETE:
             conn.send(f"{path}: {state.problem}; `runbot log recover {path}` rebuilds what "
                       "is readable")
         conn.send(None)
@@ -366,18 +355,6 @@ class Recovered:
     problem: str | None
     out: Path
     chunks_skipped: int = 0
-
-    @property
-    def chunks_lost(self) -> bool:
-        return self.status != COMPLETE
-
-
-def same_file(a: Path, b: Path) -> bool:
-    """True when ``a`` and ``b`` name one file (also through links)."""
-    try:
-        return a.resolve() == b.resolve() or (b.exists() and os.path.samefile(a, b))
-    except OSError:
-        return False
 
 
 def recover(path: Path, out: Path) -> Recovered:
@@ -443,13 +420,11 @@ def _copy(sources: list[Path], out: Path, library: str, states: list[ScanState],
     and renamed into place when finished; the message count."""
     from mcap.writer import CompressionType, Writer
 
-    if out.is_dir():
-        raise LogError(f"{out}: is a directory; pass a file name")
-    if not out.parent.is_dir():
-        raise LogError(f"{out}: folder {out.parent} does not exist")
-    partial = out.with_name(f".{out.name}.partial")
+    problem = output_problem(out)
+    if problem:
+        raise LogError(f"{out}: {problem}")
     try:
-        with partial.open("wb") as dst:
+        with replacing(out) as partial, partial.open("wb") as dst:
             writer = Writer(dst, compression=CompressionType.ZSTD, enable_data_crcs=True)
             writer.start(profile="runbot", library=library)
             copier = _Copier(writer)
@@ -459,13 +434,10 @@ def _copy(sources: list[Path], out: Path, library: str, states: list[ScanState],
                     raise LogError(f"{source}: {state.problem}; recover it first "
                                    f"(`runbot log recover {source}`)")
             writer.finish()
-        partial.replace(out)
-    except OSError as exc:
-        partial.unlink(missing_ok=True)
-        raise LogError(f"{out}: cannot write: {exc.strerror}") from None
-    except LogError:
-        partial.unlink(missing_ok=True)
+    except LogError:  # an OSError too: it already says what is wrong
         raise
+    except OSError as exc:
+        raise LogError(f"{out}: cannot write: {exc.strerror}") from None
     return copier.messages
 
 

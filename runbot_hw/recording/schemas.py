@@ -166,6 +166,12 @@ TRUTH_SCHEMA: dict[str, Any] = {
 }
 
 
+TOPIC_SCHEMAS: dict[str, dict[str, Any]] = {
+    TICK_TOPIC: TICK_SCHEMA, EVENT_TOPIC: EVENT_SCHEMA, TRUTH_TOPIC: TRUTH_SCHEMA,
+}
+"""Every topic a runbot log (and the live view) carries, with its schema."""
+
+
 def _joints(values: tuple[float, ...]) -> dict[str, float]:
     return dict(zip(JOINTS, values))
 

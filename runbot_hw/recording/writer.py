@@ -33,11 +33,9 @@ from runbot_hw import __version__
 from runbot_hw.errors import LogError
 from runbot_hw.pipeline import TickRecord
 from runbot_hw.recording.schemas import (
-    EVENT_SCHEMA,
     EVENT_TOPIC,
-    TICK_SCHEMA,
     TICK_TOPIC,
-    TRUTH_SCHEMA,
+    TOPIC_SCHEMAS,
     TRUTH_TOPIC,
     event_body,
     flat_metadata,
@@ -137,11 +135,8 @@ class Recorder:
         self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
                               enable_data_crcs=True)  # the header, metadata and attachments
         self._writer.start(profile=PROFILE, library=f"runbot_hw {__version__}")
-        self._channels = {
-            TICK_TOPIC: self._channel(TICK_TOPIC, TICK_SCHEMA),
-            EVENT_TOPIC: self._channel(EVENT_TOPIC, EVENT_SCHEMA),
-            TRUTH_TOPIC: self._channel(TRUTH_TOPIC, TRUTH_SCHEMA),
-        }
+        self._channels = {topic: self._channel(topic, schema)
+                          for topic, schema in TOPIC_SCHEMAS.items()}
         part = {"part": len(self.paths), "previous": str(self.paths[-2]) if len(self.paths) > 1
                 else None}
         for name, value in {**self._metadata, "log_part": part}.items():
