@@ -35,7 +35,7 @@ DEFAULT_CALIBRATIONS = {"sim": "sim", "mock": "mock"}
 
 def shipped_file(key: str, name: str) -> Path:
     """The shipped file a bare name stands for (``calibration: sim`` →
-    shipped/calibration/sim.yaml)."""
+    shipped/calibration/sim.yaml); whether it is one is for :func:`shipped_names`."""
     return SHIPPED / SHIPPED_FOLDERS[key] / f"{name}.yaml"
 
 
@@ -45,9 +45,20 @@ def is_bare_name(value: str) -> bool:
         and value not in ("", ".", "..")
 
 
+GAIT_FILES = {"gaits"}
+"""The shipped gait-profile files, which share the calibration folder."""
+
+
 def shipped_names(key: str) -> list[str]:
-    folder = SHIPPED / SHIPPED_FOLDERS[key]
-    return sorted(p.stem for p in folder.glob("*.yaml"))
+    """The shipped files a bare name of ``key`` can name."""
+    names = {p.stem for p in (SHIPPED / SHIPPED_FOLDERS[key]).glob("*.yaml")}
+    if key == "calibration":
+        names -= GAIT_FILES
+    elif key == "gait_file":
+        names &= GAIT_FILES
+    return sorted(names)
+
+
 MAX_RATE_HZ = 1000.0
 
 
@@ -119,20 +130,21 @@ def _file(f: Fields, key: str) -> Path:
     value = f.get(key, str)
     if not is_bare_name(value):
         return f.path(key)
-    path = shipped_file(key, value)
-    if not path.is_file():
+    if value not in shipped_names(key):
         raise f.error(key, f"no shipped file named {value!r}; shipped: "
                       f"{', '.join(shipped_names(key))} (or give a path, e.g. ./{value}.yaml)")
-    return path
+    return shipped_file(key, value)
 
 
 def resolve_file(key: str, value: Path) -> Path:
-    """A command-line file option: a bare name of a shipped file, or a path as given."""
+    """A command-line file option: a bare name of a shipped file, or a path as given. A bare
+    name that is neither is refused with the shipped names."""
     text = str(value)
     if is_bare_name(text) and not value.exists():
-        path = shipped_file(key, text)
-        if path.is_file():
-            return path
+        if text in shipped_names(key):
+            return shipped_file(key, text)
+        raise ConfigError(f"{value}: neither a file nor a shipped {key} name; shipped: "
+                          f"{', '.join(shipped_names(key))}")
     return value
 
 

@@ -395,3 +395,16 @@ def test_yaml_given_as_a_directory_or_missing(tmp_path):
         load_calibration(tmp_path)
     with pytest.raises(ConfigError, match="not found"):
         load_config(tmp_path / "none.yaml")
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["run", "--config", "mok", "--duration", "0.1"], "shipped: mock, runbot"),
+    (["sim", "--im", "papr", "--duration", "0.1"], "shipped: paper-table2, sim-level"),
+    (["run", "--calibration", "simm", "--duration", "0.1", "--no-socket"],
+     "shipped: mock, sim"),
+    (["run", "--calibration", "gaits", "--duration", "0.1", "--no-socket"],
+     "shipped: mock, sim"),
+])
+def test_a_misspelt_shipped_name_lists_the_shipped_ones(capsys, argv, message):
+    code, err = run_cli(capsys, *argv)
+    assert code == 2 and message in one_error_line(err)
