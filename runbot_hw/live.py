@@ -2,25 +2,37 @@
 protocol (``foxglove-sdk``), with the same JSON Schemas as the MCAP log.
 
 The control thread pays nothing for it: the recorder's writer thread, which encodes every
-message for the log anyway, hands the same bytes to the server (:meth:`LiveView.tap`). The
-SDK queues them per client in Rust and drops a slow client's oldest messages past its backlog
-(:data:`BACKLOG`), so no client can hold up the writer, let alone the loop. Only loopback is
-served unless another address is given.
+message for the log anyway, hands the same bytes to the server (:meth:`LiveView.tap`), which
+runs in its own process (runbot_hw.live_server) so that the SDK never holds the daemon's
+interpreter lock. Nothing waits on the way: a message the server process cannot take at once
+is dropped and counted, and the SDK drops a slow client's messages past its backlog
+(:data:`BACKLOG`) and the server counts each time that happens. Only loopback is served
+unless another address is given.
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
 import json
+import socket
+import subprocess
+import sys
 import threading
+import time
 from dataclasses import dataclass
 from typing import Any
 
 from runbot_hw.errors import ConfigError
-from runbot_hw.recording.schemas import TOPIC_SCHEMAS
+from runbot_hw.live_server import BACKLOG, HEADER, MAX_PACKET, TOPICS
 
 DEFAULT_ADDRESS = "127.0.0.1:8765"
-BACKLOG = 1024
-"""Messages the SDK keeps per client; past that a slow client loses its oldest ones."""
+SEND_BUFFER = 1 << 20
+"""Bytes queued toward the server process before messages are dropped (≈ 2 s of ticks)."""
+STATUS_BYTES = 4096
+POLL_S = 0.1
+START_TIMEOUT_S = 20.0
+CLOSE_TIMEOUT_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -48,72 +60,115 @@ def parse_address(text: str) -> Address:
     return Address(host, number)
 
 
-def _listener() -> Any:
-    """A ``foxglove.websocket.ServerListener`` that counts subscriptions."""
-    from foxglove.websocket import ServerListener
-
-    class Clients(ServerListener):
-        def __init__(self) -> None:
-            self.lock = threading.Lock()
-            self.subscriptions = 0
-
-        def on_subscribe(self, client: Any, channel: Any) -> None:
-            with self.lock:
-                self.subscriptions += 1
-
-        def on_unsubscribe(self, client: Any, channel: Any) -> None:
-            with self.lock:
-                self.subscriptions = max(0, self.subscriptions - 1)
-
-    return Clients()
-
-
 class LiveView:
-    """The Foxglove server of one run; :meth:`tap` feeds it (from the writer thread)."""
+    """The Foxglove server of one run, in its own process; :meth:`tap` feeds it.
+
+    ``tap`` is called by the log's writer thread. It sends each message as one packet,
+    without waiting: when the server process is behind and the socket's buffer is full, the
+    message is dropped and counted (``dropped``), and the writer goes on.
+    """
 
     def __init__(self, address: Address, name: str = "runbot") -> None:
-        try:
-            import foxglove
-        except ImportError as exc:
-            raise ConfigError(f"--live needs foxglove-sdk, which cannot be imported: {exc}") \
-                from None
+        if importlib.util.find_spec("foxglove") is None:
+            raise ConfigError("--live needs foxglove-sdk, which is not installed "
+                              "(pip install foxglove-sdk)")
         self.address = address
-        self._context = foxglove.Context()
-        self._clients = _listener()
-        self._channels = {
-            topic: foxglove.Channel(
-                topic, message_encoding="json", context=self._context,
-                schema=foxglove.Schema(name=schema["title"], encoding="jsonschema",
-                                       data=json.dumps(schema).encode()))
-            for topic, schema in TOPIC_SCHEMAS.items()
-        }
+        self._sock, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER)
         try:
-            self._server = foxglove.start_server(
-                name=name, host=address.host, port=address.port, context=self._context,
-                server_listener=self._clients, message_backlog_size=BACKLOG)
-        except Exception as exc:  # the SDK's own error type for a taken or bad address
-            raise ConfigError(f"--live {address}: cannot serve there: {exc}") from None
-        self.port = self._server.port
-        self.published = 0
+            self._process = subprocess.Popen(
+                [sys.executable, "-m", "runbot_hw.live_server", str(theirs.fileno()),
+                 address.host, str(address.port), name],
+                pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            theirs.close()
+        self._topics = {topic: i for i, topic in enumerate(TOPICS)}
+        self._lock = threading.Lock()
+        self._server: dict[str, Any] = {}
+        self._next_poll = 0.0
+        self.sent = 0
+        self.dropped = 0
+        self.too_large = 0
         self.errors = 0
+        self._gone = False
+        first = self._first_status()
+        if "ready" not in first:
+            self.close()
+            raise ConfigError(f"--live {address}: cannot serve there: "
+                              f"{first.get('error', 'the live view process ended')}")
+        self.port = int(first["ready"])
 
-    def tap(self, topic: str, data: bytes, log_ns: int) -> None:
-        """Forward one encoded message; never raises (the log must not suffer for it)."""
-        channel = self._channels.get(topic)
-        if channel is None or not channel.has_sinks():
+    def _first_status(self) -> dict[str, Any]:
+        self._sock.settimeout(START_TIMEOUT_S)
+        try:
+            packet = self._sock.recv(STATUS_BYTES)
+        except OSError:
+            packet = b""
+        finally:
+            self._sock.setblocking(False)
+        return json.loads(packet) if packet else {}
+
+    def _poll(self) -> None:
+        """Take the server process's newest status packets; never waits, not even for the
+        lock (whoever holds it is doing the same)."""
+        if not self._lock.acquire(blocking=False):
             return
         try:
-            channel.log(data, log_time=log_ns)
-            self.published += 1
-        except Exception:  # a view problem is never a log or loop problem
+            while True:
+                try:
+                    packet = self._sock.recv(STATUS_BYTES)
+                except BlockingIOError:
+                    return
+                except OSError:
+                    packet = b""
+                if not packet:
+                    self._gone = True
+                    return
+                self._server = json.loads(packet)
+        finally:
+            self._lock.release()
+
+    def tap(self, topic: str, data: bytes, log_ns: int) -> None:
+        """Forward one encoded message; never blocks nor raises (the log must not suffer)."""
+        now = time.monotonic()
+        if now >= self._next_poll:
+            self._next_poll = now + POLL_S
+            self._poll()
+        index = self._topics.get(topic)
+        if index is None or self._gone or not self._server.get("subscriptions"):
+            return
+        if len(data) + HEADER.size > MAX_PACKET:
+            self.too_large += 1
+            return
+        try:
+            self._sock.send(HEADER.pack(index, log_ns) + data)
+            self.sent += 1
+        except BlockingIOError:
+            self.dropped += 1
+        except OSError:  # the server process is gone
+            self._gone = True
             self.errors += 1
 
     def status(self) -> dict[str, Any]:
+        """What ``ctl status`` shows: what was sent, dropped, and the server's own counts."""
+        self._poll()
+        server = self._server
         return {"address": f"{self.address.host}:{self.port}",
-                "subscriptions": self._clients.subscriptions, "published": self.published,
-                "errors": self.errors, "backlog_per_client": BACKLOG}
+                "running": not self._gone and self._process.poll() is None,
+                "subscriptions": server.get("subscriptions", 0), "sent": self.sent,
+                "dropped": self.dropped + self.too_large,
+                "published": server.get("published", 0),
+                "errors": self.errors + server.get("errors", 0),
+                "client_overflows": server.get("client_overflows", 0),
+                "backlog_per_client": BACKLOG}
 
     def close(self) -> None:
-        self._server.stop()
-        for channel in self._channels.values():
-            channel.close()
+        """End the server process: close our end, then wait for it (kill if it hangs)."""
+        with contextlib.suppress(OSError):
+            self._sock.shutdown(socket.SHUT_RDWR)
+        self._sock.close()
+        try:
+            self._process.wait(CLOSE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()

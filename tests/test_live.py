@@ -120,3 +120,97 @@ def test_the_foxglove_layout_is_current_and_plots_fields_of_the_schema():
             for key in field.split("."):
                 node = node["properties"][key]  # a KeyError names a field the log lacks
     assert '"panelType": "Log"' in shipped
+
+
+async def stuck_client(port: int, subscribed: threading.Event, release: threading.Event):
+    """Subscribes to every topic, then never reads again."""
+    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
+                                  max_queue=1) as ws:
+        channels: list = []
+        while not channels:
+            message = json.loads(await asyncio.wait_for(ws.recv(), 5))
+            if message["op"] == "advertise":
+                channels = message["channels"]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": i, "channelId": c["id"]} for i, c in enumerate(channels)]}))
+        subscribed.set()
+        while not release.is_set():
+            await asyncio.sleep(0.05)
+
+
+def wait_for(predicate, seconds: float = 10.0) -> bool:
+    import time
+
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_a_stuck_client_loses_messages_and_status_counts_it():
+    live = LiveView(parse_address("0"))
+    subscribed, release = threading.Event(), threading.Event()
+    client = threading.Thread(target=lambda: asyncio.run(
+        stuck_client(live.port, subscribed, release)))
+    client.start()
+    try:
+        assert subscribed.wait(10)
+        assert wait_for(lambda: live.status()["subscriptions"] == 3)
+        data = json.dumps({"tick": 1, "pad": "x" * 4000}).encode()
+        for i in range(20000):  # 80 MB: far past the client's backlog and socket buffers
+            live.tap("/runbot/tick", data, i)
+            if i % 500 == 0:
+                import time
+                time.sleep(0.01)  # let the server process take what it can
+        assert wait_for(lambda: live.status()["client_overflows"] >= 1)
+        status = live.status()
+        assert status["sent"] + status["dropped"] == 20000
+        assert status["published"] <= status["sent"]
+        assert status["running"]
+    finally:
+        release.set()
+        client.join(10)
+        live.close()
+
+
+def test_the_server_process_dying_never_reaches_the_writer():
+    live = LiveView(parse_address("0"))
+    live._server = {"subscriptions": 1}  # as if a client were subscribed
+    live._next_poll = float("inf")
+    live._process.kill()
+    live._process.wait()
+    for i in range(2000):  # must not raise, block or grow
+        live.tap("/runbot/tick", b"{}", i)
+    status = live.status()
+    assert not status["running"]
+    assert status["sent"] == 0 and status["errors"] == 1  # the first send found it gone
+    live.close()
+
+
+def test_the_server_process_ends_with_the_daemon(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys, time; sys.path.insert(0, {root!r})\n"
+            "from runbot_hw.live import LiveView, parse_address\n"
+            "v = LiveView(parse_address('0')); print(v._process.pid, flush=True)\n"
+            "time.sleep(60)\n")
+    from runbot_hw.config import PROJECT_ROOT
+
+    parent = subprocess.Popen([sys.executable, "-c", code.format(root=str(PROJECT_ROOT))],
+                              stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    parent.kill()  # no close(): the server must notice its socket's end and go
+    parent.wait()
+    import os
+
+    def gone() -> bool:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            return True
+        with open(f"/proc/{child}/stat") as f:  # a zombie of an orphan counts as gone
+            return f.read().split(")")[1].split()[0] == "Z"
+    assert wait_for(gone, 10)
