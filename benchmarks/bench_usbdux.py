@@ -1,49 +1,141 @@
-"""Board read + write per tick through pyusb and the emulated USB-DUX.
+"""The USB-DUX driver against the emulated board with its bus in time (firmware_io.usbdux.bus).
 
-    .venv/bin/python benchmarks/bench_usbdux.py [--ticks 20000]
+    .venv/bin/python benchmarks/bench_usbdux.py [--seconds 60] [--rates 250,1000]
+                                                [--packets 1,8] [--frame-ms 20]
 
-A tick is read() (one iso AD packet, decoded) + write() (the UBC PWM pattern on EP 0x04 and
-one command 1 with four DA triples). The emulator answers at once, so this is the host-side
-cost of the driver and pyusb; a real board adds the USB (micro)frame timing.
+A control loop at each rate reads, spends 70 µs "computing" (the daemon's measured tick work)
+and writes, paced like the daemon (RealTimePacer, the daemon's GIL switch interval). For each
+way of driving the board it reports:
+
+- write(): what it cost the control thread, p50 / p99 / max (µs);
+- the pulse train the servo saw while the loop ran: frames played and gaps (§7: EP4 empty);
+- the age of the sample read() returned: from the AD scan's conversion to read()'s return,
+  p50 / p99 (ms); the emulated converter writes its scan time into the accel channel, so the
+  age is measured end to end, not estimated;
+- AD scans lost per second: skipped by the firmware (EP6 full, the host not polling) and
+  received but never handed to the loop (``missed``);
+- missed ticks of the loop.
+
+"sync" is the driver before it had threads of its own (EP4 and the DA command written on the
+control thread, one iso packet read per tick); "threads, K packets" is today's driver with
+iso transfers of K microframes. Targets (issue "USB-DUX on a real bus"): write() p99 ≤ 50 µs,
+no gap, age p99 ≤ 2 ms.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
+import sys
 import time
+from pathlib import Path
 
-from firmware_io.samples import JOINTS, RawCommand
-from firmware_io.usbdux.driver import UsbDuxBoard
-from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from firmware_io.samples import JOINTS, RawCommand  # noqa: E402
+from firmware_io.usbdux import protocol as p  # noqa: E402
+from firmware_io.usbdux.bus import BusTiming  # noqa: E402
+from firmware_io.usbdux.driver import DEFAULT_AD, UsbDuxBoard  # noqa: E402
+from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend  # noqa: E402
+from runbot_hw.loop import RealTimePacer  # noqa: E402
+from runbot_hw.realtime import SWITCH_INTERVAL_S  # noqa: E402
+
+CODE_NS = 10_000
+"""The time code's unit: 10 µs; 4096 codes span 40.96 ms."""
+COMPUTE_NS = 70_000
+
+
+def time_code_volts(t_ns: int) -> float:
+    return ((t_ns // CODE_NS) % 4096 - 2048) * 0.002
+
+
+def age_ns(volts: float, now_ns: int) -> int:
+    code = (round(volts / 0.002) + 2048) % 4096
+    return ((now_ns // CODE_NS - code) % 4096) * CODE_NS
+
+
+def pct(values: list[float], q: float) -> float:
+    values = sorted(values)
+    return values[min(len(values) - 1, int(q * len(values)))] if values else float("nan")
+
+
+def run(rate: float, seconds: float, packets: int | None, frame_ms: float) -> dict[str, float]:
+    bus = BusTiming()
+    accel = DEFAULT_AD["accel"]
+    emulated = EmulatedUsbDux(
+        lambda ch: time_code_volts(bus.converting_ns) if ch == accel else 0.0, bus=bus)
+    threaded = packets is not None
+    board = UsbDuxBoard(backend=UsbDuxBackend(emulated), firmware=bytes(1770), rate_hz=rate,
+                        threaded=threaded, iso_packets=packets or 1, pwm_frame_ms=frame_ms)
+    board.open()
+    pacer = RealTimePacer(rate)
+    command = RawCommand(dict.fromkeys(JOINTS, 0.5), 1500.0)
+    costs, ages, missed_ticks = [], [], 0
+    n = int(seconds * rate)
+    warmup = int(rate)  # one second to start up
+    start_ns = 0
+    pacer.start()
+    for tick in range(n):
+        _lateness, skipped_ticks = pacer.wait()
+        missed_ticks += skipped_ticks if tick >= warmup else 0
+        if tick == warmup:
+            start_ns = time.monotonic_ns()
+            skipped0, missed0 = bus.scans_skipped, board.missed
+        sample = board.read()
+        now = time.monotonic_ns()
+        end = now + COMPUTE_NS
+        while time.monotonic_ns() < end:
+            pass
+        t = time.perf_counter_ns()
+        board.write(command)
+        cost = time.perf_counter_ns() - t
+        if tick >= warmup:
+            costs.append(cost / 1e3)
+            ages.append(age_ns(sample.analog["accel"], now) / 1e6)
+    stop_ns = time.monotonic_ns()
+    span = (stop_ns - start_ns) / 1e9
+    frames, gaps = bus.pulse_record(stop_ns)
+    skipped, missed = bus.scans_skipped - skipped0, board.missed - missed0
+    board.close()
+    inside = [(a, b) for a, b in gaps if b > start_ns and a < stop_ns]
+    pulses = [p.pwm_pulse_us(pat, 0, emulated.pwm_delay) for t, pat in frames
+              if start_ns <= t <= stop_ns]
+    return {"write_p50": pct(costs, 0.5), "write_p99": pct(costs, 0.99), "write_max": max(costs),
+            "frames": len(pulses), "gaps": len(inside),
+            "gap_ms": sum(min(b, stop_ns) - max(a, start_ns) for a, b in inside) / 1e6,
+            "age_p50": statistics.median(ages), "age_p99": pct(ages, 0.99),
+            "skipped_per_s": skipped / span, "missed_per_s": missed / span,
+            "missed_ticks": missed_ticks}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--ticks", type=int, default=20_000)
-    args = parser.parse_args()
-    # synchronous reads: the emulator answers at once, so a reader thread would only spin
-    board = UsbDuxBoard(backend=UsbDuxBackend(EmulatedUsbDux(analog=lambda ch: 0.1 * ch)),
-                        firmware=bytes(1770), threaded=False).open()
-    command = RawCommand(dict.fromkeys(JOINTS, 0.5), 1500.0)
-    read_us, write_us = [], []
-    clock = time.perf_counter_ns
-    for _ in range(args.ticks):
-        a = clock()
-        board.read()
-        b = clock()
-        board.write(command)
-        c = clock()
-        read_us.append((b - a) / 1e3)
-        write_us.append((c - b) / 1e3)
-    board.close()
-    tick = sorted(r + w for r, w in zip(read_us, write_us))
-    print(f"machine: {platform.machine()}, python {platform.python_version()}, {args.ticks} ticks")
-    print(f"read median {statistics.median(read_us):.1f} µs, write median "
-          f"{statistics.median(write_us):.1f} µs; read+write median {statistics.median(tick):.1f}"
-          f" µs, p99 {tick[int(0.99 * len(tick))]:.1f} µs "
-          f"({statistics.median(tick) / 10:.1f} % of a 1 kHz period)")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--rates", default="250,1000")
+    ap.add_argument("--packets", default="1,8", help="iso packets per transfer to compare")
+    ap.add_argument("--frame-ms", type=float, default=20.0, help="the PWM frame")
+    ap.add_argument("--no-sync", action="store_true", help="skip the driver-before baseline")
+    args = ap.parse_args()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    print(f"# {platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}, "
+          f"{time.strftime('%Y-%m-%d')}, {args.seconds:g} s per run, PWM frame "
+          f"{args.frame_ms:g} ms")
+    print("| rate | driver | write() p50 / p99 / max (µs) | frames / gaps (ms) | "
+          "age p50 / p99 (ms) | scans skipped / missed per s | missed ticks |")
+    print("|---|---|---|---|---|---|---|")
+    ways: list[int | None] = [] if args.no_sync else [None]
+    ways += [int(k) for k in args.packets.split(",")]
+    for rate in (float(r) for r in args.rates.split(",")):
+        for packets in ways:
+            name = "sync" if packets is None else f"threads, {packets} packets"
+            r = run(rate, args.seconds, packets, args.frame_ms)
+            print(f"| {rate:g} Hz | {name} | {r['write_p50']:.1f} / {r['write_p99']:.1f} / "
+                  f"{r['write_max']:.0f} | {r['frames']} / {r['gaps']} ({r['gap_ms']:.1f}) | "
+                  f"{r['age_p50']:.2f} / {r['age_p99']:.2f} | {r['skipped_per_s']:.0f} / "
+                  f"{r['missed_per_s']:.0f} | {r['missed_ticks']} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -147,7 +147,7 @@ def test_no_device_and_unplug():
 
 def test_a_stall_gets_one_clear_halt_then_fails():
     emulated = EmulatedUsbDux()
-    with board_with(emulated) as board:
+    with board_with(emulated, threaded=False) as board:
         emulated.stall_next.add(p.EP_CMD)
         board.write(RawCommand(dict.fromkeys(JOINTS, 0.0), 1500.0))  # cleared once, retried
         assert p.EP_CMD not in emulated.halted
@@ -205,10 +205,10 @@ def test_the_ubc_pulse_reaches_the_board_as_pwm():
     seen = []
     emulated = EmulatedUsbDux(on_pwm=lambda pattern, delay: seen.append(
         p.pwm_pulse_us(pattern, 0, delay)))
-    with board_with(emulated) as board:
+    with board_with(emulated, threaded=False) as board:
         assert emulated.pwm_on
         board.write(RawCommand(dict.fromkeys(JOINTS, 0.0), 1234.0))
-    assert seen == [pytest.approx(1234.0, abs=10.0)]
+    assert seen == [pytest.approx(1234.0, abs=40.0)]  # a slot of the 20 ms frame is 39 µs
 
 
 def test_full_speed_board_refuses_clearly():
@@ -235,7 +235,7 @@ def test_ad_read_times_out_when_the_firmware_stops(threaded):
     board = board_with(emulated, threaded=threaded).open()
     board.read()
     emulated.running = False  # e.g. the board was reset under us
-    with pytest.raises(BoardTimeoutError, match="AD read timed out"):
+    with pytest.raises(BoardTimeoutError, match=r"(AD read|UBC PWM) timed out"):
         for _ in range(100):  # threaded: scans read before the stop may still be handed out
             board.read()
     board.close()
@@ -250,7 +250,9 @@ def test_reader_thread_hands_out_the_newest_scan_and_counts_missed_ones():
         level[0] += 0.001
         return level[0] if channel == 0 else 0.0
 
-    board = board_with(EmulatedUsbDux(analog=analog), threaded=True).open()
+    from firmware_io.usbdux.bus import BusTiming
+
+    board = board_with(EmulatedUsbDux(analog=analog, bus=BusTiming())).open()
     first = board.read().analog["lhip"]
     time.sleep(0.05)  # the thread keeps draining the stream meanwhile
     later = board.read().analog["lhip"]
@@ -276,7 +278,7 @@ def test_the_real_firmware_image_arrives_whole():
 
 def test_dio_config_and_pwm_off():
     emulated = EmulatedUsbDux()
-    with board_with(emulated) as board:
+    with board_with(emulated, threaded=False) as board:
         board._command(p.command(p.CMD_DIO_CFG, [0xF0]), "dio config")
         assert emulated.dio_dir == 0xF0
         board._command(p.command(p.CMD_PWM_OFF), "pwm off")

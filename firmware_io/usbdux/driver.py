@@ -11,17 +11,34 @@ Reads take the newest AD scan from the iso stream on EP 0x86 (command 0 with the
 list); writes set all four motor channels in one command 1. The channel map says which AD
 channel is which sensor and which DA channel which motor.
 
-The UBC servo is driven by PWM (high speed only): command 7 with the period's fx2delay, then
-one 512-byte pattern per tick on EP 0x04 (a ~5 ms frame: 9.7 µs steps of pulse width).
+The UBC servo is driven by PWM (high speed only): command 7 with the frame's fx2delay, then an
+endless stream of 512-byte patterns on EP 0x04, one per frame (§7). The frame is the URL
+option ``pwm_frame_ms``: 20 ms by default, what every analog RC servo expects (a slot of
+39.1 µs: the UBC moves in steps of 3.0°, its 600–2400 µs spanning 138.4°); digital servos that
+accept shorter frames get finer steps (``pwm_frame_ms=5``: 9.8 µs, 0.75°). 3–26 ms.
 
-On hardware a reader thread keeps the iso AD stream drained, hands ``read()`` the newest scan
-(waiting at most 50 ms for a new one) and counts scans that were overwritten unread
-(``missed``). Not done yet: keeping a PWM bulk write pending between ticks (the firmware stops
-the pulses when EP4 runs empty, §7), so today the pattern is written once per tick.
+On hardware (and against the timed emulator) the bus is worked by the driver's own threads,
+so the control thread never waits on it:
+
+- ``usbdux-ai`` keeps iso transfers of ``iso_packets`` packets (microframes) running on EP 0x86,
+  hands ``read()`` the newest scan (waiting at most 50 ms for a new one), counts scans never
+  read (``missed``), and restarts the stream (command 0 again) when no scan came for 20 ms;
+- ``usbdux-pwm`` keeps EP4 fed with the newest pattern; EP4's NAK while full paces it at the
+  frame rate, so a pattern plays at most three frames after ``write()`` swapped it in;
+- ``usbdux-out`` sends the newest DA values (command 1) after each ``write()``, and is the
+  board's watchdog: the USB-DUX holds its DA outputs for ever, so when ``write()`` has not been
+  called for ``watchdog_ms`` it sets the motors to 0 V and the UBC to its safe pulse, and the
+  next ``read()`` or ``write()`` raises :class:`BoardTimeoutError` (the loop latches; writing
+  the safe command is still allowed).
+
+``write()`` only swaps the pattern and the DA values in. An error on the bus (unplugged) is
+raised by the next ``read()`` or ``write()``. On close the PWM stream is cancelled, then
+command 8 stops PWM.
 """
 
 from __future__ import annotations
 
+import array
 import contextlib
 import errno
 import hashlib
@@ -35,7 +52,7 @@ from typing import Any
 import usb.core
 import usb.util
 
-from firmware_io.board import Board, check_options, open_source
+from firmware_io.board import Board, check_options, flag, open_source, option
 from firmware_io.errors import (
     BoardBusyError,
     BoardConfigError,
@@ -45,7 +62,7 @@ from firmware_io.errors import (
     BoardProtocolError,
     BoardTimeoutError,
 )
-from firmware_io.samples import ANALOG_CHANNELS, JOINTS, RawCommand, RawSample
+from firmware_io.samples import ANALOG_CHANNELS, JOINTS, RawCommand, RawSample, zero_command
 from firmware_io.usbdux import protocol as p
 
 DEFAULT_FIRMWARE = Path("/lib/firmware/usbdux_firmware.bin")
@@ -54,7 +71,17 @@ DEFAULT_AD = {"lhip": 0, "lknee": 1, "rhip": 2, "rknee": 3, "lfoot": 4, "rfoot":
 DEFAULT_DA = {"lhip": 0, "lknee": 1, "rhip": 2, "rknee": 3}
 AD_RANGE = 0  # ±4.096 V
 UBC_PWM_BIT = 0
-PWM_PERIOD_S = 0.005
+PWM_FRAME_MS = 20.0
+"""The PWM frame: an analog RC servo's 50 Hz."""
+ISO_PACKETS = 2
+"""Microframes per iso transfer (docs/benchmarks.md, "USB-DUX bus timing")."""
+WATCHDOG_PERIODS = 5
+WATCHDOG_MIN_MS = 20.0
+RESTART_AFTER_NS = 20_000_000
+READ_WAIT_S = 0.05
+NO_DATA = 0xFF
+"""What an unfilled packet slot holds: a 12-bit AD word's high byte is never 0xFF."""
+URL_OPTIONS = {"firmware", "sha256", "ad", "da", "pwm_frame_ms", "iso_packets", "watchdog_ms"}
 
 
 class UsbDuxBoard(Board):
@@ -64,7 +91,9 @@ class UsbDuxBoard(Board):
     def __init__(self, *, backend: Any = None, firmware: Path | bytes = DEFAULT_FIRMWARE,
                  sha256: str | None = None, ad_channels: Mapping[str, int] | None = None,
                  da_channels: Mapping[str, int] | None = None, source: Board | None = None,
-                 threaded: bool | None = None, **base: Any) -> None:
+                 threaded: bool | None = None, pwm_frame_ms: float = PWM_FRAME_MS,
+                 iso_packets: int = ISO_PACKETS, watchdog_ms: float | None = None,
+                 **base: Any) -> None:
         super().__init__(**base)
         self.backend = backend
         self.firmware = firmware
@@ -79,27 +108,53 @@ class UsbDuxBoard(Board):
         self.dev: Any = None
         self._order = sorted(self.ad, key=self.ad.__getitem__)
         self._seq = 0
-        self._pwm_delay = p.pwm_delay_for(PWM_PERIOD_S)
-        # A reader thread keeps the iso stream drained and the newest scan at hand; a
-        # lockstep simulator behind the emulator is read synchronously instead.
+        try:
+            self._pwm_delay = p.pwm_delay_for(pwm_frame_ms / 1e3)
+        except ValueError as exc:
+            raise BoardConfigError(f"usbdux:// pwm_frame_ms={pwm_frame_ms:g}: {exc}") from None
+        self.pwm_frame_s = p.pwm_period_s(self._pwm_delay)
+        if not 1 <= iso_packets <= 64:
+            raise BoardConfigError(f"usbdux:// iso_packets={iso_packets}: 1–64")
+        self.iso_packets = iso_packets
+        self.watchdog_s = (max(WATCHDOG_PERIODS / self.rate_hz, WATCHDOG_MIN_MS / 1e3)
+                           if watchdog_ms is None else watchdog_ms / 1e3)
+        # The driver's threads work the bus; a lockstep simulator behind the emulator is
+        # read and written synchronously instead.
         self.threaded = (source is None) if threaded is None else threaded
         self.missed = 0
+        self.restarts = 0
+        self.coalesced = 0
         self._cond = threading.Condition()
         self._scan: tuple[bytes, int] | None = None
         self._scan_count = 0
         self._taken = 0
-        self._reader_error: BaseException | None = None
+        self._fault: BaseException | None = None
         self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._cmd_lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+        self._pattern = b""
+        self._patterns: dict[float, bytes] = {}
+        self._da: list[tuple[int, int]] | None = None
+        self._last_write: float | None = None
+        self._tripped = False
         self._detached = False
 
     @classmethod
     def from_url(cls, location: str, options: Mapping[str, str],
                  overrides: Mapping[str, Any]) -> Board:
         if "emulate" not in options:  # with emulate, the rest are the source board's
-            check_options("usbdux", location, options, {"firmware", "sha256", "ad", "da"})
+            check_options("usbdux", location, options, URL_OPTIONS)
         elif location:
             check_options("usbdux", location, {}, set())
         kwargs: dict[str, Any] = {}
+        if "pwm_frame_ms" in options:
+            kwargs["pwm_frame_ms"] = option(options, "pwm_frame_ms", float, None, 3.0, 26.0)
+        if "iso_packets" in options:
+            kwargs["iso_packets"] = option(options, "iso_packets", int, None, 1, 64)
+        if "watchdog_ms" in options:
+            kwargs["watchdog_ms"] = option(options, "watchdog_ms", float, None, 1.0,
+                                           10_000.0)
         for key, arg in (("ad", "ad_channels"), ("da", "da_channels")):
             if key in options:
                 kwargs[arg] = _channel_map(key, options[key])
@@ -108,15 +163,23 @@ class UsbDuxBoard(Board):
         if "sha256" in options:
             kwargs["sha256"] = options["sha256"]
         if "emulate" in options:
+            from firmware_io.usbdux.bus import BusTiming
             from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend
 
+            timed = option(options, "timed", flag, False)
             source = open_source(options["emulate"], options,
-                                 {"emulate", "firmware", "sha256", "ad", "da"},
+                                 URL_OPTIONS | {"emulate", "timed"},
                                  float(overrides.get("rate_hz", 250.0)))
+            if timed and source.clocked:
+                raise BoardConfigError(
+                    f"usbdux://?timed=1 runs the emulated bus in real time; its source must "
+                    f"run on its own clock (emulate=mock), not {options['emulate']}://")
             bridge = SourceWiring(source, DEFAULT_AD, DEFAULT_DA)
-            kwargs["backend"] = UsbDuxBackend(EmulatedUsbDux(bridge.analog, bridge.on_da,
-                                                             on_pwm=bridge.on_pwm))
+            kwargs["backend"] = UsbDuxBackend(EmulatedUsbDux(
+                bridge.analog, bridge.on_da, on_pwm=bridge.on_pwm,
+                bus=BusTiming() if timed else None))
             kwargs["source"] = source
+            kwargs["threaded"] = timed
             kwargs.setdefault("firmware", bytes(1770))  # the emulator runs any image
         kwargs.update(overrides)
         board = cls(**kwargs)
@@ -132,8 +195,9 @@ class UsbDuxBoard(Board):
         """One conversion of one input now (command 4), for calibration."""
         self._require_open("convert")
         control = p.adc_control_byte(self.ad[name], AD_RANGE)
-        self._command(p.single_ai(control), f"single AD of {name}")
-        reply = self._reply(p.CMD_SINGLE_AI, f"single AD of {name}")
+        with self._cmd_lock:  # a command and its reply are never interleaved with another
+            self._command(p.single_ai(control), f"single AD of {name}")
+            reply = self._reply(p.CMD_SINGLE_AI, f"single AD of {name}")
         return p.decode_ai(struct.unpack("<H", reply[2:4])[0], AD_RANGE)
 
     # -- USB helpers --------------------------------------------------------------------------
@@ -228,44 +292,141 @@ class UsbDuxBoard(Board):
                                      "is the image a USB-DUX D firmware?") from None
         if self.source is not None:
             self.source.open()
-        controls = [p.adc_control_byte(self.ad[name], AD_RANGE) for name in self._order]
-        self._command(p.mult_ai(controls), "AD stream start")
+        self._command(self._stream_command(), "AD stream start")
         if dev.speed != usb.util.SPEED_HIGH:
             raise BoardConfigError("the USB-DUX runs at full speed: its PWM (the UBC servo) "
                                    "needs a high-speed (USB 2.0) port")
         self._command(p.command(p.CMD_PWM_ON, [self._pwm_delay]), "PWM on")
+        self._pattern = self._pattern_for(self.ubc_zero_pulse_us)
+        self._packet_size = dev[0][(p.INTERFACE, p.ALT_SETTING)][3].wMaxPacketSize
         if self.threaded:
             self._stop.clear()
-            self._reader = threading.Thread(target=self._read_stream, name="usbdux-ai",
-                                            daemon=True)
-            self._reader.start()
+            self._last_write = None
+            self._threads = [threading.Thread(target=self._guarded, args=(target,), name=name,
+                                              daemon=True)
+                             for target, name in ((self._read_stream, "usbdux-ai"),
+                                                  (self._feed_pwm, "usbdux-pwm"),
+                                                  (self._send_outputs, "usbdux-out"))]
+            for thread in self._threads:
+                thread.start()
 
-    def _packet(self) -> bytes:
-        size = self.dev[0][(p.INTERFACE, p.ALT_SETTING)][3].wMaxPacketSize
-        data = bytes(self._usb("AD read", self.dev.read, p.EP_AI, size, p.TIMEOUT_MS))
-        if len(data) < 2 * len(self._order):
-            raise BoardProtocolError(f"USB-DUX: short AD packet ({len(data)} bytes)")
-        return data
+    def _stream_command(self) -> bytes:
+        return p.mult_ai([p.adc_control_byte(self.ad[name], AD_RANGE) for name in self._order])
+
+    def _pattern_for(self, pulse_us: float) -> bytes:
+        pattern = self._patterns.get(pulse_us)
+        if pattern is None:
+            if len(self._patterns) > 4096:
+                self._patterns.clear()
+            pattern = self._patterns[pulse_us] = p.pwm_pattern({UBC_PWM_BIT: pulse_us},
+                                                               self._pwm_delay)
+        return pattern
+
+    # -- the bus threads --------------------------------------------------------------------
+
+    def _fail(self, exc: BaseException) -> None:
+        """A bus thread's error: the next read() or write() raises it."""
+        with self._cond:
+            if self._fault is None:
+                self._fault = exc
+            self._cond.notify_all()
+
+    def _guarded(self, target: Any) -> None:
+        """Run one bus thread; whatever ends it is raised by the next read() or write()."""
+        try:
+            target()
+        except BoardError as exc:
+            if not self._stop.is_set():
+                self._fail(exc)
+        except Exception as exc:
+            self._fail(BoardProtocolError(f"USB-DUX: {threading.current_thread().name} "
+                                          f"failed: {exc!r}"))
+
+    def _transfer(self) -> tuple[list[bytes], int]:
+        """One iso transfer of ``iso_packets`` packets: the scans in it, and the time of the
+        microframe that carried the newest (timed by its packet index, §4)."""
+        size, n = self._packet_size, 2 * len(self._order)
+        buff = array.array("B", bytes([NO_DATA]) * (size * self.iso_packets))
+        self._usb("AD read", self.dev.read, p.EP_AI, buff, p.TIMEOUT_MS)
+        done = time.monotonic_ns()
+        scans, newest = [], 0
+        for k in range(self.iso_packets):
+            if buff[k * size + 1] != NO_DATA:
+                scans.append(buff[k * size:k * size + n].tobytes())
+                newest = k
+        return scans, done - (self.iso_packets - newest) * 125_000
 
     def _read_stream(self) -> None:
-        try:
-            while not self._stop.is_set():
-                data = self._packet()
-                with self._cond:
-                    if self._scan_count > self._taken:
-                        self.missed += 1  # the previous scan was never read
-                    self._scan_count += 1
-                    self._scan = (data, time.monotonic_ns())
-                    self._cond.notify_all()
-        except BoardError as exc:
+        last_scan = time.monotonic_ns()
+        while not self._stop.is_set():
+            scans, t_ns = self._transfer()
+            if not scans:
+                if time.monotonic_ns() - last_scan > RESTART_AFTER_NS:
+                    with self._cmd_lock:  # command 0 was lost, or the firmware stopped
+                        self._command(self._stream_command(), "AD stream restart")
+                    self.restarts += 1
+                    last_scan = time.monotonic_ns()
+                continue
+            last_scan = time.monotonic_ns()
             with self._cond:
-                self._reader_error = exc
+                self.missed += len(scans) - 1 + (self._scan_count > self._taken)
+                self._scan_count += 1
+                self._scan = (scans[-1], t_ns)
                 self._cond.notify_all()
+
+    def _feed_pwm(self) -> None:
+        """Keep a write pending on EP4 with the newest pattern; EP4's NAK sets the pace."""
+        quick = 0
+        while not self._stop.is_set():
+            t = time.monotonic()
+            self._usb("UBC PWM", self.dev.write, p.EP_PWM, self._pattern, p.TIMEOUT_MS)
+            quick = quick + 1 if time.monotonic() - t < self.pwm_frame_s / 8 else 0
+            if quick > 2 * 2:  # EP4 holds two; a board that never NAKs must not spin us
+                self._stop.wait(self.pwm_frame_s / 2)
+
+    def _send_outputs(self) -> None:
+        """Send each new DA update; be the watchdog when ``write()`` stops coming."""
+        while not self._stop.is_set():
+            if self._last_write is None:  # armed by the first write
+                self._wake.wait()
+            else:
+                left = self._last_write + self.watchdog_s - time.monotonic()
+                if not self._wake.wait(max(0.0, left)):
+                    if not self._tripped and not self._stop.is_set():
+                        self._trip()
+                    self._wake.wait()  # for the safe command, or for close
+            if self._stop.is_set():
+                break
+            self._wake.clear()
+            values, self._da = self._da, None
+            if values is not None:
+                with self._cmd_lock:
+                    self._command(p.ao(values), "DA write")
+
+    def _trip(self) -> None:
+        self._tripped = True
+        self._pattern = self._pattern_for(self.ubc_zero_pulse_us)
+        with self._cmd_lock:
+            self._command(p.ao(self._da_values(zero_command(self.ubc_zero_pulse_us))),
+                          "watchdog DA write")
+        self._fail(BoardTimeoutError(
+            f"USB-DUX watchdog: no write for {self.watchdog_s * 1e3:.0f} ms; the motors were "
+            "set to 0 V and the UBC to its safe pulse"))
+
+    # -- Board ------------------------------------------------------------------------------
 
     def _close(self) -> None:
         self._stop.set()
-        if self.threaded and getattr(self, "_reader", None) is not None:
-            self._reader.join(2.0)
+        self._wake.set()
+        for thread in self._threads:  # cancel the PWM stream (and the others) first
+            thread.join(2.0 + self.pwm_frame_s)
+        self._threads = []
+        values, self._da = self._da, None
+        if self.dev is not None and self.threaded and not isinstance(self._fault, _BUS_GONE):
+            with contextlib.suppress(BoardError):
+                if values is not None:  # the last write (the final safe-off) goes out
+                    self._command(p.ao(values), "DA write")
+                self._command(p.command(p.CMD_PWM_OFF), "PWM off")  # then PWM stops (§7)
         dev, self.dev = self.dev, None
         if dev is not None:
             with contextlib.suppress(usb.core.USBError):
@@ -280,33 +441,56 @@ class UsbDuxBoard(Board):
     def _read(self) -> RawSample:
         if self.threaded:
             with self._cond:
-                deadline = time.monotonic() + 0.05
-                while self._scan_count <= self._taken and self._reader_error is None:
+                deadline = time.monotonic() + READ_WAIT_S
+                while self._scan_count <= self._taken and self._fault is None:
                     left = deadline - time.monotonic()
                     if left <= 0:
                         raise BoardTimeoutError("USB-DUX: no new AD scan for 50 ms")
                     self._cond.wait(left)
-                if self._reader_error is not None:
-                    raise self._reader_error
+                if self._fault is not None:
+                    raise self._fault
                 assert self._scan is not None
                 data, t_ns = self._scan
                 self._taken = self._scan_count
         else:
-            data, t_ns = self._packet(), time.monotonic_ns()
+            data = bytes(self._usb("AD read", self.dev.read, p.EP_AI, self._packet_size,
+                                   p.TIMEOUT_MS))
+            if len(data) < 2 * len(self._order):
+                raise BoardProtocolError(f"USB-DUX: short AD packet ({len(data)} bytes)")
+            t_ns = time.monotonic_ns()
         words = struct.unpack(f"<{len(self._order)}H", data[:2 * len(self._order)])
         analog = {name: p.decode_ai(w, AD_RANGE) for name, w in zip(self._order, words)}
         self._seq += 1
         return RawSample(t_ns=t_ns, analog=analog, seq=self._seq)
 
+    def _da_values(self, command: RawCommand) -> list[tuple[int, int]]:
+        return [(self.da[j], p.da_code(command.motor_v.get(j, 0.0))) for j in JOINTS]
+
     def _write(self, command: RawCommand) -> None:
-        pattern = p.pwm_pattern({UBC_PWM_BIT: command.ubc_pulse_us}, self._pwm_delay)
-        self._usb("UBC PWM", self.dev.write, p.EP_PWM, pattern, p.TIMEOUT_MS)
-        values = [(self.da[j], p.da_code(command.motor_v.get(j, 0.0))) for j in JOINTS]
-        self._command(p.ao(values), "DA write")
+        if not self.threaded:
+            self._usb("UBC PWM", self.dev.write, p.EP_PWM,
+                      self._pattern_for(command.ubc_pulse_us), p.TIMEOUT_MS)
+            self._command(p.ao(self._da_values(command)), "DA write")
+            return
+        fault = self._fault
+        if fault is not None and not (self._tripped and command == zero_command(
+                self.ubc_zero_pulse_us)):
+            raise fault  # after the watchdog, only the safe command may still be written
+        self._pattern = self._pattern_for(command.ubc_pulse_us)
+        if self._da is not None:
+            self.coalesced += 1  # the previous update had not gone out yet
+        self._da = self._da_values(command)
+        self._last_write = time.monotonic()
+        self._wake.set()
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "ad": self.ad, "da": self.da, "missed": self.missed,
-                "threaded": self.threaded}
+                "threaded": self.threaded, "pwm_frame_ms": round(self.pwm_frame_s * 1e3, 3),
+                "iso_packets": self.iso_packets, "watchdog_ms": self.watchdog_s * 1e3,
+                "restarts": self.restarts, "coalesced": self.coalesced}
+
+
+_BUS_GONE = (BoardDisconnectedError, BoardProtocolError)
 
 
 def _channel_map(key: str, text: str) -> dict[str, int]:

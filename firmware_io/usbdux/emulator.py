@@ -13,12 +13,19 @@ a board that behaves like the 2009 firmware (shared/reference/usbdux-protocol.md
 
 Analog inputs come from ``analog(channel) -> volts``; DA writes go to ``on_da(channel, volts)``
 and PWM patterns to ``on_pwm(pattern, fx2delay)``.
+
+Untimed (the default), the board answers at once: the lockstep simulator behind it sets the
+pace. With ``bus=BusTiming()`` (runbot's ``usbdux://?emulate=mock&timed=1``) it answers when the
+real bus would, in real time, and records the pulse train and the AD scans
+(firmware_io.usbdux.bus).
 """
 
 from __future__ import annotations
 
+import array
 import errno
 import struct
+import threading
 from collections.abc import Callable
 from types import SimpleNamespace
 from typing import Any, NoReturn
@@ -27,6 +34,7 @@ import usb.backend
 import usb.core
 
 from firmware_io.usbdux import protocol as p
+from firmware_io.usbdux.bus import BusTiming
 
 BULK, ISO = 0x02, 0x01
 SPEED_FULL, SPEED_HIGH = 2, 3
@@ -45,7 +53,8 @@ class EmulatedUsbDux:
                  on_da: Callable[[int, float], None] | None = None, *,
                  on_pwm: Callable[[bytes, int], None] | None = None,
                  product: int = 0x0001, high_speed: bool = True, echo: bool = True,
-                 kernel_driver: bool = False, kernel_driver_detachable: bool = True) -> None:
+                 kernel_driver: bool = False, kernel_driver_detachable: bool = True,
+                 bus: BusTiming | None = None) -> None:
         self.analog = analog or (lambda channel: 0.0)
         self.on_da = on_da or (lambda channel, volts: None)
         self.on_pwm = on_pwm or (lambda pattern, fx2delay: None)
@@ -76,6 +85,11 @@ class EmulatedUsbDux:
         self.pwm_delay = 0
         self.pwm_pattern = b""
         self.commands: list[bytes] = []
+        self.bus = bus
+        self.lock = threading.RLock()
+        """The firmware runs one thing at a time; the host's threads call in at once."""
+        self.lose_next: set[int] = set()
+        """Commands the next of which is lost on the bus (a fault for tests)."""
 
     # -- firmware behaviour -----------------------------------------------------------------
 
@@ -119,18 +133,30 @@ class EmulatedUsbDux:
         return (head + body).ljust(p.REPLY_SIZE, b"\0")[:p.REPLY_SIZE]
 
     def command(self, data: bytes) -> None:
-        self.commands.append(bytes(data))
+        t_ns = self.bus.command_lands() if self.bus else 0
+        with self.lock:
+            self._command(bytes(data), t_ns)
+
+    def _command(self, data: bytes, t_ns: int) -> None:
         cmd = data[0]
+        if cmd in self.lose_next:
+            self.lose_next.discard(cmd)
+            return
+        self.commands.append(data)
         self.last_cmd = cmd
         if cmd == p.CMD_MULT_AI:
             n = data[1]
             self.stream = list(data[2:2 + n])
+            if self.bus:
+                self.bus.start_stream(n, self.high_speed, self.ai_packet, t_ns)
         elif cmd == p.CMD_AO:
             for k in range(data[1]):
                 lo, hi, chan = data[2 + 3 * k:5 + 3 * k]
                 channel = chan >> 6
                 self.da[channel] = ((hi & 0x0F) << 8) | lo
                 self.on_da(channel, p.da_volts(self.da[channel]))
+                if self.bus:
+                    self.bus.da_log.append((t_ns, channel, p.da_volts(self.da[channel])))
         elif cmd == p.CMD_DIO_CFG:
             self.dio_dir = data[1]
         elif cmd == p.CMD_DIO_BITS:
@@ -141,19 +167,24 @@ class EmulatedUsbDux:
             self.counters[data[1] & 1] = struct.unpack("<H", data[2:4])[0]
         elif cmd == p.CMD_PWM_ON:
             self.pwm_on, self.pwm_delay = True, data[1]
+            if self.bus:
+                self.bus.pwm_on(round(p.pwm_period_s(self.pwm_delay) * 1e9))
         elif cmd == p.CMD_PWM_OFF:
             self.pwm_on = False
+            if self.bus:
+                self.bus.pwm_off(t_ns)
         if cmd in (p.CMD_DIO_BITS, p.CMD_SINGLE_AI, p.CMD_TIMER_RD):
             self.reply = self._make_reply()  # flush EP8, queue the fresh reply
 
     def take_reply(self) -> bytes | None:
-        reply = self.reply
-        if reply is not None:
-            self.reply = self._make_reply()  # the EP8 refresh: a new reply for the last cmd
-        return reply
+        with self.lock:
+            reply = self.reply
+            if reply is not None:
+                self.reply = self._make_reply()  # the EP8 refresh: a new reply for the last cmd
+            return reply
 
     def ai_packet(self) -> bytes:
-        words = [self._convert(c) for c in self.stream]
+        words = [self._convert(c) for c in self.stream]  # no lock: the bus holds its own
         return struct.pack(f"<{len(words)}H", *words).ljust(p.AI_PACKET, b"\0")
 
     _single_control = 0
@@ -292,7 +323,11 @@ class UsbDuxBackend(usb.backend.IBackend):
         elif ep == p.EP_PWM:
             if not self.board.high_speed:
                 raise usb.core.USBError("no PWM at full speed", errno=errno.EPIPE)
-            if not self.board.pwm_on:
+            if self.board.bus:
+                if not self.board.bus.ep4_write(bytes(data), timeout * 1_000_000):
+                    self._timeout()  # NAKed until the timeout: the GPIF is not draining EP4
+                self._alive()
+            elif not self.board.pwm_on:
                 self._timeout()  # the GPIF only drains EP4 while PWM runs
             self.board.pwm_pattern = bytes(data)
             self.board.on_pwm(self.board.pwm_pattern, self.board.pwm_delay)
@@ -300,6 +335,9 @@ class UsbDuxBackend(usb.backend.IBackend):
 
     def bulk_read(self, dev_handle: Any, ep: int, intf: int, buff: Any, timeout: int) -> int:
         self._check(ep)
+        if self.board.bus:
+            self.board.bus.reply_read()
+            self._alive()
         reply = self.board.take_reply() if self.board.running and ep == p.EP_REPLY else None
         if reply is None:
             self._timeout()
@@ -310,9 +348,26 @@ class UsbDuxBackend(usb.backend.IBackend):
 
     def iso_read(self, dev_handle: Any, ep: int, intf: int, buff: Any, timeout: int) -> int:
         self._check(ep)
+        if self.board.bus and self.board.running and ep == p.EP_AI:
+            return self._timed_iso_read(buff)  # no stream: zero-length packets, in time
         if not self.board.running or ep != p.EP_AI or not self.board.stream:
             self._timeout()
         packet = self.board.ai_packet()
         for i, byte in enumerate(packet[:len(buff)]):
             buff[i] = byte
         return min(len(packet), len(buff))
+
+    def _timed_iso_read(self, buff: Any) -> int:
+        """K packets at a stride of wMaxPacketSize, as libusb lays them out; the sum of the
+        actual lengths, as pyusb returns it."""
+        size, bus = self._size(64), self.board.bus
+        assert bus is not None
+        packets = bus.iso_in(-(-len(buff) // size), self.board.ai_packet)
+        self._alive()  # unplugged while the transfer ran
+        total = 0
+        for k, packet in enumerate(packets):
+            if packet is None:
+                continue
+            buff[k * size:k * size + len(packet)] = array.array("B", packet)
+            total += len(packet)
+        return total
