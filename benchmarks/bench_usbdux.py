@@ -16,7 +16,9 @@ way of driving the board it reports:
   received but never handed to the loop (``missed``);
 - missed ticks of the loop.
 
-"sync" is the driver before it had threads of its own (EP4 and the DA command written on the
+"floor" is a board whose write() only keeps the command: what a call costs on this machine at
+all (the base class's checks, the interpreter waking up). "sync" is the driver before it had
+threads of its own (EP4 and the DA command written on the
 control thread, one iso packet read per tick); "threads, K packets" is today's driver with
 iso transfers of K microframes. Targets (issue "USB-DUX on a real bus"): write() p99 ≤ 50 µs,
 no gap, age p99 ≤ 2 ms.
@@ -35,7 +37,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from firmware_io.samples import JOINTS, RawCommand  # noqa: E402
+from firmware_io.board import Board  # noqa: E402
+from firmware_io.samples import JOINTS, RawCommand, RawSample  # noqa: E402
 from firmware_io.usbdux import protocol as p  # noqa: E402
 from firmware_io.usbdux.bus import BusTiming  # noqa: E402
 from firmware_io.usbdux.driver import DEFAULT_AD, UsbDuxBoard  # noqa: E402
@@ -62,28 +65,48 @@ def pct(values: list[float], q: float) -> float:
     return values[min(len(values) - 1, int(q * len(values)))] if values else float("nan")
 
 
+class FloorBoard(Board):
+    """The floor: a board whose write() only keeps the command (the base class's checks)."""
+
+    def _open(self) -> None:
+        self.last: RawCommand | None = None
+
+    def _close(self) -> None:
+        pass
+
+    def _read(self) -> RawSample:
+        return RawSample(time.monotonic_ns(), {"accel": time_code_volts(time.monotonic_ns())})
+
+    def _write(self, command: RawCommand) -> None:
+        self.last = command
+
+
 def run(rate: float, seconds: float, packets: int | None, frame_ms: float) -> dict[str, float]:
     bus = BusTiming()
     accel = DEFAULT_AD["accel"]
     emulated = EmulatedUsbDux(
         lambda ch: time_code_volts(bus.converting_ns) if ch == accel else 0.0, bus=bus)
-    threaded = packets is not None
-    board = UsbDuxBoard(backend=UsbDuxBackend(emulated), firmware=bytes(1770), rate_hz=rate,
-                        threaded=threaded, iso_packets=packets or 1, pwm_frame_ms=frame_ms)
+    board: Board
+    if packets == 0:
+        board = FloorBoard(rate_hz=rate)
+    else:
+        board = UsbDuxBoard(backend=UsbDuxBackend(emulated), firmware=bytes(1770),
+                            rate_hz=rate, threaded=packets is not None,
+                            iso_packets=packets or 1, pwm_frame_ms=frame_ms)
     board.open()
     pacer = RealTimePacer(rate)
     command = RawCommand(dict.fromkeys(JOINTS, 0.5), 1500.0)
     costs, ages, missed_ticks = [], [], 0
-    n = int(seconds * rate)
-    warmup = int(rate)  # one second to start up
-    start_ns = 0
     pacer.start()
-    for tick in range(n):
+    warm_until = time.monotonic_ns() + 1_000_000_000  # one second to start up
+    start_ns = stop_at = 0
+    skipped0 = missed0 = 0
+    while not stop_at or time.monotonic_ns() < stop_at:  # wall time: "sync" ticks run long
         _lateness, skipped_ticks = pacer.wait()
-        missed_ticks += skipped_ticks if tick >= warmup else 0
-        if tick == warmup:
+        if not stop_at and time.monotonic_ns() >= warm_until:
             start_ns = time.monotonic_ns()
-            skipped0, missed0 = bus.scans_skipped, board.missed
+            stop_at = start_ns + round(seconds * 1e9)
+            skipped0, missed0 = bus.scans_skipped, getattr(board, "missed", 0)
         sample = board.read()
         now = time.monotonic_ns()
         end = now + COMPUTE_NS
@@ -92,13 +115,14 @@ def run(rate: float, seconds: float, packets: int | None, frame_ms: float) -> di
         t = time.perf_counter_ns()
         board.write(command)
         cost = time.perf_counter_ns() - t
-        if tick >= warmup:
+        if stop_at:
+            missed_ticks += skipped_ticks
             costs.append(cost / 1e3)
             ages.append(age_ns(sample.analog["accel"], now) / 1e6)
     stop_ns = time.monotonic_ns()
     span = (stop_ns - start_ns) / 1e9
     frames, gaps = bus.pulse_record(stop_ns)
-    skipped, missed = bus.scans_skipped - skipped0, board.missed - missed0
+    skipped, missed = bus.scans_skipped - skipped0, getattr(board, "missed", 0) - missed0
     board.close()
     inside = [(a, b) for a, b in gaps if b > start_ns and a < stop_ns]
     pulses = [p.pwm_pulse_us(pat, 0, emulated.pwm_delay) for t, pat in frames
@@ -115,7 +139,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--rates", default="250,1000")
-    ap.add_argument("--packets", default="1,8", help="iso packets per transfer to compare")
+    ap.add_argument("--packets", default="1,2,8", help="iso packets per transfer to compare")
     ap.add_argument("--frame-ms", type=float, default=20.0, help="the PWM frame")
     ap.add_argument("--no-sync", action="store_true", help="skip the driver-before baseline")
     args = ap.parse_args()
@@ -126,11 +150,11 @@ def main() -> None:
     print("| rate | driver | write() p50 / p99 / max (µs) | frames / gaps (ms) | "
           "age p50 / p99 (ms) | scans skipped / missed per s | missed ticks |")
     print("|---|---|---|---|---|---|---|")
-    ways: list[int | None] = [] if args.no_sync else [None]
+    ways: list[int | None] = [0] if args.no_sync else [0, None]
     ways += [int(k) for k in args.packets.split(",")]
     for rate in (float(r) for r in args.rates.split(",")):
         for packets in ways:
-            name = "sync" if packets is None else f"threads, {packets} packets"
+            name = {0: "floor", None: "sync"}.get(packets, f"threads, {packets} packets")
             r = run(rate, args.seconds, packets, args.frame_ms)
             print(f"| {rate:g} Hz | {name} | {r['write_p50']:.1f} / {r['write_p99']:.1f} / "
                   f"{r['write_max']:.0f} | {r['frames']} / {r['gaps']} ({r['gap_ms']:.1f}) | "

@@ -142,7 +142,9 @@ def test_no_device_and_unplug():
     board.read()
     emulated.plugged = False
     with pytest.raises(BoardDisconnectedError, match="unplugged"):
-        board.read()
+        for _ in range(100):  # a scan received before the unplug may still be handed out
+            board.read()
+    board.close()
 
 
 def test_a_stall_gets_one_clear_halt_then_fails():

@@ -106,11 +106,15 @@ def test_the_watchdog_zeroes_the_motors_when_the_loop_stalls():
     assert len(zeroed) == 4  # all four motors, once
     assert max(zeroed) - stalled <= 20_000_000 + 5_000_000  # within the timeout (+ slack)
     assert emulated.bus.pulse_record()[0][-1][1] == board._pattern_for(board.ubc_zero_pulse_us)
+    board.write(zero_command(board.ubc_zero_pulse_us))  # the loop's safe-off goes out
     with pytest.raises(BoardTimeoutError, match="watchdog"):
-        board.write(command(0.5, 1500.0))
-    with pytest.raises(BoardTimeoutError, match="watchdog"):
-        board.read()
-    board.write(zero_command(board.ubc_zero_pulse_us))  # the loop's safe-off still goes out
+        board.read()  # raised once: the loop latches
+    board.read()  # and after its reset the board goes on
+    board.write(command(0.5, 1500.0))
+    board.write(zero_command(board.ubc_zero_pulse_us))
+    time.sleep(0.05)  # a latched loop writes nothing: after the safe command, no trip
+    board.read()
+    assert board.trips == 1
     board.close()
 
 
@@ -155,3 +159,36 @@ def test_timed_emulation_by_url_needs_a_source_on_its_own_clock():
         open_board("usbdux://?emulate=sim&timed=1")
     with pytest.raises(BoardConfigError, match="pwm_frame_ms"):
         open_board("usbdux://?pwm_frame_ms=1")
+
+
+def test_the_control_loop_runs_on_the_timed_board_without_a_gap(tmp_path):
+    """What the daemon runs on its control thread, against the timed bus: no fault, no gap in
+    the pulse train, the loop's final safe-off on the DA outputs."""
+    from runbot_hw.config import SHIPPED, load_config
+    from runbot_hw.loop import ControlLoop, RealTimePacer
+    from runbot_hw.session import build_pipeline
+
+    config = load_config(SHIPPED / "config" / "mock.yaml")
+    board = open_board("usbdux://?emulate=mock&timed=1", rate_hz=250.0).open()
+    bus = board.backend.board.bus
+    loop = ControlLoop(board, build_pipeline(config), None, RealTimePacer(250.0),
+                       max_ticks=250)
+    start = time.monotonic_ns()
+    result = loop.run()
+    stop = time.monotonic_ns()
+    board.safe_off()
+    board.close()
+    assert result.fault is None
+    frames, gaps = bus.pulse_record(stop)
+    assert [g for g in gaps if g[1] > start and g[0] < stop] == []
+    assert len([t for t, _ in frames if start <= t <= stop]) >= 0.9 * (stop - start) / 20e6
+    last = {ch: volts for _t, ch, volts in bus.da_log}
+    assert last == {0: pytest.approx(0.0, abs=0.002), 1: pytest.approx(0.0, abs=0.002),
+                    2: pytest.approx(0.0, abs=0.002), 3: pytest.approx(0.0, abs=0.002)}
+
+
+def test_runbot_run_against_the_timed_board(tmp_path):
+    from runbot_hw.cli import main
+
+    assert main(["-q", "run", "--board", "usbdux://?emulate=mock&timed=1", "--duration", "1",
+                 "--no-socket", "--log-dir", str(tmp_path)]) == 0

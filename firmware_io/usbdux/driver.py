@@ -27,9 +27,10 @@ so the control thread never waits on it:
   frame rate, so a pattern plays at most three frames after ``write()`` swapped it in;
 - ``usbdux-out`` sends the newest DA values (command 1) after each ``write()``, and is the
   board's watchdog: the USB-DUX holds its DA outputs for ever, so when ``write()`` has not been
-  called for ``watchdog_ms`` it sets the motors to 0 V and the UBC to its safe pulse, and the
-  next ``read()`` or ``write()`` raises :class:`BoardTimeoutError` (the loop latches; writing
-  the safe command is still allowed).
+  called for ``watchdog_ms`` after a command other than the safe one, it sets the motors to
+  0 V and the UBC to its safe pulse, and the next ``read()`` or ``write()`` raises
+  :class:`BoardTimeoutError` once (the loop latches; the safe command may always be written,
+  and after the loop's reset the board goes on).
 
 ``write()`` only swaps the pattern and the DA values in. An error on the bus (unplugged) is
 raised by the next ``read()`` or ``write()``. On close the PWM stream is cancelled, then
@@ -124,6 +125,7 @@ class UsbDuxBoard(Board):
         self.missed = 0
         self.restarts = 0
         self.coalesced = 0
+        self.trips = 0
         self._cond = threading.Condition()
         self._scan: tuple[bytes, int] | None = None
         self._scan_count = 0
@@ -135,9 +137,12 @@ class UsbDuxBoard(Board):
         self._threads: list[threading.Thread] = []
         self._pattern = b""
         self._patterns: dict[float, bytes] = {}
-        self._da: list[tuple[int, int]] | None = None
+        self._da: RawCommand | None = None
         self._last_write: float | None = None
-        self._tripped = False
+        self._tripped: BoardTimeoutError | None = None
+        """The watchdog's trip, raised once by the next read() or write()."""
+        self._safe = True
+        """Whether the last write was the safe command (nothing for the watchdog to do)."""
         self._detached = False
 
     @classmethod
@@ -392,26 +397,35 @@ class UsbDuxBoard(Board):
             else:
                 left = self._last_write + self.watchdog_s - time.monotonic()
                 if not self._wake.wait(max(0.0, left)):
-                    if not self._tripped and not self._stop.is_set():
+                    if not self._safe and not self._stop.is_set():
                         self._trip()
-                    self._wake.wait()  # for the safe command, or for close
+                    self._wake.wait()  # for the next write, or for close
             if self._stop.is_set():
                 break
             self._wake.clear()
-            values, self._da = self._da, None
-            if values is not None:
+            command, self._da = self._da, None
+            if command is not None:
                 with self._cmd_lock:
-                    self._command(p.ao(values), "DA write")
+                    self._command(p.ao(self._da_values(command)), "DA write")
 
     def _trip(self) -> None:
-        self._tripped = True
         self._pattern = self._pattern_for(self.ubc_zero_pulse_us)
         with self._cmd_lock:
             self._command(p.ao(self._da_values(zero_command(self.ubc_zero_pulse_us))),
                           "watchdog DA write")
-        self._fail(BoardTimeoutError(
-            f"USB-DUX watchdog: no write for {self.watchdog_s * 1e3:.0f} ms; the motors were "
-            "set to 0 V and the UBC to its safe pulse"))
+        self._safe = True
+        self.trips += 1
+        with self._cond:
+            self._tripped = BoardTimeoutError(
+                f"USB-DUX watchdog: no write for {self.watchdog_s * 1e3:.0f} ms; the motors "
+                "were set to 0 V and the UBC to its safe pulse")
+            self._cond.notify_all()
+
+    def _raise_trip(self) -> None:
+        """The watchdog's trip, once: the loop latches; after its reset the board goes on."""
+        tripped, self._tripped = self._tripped, None
+        if tripped is not None:
+            raise tripped
 
     # -- Board ------------------------------------------------------------------------------
 
@@ -421,11 +435,11 @@ class UsbDuxBoard(Board):
         for thread in self._threads:  # cancel the PWM stream (and the others) first
             thread.join(2.0 + self.pwm_frame_s)
         self._threads = []
-        values, self._da = self._da, None
+        last, self._da = self._da, None
         if self.dev is not None and self.threaded and not isinstance(self._fault, _BUS_GONE):
             with contextlib.suppress(BoardError):
-                if values is not None:  # the last write (the final safe-off) goes out
-                    self._command(p.ao(values), "DA write")
+                if last is not None:  # the last write (the final safe-off) goes out
+                    self._command(p.ao(self._da_values(last)), "DA write")
                 self._command(p.command(p.CMD_PWM_OFF), "PWM off")  # then PWM stops (§7)
         dev, self.dev = self.dev, None
         if dev is not None:
@@ -442,13 +456,15 @@ class UsbDuxBoard(Board):
         if self.threaded:
             with self._cond:
                 deadline = time.monotonic() + READ_WAIT_S
-                while self._scan_count <= self._taken and self._fault is None:
+                while self._scan_count <= self._taken and self._fault is None and \
+                        self._tripped is None:
                     left = deadline - time.monotonic()
                     if left <= 0:
                         raise BoardTimeoutError("USB-DUX: no new AD scan for 50 ms")
                     self._cond.wait(left)
                 if self._fault is not None:
                     raise self._fault
+                self._raise_trip()
                 assert self._scan is not None
                 data, t_ns = self._scan
                 self._taken = self._scan_count
@@ -472,14 +488,16 @@ class UsbDuxBoard(Board):
                       self._pattern_for(command.ubc_pulse_us), p.TIMEOUT_MS)
             self._command(p.ao(self._da_values(command)), "DA write")
             return
-        fault = self._fault
-        if fault is not None and not (self._tripped and command == zero_command(
-                self.ubc_zero_pulse_us)):
-            raise fault  # after the watchdog, only the safe command may still be written
+        if self._fault is not None:
+            raise self._fault
+        safe = command == zero_command(self.ubc_zero_pulse_us)
+        if not safe:  # the safe command may always go out, and leaves the trip to be raised
+            self._raise_trip()
+        self._safe = safe
         self._pattern = self._pattern_for(command.ubc_pulse_us)
         if self._da is not None:
             self.coalesced += 1  # the previous update had not gone out yet
-        self._da = self._da_values(command)
+        self._da = command  # encoded by usbdux-out
         self._last_write = time.monotonic()
         self._wake.set()
 
@@ -487,7 +505,7 @@ class UsbDuxBoard(Board):
         return {**super().describe(), "ad": self.ad, "da": self.da, "missed": self.missed,
                 "threaded": self.threaded, "pwm_frame_ms": round(self.pwm_frame_s * 1e3, 3),
                 "iso_packets": self.iso_packets, "watchdog_ms": self.watchdog_s * 1e3,
-                "restarts": self.restarts, "coalesced": self.coalesced}
+                "restarts": self.restarts, "coalesced": self.coalesced, "trips": self.trips}
 
 
 _BUS_GONE = (BoardDisconnectedError, BoardProtocolError)
