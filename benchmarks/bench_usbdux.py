@@ -38,6 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from firmware_io.board import Board  # noqa: E402
+from firmware_io.errors import BoardError  # noqa: E402
 from firmware_io.samples import JOINTS, RawCommand, RawSample  # noqa: E402
 from firmware_io.usbdux import protocol as p  # noqa: E402
 from firmware_io.usbdux.bus import BusTiming  # noqa: E402
@@ -97,6 +98,7 @@ def run(rate: float, seconds: float, packets: int | None, frame_ms: float) -> di
     pacer = RealTimePacer(rate)
     command = RawCommand(dict.fromkeys(JOINTS, 0.5), 1500.0)
     costs, ages, missed_ticks = [], [], 0
+    errors: list[str] = []
     pacer.start()
     warm_until = time.monotonic_ns() + 1_000_000_000  # one second to start up
     start_ns = stop_at = 0
@@ -107,13 +109,21 @@ def run(rate: float, seconds: float, packets: int | None, frame_ms: float) -> di
             start_ns = time.monotonic_ns()
             stop_at = start_ns + round(seconds * 1e9)
             skipped0, missed0 = bus.scans_skipped, getattr(board, "missed", 0)
-        sample = board.read()
+        try:
+            sample = board.read()
+        except BoardError as exc:  # a late scan or the watchdog: counted, and on
+            errors.append(str(exc))
+            continue
         now = time.monotonic_ns()
         end = now + COMPUTE_NS
         while time.monotonic_ns() < end:
             pass
         t = time.perf_counter_ns()
-        board.write(command)
+        try:
+            board.write(command)
+        except BoardError as exc:
+            errors.append(str(exc))
+            continue
         cost = time.perf_counter_ns() - t
         if stop_at:
             missed_ticks += skipped_ticks
@@ -132,7 +142,8 @@ def run(rate: float, seconds: float, packets: int | None, frame_ms: float) -> di
             "gap_ms": sum(min(b, stop_ns) - max(a, start_ns) for a, b in inside) / 1e6,
             "age_p50": statistics.median(ages), "age_p99": pct(ages, 0.99),
             "skipped_per_s": skipped / span, "missed_per_s": missed / span,
-            "missed_ticks": missed_ticks}
+            "missed_ticks": missed_ticks, "errors": len(errors),
+            "first_error": errors[0] if errors else ""}
 
 
 def main() -> None:
@@ -148,8 +159,8 @@ def main() -> None:
           f"{time.strftime('%Y-%m-%d')}, {args.seconds:g} s per run, PWM frame "
           f"{args.frame_ms:g} ms")
     print("| rate | driver | write() p50 / p99 / max (µs) | frames / gaps (ms) | "
-          "age p50 / p99 (ms) | scans skipped / missed per s | missed ticks |")
-    print("|---|---|---|---|---|---|---|")
+          "age p50 / p99 (ms) | scans skipped / missed per s | missed ticks | errors |")
+    print("|---|---|---|---|---|---|---|---|")
     ways: list[int | None] = [0] if args.no_sync else [0, None]
     ways += [int(k) for k in args.packets.split(",")]
     for rate in (float(r) for r in args.rates.split(",")):
@@ -159,7 +170,9 @@ def main() -> None:
             print(f"| {rate:g} Hz | {name} | {r['write_p50']:.1f} / {r['write_p99']:.1f} / "
                   f"{r['write_max']:.0f} | {r['frames']} / {r['gaps']} ({r['gap_ms']:.1f}) | "
                   f"{r['age_p50']:.2f} / {r['age_p99']:.2f} | {r['skipped_per_s']:.0f} / "
-                  f"{r['missed_per_s']:.0f} | {r['missed_ticks']} |", flush=True)
+                  f"{r['missed_per_s']:.0f} | {r['missed_ticks']} | {r['errors']} |", flush=True)
+            if r["first_error"]:
+                print(f"<!-- first error: {r['first_error']} -->", flush=True)
 
 
 if __name__ == "__main__":

@@ -98,13 +98,13 @@ def test_write_never_waits_on_the_bus():
 def test_the_watchdog_zeroes_the_motors_when_the_loop_stalls():
     emulated = EmulatedUsbDux(bus=BusTiming())
     board = timed_board(emulated, rate_hz=250.0).open()
-    assert board.watchdog_s == pytest.approx(0.02)
+    assert board.watchdog_s == pytest.approx(0.06)  # 5 periods, at least 60 ms
     run_loop(board, 0.3, 250.0)
     stalled = time.monotonic_ns()
     time.sleep(0.1)  # no write for 100 ms
     zeroed = [t for t, _ch, volts in emulated.bus.da_log if t > stalled and abs(volts) < 0.002]
     assert len(zeroed) == 4  # all four motors, once
-    assert max(zeroed) - stalled <= 20_000_000 + 5_000_000  # within the timeout (+ slack)
+    assert max(zeroed) - stalled <= 60_000_000 + 5_000_000  # within the timeout (+ slack)
     assert emulated.bus.pulse_record()[0][-1][1] == board._pattern_for(board.ubc_zero_pulse_us)
     board.write(zero_command(board.ubc_zero_pulse_us))  # the loop's safe-off goes out
     with pytest.raises(BoardTimeoutError, match="watchdog"):
@@ -129,7 +129,7 @@ def test_unplugging_while_streaming_is_raised_by_the_next_call():
     t = time.monotonic()
     board.close()  # no thread left hanging on the gone device
     assert time.monotonic() - t < 2.0
-    assert len(threads) == 3 and not any(th.is_alive() for th in threads)
+    assert len(threads) == 2 and not any(th.is_alive() for th in threads)
 
 
 def test_the_ad_stream_restarts_when_its_command_was_lost():

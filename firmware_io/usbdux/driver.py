@@ -22,15 +22,17 @@ so the control thread never waits on it:
 
 - ``usbdux-ai`` keeps iso transfers of ``iso_packets`` packets (microframes) running on EP 0x86,
   hands ``read()`` the newest scan (waiting at most 50 ms for a new one), counts scans never
-  read (``missed``), and restarts the stream (command 0 again) when no scan came for 20 ms;
-- ``usbdux-pwm`` keeps EP4 fed with the newest pattern; EP4's NAK while full paces it at the
-  frame rate, so a pattern plays at most three frames after ``write()`` swapped it in;
-- ``usbdux-out`` sends the newest DA values (command 1) after each ``write()``, and is the
-  board's watchdog: the USB-DUX holds its DA outputs for ever, so when ``write()`` has not been
+  read (``missed``), and restarts the stream (command 0 again) when no scan came for 20 ms.
+  Between two transfers it sends the newest DA values (command 1), so a ``write()`` reaches
+  the DAC within a transfer and a microframe, and nothing has to wake a thread for it (on a
+  virtual machine a cross-thread wake-up alone costs the waker ~30 µs). It is also the board's
+  watchdog: the USB-DUX holds its DA outputs for ever, so when ``write()`` has not been
   called for ``watchdog_ms`` after a command other than the safe one, it sets the motors to
   0 V and the UBC to its safe pulse, and the next ``read()`` or ``write()`` raises
   :class:`BoardTimeoutError` once (the loop latches; the safe command may always be written,
-  and after the loop's reset the board goes on).
+  and after the loop's reset the board goes on);
+- ``usbdux-pwm`` keeps EP4 fed with the newest pattern; EP4's NAK while full paces it at the
+  frame rate, so a pattern plays at most three frames after ``write()`` swapped it in.
 
 ``write()`` only swaps the pattern and the DA values in. An error on the bus (unplugged) is
 raised by the next ``read()`` or ``write()``. On close the PWM stream is cancelled, then
@@ -77,7 +79,8 @@ PWM_FRAME_MS = 20.0
 ISO_PACKETS = 2
 """Microframes per iso transfer (docs/benchmarks.md, "USB-DUX bus timing")."""
 WATCHDOG_PERIODS = 5
-WATCHDOG_MIN_MS = 20.0
+WATCHDOG_MIN_MS = 60.0
+"""Longer than read()'s 50 ms wait, so a late AD scan is reported as that, not as a stall."""
 RESTART_AFTER_NS = 20_000_000
 READ_WAIT_S = 0.05
 NO_DATA = 0xFF
@@ -132,7 +135,6 @@ class UsbDuxBoard(Board):
         self._taken = 0
         self._fault: BaseException | None = None
         self._stop = threading.Event()
-        self._wake = threading.Event()
         self._cmd_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
         self._pattern = b""
@@ -310,8 +312,7 @@ class UsbDuxBoard(Board):
             self._threads = [threading.Thread(target=self._guarded, args=(target,), name=name,
                                               daemon=True)
                              for target, name in ((self._read_stream, "usbdux-ai"),
-                                                  (self._feed_pwm, "usbdux-pwm"),
-                                                  (self._send_outputs, "usbdux-out"))]
+                                                  (self._feed_pwm, "usbdux-pwm"))]
             for thread in self._threads:
                 thread.start()
 
@@ -365,19 +366,19 @@ class UsbDuxBoard(Board):
         last_scan = time.monotonic_ns()
         while not self._stop.is_set():
             scans, t_ns = self._transfer()
-            if not scans:
-                if time.monotonic_ns() - last_scan > RESTART_AFTER_NS:
-                    with self._cmd_lock:  # command 0 was lost, or the firmware stopped
-                        self._command(self._stream_command(), "AD stream restart")
-                    self.restarts += 1
-                    last_scan = time.monotonic_ns()
-                continue
-            last_scan = time.monotonic_ns()
-            with self._cond:
-                self.missed += len(scans) - 1 + (self._scan_count > self._taken)
-                self._scan_count += 1
-                self._scan = (scans[-1], t_ns)
-                self._cond.notify_all()
+            if scans:
+                last_scan = time.monotonic_ns()
+                with self._cond:
+                    self.missed += len(scans) - 1 + (self._scan_count > self._taken)
+                    self._scan_count += 1
+                    self._scan = (scans[-1], t_ns)
+                    self._cond.notify_all()
+            elif time.monotonic_ns() - last_scan > RESTART_AFTER_NS:
+                with self._cmd_lock:  # command 0 was lost, or the firmware stopped
+                    self._command(self._stream_command(), "AD stream restart")
+                self.restarts += 1
+                last_scan = time.monotonic_ns()
+            self._send_outputs()
 
     def _feed_pwm(self) -> None:
         """Keep a write pending on EP4 with the newest pattern; EP4's NAK sets the pace."""
@@ -390,23 +391,14 @@ class UsbDuxBoard(Board):
                 self._stop.wait(self.pwm_frame_s / 2)
 
     def _send_outputs(self) -> None:
-        """Send each new DA update; be the watchdog when ``write()`` stops coming."""
-        while not self._stop.is_set():
-            if self._last_write is None:  # armed by the first write
-                self._wake.wait()
-            else:
-                left = self._last_write + self.watchdog_s - time.monotonic()
-                if not self._wake.wait(max(0.0, left)):
-                    if not self._safe and not self._stop.is_set():
-                        self._trip()
-                    self._wake.wait()  # for the next write, or for close
-            if self._stop.is_set():
-                break
-            self._wake.clear()
-            command, self._da = self._da, None
-            if command is not None:
-                with self._cmd_lock:
-                    self._command(p.ao(self._da_values(command)), "DA write")
+        """The newest DA update, if any; the watchdog when ``write()`` stopped coming."""
+        command, self._da = self._da, None
+        if command is not None:
+            with self._cmd_lock:
+                self._command(p.ao(self._da_values(command)), "DA write")
+        elif not self._safe and self._last_write is not None and \
+                time.monotonic() - self._last_write > self.watchdog_s:
+            self._trip()
 
     def _trip(self) -> None:
         self._pattern = self._pattern_for(self.ubc_zero_pulse_us)
@@ -431,7 +423,6 @@ class UsbDuxBoard(Board):
 
     def _close(self) -> None:
         self._stop.set()
-        self._wake.set()
         for thread in self._threads:  # cancel the PWM stream (and the others) first
             thread.join(2.0 + self.pwm_frame_s)
         self._threads = []
@@ -490,16 +481,16 @@ class UsbDuxBoard(Board):
             return
         if self._fault is not None:
             raise self._fault
-        safe = command == zero_command(self.ubc_zero_pulse_us)
+        safe = command.ubc_pulse_us == self.ubc_zero_pulse_us and \
+            not any(command.motor_v.values())  # zero_command's, without building one
         if not safe:  # the safe command may always go out, and leaves the trip to be raised
             self._raise_trip()
         self._safe = safe
         self._pattern = self._pattern_for(command.ubc_pulse_us)
         if self._da is not None:
             self.coalesced += 1  # the previous update had not gone out yet
-        self._da = command  # encoded by usbdux-out
+        self._da = command  # sent by usbdux-ai between two transfers
         self._last_write = time.monotonic()
-        self._wake.set()
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "ad": self.ad, "da": self.da, "missed": self.missed,
