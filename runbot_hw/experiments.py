@@ -59,6 +59,8 @@ class TrialSpec:
     log_dir: str | None = None
     lean_deg: float | None = None
     lean_from_m: float = 0.0
+    x1_tau_s: float | None = None
+    """If given, the result carries ICO's predictive signal at the trial's end (stages.ico)."""
 
 
 _pipelines: dict[tuple[Any, ...], Any] = {}
@@ -84,10 +86,15 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
                        log=spec.log_dir is not None, pipeline=pipeline, board_options=options)
     s = result.series
     step = 5  # every 20 ms is plenty for Fig. 10
+    extra = {}
+    if spec.x1_tau_s is not None:
+        from runbot_hw.stages.ico import predictive_signal
+
+        extra["x1"] = predictive_signal(s.a_as, s.a_im, 1.0 / config.rate_hz, spec.x1_tau_s)
     return {
         **result.outcome.as_dict(), "track": spec.track, "seed": spec.seed, "w": spec.w,
         "log": str(result.log) if result.log else None,
-        "pos_m": s.track_pos_m[::step], "ubc_deg": s.ubc_deg[::step],
+        "pos_m": s.track_pos_m[::step], "ubc_deg": s.ubc_deg[::step], **extra,
     }
 
 
@@ -260,3 +267,51 @@ def plot_exp2(result: dict[str, Any], path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+# -- learning w (beyond the paper) ----------------------------------------------------------
+
+@dataclass(frozen=True)
+class LearnWSpec:
+    """One learning sequence: ``trials`` trials in a row on one track, each from the w the
+    previous ones learned (picklable, so tracks run side by side)."""
+
+    config: str | None
+    track: str
+    trials: int
+    seed: int = 0
+    w0: float = 0.0
+    mu: float = 0.15
+    tau_s: float = 1.0
+    w_max: float = 0.2
+    im: str | None = None
+    duration_s: float = 60.0
+
+
+def learn_w(spec: LearnWSpec,
+            progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """ICO learning of w across trials (stages.ico); trial k runs with seed ``seed + k``.
+    Then the learned w walks 60 s on the level: where the UBC goes (``level``)."""
+    from runbot_hw.stages.ico import IcoSettings, ico_update, reflex
+
+    settings = IcoSettings(spec.mu, spec.tau_s, spec.w_max)
+    w, rows = spec.w0, []
+    for k in range(spec.trials):
+        r = run_spec(TrialSpec(spec.config, spec.track, spec.seed + k, w, spec.duration_s,
+                               im=spec.im, x1_tau_s=settings.tau_s))
+        w_after = ico_update(w, r["x1"], reflex(r["fell"], r["fall_direction"]), settings)
+        rows.append({"trial": k + 1, "seed": spec.seed + k, "w": w,
+                     "reached_end": r["reached_end"],
+                     "section": "G" if r["reached_end"] else r["section"], "fell": r["fell"],
+                     "fall_direction": r["fall_direction"], "x1": r["x1"], "w_after": w_after})
+        w = w_after
+        if progress:
+            progress(f"learn-w track {spec.track}", k + 1, spec.trials)
+    level = run_spec(TrialSpec(spec.config, "level", spec.seed + spec.trials, w, 60.0,
+                               im=spec.im))
+    ubc = level["ubc_deg"]
+    return {"track": spec.track, "mu": spec.mu, "tau_s": spec.tau_s, "w_max": spec.w_max,
+            "w0": spec.w0, "trials": rows, "w_learned": w,
+            "level": {"w": w, "fell": level["fell"], "ubc_deg_start": ubc[0],
+                      "ubc_deg_min": min(ubc), "ubc_deg_max": max(ubc),
+                      "ubc_deg_last_10s": sum(ubc[-500:]) / len(ubc[-500:])}}

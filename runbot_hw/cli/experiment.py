@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from runbot_hw.cli.common import add_out, add_settings, integer, positive
+from runbot_hw.cli.common import add_out, add_settings, integer, number, positive, seed
 from runbot_hw.errors import ConfigError
 
 
@@ -17,8 +17,10 @@ def register(sub: Any) -> None:
         description="walks: level walks with the UBC at zero, logged for train-im. "
         "fig4: learning curves by input set. exp1: Fig. 8, section of fall per w. "
         "exp2: Fig. 10, UBC equilibrium over track position. report: walks, fig4, exp1 and "
-        "exp2 with the defaults, written to docs/experiments.md with its figures.")
-    exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report"),
+        "exp2 with the defaults, written to docs/experiments.md with its figures. "
+        "learn-w (beyond the paper): K trials in a row on one track, each from the w that "
+        "ICO learning (runbot_hw.stages.ico) took from the falls before it.")
+    exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report", "learn-w"),
                      help="the experiment to run")
     exp.add_argument("--track", action="append", metavar="N",
                      help="track of Table 1 (repeatable; exp1 default 1 and 2, exp2 4 and 5)")
@@ -33,6 +35,19 @@ def register(sub: Any) -> None:
                      help="fig4: epochs (default 1500)")
     exp.add_argument("--duration", type=positive, default=60.0, metavar="S",
                      help="walks: seconds each (default 60)")
+    learn = exp.add_argument_group("learn-w")
+    learn.add_argument("--trials", type=integer(1, 10_000), default=23,
+                       help="trials in a row (default 23: up to 3 falls, then 20)")
+    learn.add_argument("--seed", type=seed, default=0,
+                       help="trial k runs with seed S + k (default 0)")
+    learn.add_argument("--mu", type=number(0.0, 100.0), default=0.15,
+                       help="ICO learning rate: Δw per unit of low-passed error at a fall "
+                       "(default 0.15)")
+    learn.add_argument("--tau", type=number(0.001, 60.0), default=1.0, metavar="S",
+                       help="the predictive signal's low-pass time constant (default 1 s)")
+    learn.add_argument("--json", action="store_true",
+                       help="one JSON object with a 'trials' list of "
+                       "{w, reached_end, section, w_after}")
     add_out(exp, "folder for PNG, CSV and JSON (default logs/experiments)", metavar="DIR")
     exp.set_defaults(func=experiment_command)
 
@@ -53,6 +68,8 @@ def experiment_command(args: argparse.Namespace) -> int:
     from runbot_hw import experiments as ex
     from runbot_hw.progress import progress_bar
 
+    if args.which == "learn-w":
+        return _learn_w(args)
     out = _out_folder(args.out)
     executor = ex.ProcessExecutor(args.jobs)
     config = str(args.config) if args.config else None
@@ -106,4 +123,33 @@ def experiment_command(args: argparse.Namespace) -> int:
               f"UBC in part IV {eq if eq is None else f'{eq:.1f}°'}, "
               f"on the level {lvl if lvl is None else f'{lvl:.1f}°'}")
     print(f"plot: {out / 'exp2.png'}")
+    return 0
+
+
+def _learn_w(args: argparse.Namespace) -> int:
+    from runbot_hw import experiments as ex
+    from runbot_hw.progress import progress_bar
+
+    if not args.track or len(args.track) != 1:
+        raise ConfigError("experiment learn-w needs exactly one --track N")
+    w0 = args.w[0] if args.w else 0.0
+    spec = ex.LearnWSpec(str(args.config) if args.config else None, args.track[0],
+                         args.trials, args.seed, w0, args.mu, args.tau,
+                         im=str(args.im) if args.im else None)
+    result = ex.learn_w(spec, None if args.json else progress_bar)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    for row in result["trials"]:
+        outcome = "G" if row["reached_end"] else (
+            f"fell {row['fall_direction']} in {row['section']}" if row["fell"]
+            else f"walking in {row['section']}")
+        print(f"trial {row['trial']:3d}  w = {row['w']:.4f}  {outcome:22s}  "
+              f"w after = {row['w_after']:.4f}")
+    reached = sum(r["reached_end"] for r in result["trials"])
+    level = result["level"]
+    print(f"track {spec.track}: reached G in {reached} of {spec.trials}; "
+          f"learned w = {result['w_learned']:.4f}; 60 s on the level at it: "
+          f"{'fell' if level['fell'] else 'walked'}, UBC {level['ubc_deg_min']:.1f}–"
+          f"{level['ubc_deg_max']:.1f}°, {level['ubc_deg_last_10s']:.1f}° over the last 10 s")
     return 0

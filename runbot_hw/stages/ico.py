@@ -1,0 +1,69 @@
+"""Learning the UBC weight w by input-correlation (ICO) learning (Porr & Wörgötter 2006).
+
+The paper leaves w to the experimenter, per terrain, and names online learning as the next
+step. ICO learning fits the body controller as it is: a reflex x0 that comes too late (the
+backward fall), and a predictive signal x1 that comes earlier (the prediction error
+a_AS − a_IM, which the body controller integrates anyway). ICO changes the predictive
+pathway's weight by the correlation of x1 with the reflex's derivative,
+
+    dw/dt = mu · x1(t) · dx0/dt
+
+and with x0 a unit step at the fall that is one update per fall, Δw = mu · x1(t_fall): by how
+strongly the robot's own prediction error foretold the fall. A trial without a fall changes
+nothing, so w stops where the robot climbs. x1 is the error low-passed over ``tau_s``
+(a first-order filter, as ICO's band-pass front end reduces to for a step reflex).
+
+A forward fall is the opposite reflex (the UBC leaned too far): x0 steps to −1 and the same
+rule lowers w. Everything here is pure: the same series give the same w, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from runbot_hw.stages.body_controller import W_RANGE
+
+
+@dataclass(frozen=True)
+class IcoSettings:
+    """The rule's constants; the defaults are what docs/experiments.md measured."""
+
+    mu: float = 0.15
+    """Learning rate: Δw per unit of the low-passed prediction error at the fall."""
+    tau_s: float = 1.0
+    """The predictive signal's low-pass time constant."""
+    w_max: float = 0.2
+    """Never beyond the paper's largest w."""
+
+    def __post_init__(self) -> None:
+        for name, value, lo, hi in (("mu", self.mu, 0.0, 100.0),
+                                    ("tau_s", self.tau_s, 1e-3, 60.0),
+                                    ("w_max", self.w_max, 0.0, W_RANGE[1])):
+            if not (isinstance(value, int | float) and math.isfinite(value)
+                    and lo <= value <= hi):
+                raise ValueError(f"ico: {name} must be in [{lo:g}, {hi:g}], got {value!r}")
+
+
+def predictive_signal(a_as: Sequence[float], a_im: Sequence[float], dt: float,
+                      tau_s: float) -> float:
+    """x1 at the series' end: the prediction error through a first-order low-pass."""
+    k = dt / (tau_s + dt)
+    x1 = 0.0
+    for s, m in zip(a_as, a_im, strict=True):
+        x1 += k * ((s - m) - x1)
+    return x1
+
+
+def reflex(fell: bool, direction: str | None) -> int:
+    """x0's step at the end of a trial: +1 a backward fall, −1 a forward one, 0 none."""
+    if not fell:
+        return 0
+    return 1 if direction == "backward" else -1 if direction == "forward" else 0
+
+
+def ico_update(w: float, x1: float, x0_step: int, settings: IcoSettings) -> float:
+    """Δw = mu · x1 · Δx0, with w kept in [0, w_max]."""
+    w_new = w + settings.mu * x1 * x0_step
+    return min(settings.w_max, max(0.0, w_new))
