@@ -61,6 +61,8 @@ class TrialSpec:
     lean_from_m: float = 0.0
     x1_tau_s: float | None = None
     """If given, the result carries ICO's predictive signal at the trial's end (stages.ico)."""
+    slope_deg: float | None = None
+    """The slope of ``track="ramp"``."""
 
 
 _pipelines: dict[tuple[Any, ...], Any] = {}
@@ -80,8 +82,10 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
     if key not in _pipelines:
         _pipelines[key] = build_pipeline(config)
     pipeline = _pipelines[key].with_w(spec.w)
-    options = {"lean_deg": spec.lean_deg, "lean_from_m": spec.lean_from_m} \
+    options: dict[str, Any] = {"lean_deg": spec.lean_deg, "lean_from_m": spec.lean_from_m} \
         if spec.lean_deg is not None else {}
+    if spec.slope_deg is not None:
+        options["slope"] = spec.slope_deg
     result = run_trial(config, track=spec.track, seed=spec.seed, duration_s=spec.duration_s,
                        log=spec.log_dir is not None, pipeline=pipeline, board_options=options)
     s = result.series

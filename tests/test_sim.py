@@ -201,3 +201,37 @@ def test_ground_truth_goes_to_its_own_topic(sim_pipeline, tmp_path):
 def test_calibration_file_loads():
     cal = load_calibration(SHIPPED / "calibration" / "sim.yaml")
     assert cal.board == "sim" and cal.motors[2].sign == -1
+
+
+def test_a_ramp_is_level_then_one_constant_slope_and_its_scene_steps_cleanly():
+    ramp = track("ramp", 12.0)
+    assert [a for _, _, a in ramp.parts] == [0.0, 12.0, 12.0, 12.0]
+    assert ramp.end_m == pytest.approx(track("1").end_m)  # the same parts, the same sections
+    assert ramp.section_at(2.14 + 0.80 + 0.1) == "A"
+    ground = lay_ground(ramp)
+    assert ground.slope_deg(4.0) == pytest.approx(12.0)
+    model = mujoco.MjModel.from_xml_string(
+        scene_mjcf(ramp), {"runbot.xml": (HERE / "runbot.xml").read_bytes()})
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, nstep=1000)
+    assert all(w.number == 0 for w in data.warning)
+    for bad in (None, -1.0, 31.0):
+        with pytest.raises(ValueError, match="ramp needs a slope"):
+            track("ramp", bad)
+    with pytest.raises(ValueError, match="only a ramp"):
+        track("1", 5.0)
+
+
+def test_ramp_by_url_and_on_the_command_line(capsys):
+    from runbot_hw.cli import main
+
+    with open_board("sim://?track=ramp&slope=3") as board:
+        assert board.describe()["track"] == "ramp 3°"
+    for url in ("sim://?track=ramp", "sim://?track=1&slope=3", "sim://?track=ramp&slope=45"):
+        with pytest.raises(BoardConfigError, match="slope"):
+            open_board(url)
+    assert main(["-q", "sim", "--track", "ramp", "--slope", "2", "--duration", "2",
+                 "--no-log", "--json"]) == 0
+    assert '"fell": false' in capsys.readouterr().out
+    assert main(["sim", "--track", "ramp", "--no-log"]) == 2
+    assert "needs --slope" in capsys.readouterr().err

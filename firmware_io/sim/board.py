@@ -2,9 +2,11 @@
 
     sim://?track=1&seed=3&noise=1&robot=0&realtime=0&irregularity=1
 
-``track`` is 1–5 (Table 1) or ``level``; ``seed`` draws the trial (start pose, UBC start,
-sensor noise, ground irregularity); ``robot`` draws the hidden robot (pot offsets and gains,
-switch levels, accelerometer zero; robot 0's calibration ships as calibration/sim.yaml);
+``track`` is 1–5 (Table 1), ``level``, or ``ramp`` with ``slope=DEG`` (part I level, then
+one constant slope over parts II–IV, sections A–F as on the paper's tracks); ``seed`` draws
+the trial (start pose, UBC start, sensor noise, ground irregularity); ``robot`` draws the
+hidden robot (pot offsets and gains, switch levels, accelerometer zero; robot 0's calibration
+ships as calibration/sim.yaml);
 ``noise`` and ``irregularity`` scale the default sensor noise and ground jitter (0 turns them
 off); ``realtime=1`` lets the loop pace the board to wall-clock time, otherwise each tick
 advances the physics by one control period as fast as the CPU allows (lockstep).
@@ -105,16 +107,20 @@ class SimBoard(Board):
         lean_deg: float | None = None,
         lean_from_m: float = 0.0,
         jig: bool = False,
+        slope: float | None = None,
         **base: Any,
     ) -> None:
         super().__init__(**base)
-        if str(track) not in TRACK_NAMES:
+        if str(track) not in (*TRACK_NAMES, tracks.RAMP):
             raise BoardConfigError(
-                f"sim:// track {track!r} is unknown; tracks: {', '.join(TRACK_NAMES)}"
-            )
+                f"sim:// track {track!r} is unknown; tracks: {', '.join(TRACK_NAMES)}, "
+                f"{tracks.RAMP} (with slope=DEG)")
         if noise < 0 or irregularity < 0:
             raise BoardConfigError("sim:// noise and irregularity must be >= 0")
-        self.track = tracks.track(str(track))
+        try:
+            self.track = tracks.track(str(track), slope)
+        except ValueError as exc:
+            raise BoardConfigError(f"sim://?track={track}: {exc}") from None
         self.seed = seed
         self.robot_id = robot
         self.noise = noise
@@ -134,7 +140,7 @@ class SimBoard(Board):
         cls, location: str, options: Mapping[str, str], overrides: Mapping[str, Any]
     ) -> Board:
         allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "jig",
-                   "lean_deg", "lean_from_m"}
+                   "lean_deg", "lean_from_m", "slope"}
         check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
@@ -146,6 +152,7 @@ class SimBoard(Board):
             "lean_deg": option(options, "lean_deg", float, None, 0.0, 180.0),
             "lean_from_m": option(options, "lean_from_m", float, 0.0, 0.0, 1000.0),
             "jig": option(options, "jig", flag, False),
+            "slope": option(options, "slope", float, None, *tracks.RAMP_SLOPE_DEG),
         }
         kwargs.update(overrides)
         return cls(**kwargs)

@@ -77,13 +77,29 @@ class Track:
         return SECTIONS[min(5, int((s - slope_start) / SECTION_LENGTH_M))]
 
 
-def track(name: str | int) -> Track:
-    """Track "1".."5" of Table 1 or "level"."""
+RAMP = "ramp"
+RAMP_SLOPE_DEG = (0.0, 30.0)
+"""The slopes a ramp may have."""
+
+
+def track(name: str | int, slope_deg: float | None = None) -> Track:
+    """Track "1".."5" of Table 1, "level", or "ramp": part I level, then parts II–IV (the same
+    lengths, so the same sections A–F) at one constant ``slope_deg``."""
     key = str(name)
+    if key == RAMP:
+        lo, hi = RAMP_SLOPE_DEG
+        if slope_deg is None or not (isinstance(slope_deg, int | float)
+                                     and lo <= slope_deg <= hi):
+            raise ValueError(f"a ramp needs a slope in {lo:g}–{hi:g}°, got {slope_deg!r}")
+        angles = (0.0, float(slope_deg), float(slope_deg), float(slope_deg))
+        return Track(f"ramp {slope_deg:g}°", tuple(zip(("I", "II", "III", "IV"),
+                                                        PART_LENGTHS_M, angles)))
+    if slope_deg is not None:
+        raise ValueError(f"only a ramp takes a slope; track {name!r} has its own")
     if key == "level":
         return Track("level", (("I", LEVEL_LENGTH_M, 0.0),))
     if key not in TABLE1_DEG:
-        raise ValueError(f"unknown track {name!r}; tracks: 1, 2, 3, 4, 5, level")
+        raise ValueError(f"unknown track {name!r}; tracks: 1, 2, 3, 4, 5, level, ramp")
     a2, a3, a4 = TABLE1_DEG[key]
     names = ("I", "II", "III", "IV")
     angles = (0.0, a2, a3, a4)
@@ -91,6 +107,7 @@ def track(name: str | int) -> Track:
 
 
 TRACK_NAMES = ("1", "2", "3", "4", "5", "level")
+"""The tracks with a committed scene file; a ramp's scene is built for its slope."""
 
 
 @dataclass(frozen=True)
@@ -170,9 +187,9 @@ def ground_mjcf(ground: Ground, thickness: float = 0.05) -> str:
 def scene_mjcf(t: Track, irregularity_deg: float = 0.0, seed: int = 0) -> str:
     """A scene: RunBot (included from runbot.xml), light, and the laid track."""
     ground = lay_ground(t, irregularity_deg, seed)
-    title = "level floor" if not t.sloped else f"track #{t.name} of Table 1, angles " + ", ".join(
-        f"{angle:g}°" for _, _, angle in t.parts
-    )
+    angles = ", ".join(f"{angle:g}°" for _, _, angle in t.parts)
+    title = ("level floor" if not t.sloped else f"a {t.name} (angles {angles})"
+             if t.name.startswith(RAMP) else f"track #{t.name} of Table 1, angles {angles}")
     return f"""<!-- RunBot on {title}; written by firmware_io/sim/tracks.py -->
 <mujoco model="runbot track {t.name}">
   <include file="runbot.xml"/>

@@ -27,8 +27,12 @@ def register(sub: Any) -> None:
         "robot falls, reaches the end of the track (G), or --duration ends. Prints the outcome, "
         "mean speed and steps, and writes the MCAP log (with the simulator's ground truth on "
         "/sim/truth).")
-    sim.add_argument("--track", default="level", choices=("1", "2", "3", "4", "5", "level"),
-                     help="track of Table 1, or a long level floor (default)")
+    sim.add_argument("--track", default="level",
+                     choices=("1", "2", "3", "4", "5", "level", "ramp"),
+                     help="track of Table 1, a long level floor (default), or a ramp of "
+                     "--slope degrees after a level run-in")
+    sim.add_argument("--slope", type=number(0.0, 30.0), metavar="DEG",
+                     help="--track ramp: its constant slope (0–30°)")
     sim.add_argument("--seed", type=seed, default=0,
                      help="trial seed: start pose, noise, ground (default 0)")
     sim.add_argument("--robot", type=seed, default=0,
@@ -60,8 +64,11 @@ def sim_command(args: argparse.Namespace) -> int:
         raise ConfigError("sim --live serves what is logged: drop --no-log")
     live = start_live(args.live)
     realtime = args.realtime or (live is not None and not args.fast)
+    if (args.track == "ramp") != (args.slope is not None):
+        raise ConfigError("sim: --track ramp needs --slope DEG, and only a ramp takes one")
     options = {"robot": args.robot, "lean_deg": args.lean,
-               "lean_from_m": args.lean_from if args.lean is not None else None}
+               "lean_from_m": args.lean_from if args.lean is not None else None,
+               "slope": args.slope}
     try:
         result = run_trial(config, track=args.track, seed=args.seed, duration_s=args.duration,
                            realtime=realtime, log=not args.no_log, board_options=options,
