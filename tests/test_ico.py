@@ -61,3 +61,22 @@ def test_learn_w_wants_one_track(capsys):
 
     assert main(["experiment", "learn-w", "--trials", "2"]) == 2
     assert "exactly one --track" in capsys.readouterr().err
+
+
+def test_experiment_steepest_writes_its_table_and_plot(tmp_path, capsys):
+    import json
+
+    from runbot_hw.cli import main
+
+    assert main(["-q", "experiment", "steepest", "--slopes", "1", "--runs", "1", "--w", "0",
+                 "--jobs", "1", "--out", str(tmp_path)]) == 0
+    result = json.loads((tmp_path / "steepest.json").read_text())
+    assert [r["controller"] for r in result["rows"]] == ["w = 0", "learned w"]
+    assert set(result["steepest"]) == {"w = 0", "learned w"}
+    for row in result["rows"]:
+        assert row["success"] in (0.0, 1.0)
+        assert (result["steepest"][row["controller"]] == 1.0) == (row["success"] >= 0.8)
+    assert (tmp_path / "steepest.png").stat().st_size > 1000
+    with pytest.raises(SystemExit) as exit_:
+        main(["experiment", "steepest", "--slopes", "1,x"])
+    assert exit_.value.code == 2 and "--slopes '1,x'" in capsys.readouterr().err

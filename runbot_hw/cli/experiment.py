@@ -19,8 +19,10 @@ def register(sub: Any) -> None:
         "exp2: Fig. 10, UBC equilibrium over track position. report: walks, fig4, exp1 and "
         "exp2 with the defaults, written to docs/experiments.md with its figures. "
         "learn-w (beyond the paper): K trials in a row on one track, each from the w that "
-        "ICO learning (runbot_hw.stages.ico) took from the falls before it.")
-    exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report", "learn-w"),
+        "ICO learning (runbot_hw.stages.ico) took from the falls before it. steepest: success "
+        "on ramps of --slopes per fixed w (0 included) and for the w learned on each ramp.")
+    exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report", "learn-w",
+                                       "steepest"),
                      help="the experiment to run")
     exp.add_argument("--track", action="append", metavar="N",
                      help="track of Table 1 (repeatable; exp1 default 1 and 2, exp2 4 and 5)")
@@ -35,6 +37,9 @@ def register(sub: Any) -> None:
                      help="fig4: epochs (default 1500)")
     exp.add_argument("--duration", type=positive, default=60.0, metavar="S",
                      help="walks: seconds each (default 60)")
+    exp.add_argument("--slopes", type=_slopes, metavar="DEG[,DEG...]",
+                     default=[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0],
+                     help="steepest: ramp slopes (default 1,2,3,4,5,6,8,10)")
     learn = exp.add_argument_group("learn-w")
     learn.add_argument("--trials", type=integer(1, 10_000), default=23,
                        help="trials in a row (default 23: up to 3 falls, then 20)")
@@ -50,6 +55,14 @@ def register(sub: Any) -> None:
                        "{w, reached_end, section, w_after}")
     add_out(exp, "folder for PNG, CSV and JSON (default logs/experiments)", metavar="DIR")
     exp.set_defaults(func=experiment_command)
+
+
+def _slopes(text: str) -> list[float]:
+    convert = number(0.0, 30.0)
+    try:
+        return [convert(item) for item in text.split(",")]
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"--slopes {text!r}: {exc}") from None
 
 
 def _out_folder(out: Path | None) -> Path:
@@ -98,6 +111,20 @@ def experiment_command(args: argparse.Namespace) -> int:
                     held_out)
         (out / "fig4.json").write_text(json.dumps(rows, indent=1))
         print(f"plot: {out / 'fig4.png'}")
+        return 0
+    if args.which == "steepest":
+        ws = sorted({0.0, *(args.w or [0.025, 0.05, 0.1])})
+        result = ex.steepest(config, args.slopes, ws, args.runs, executor, im=im,
+                             progress=progress_bar)
+        (out / "steepest.json").write_text(json.dumps(result, indent=1))
+        ex.plot_steepest(result, out / "steepest.png")
+        for controller, slope in result["steepest"].items():
+            learned = [r["w"] for r in result["rows"] if r["controller"] == controller
+                       and "w" in r]
+            extra = f" (learned w: {', '.join(f'{w:.3f}' for w in learned)})" if learned else ""
+            print(f"{controller:10s} steepest slope climbed in >= 80 %: "
+                  f"{'none' if slope is None else f'{slope:g}°'}{extra}")
+        print(f"plot: {out / 'steepest.png'}; table: {out / 'steepest.json'}")
         return 0
     if args.which == "exp1":
         tracks = args.track or ["1", "2"]
