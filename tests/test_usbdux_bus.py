@@ -192,3 +192,15 @@ def test_runbot_run_against_the_timed_board(tmp_path):
 
     assert main(["-q", "run", "--board", "usbdux://?emulate=mock&timed=1", "--duration", "1",
                  "--no-socket", "--log-dir", str(tmp_path)]) == 0
+
+
+@pytest.mark.parametrize(("url", "names"), [
+    ("usbdux://?iso_packets=0", "iso_packets"), ("usbdux://?iso_packets=1.5", "iso_packets"),
+    ("usbdux://?watchdog_ms=abc", "watchdog_ms"), ("usbdux://?pwm_frame_ms=30", "pwm_frame_ms"),
+    ("usbdux://?emulate=mock&timed=maybe", "timed")])
+def test_bad_bus_options_are_refused_by_name(url, names):
+    from firmware_io import BoardConfigError
+
+    with pytest.raises(BoardConfigError, match=names) as error:
+        open_board(url)
+    assert "\n" not in str(error.value)
