@@ -293,6 +293,8 @@ class LearnWSpec:
     slope_deg: float | None = None
     """The slope of ``track="ramp"``."""
     level_check: bool = True
+    log_dir: str | None = None
+    """If given, every trial is logged there (its w in the log's metadata)."""
 
 
 def learn_w(spec: LearnWSpec,
@@ -306,9 +308,9 @@ def learn_w(spec: LearnWSpec,
     for k in range(spec.trials):
         r = run_spec(TrialSpec(spec.config, spec.track, spec.seed + k, w, spec.duration_s,
                                im=spec.im, x1_tau_s=settings.tau_s,
-                               slope_deg=spec.slope_deg))
+                               slope_deg=spec.slope_deg, log_dir=spec.log_dir))
         w_after = ico_update(w, r["x1"], reflex(r["fell"], r["fall_direction"]), settings)
-        rows.append({"trial": k + 1, "seed": spec.seed + k, "w": w,
+        rows.append({"trial": k + 1, "seed": spec.seed + k, "w": w, "log": r["log"],
                      "reached_end": r["reached_end"],
                      "section": "G" if r["reached_end"] else r["section"], "fell": r["fell"],
                      "fall_direction": r["fall_direction"], "x1": r["x1"], "w_after": w_after})

@@ -61,6 +61,8 @@ def test_learn_w_wants_one_track(capsys):
 
     assert main(["experiment", "learn-w", "--trials", "2"]) == 2
     assert "exactly one --track" in capsys.readouterr().err
+    assert main(["experiment", "learn-w", "--track", "1", "--log-dir", "/no/such/dir"]) == 2
+    assert "/no/such/dir: not a folder" in capsys.readouterr().err
 
 
 def test_experiment_steepest_writes_its_table_and_plot(tmp_path, capsys):
@@ -80,3 +82,21 @@ def test_experiment_steepest_writes_its_table_and_plot(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["experiment", "steepest", "--slopes", "1,x"])
     assert exit_.value.code == 2 and "--slopes '1,x'" in capsys.readouterr().err
+
+
+def test_a_learning_run_replays_bit_for_bit(tmp_path, capsys):
+    """Every trial of learn-w is logged with the w it ran at, so replay --check reproduces a
+    trial whose w was learned."""
+    import json
+    from pathlib import Path
+
+    from runbot_hw.cli import main
+    from runbot_hw.recording.reader import read_log
+
+    assert main(["-q", "experiment", "learn-w", "--track", "1", "--trials", "2", "--json",
+                 "--log-dir", str(tmp_path)]) == 0
+    first, second = json.loads(capsys.readouterr().out)["trials"]
+    learned_log = second["log"]
+    metadata = read_log(Path(learned_log), set()).metadata
+    assert float(metadata["trial"]["w"]) == first["w_after"] > 0.0
+    assert main(["-q", "replay", learned_log, "--check"]) == 0

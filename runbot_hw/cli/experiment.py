@@ -50,6 +50,9 @@ def register(sub: Any) -> None:
                        "(default 0.15)")
     learn.add_argument("--tau", type=number(0.001, 60.0), default=1.0, metavar="S",
                        help="the predictive signal's low-pass time constant (default 1 s)")
+    learn.add_argument("--log-dir", type=Path, metavar="DIR",
+                       help="learn-w: log every trial into DIR (each log's metadata holds "
+                       "its w; replay --check reproduces it)")
     learn.add_argument("--json", action="store_true",
                        help="one JSON object with a 'trials' list of "
                        "{w, reached_end, section, w_after}")
@@ -162,7 +165,10 @@ def _learn_w(args: argparse.Namespace) -> int:
     w0 = args.w[0] if args.w else 0.0
     spec = ex.LearnWSpec(str(args.config) if args.config else None, args.track[0],
                          args.trials, args.seed, w0, args.mu, args.tau,
-                         im=str(args.im) if args.im else None)
+                         im=str(args.im) if args.im else None,
+                         log_dir=str(args.log_dir) if args.log_dir else None)
+    if args.log_dir is not None and not args.log_dir.is_dir():
+        raise ConfigError(f"{args.log_dir}: not a folder (experiment learn-w --log-dir)")
     result = ex.learn_w(spec, None if args.json else progress_bar)
     if args.json:
         print(json.dumps(result))
