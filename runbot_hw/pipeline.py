@@ -16,9 +16,15 @@ from typing import NamedTuple
 from firmware_io.samples import RawCommand, RawSample
 from runbot_hw.calibration import Calibration
 from runbot_hw.frames import Command, SensorFrame
-from runbot_hw.stages.body_controller import BodyState, body_controller, ubc_angle_deg
+from runbot_hw.stages.body_controller import N_ZERO, BodyState, body_controller, ubc_angle_deg
 from runbot_hw.stages.gait import GaitProfile
-from runbot_hw.stages.internal_model import IMState, IMWeights, InputBuilder, internal_model
+from runbot_hw.stages.internal_model import (
+    IMLearning,
+    IMState,
+    IMWeights,
+    InputBuilder,
+    internal_model,
+)
 from runbot_hw.stages.leg_controller import LegOutputs, LegState, leg_controller
 from runbot_hw.stages.sensor_neurons import SensorNeurons, SensorState, sensor_neurons
 
@@ -55,6 +61,8 @@ class Pipeline:
     gait: GaitProfile
     im: IMWeights
     w: float
+    im_learning: IMLearning | None = None
+    """Online IM learning (``--learn-im``); None: the IM's weights stay as loaded."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_im_inputs", InputBuilder(self.im))
@@ -63,14 +71,17 @@ class Pipeline:
         return PipelineState(body=BodyState(n_ubc))
 
     def with_w(self, w: float) -> Pipeline:
-        return Pipeline(self.calibration, self.gait, self.im, w)
+        return Pipeline(self.calibration, self.gait, self.im, w, self.im_learning)
 
     def step(self, raw: RawSample, state: PipelineState) -> tuple[TickRecord, PipelineState]:
         frame = self.calibration.to_sensors(raw)
         neurons, s_state = sensor_neurons(frame, state.leg.stance, state.sensors, self.gait)
         leg, l_state = leg_controller(neurons, frame.angles_deg, state.leg, self.gait)
         x = self._im_inputs(leg, frame.angles_deg)  # type: ignore[attr-defined]
-        a_im, im_state = internal_model(x, neurons.a_as, state.im, self.im)
+        learning = self.im_learning
+        learn_now = learning is not None and (
+            learning.gate_n is None or abs(state.body.n_ubc - N_ZERO) <= learning.gate_n)
+        a_im, im_state = internal_model(x, neurons.a_as, state.im, self.im, learning, learn_now)
         b_state = body_controller(neurons.a_as, a_im, self.w, state.body)
         ubc = self.calibration.ubc
         ubc_deg = ubc_angle_deg(b_state.n_ubc, ubc.min_deg, ubc.max_deg)

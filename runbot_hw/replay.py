@@ -39,7 +39,7 @@ from runbot_hw.recording.schemas import (
     tick_message,
     tick_struct,
 )
-from runbot_hw.stages.internal_model import IMWeights
+from runbot_hw.stages.internal_model import IMLearning, IMWeights
 
 
 def pipeline_from_log(log: LogContents, source: str) -> Pipeline:
@@ -57,9 +57,19 @@ def pipeline_from_log(log: LogContents, source: str) -> Pipeline:
             gait=parse_gait(gait, f"{source} (metadata gait)", name),
             im=parse_im(md["im_weights"], f"{source} (metadata im_weights)"),
             w=check_w(md["controller"]["w"]),
+            im_learning=_im_learning(md.get("im_learning")),
         )
     except (ConfigError, CommandRefused, KeyError, TypeError, ValueError) as exc:
         raise LogError(f"{source}: the log's settings cannot be read back: {exc}") from None
+
+
+def _im_learning(data: Any) -> IMLearning | None:
+    """The online-learning settings a log was recorded with, if it learned."""
+    if data is None:
+        return None
+    gate = data.get("gate_n")
+    return IMLearning(rate=float(data["rate"]),
+                      gate_n=None if gate is None else float(gate))
 
 
 LoggedTick: Any = tick_struct("LoggedTick", {

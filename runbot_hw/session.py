@@ -35,12 +35,15 @@ def log_metadata(config: Config, pipeline: Pipeline, board: Board) -> dict[str, 
 
 def pipeline_metadata(pipeline: Pipeline) -> dict[str, Any]:
     """Calibration, gait, IM weights and w in the layouts their parsers read back (replay)."""
-    return {
+    data = {
         "calibration": pipeline.calibration.as_dict(),
         "gait": pipeline.gait.as_dict(),
         "im_weights": pipeline.im.as_dict(),
         "controller": {"w": pipeline.w},
     }
+    if pipeline.im_learning is not None:  # replay learns the same, from the same start
+        data["im_learning"] = pipeline.im_learning.as_dict()
+    return data
 
 
 def source_files(config: Config) -> dict[str, bytes]:

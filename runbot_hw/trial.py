@@ -41,6 +41,8 @@ class TrialResult:
     log: Path | None
     series: Series
     board: dict[str, Any]
+    im_learned: Any = None
+    """With online IM learning: the weights at the end (IMWeights), else None."""
 
 
 def sim_url(track: str, seed: int, **options: Any) -> str:
@@ -100,6 +102,7 @@ def run_trial(
             loop = ControlLoop(board, pipeline, recorder, pacer, stop=stop,
                                max_ticks=round(duration_s * config.rate_hz), on_tick=on_tick)
             result = loop.run()
+            learned = loop.state.im.weights
             outcome = board.outcome()
             board.safe_off()
             if recorder:
@@ -109,4 +112,4 @@ def run_trial(
             if recorder:
                 recorder.close()
         described = board.describe()
-    return TrialResult(outcome, recorder.path if recorder else None, series, described)
+    return TrialResult(outcome, recorder.path if recorder else None, series, described, learned)

@@ -9,6 +9,7 @@ output 1. The steepness s per layer is kept because FANN, which the paper traine
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
 from collections.abc import Callable
@@ -129,18 +130,70 @@ def forward(weights: IMWeights, x: tuple[float, ...]) -> float:
     return weights.steepness_output * total
 
 
+@dataclass(frozen=True)
+class IMLearning:
+    """Online learning of the IM from its own prediction error (``--learn-im``).
+
+    Incremental backpropagation, as the paper trained offline, one pattern per tick: last
+    tick's inputs and this tick's a_AS. Gated so that it cannot learn the slope away: on a
+    slope the error is what the body controller needs, so the model learns only while the UBC
+    sits at its zero (|N_UBC − 1| ≤ ``gate_n``), which on a slope it soon leaves.
+    """
+
+    rate: float = 0.02
+    gate_n: float | None = 0.05
+    """None: learn on every tick (the ungated rule, to show what goes wrong)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"rate": self.rate, "gate_n": self.gate_n}
+
+
 class IMState(NamedTuple):
-    """The prediction made last tick for this one; None before the first tick."""
+    """The prediction made last tick for this one (None before the first tick); while
+    learning, also the inputs it was made from and the weights learned so far."""
 
     prediction: float | None = None
+    x: tuple[float, ...] | None = None
+    weights: IMWeights | None = None
+
+
+def learn_step(weights: IMWeights, x: tuple[float, ...], target: float,
+               rate: float) -> IMWeights:
+    """One step of backpropagation on the squared error of ``forward(weights, x)``."""
+    sh, so = weights.steepness_hidden, weights.steepness_output
+    hs = []
+    for row in weights.hidden:
+        s = row[-1]
+        for w, xi in zip(row, x):
+            s += w * xi
+        hs.append(math.tanh(sh * s))
+    out = weights.output[-1]
+    for v, h in zip(weights.output, hs):
+        out += v * h
+    err = (so * out - target) * so
+    hidden = []
+    for row, v, h in zip(weights.hidden, weights.output, hs):
+        d = err * v * (1.0 - h * h) * sh  # with the output weight before its own step
+        hidden.append((*(w - rate * d * xi for w, xi in zip(row, x)), row[-1] - rate * d))
+    output = (*(v - rate * err * h for v, h in zip(weights.output, hs)),
+              weights.output[-1] - rate * err)
+    return dataclasses.replace(weights, hidden=tuple(hidden), output=output)
 
 
 def internal_model(
-    x: tuple[float, ...], a_as: float, state: IMState, weights: IMWeights
+    x: tuple[float, ...], a_as: float, state: IMState, weights: IMWeights,
+    learning: IMLearning | None = None, learn_now: bool = False,
 ) -> tuple[float, IMState]:
     """Return a_IM for this tick (last tick's prediction) and the state holding the new one.
 
     On the very first tick there is no prediction yet; a_IM is then a_AS, so the error is 0.
+    With ``learning``, the weights carried in the state first learn from this tick's a_AS
+    (when ``learn_now``), then predict the next.
     """
     a_im = a_as if state.prediction is None else state.prediction
-    return a_im, IMState(forward(weights, x))
+    if learning is None:
+        return a_im, IMState(forward(weights, x))
+    w = state.weights or weights
+    if learn_now and state.x is not None:
+        w = learn_step(w, state.x, a_as, learning.rate)
+    return a_im, IMState(forward(w, x), x, w)

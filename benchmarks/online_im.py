@@ -1,0 +1,100 @@
+"""Online IM learning (``--learn-im``) against the shipped offline-trained IM.
+
+    .venv/bin/python benchmarks/online_im.py [--rate 0.2] [--seeds 20] [--jobs 2]
+
+1. From a fresh random 12-3-1 (weights uniform in [0.01, 0.05], as the paper), 60 s of level
+   walking at w = 0 with learning; the prediction MSE over the last 10 s against the shipped
+   IM's on a walk of the same seed (issue: ≤ 1.2×).
+2. That learned IM, frozen, on track #1 at w = 0.05 (the shipped IM's best w, Exp. 1), 20
+   seeds, against the shipped IM.
+3. The gate: the shipped IM learning while it climbs track #1 at w = 0.05, gated (only while
+   the UBC is at its zero) and ungated, 20 seeds each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from runbot_hw.config import load_config  # noqa: E402
+from runbot_hw.experiments import ProcessExecutor  # noqa: E402
+from runbot_hw.session import build_pipeline  # noqa: E402
+from runbot_hw.stages.internal_model import IMLearning, IMWeights  # noqa: E402
+from runbot_hw.trial import run_trial  # noqa: E402
+
+CONFIG = load_config()
+BASE = build_pipeline(CONFIG)
+
+
+def random_im(seed: int, like: IMWeights) -> IMWeights:
+    rng = np.random.default_rng(seed)
+    hidden = tuple(tuple(float(v) for v in rng.uniform(0.01, 0.05, len(like.inputs) + 1))
+                   for _ in like.hidden)
+    output = tuple(float(v) for v in rng.uniform(0.01, 0.05, len(like.hidden) + 1))
+    return replace(like, name="random", hidden=hidden, output=output)
+
+
+def last_mse(series: object, seconds: float = 10.0) -> float:
+    n = round(seconds * CONFIG.rate_hz)
+    a, m = np.array(series.a_as[-n:]), np.array(series.a_im[-n:])  # type: ignore[attr-defined]
+    return float(np.mean((a - m) ** 2))
+
+
+def learn_from_random(job: tuple[int, float]) -> tuple[float, float, IMWeights]:
+    seed, rate = job
+    level = BASE.with_w(0.0)
+    shipped = run_trial(CONFIG, track="level", seed=seed, duration_s=60.0, log=False,
+                        pipeline=level)
+    learning = replace(level, im=random_im(seed, BASE.im), im_learning=IMLearning(rate=rate))
+    learned = run_trial(CONFIG, track="level", seed=seed, duration_s=60.0, log=False,
+                        pipeline=learning)
+    assert learned.im_learned is not None
+    return last_mse(shipped.series), last_mse(learned.series), learned.im_learned
+
+
+def climb(job: tuple[int, IMWeights, IMLearning | None]) -> bool:
+    seed, im, learning = job
+    pipeline = replace(BASE.with_w(0.05), im=im, im_learning=learning)
+    return run_trial(CONFIG, track="1", seed=seed, duration_s=60.0, log=False,
+                     pipeline=pipeline).outcome.reached_end
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rate", type=float, default=0.2)
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    pool = ProcessExecutor(args.jobs)
+    ratios = []
+    learned_ims = []
+    print("| seed | shipped IM MSE, last 10 s | learned from random | ratio |")
+    print("|---|---|---|---|")
+    for seed, (shipped, learned, im) in zip(range(3), pool.map(
+            learn_from_random, [(s, args.rate) for s in range(3)]), strict=True):
+        ratios.append(learned / shipped)
+        learned_ims.append(im)
+        print(f"| {seed} | {shipped:.4f} | {learned:.4f} | {learned / shipped:.2f} |",
+              flush=True)
+    seeds = range(args.seeds)
+    rows = [("shipped IM, frozen", BASE.im, None), ("learned IM (seed 0), frozen",
+                                                    learned_ims[0], None),
+            ("shipped IM, learning, gated", BASE.im, IMLearning(rate=args.rate)),
+            ("shipped IM, learning, ungated", BASE.im, IMLearning(rate=args.rate, gate_n=None))]
+    print()
+    print("| track #1, w = 0.05 | reached G |")
+    print("|---|---|")
+    for name, im, learning in rows:
+        reached = sum(pool.map(climb, [(s, im, learning) for s in seeds]))
+        print(f"| {name} | {reached} of {args.seeds} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

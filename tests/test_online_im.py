@@ -1,0 +1,71 @@
+"""Online IM learning (stages.internal_model.IMLearning): the update equation, the gate, and
+a learning run that replays bit for bit and leaves a loadable IM file."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from runbot_hw.config import SHIPPED, load_im
+from runbot_hw.pipeline import PipelineState
+from runbot_hw.stages.body_controller import BodyState
+from runbot_hw.stages.internal_model import IMLearning, IMState, forward, learn_step
+from runbot_hw.train import _incremental_epoch
+
+IM = load_im(SHIPPED / "calibration" / "im" / "sim-level.yaml")
+
+
+def test_one_learning_step_is_the_offline_trainers_incremental_step():
+    x = tuple(np.linspace(-0.8, 0.9, len(IM.inputs)))
+    target = 0.7
+    mine = learn_step(IM, x, target, 0.05)
+    w1 = np.array(IM.hidden)
+    w2 = np.array(IM.output)
+    _incremental_epoch(w1, w2, IM.steepness_hidden, IM.steepness_output,
+                       np.array([[*x, 1.0]]), np.array([target]),
+                       np.random.default_rng(0), 0.05)
+    assert np.allclose(np.array(mine.hidden), w1, rtol=0, atol=1e-12)
+    assert np.allclose(np.array(mine.output), w2, rtol=0, atol=1e-12)
+    before = (forward(IM, x) - target) ** 2
+    assert (forward(mine, x) - target) ** 2 < before  # a step downhill
+
+
+def test_the_gate_learns_only_while_the_ubc_is_at_its_zero(tmp_path):
+    from runbot_hw.config import load_config
+    from runbot_hw.session import build_pipeline
+    from runbot_hw.trial import run_trial
+
+    config = load_config()
+    gated = replace(build_pipeline(config), im_learning=IMLearning(rate=0.2, gate_n=0.05))
+    run = run_trial(config, track="level", seed=2, duration_s=1.0, log=False, pipeline=gated)
+    assert run.im_learned is not None and run.im_learned != gated.im  # learned at N = 1
+    # one tick with the UBC far from its zero: the weights carried in the state stay
+    from firmware_io.board import open_board
+
+    with open_board("sim://?track=level&seed=2") as board:
+        raw = board.read()
+    state = PipelineState(im=IMState(0.5, (0.0,) * len(IM.inputs), IM), body=BodyState(2.0))
+    _, after = gated.step(raw, state)
+    assert after.im.weights is IM
+    ungated = replace(gated, im_learning=IMLearning(rate=0.2, gate_n=None))
+    _, after = ungated.step(raw, state)
+    assert after.im.weights != IM
+
+
+def test_a_learning_run_replays_bit_for_bit_and_writes_its_im(tmp_path, capsys):
+    from runbot_hw.cli import main
+
+    out = tmp_path / "learned.yaml"
+    assert main(["-q", "sim", "--learn-im", "--duration", "3", "--log-dir", str(tmp_path),
+                 "--im-out", str(out)]) == 0
+    learned = load_im(out)
+    assert learned.name == "learned" and learned.hidden != IM.hidden
+    (log,) = tmp_path.glob("*.mcap")
+    assert main(["-q", "replay", str(log), "--check"]) == 0
+    assert main(["sim", "--duration", "1", "--no-log", "--im-out", str(tmp_path / "x.yaml")]) \
+        == 2
+    assert "add --learn-im" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["sim", "--learn-im", "--im-gate", "sometimes"])
