@@ -8,7 +8,7 @@
 2. That learned IM, frozen, on track #1 at w = 0.05 (the shipped IM's best w, Exp. 1), 20
    seeds, against the shipped IM.
 3. The gate: the shipped IM learning while it climbs track #1 at w = 0.05, gated (only while
-   the UBC is at its zero) and ungated, 20 seeds each.
+   the UBC is at its zero) and ungated, at three rates, 20 seeds each.
 """
 
 from __future__ import annotations
@@ -84,10 +84,14 @@ def main() -> None:
         print(f"| {seed} | {shipped:.4f} | {learned:.4f} | {learned / shipped:.2f} |",
               flush=True)
     seeds = range(args.seeds)
-    rows = [("shipped IM, frozen", BASE.im, None), ("learned IM (seed 0), frozen",
-                                                    learned_ims[0], None),
-            ("shipped IM, learning, gated", BASE.im, IMLearning(rate=args.rate)),
-            ("shipped IM, learning, ungated", BASE.im, IMLearning(rate=args.rate, gate_n=None))]
+    rows: list[tuple[str, IMWeights, IMLearning | None]] = [
+        ("shipped IM, frozen", BASE.im, None),
+        ("learned IM (seed 0), frozen", learned_ims[0], None)]
+    for rate in sorted({args.rate, 0.01, 0.002}, reverse=True):
+        rows += [(f"shipped IM learning at rate {rate:g}, gated", BASE.im,
+                  IMLearning(rate=rate)),
+                 (f"shipped IM learning at rate {rate:g}, ungated", BASE.im,
+                  IMLearning(rate=rate, gate_n=None))]
     print()
     print("| track #1, w = 0.05 | reached G |")
     print("|---|---|")
