@@ -76,6 +76,10 @@ class Config:
     log_dir: Path
     log_rotate_mb: float = 512.0
     log_rotate_min: float = 60.0
+    learn_im: bool = False
+    """Online IM learning (the ``im_learning:`` section, ``--learn-im``)."""
+    im_rate: float = 0.002
+    im_gate_n: float | None = 0.05
     source: str = "<defaults>"
 
     def as_dict(self) -> dict[str, Any]:
@@ -119,10 +123,25 @@ def load_config(path: Path | None = None) -> Config:
         log_dir=f.path("log_dir") if f.has("log_dir") else Path("logs").absolute(),
         log_rotate_mb=f.number("log_rotate_mb", 512.0, lo=1.0, hi=1e6),
         log_rotate_min=f.number("log_rotate_min", 60.0, lo=0.1, hi=1e6),
+        **_im_learning(f),
         source=str(path),
     )
     f.done()
     return config
+
+
+def _im_learning(f: Fields) -> dict[str, Any]:
+    """The optional ``im_learning:`` section: enabled (bool), rate, gate_n (a number or null:
+    learn on every tick)."""
+    if not f.has("im_learning"):
+        return {}
+    s = f.section("im_learning")
+    gate = s.raw("gate_n", 0.05)
+    out = {"learn_im": s.get("enabled", bool, False),
+           "im_rate": s.number("rate", 0.002, lo=1e-9, hi=10.0),
+           "im_gate_n": None if gate is None else s.number("gate_n", lo=0.0, hi=4.0)}
+    s.done()
+    return out
 
 
 def _file(f: Fields, key: str) -> Path:

@@ -18,6 +18,7 @@ import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from firmware_io.board import open_board
 from runbot_hw.config import Config, load_gaits
@@ -47,6 +48,8 @@ class RunResult:
     loop: LoopResult
     log_error: str | None = None
     """Why the log could not be finished (the run itself went on), None when it was."""
+    im_learned: Any = None
+    """With online IM learning: the weights at the end (IMWeights), else None."""
 
 
 async def run_daemon(config: Config, duration_s: float | None = None,
@@ -166,4 +169,4 @@ async def run_daemon(config: Config, duration_s: float | None = None,
         for sig in STOP_SIGNALS if handle_signals else ():
             aio.remove_signal_handler(sig)
         board.close()
-    return RunResult(path, result, log_error)
+    return RunResult(path, result, log_error, loop.state.im.weights)

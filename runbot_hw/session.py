@@ -12,6 +12,7 @@ from firmware_io.board import Board
 from runbot_hw.calibration import load_calibration
 from runbot_hw.config import Config, load_gait, load_im
 from runbot_hw.pipeline import Pipeline
+from runbot_hw.stages.internal_model import IMLearning
 
 
 def build_pipeline(config: Config) -> Pipeline:
@@ -21,6 +22,7 @@ def build_pipeline(config: Config) -> Pipeline:
         gait=load_gait(config.gait_file, config.gait),
         im=load_im(config.im),
         w=config.w,
+        im_learning=IMLearning(config.im_rate, config.im_gate_n) if config.learn_im else None,
     )
 
 

@@ -69,3 +69,33 @@ def test_a_learning_run_replays_bit_for_bit_and_writes_its_im(tmp_path, capsys):
     assert "add --learn-im" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["sim", "--learn-im", "--im-gate", "sometimes"])
+
+
+def test_the_daemon_learns_with_the_configs_settings_and_writes_the_im(tmp_path):
+    from runbot_hw.cli import main
+    from runbot_hw.config import load_config
+
+    config = tmp_path / "learn.yaml"
+    shipped = (SHIPPED / "config" / "mock.yaml").read_text()
+    config.write_text(shipped + "im_learning:\n  enabled: true\n  rate: 0.01\n  gate_n: null\n")
+    loaded = load_config(config)
+    assert loaded.learn_im and loaded.im_rate == 0.01 and loaded.im_gate_n is None
+    out = tmp_path / "run-learned.yaml"
+    assert main(["-q", "run", "--config", str(config), "--duration", "1", "--no-socket",
+                 "--log-dir", str(tmp_path), "--im-out", str(out)]) == 0
+    assert load_im(out).hidden != load_im(loaded.im).hidden
+
+
+@pytest.mark.parametrize(("section", "message"), [
+    ("im_learning:\n  rate: -1\n", "im_learning.rate"),
+    ("im_learning:\n  enabled: 1\n", "im_learning.enabled"),
+    ("im_learning:\n  gate: 0.1\n", "im_learning.gate"),
+    ("im_learning: 3\n", "im_learning")])
+def test_bad_im_learning_sections_are_named(tmp_path, section, message):
+    from runbot_hw.config import load_config
+    from runbot_hw.errors import ConfigError
+
+    config = tmp_path / "bad.yaml"
+    config.write_text((SHIPPED / "config" / "mock.yaml").read_text() + section)
+    with pytest.raises(ConfigError, match=message):
+        load_config(config)

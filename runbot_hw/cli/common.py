@@ -9,6 +9,7 @@ reach the journal with their level.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
 import os
@@ -130,10 +131,18 @@ def settings(args: argparse.Namespace) -> Config:
         if value is not None:
             overrides[key] = resolve_file(key, value)
     overrides["rate_hz"] = getattr(args, "rate_hz", None)
+    if getattr(args, "learn_im", False):
+        overrides["learn_im"] = True
+    overrides["im_rate"] = getattr(args, "im_rate", None)
+    gate = getattr(args, "im_gate", None)
+    if gate is not None and gate != "off":
+        overrides["im_gate_n"] = gate
     config_path = getattr(args, "config", None)
     if config_path is not None:
         config_path = resolve_file("config", config_path)
     config = load_config(config_path).replace(**overrides)
+    if gate == "off":  # replace() ignores None, which here means "learn on every tick"
+        config = dataclasses.replace(config, im_gate_n=None)
     if overrides.get("board") is not None and overrides.get("calibration") is None:
         config = config.replace(calibration=matching_calibration(config))
     return config
@@ -151,6 +160,47 @@ def matching_calibration(config: Config) -> Path:
     path = shipped_file("calibration", DEFAULT_CALIBRATIONS[kind])
     log.debug(f"board {config.board}: using the shipped calibration {path}")
     return path
+
+
+def add_learn_im(parser: argparse.ArgumentParser) -> None:
+    """``--learn-im`` and its settings (override the config's ``im_learning:``)."""
+    learn = parser.add_argument_group("online IM learning (beyond the paper)")
+    learn.add_argument("--learn-im", action="store_true",
+                       help="update the IM's weights every tick from its own prediction error "
+                       "(incremental backprop), only while the UBC is at its zero")
+    learn.add_argument("--im-rate", type=number(0.0, 10.0, positive=True),
+                       help="--learn-im: learning rate (config im_learning.rate, default "
+                       "0.002, slow enough to leave a slope's error to the body controller)")
+    learn.add_argument("--im-gate", type=_gate, metavar="N|off",
+                       help="--learn-im: learn while |N_UBC - 1| <= N (default 0.05); off: "
+                       "on every tick, which learns a slope's error away")
+    learn.add_argument("--im-out", type=Path, metavar="FILE.yaml",
+                       help="--learn-im: write the learned weights as an IM file at the end")
+
+
+def _gate(text: str) -> float | str:
+    return "off" if text == "off" else number(0.0, 4.0)(text)
+
+
+def check_learn_im(args: argparse.Namespace, config: Config, command: str) -> None:
+    check_output(args.im_out, f"{command} --im-out")
+    if args.im_out is not None and not config.learn_im:
+        raise ConfigError(f"{command} --im-out writes what --learn-im learned: add --learn-im")
+
+
+def write_learned_im(path: Path | None, weights: Any, config: Config, what: str) -> None:
+    """The learned IM as an IM file (atomically), named after the file."""
+    if path is None or weights is None:
+        return
+    from dataclasses import replace
+
+    from runbot_hw.yamlfile import write_yaml
+
+    learned = replace(weights, name=path.stem)
+    write_yaml(path, {**learned.as_dict(), "source": "runbot --learn-im"},
+               f"IM weights learned online from {config.im.name}: {what}, rate "
+               f"{config.im_rate:g}, gate {config.im_gate_n}")
+    log.info(f"learned IM: {path}")
 
 
 def add_live(parser: argparse.ArgumentParser) -> None:

@@ -11,14 +11,17 @@ from firmware_io.board import known_schemes
 from runbot_hw.cli.common import (
     EXIT_BOARD,
     EXIT_FAULT,
+    add_learn_im,
     add_live,
     add_settings,
+    check_learn_im,
     integer,
     log,
     number,
     positive,
     settings,
     start_live,
+    write_learned_im,
 )
 
 
@@ -51,6 +54,7 @@ def register(sub: Any) -> None:
                      help="end the run on a fault (exit 1) instead of latching in safe-off "
                      "until `runbot ctl reset`")
     add_live(run)
+    add_learn_im(run)
     run.set_defaults(func=run_command)
 
     off = sub.add_parser(
@@ -66,6 +70,7 @@ def run_command(args: argparse.Namespace) -> int:
     from runbot_hw.service import default_socket_path
 
     config = settings(args)
+    check_learn_im(args, config, "run")
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
     live = start_live(args.live)
     try:
@@ -75,6 +80,7 @@ def run_command(args: argparse.Namespace) -> int:
     finally:
         if live is not None:
             live.close()
+    write_learned_im(args.im_out, result.im_learned, config, f"runbot run, {config.board}")
     loop = result.loop
     print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
     if result.log_error:

@@ -8,14 +8,17 @@ from pathlib import Path
 from typing import Any
 
 from runbot_hw.cli.common import (
+    add_learn_im,
     add_live,
     add_settings,
+    check_learn_im,
     check_output,
     number,
     positive,
     seed,
     settings,
     start_live,
+    write_learned_im,
 )
 from runbot_hw.errors import ConfigError
 
@@ -49,25 +52,11 @@ def register(sub: Any) -> None:
                      help="track position (m) from which --lean holds (default 0)")
     sim.add_argument("--plot", type=Path, metavar="PNG",
                      help="write joint angles, accelerometer and UBC over time")
-    learn = sim.add_argument_group("online IM learning (beyond the paper)")
-    learn.add_argument("--learn-im", action="store_true",
-                       help="update the IM's weights every tick from its own prediction error "
-                       "(incremental backprop), only while the UBC is at its zero")
-    learn.add_argument("--im-rate", type=number(0.0, 10.0, positive=True), default=0.2,
-                       help="--learn-im: learning rate (default 0.2)")
-    learn.add_argument("--im-gate", type=_gate, default=0.05, metavar="N|off",
-                       help="--learn-im: learn while |N_UBC - 1| <= N (default 0.05); off: "
-                       "on every tick, which learns a slope's error away")
-    learn.add_argument("--im-out", type=Path, metavar="FILE.yaml",
-                       help="--learn-im: write the learned weights as an IM file at the end")
+    add_learn_im(sim)
     sim.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     sim.add_argument("--no-log", action="store_true", help="do not write an MCAP log")
     add_settings(sim, "config", "calibration", "im", "gait", "w", "log_dir")
     sim.set_defaults(func=sim_command)
-
-
-def _gate(text: str) -> float | None:
-    return None if text == "off" else number(0.0, 4.0)(text)
 
 
 def sim_command(args: argparse.Namespace) -> int:
@@ -75,18 +64,7 @@ def sim_command(args: argparse.Namespace) -> int:
 
     config = settings(args)
     check_output(args.plot, "sim --plot")
-    check_output(args.im_out, "sim --im-out")
-    if args.im_out is not None and not args.learn_im:
-        raise ConfigError("sim --im-out writes what --learn-im learned: add --learn-im")
-    pipeline = None
-    if args.learn_im:
-        from dataclasses import replace
-
-        from runbot_hw.session import build_pipeline
-        from runbot_hw.stages.internal_model import IMLearning
-
-        pipeline = replace(build_pipeline(config),
-                           im_learning=IMLearning(rate=args.im_rate, gate_n=args.im_gate))
+    check_learn_im(args, config, "sim")
     if args.live is not None and args.no_log:
         raise ConfigError("sim --live serves what is logged: drop --no-log")
     live = start_live(args.live)
@@ -99,20 +77,13 @@ def sim_command(args: argparse.Namespace) -> int:
     try:
         result = run_trial(config, track=args.track, seed=args.seed, duration_s=args.duration,
                            realtime=realtime, log=not args.no_log, board_options=options,
-                           live=live, pipeline=pipeline)
+                           live=live)
     finally:
         if live is not None:
             live.close()
     o = result.outcome
-    if args.im_out is not None and result.im_learned is not None:
-        from dataclasses import replace as with_name
-
-        from runbot_hw.yamlfile import write_yaml
-
-        learned = with_name(result.im_learned, name=args.im_out.stem)
-        write_yaml(args.im_out, {**learned.as_dict(), "source": "runbot sim --learn-im"},
-                   f"IM weights learned online: track {args.track}, seed {args.seed}, "
-                   f"{o.time_s:.1f} s, rate {args.im_rate:g}, gate {args.im_gate}")
+    write_learned_im(args.im_out, result.im_learned, config,
+                     f"track {args.track}, seed {args.seed}, {o.time_s:.1f} s")
     if args.plot:
         from runbot_hw.plots import plot_trial
 
