@@ -38,6 +38,8 @@ from runbot_hw.recording.writer import Recorder
 from runbot_hw.safety import SafetyMonitor, sample_fault
 from runbot_hw.stages.gait import GaitProfile
 
+IM_LOG_TICKS = 250
+"""How often the weights of an IM that learns online go to the log (/runbot/im)."""
 SPIN_NS = 150_000
 """The last part of each wait is a busy-spin: sleep wakes up to ~100 µs late."""
 
@@ -441,6 +443,9 @@ class ControlLoop:
             truth = board.truth()
             if truth is not None:
                 recorder.truth(self.tick, raw.t_ns, truth)
+            learned = new_state.im.weights
+            if learned is not None and self.tick % IM_LOG_TICKS == 0:
+                recorder.im(self.tick, raw.t_ns, learned.hidden, learned.output)
             record_us = (clock() - t3) / 1e3
         if self.on_tick:
             self.on_tick(self.tick, record)

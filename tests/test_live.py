@@ -157,7 +157,9 @@ def test_a_stuck_client_loses_messages_and_status_counts_it():
     client.start()
     try:
         assert subscribed.wait(10)
-        assert wait_for(lambda: live.status()["subscriptions"] == 3)
+        from runbot_hw.recording.schemas import TOPIC_SCHEMAS
+
+        assert wait_for(lambda: live.status()["subscriptions"] == len(TOPIC_SCHEMAS))
         data = json.dumps({"tick": 1, "pad": "x" * 4000}).encode()
         for i in range(20000):  # 80 MB: far past the client's backlog and socket buffers
             live.tap("/runbot/tick", data, i)

@@ -64,6 +64,13 @@ def test_a_learning_run_replays_bit_for_bit_and_writes_its_im(tmp_path, capsys):
     assert learned.name == "learned" and learned.hidden != IM.hidden
     (log,) = tmp_path.glob("*.mcap")
     assert main(["-q", "replay", str(log), "--check"]) == 0
+    from runbot_hw.recording.reader import read_log
+    from runbot_hw.recording.schemas import IM_TOPIC
+
+    logged = read_log(log, {IM_TOPIC}).topic(IM_TOPIC)
+    assert [m["tick"] for m in logged] == [0, 250, 500]  # 3 s at 250 Hz
+    assert len(logged[-1]["hidden"]) == 3 and len(logged[-1]["hidden"][0]) == 13
+    assert logged[0]["hidden"] != logged[-1]["hidden"]  # it learned in between
     assert main(["sim", "--duration", "1", "--no-log", "--im-out", str(tmp_path / "x.yaml")]) \
         == 2
     assert "add --learn-im" in capsys.readouterr().err

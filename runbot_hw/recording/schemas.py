@@ -16,6 +16,7 @@ from runbot_hw.pipeline import TickRecord
 TICK_TOPIC = "/runbot/tick"
 EVENT_TOPIC = "/runbot/events"
 TRUTH_TOPIC = "/sim/truth"
+IM_TOPIC = "/runbot/im"
 
 _NUM = {"type": ["number", "null"]}
 _JOINT_MAP = {"type": "object", "properties": dict.fromkeys(JOINTS, _NUM)}
@@ -166,8 +167,26 @@ TRUTH_SCHEMA: dict[str, Any] = {
 }
 
 
+_NUMBERS = {"type": "array", "items": {"type": "number"}}
+
+IM_SCHEMA: dict[str, Any] = {
+    "title": "runbot.IMWeights",
+    "description": "The internal model's weights while it learns online (--learn-im), "
+                   "every 250 ticks (loop.IM_LOG_TICKS): hidden[k] is one weight per input "
+                   "then the bias, output one per hidden neuron then the bias (the IM "
+                   "file's layout).",
+    "type": "object",
+    "properties": {
+        "tick": {"type": "integer"},
+        "hidden": {"type": "array", "items": _NUMBERS},
+        "output": _NUMBERS,
+    },
+    "required": ["tick", "hidden", "output"],
+}
+
 TOPIC_SCHEMAS: dict[str, dict[str, Any]] = {
     TICK_TOPIC: TICK_SCHEMA, EVENT_TOPIC: EVENT_SCHEMA, TRUTH_TOPIC: TRUTH_SCHEMA,
+    IM_TOPIC: IM_SCHEMA,
 }
 """Every topic a runbot log (and the live view) carries, with its schema."""
 

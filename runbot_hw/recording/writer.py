@@ -34,6 +34,7 @@ from runbot_hw.errors import LogError
 from runbot_hw.pipeline import TickRecord
 from runbot_hw.recording.schemas import (
     EVENT_TOPIC,
+    IM_TOPIC,
     TICK_TOPIC,
     TOPIC_SCHEMAS,
     TRUTH_TOPIC,
@@ -220,6 +221,11 @@ class Recorder:
 
     def truth(self, tick: int, t_ns: int, body: dict[str, Any]) -> None:
         self._put((TRUTH_TOPIC, time.time_ns(), t_ns, tick, body, None))
+
+    def im(self, tick: int, t_ns: int, hidden: Any, output: Any) -> None:
+        """The IM's weights while it learns (tuples; encoded on the writer thread)."""
+        self._put((IM_TOPIC, time.time_ns(), t_ns, tick,
+                   {"tick": tick, "hidden": hidden, "output": output}, None))
 
     def _run(self) -> None:
         try:
