@@ -106,3 +106,21 @@ def test_bad_im_learning_sections_are_named(tmp_path, section, message):
     config.write_text((SHIPPED / "config" / "mock.yaml").read_text() + section)
     with pytest.raises(ConfigError, match=message):
         load_config(config)
+
+
+def test_a_diverging_rate_never_reaches_the_outputs():
+    """A learning rate far too high would overflow the weights; the step that would make the
+    prediction non-finite is not taken, so a_IM and the UBC stay finite."""
+    import math
+
+    from runbot_hw.config import load_config
+    from runbot_hw.session import build_pipeline
+    from runbot_hw.trial import run_trial
+
+    config = load_config()
+    wild = replace(build_pipeline(config).with_w(0.05),
+                   im_learning=IMLearning(rate=10.0, gate_n=None))
+    run = run_trial(config, track="level", seed=0, duration_s=4.0, log=False, pipeline=wild)
+    assert all(math.isfinite(v) for v in run.series.a_im)
+    assert all(math.isfinite(v) for v in run.series.ubc_deg)
+    assert len(run.series.a_im) == 1000  # no fault ended the walk early

@@ -188,12 +188,16 @@ def internal_model(
 
     On the very first tick there is no prediction yet; a_IM is then a_AS, so the error is 0.
     With ``learning``, the weights carried in the state first learn from this tick's a_AS
-    (when ``learn_now``), then predict the next.
+    (when ``learn_now``), then predict the next; a step that would make the prediction
+    non-finite is not taken.
     """
     a_im = a_as if state.prediction is None else state.prediction
     if learning is None:
         return a_im, IMState(forward(weights, x))
     w = state.weights or weights
     if learn_now and state.x is not None:
-        w = learn_step(w, state.x, a_as, learning.rate)
+        learned = learn_step(w, state.x, a_as, learning.rate)
+        prediction = forward(learned, x)
+        if math.isfinite(prediction):  # a rate too high diverges: keep the last good weights
+            return a_im, IMState(prediction, x, learned)
     return a_im, IMState(forward(w, x), x, w)
