@@ -204,3 +204,21 @@ def test_bad_bus_options_are_refused_by_name(url, names):
     with pytest.raises(BoardConfigError, match=names) as error:
         open_board(url)
     assert "\n" not in str(error.value)
+
+
+def test_safe_off_reaches_the_da_after_a_bus_thread_failed():
+    """EP4 stuck (the PWM thread times out): every later write fails, except the safe-off,
+    which the driver then sends itself, so the motors do not keep their last volts."""
+    emulated = EmulatedUsbDux(bus=BusTiming())
+    board = timed_board(emulated).open()
+    board.write(command(0.8, 1500.0))
+    emulated.command(p.command(p.CMD_PWM_OFF))  # the GPIF stops draining EP4
+    with pytest.raises(BoardTimeoutError, match="UBC PWM timed out"):
+        run_loop(board, 1.5, 250.0)
+    with pytest.raises(BoardTimeoutError):
+        board.write(command(0.8, 1500.0))
+    before = time.monotonic_ns()
+    board.safe_off()
+    zeroed = {ch for t, ch, volts in emulated.bus.da_log if t >= before and abs(volts) < 0.002}
+    assert zeroed == {0, 1, 2, 3}
+    board.close()

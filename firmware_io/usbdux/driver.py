@@ -35,8 +35,9 @@ so the control thread never waits on it:
   frame rate, so a pattern plays at most three frames after ``write()`` swapped it in.
 
 ``write()`` only swaps the pattern and the DA values in. An error on the bus (unplugged) is
-raised by the next ``read()`` or ``write()``. On close the PWM stream is cancelled, then
-command 8 stops PWM.
+raised by the next ``read()`` or ``write()``; after a bus thread failed, the safe command is
+still written (by ``write()`` itself, on the caller's thread) unless the board is gone. On
+close the PWM stream is cancelled, then command 8 stops PWM.
 """
 
 from __future__ import annotations
@@ -479,10 +480,15 @@ class UsbDuxBoard(Board):
                       self._pattern_for(command.ubc_pulse_us), p.TIMEOUT_MS)
             self._command(p.ao(self._da_values(command)), "DA write")
             return
-        if self._fault is not None:
-            raise self._fault
         safe = command.ubc_pulse_us == self.ubc_zero_pulse_us and \
             not any(command.motor_v.values())  # zero_command's, without building one
+        if self._fault is not None:
+            if not safe or isinstance(self._fault, BoardDisconnectedError):
+                raise self._fault
+            with self._cmd_lock:  # the bus threads failed, the DA may still listen: safe-off
+                self._command(p.ao(self._da_values(command)), "safe-off DA write")
+            self._pattern = self._pattern_for(command.ubc_pulse_us)
+            return
         if not safe:  # the safe command may always go out, and leaves the trip to be raised
             self._raise_trip()
         self._safe = safe
@@ -499,7 +505,7 @@ class UsbDuxBoard(Board):
                 "restarts": self.restarts, "coalesced": self.coalesced, "trips": self.trips}
 
 
-_BUS_GONE = (BoardDisconnectedError, BoardProtocolError)
+_BUS_GONE = BoardDisconnectedError
 
 
 def _channel_map(key: str, text: str) -> dict[str, int]:
