@@ -63,6 +63,8 @@ class TrialSpec:
     """If given, the result carries ICO's predictive signal at the trial's end (stages.ico)."""
     slope_deg: float | None = None
     """The slope of ``track="ramp"``."""
+    learn_im_rate: float | None = None
+    """If given, the IM learns online at this rate, gated (stages.internal_model.IMLearning)."""
 
 
 _pipelines: dict[tuple[Any, ...], Any] = {}
@@ -82,6 +84,12 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
     if key not in _pipelines:
         _pipelines[key] = build_pipeline(config)
     pipeline = _pipelines[key].with_w(spec.w)
+    if spec.learn_im_rate is not None:
+        from dataclasses import replace
+
+        from runbot_hw.stages.internal_model import IMLearning
+
+        pipeline = replace(pipeline, im_learning=IMLearning(rate=spec.learn_im_rate))
     options: dict[str, Any] = {"lean_deg": spec.lean_deg, "lean_from_m": spec.lean_from_m} \
         if spec.lean_deg is not None else {}
     if spec.slope_deg is not None:
@@ -331,12 +339,18 @@ def learn_w(spec: LearnWSpec,
 
 # -- the steepest ramp (beyond the paper) ---------------------------------------------------
 
+ONLINE_IM_RATE = 0.002
+"""The online IM's rate in ``steepest``: the config's default, slow enough to keep a slope's
+error (docs/experiments.md, the online IM)."""
+
+
 def steepest(config_path: str | None, slopes: list[float], ws: list[float], runs: int,
              executor: Executor, learn_trials: int = 8, im: str | None = None,
              progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Success on a ramp per slope: each fixed w (0 included), and the w that ICO learned on
-    that ramp from w = 0 in ``learn_trials`` trials (seeds 1000+), ``runs`` trials each
-    (seeds 0..runs−1). ``steepest``: per controller, the steepest slope climbed in ≥ 80 %."""
+    that ramp from w = 0 in ``learn_trials`` trials (seeds 1000+), and the IM learning online
+    at the best fixed w > 0, ``runs`` trials each (seeds 0..runs−1). ``steepest``: per
+    controller, the steepest slope climbed in ≥ 80 %."""
     fixed = [TrialSpec(config_path, "ramp", seed, w, 60.0, im=im, slope_deg=slope)
              for slope in slopes for w in ws for seed in range(runs)]
     results = run_all(fixed, executor, "steepest: fixed w", progress)
@@ -356,6 +370,18 @@ def steepest(config_path: str | None, slopes: list[float], ws: list[float], runs
         rows.append({"controller": "learned w", "slope_deg": slope, "w": seq["w_learned"],
                      "falls_learning": sum(t["fell"] for t in seq["trials"]),
                      "success": sum(r["reached_end"] for r in cell) / runs})
+    positive = [w for w in ws if w > 0]
+    if positive:  # the online IM at the fixed w that did best over all slopes
+        w_best = max(positive, key=lambda w: sum(r["success"] for r in rows
+                                                 if r["controller"] == f"w = {w:g}"))
+        online = [TrialSpec(config_path, "ramp", seed, w_best, 60.0, im=im, slope_deg=slope,
+                            learn_im_rate=ONLINE_IM_RATE)
+                  for slope in slopes for seed in range(runs)]
+        online_results = run_all(online, executor, "steepest: online IM", progress)
+        for i, slope in enumerate(slopes):
+            cell = online_results[i * runs:(i + 1) * runs]
+            rows.append({"controller": f"online IM, w = {w_best:g}", "slope_deg": slope,
+                         "success": sum(r["reached_end"] for r in cell) / runs})
     best: dict[str, float | None] = {}
     for row in rows:
         if row["success"] >= 0.8:
