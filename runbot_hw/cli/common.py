@@ -183,7 +183,8 @@ def _gate(text: str) -> float | str:
 
 
 def check_learn_im(args: argparse.Namespace, config: Config, command: str) -> None:
-    check_output(args.im_out, f"{command} --im-out")
+    check_output(args.im_out, f"{command} --im-out", config.im, config.calibration,
+                 Path(config.source) if config.source != "<defaults>" else None)
     if args.im_out is not None and not config.learn_im:
         raise ConfigError(f"{command} --im-out writes what --learn-im learned: add --learn-im")
 
@@ -192,11 +193,9 @@ def write_learned_im(path: Path | None, weights: Any, config: Config, what: str)
     """The learned IM as an IM file (atomically), named after the file."""
     if path is None or weights is None:
         return
-    from dataclasses import replace
-
     from runbot_hw.yamlfile import write_yaml
 
-    learned = replace(weights, name=path.stem)
+    learned = dataclasses.replace(weights, name=path.stem)
     write_yaml(path, {**learned.as_dict(), "source": "runbot --learn-im"},
                f"IM weights learned online from {config.im.name}: {what}, rate "
                f"{config.im_rate:g}, gate {config.im_gate_n}")
