@@ -19,7 +19,7 @@ from typing import Any
 from runbot_hw.errors import ConfigError
 from runbot_hw.stages.body_controller import W_RANGE
 from runbot_hw.stages.gait import GaitProfile
-from runbot_hw.stages.internal_model import DEFAULT_ANGLE_RANGE_DEG, IMWeights
+from runbot_hw.stages.internal_model import DEFAULT_ANGLE_RANGE_DEG, IMLearning, IMWeights
 from runbot_hw.yamlfile import Fields, load_yaml
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -131,17 +131,23 @@ def load_config(path: Path | None = None) -> Config:
 
 
 def _im_learning(f: Fields) -> dict[str, Any]:
-    """The optional ``im_learning:`` section: enabled (bool), rate, gate_n (a number or null:
-    learn on every tick)."""
+    """The optional ``im_learning:`` section, as Config fields."""
     if not f.has("im_learning"):
         return {}
-    s = f.section("im_learning")
+    enabled, learning = parse_im_learning(f.section("im_learning"))
+    return {"learn_im": enabled, "im_rate": learning.rate, "im_gate_n": learning.gate_n}
+
+
+def parse_im_learning(s: Fields) -> tuple[bool, IMLearning]:
+    """Online IM learning settings (a config's ``im_learning:`` or a log's metadata): enabled
+    (bool), rate, gate_n (a number, or null: learn on every tick)."""
     gate = s.raw("gate_n", 0.05)
-    out = {"learn_im": s.get("enabled", bool, False),
-           "im_rate": s.number("rate", 0.002, lo=1e-9, hi=10.0),
-           "im_gate_n": None if gate is None else s.number("gate_n", lo=0.0, hi=4.0)}
+    enabled = s.get("enabled", bool, False)
+    learning = IMLearning(rate=s.number("rate", 0.002, lo=1e-9, hi=10.0),
+                          gate_n=None if gate is None else s.number("gate_n", 0.05, lo=0.0,
+                                                                    hi=4.0))
     s.done()
-    return out
+    return enabled, learning
 
 
 def _file(f: Fields, key: str) -> Path:

@@ -88,7 +88,7 @@ class LiveView:
         self._next_poll = 0.0
         self.sent = 0
         self.dropped = 0
-        self.too_large = 0
+        """Messages the server could not take: it was behind, or one would not fit a packet."""
         self.errors = 0
         self._gone = False
         first = self._first_status()
@@ -138,7 +138,7 @@ class LiveView:
         if index is None or self._gone or not self._server.get("subscriptions"):
             return
         if len(data) + HEADER.size > MAX_PACKET:
-            self.too_large += 1
+            self.dropped += 1
             return
         try:
             self._sock.send(HEADER.pack(index, log_ns) + data)
@@ -156,7 +156,7 @@ class LiveView:
         return {"address": f"{self.address.host}:{self.port}",
                 "running": not self._gone and self._process.poll() is None,
                 "subscriptions": server.get("subscriptions", 0), "sent": self.sent,
-                "dropped": self.dropped + self.too_large,
+                "dropped": self.dropped,
                 "published": server.get("published", 0),
                 "errors": self.errors + server.get("errors", 0),
                 "client_overflows": server.get("client_overflows", 0),

@@ -36,11 +36,14 @@ OVERFLOW_LOGGER = "foxglove.websocket.connected_client.send_lossy"
 
 
 class _Counters(logging.Handler):
-    """Counts the SDK's outbox-full reports; it names no counts of its own."""
+    """What the status packets report: messages published, messages that failed, and the
+    SDK's outbox-full reports (counted from its log; it names no counts of its own)."""
 
     def __init__(self) -> None:
         super().__init__(logging.INFO)
         self.overflows = 0
+        self.published = 0
+        self.errors = 0
 
     def emit(self, record: logging.LogRecord) -> None:
         if "full" in record.getMessage():
@@ -102,16 +105,15 @@ def serve(sock: socket.socket, host: str, port: int, name: str) -> int:
         _send(sock, {"error": str(exc) or type(exc).__name__})
         return 1
     _send(sock, {"ready": server.port})
-    published = [0]
-    errors = [0]
     done = threading.Event()
 
     def report() -> None:
         while not done.is_set():
             changed.wait(STATUS_PERIOD_S)
             changed.clear()
-            _send(sock, {"subscriptions": clients.subscriptions, "published": published[0],
-                         "errors": errors[0], "client_overflows": counters.overflows})
+            _send(sock, {"subscriptions": clients.subscriptions,
+                         "published": counters.published, "errors": counters.errors,
+                         "client_overflows": counters.overflows})
 
     reporter = threading.Thread(target=report, name="live-status", daemon=True)
     reporter.start()
@@ -120,9 +122,9 @@ def serve(sock: socket.socket, host: str, port: int, name: str) -> int:
             try:
                 index, log_ns = HEADER.unpack_from(packet)
                 channels[index].log(packet[HEADER.size:], log_time=log_ns)
-                published[0] += 1
+                counters.published += 1
             except Exception:  # a bad packet or an SDK error loses that message only
-                errors[0] += 1
+                counters.errors += 1
     except OSError:
         pass
     finally:

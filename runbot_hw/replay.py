@@ -22,7 +22,7 @@ import orjson
 from firmware_io.samples import JOINTS, RawSample
 from runbot_hw.calibration import parse_calibration
 from runbot_hw.commands import CommandRefused, check_w
-from runbot_hw.config import parse_gait, parse_im
+from runbot_hw.config import parse_gait, parse_im, parse_im_learning
 from runbot_hw.errors import ConfigError, LogError
 from runbot_hw.pipeline import Pipeline, TickRecord
 from runbot_hw.recording.reader import (
@@ -40,6 +40,7 @@ from runbot_hw.recording.schemas import (
     tick_struct,
 )
 from runbot_hw.stages.internal_model import IMLearning, IMWeights
+from runbot_hw.yamlfile import Fields
 
 
 def pipeline_from_log(log: LogContents, source: str) -> Pipeline:
@@ -57,19 +58,20 @@ def pipeline_from_log(log: LogContents, source: str) -> Pipeline:
             gait=parse_gait(gait, f"{source} (metadata gait)", name),
             im=parse_im(md["im_weights"], f"{source} (metadata im_weights)"),
             w=check_w(md["controller"]["w"]),
-            im_learning=_im_learning(md.get("im_learning")),
+            im_learning=_im_learning(md.get("im_learning"), source),
         )
     except (ConfigError, CommandRefused, KeyError, TypeError, ValueError) as exc:
         raise LogError(f"{source}: the log's settings cannot be read back: {exc}") from None
 
 
-def _im_learning(data: Any) -> IMLearning | None:
+def _im_learning(data: Any, source: str) -> IMLearning | None:
     """The online-learning settings a log was recorded with, if it learned."""
     if data is None:
         return None
-    gate = data.get("gate_n")
-    return IMLearning(rate=float(data["rate"]),
-                      gate_n=None if gate is None else float(gate))
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: metadata im_learning: expected a mapping, got {data!r}")
+    enabled, learning = parse_im_learning(Fields(data, source, "metadata im_learning."))
+    return learning if enabled else None
 
 
 LoggedTick: Any = tick_struct("LoggedTick", {

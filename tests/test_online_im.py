@@ -87,6 +87,10 @@ def test_the_daemon_learns_with_the_configs_settings_and_writes_the_im(tmp_path)
     config.write_text(shipped + "im_learning:\n  enabled: true\n  rate: 0.01\n  gate_n: null\n")
     loaded = load_config(config)
     assert loaded.learn_im and loaded.im_rate == 0.01 and loaded.im_gate_n is None
+    config.write_text(shipped + "im_learning:\n  enabled: true\n")  # the defaults
+    defaults = load_config(config)
+    assert defaults.learn_im and (defaults.im_rate, defaults.im_gate_n) == (0.002, 0.05)
+    config.write_text(shipped + "im_learning:\n  enabled: true\n  rate: 0.01\n  gate_n: null\n")
     out = tmp_path / "run-learned.yaml"
     assert main(["-q", "run", "--config", str(config), "--duration", "1", "--no-socket",
                  "--log-dir", str(tmp_path), "--im-out", str(out)]) == 0
@@ -124,3 +128,37 @@ def test_a_diverging_rate_never_reaches_the_outputs():
     assert all(math.isfinite(v) for v in run.series.a_im)
     assert all(math.isfinite(v) for v in run.series.ubc_deg)
     assert len(run.series.a_im) == 1000  # no fault ended the walk early
+
+
+@pytest.mark.parametrize(("bad", "message"), [
+    ({"enabled": True, "rate": float("nan"), "gate_n": 0.05}, "im_learning.rate"),
+    ({"enabled": True, "rate": 0.01, "gate_n": -1.0}, "im_learning.gate_n"),
+    ({"enabled": "yes", "rate": 0.01}, "im_learning.enabled"),
+    ({"enabled": True, "rate": 0.01, "speed": 3}, "im_learning.speed"),
+    ("fast", "im_learning")])
+def test_a_log_with_bad_learning_settings_is_refused_by_name(tmp_path, bad, message):
+    from runbot_hw.cli import main
+    from runbot_hw.errors import LogError
+    from runbot_hw.recording.reader import read_log
+    from runbot_hw.replay import pipeline_from_log
+
+    assert main(["-q", "sim", "--learn-im", "--duration", "0.2", "--log-dir",
+                 str(tmp_path)]) == 0
+    (path,) = tmp_path.glob("*.mcap")
+    log = read_log(path, set())
+    assert pipeline_from_log(log, str(path)).im_learning == IMLearning(0.002, 0.05)
+    log.metadata["im_learning"] = bad
+    with pytest.raises(LogError, match=message):
+        pipeline_from_log(log, str(path))
+
+
+def test_im_out_never_overwrites_the_im_it_learns_from(tmp_path, capsys):
+    from runbot_hw.cli import main
+
+    im = tmp_path / "start.yaml"
+    im.write_bytes((SHIPPED / "calibration" / "im" / "sim-level.yaml").read_bytes())
+    before = im.read_bytes()
+    assert main(["sim", "--learn-im", "--duration", "0.2", "--no-log", "--im", str(im),
+                 "--im-out", str(im)]) == 2
+    assert "would overwrite the input" in capsys.readouterr().err
+    assert im.read_bytes() == before

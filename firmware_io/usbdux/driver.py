@@ -77,8 +77,14 @@ AD_RANGE = 0  # ±4.096 V
 UBC_PWM_BIT = 0
 PWM_FRAME_MS = 20.0
 """The PWM frame: an analog RC servo's 50 Hz."""
+PWM_FRAME_RANGE_MS = (3.0, 26.0)
+"""Longer than the longest pulse (2.6 ms), within the firmware's fx2delay (§7)."""
 ISO_PACKETS = 2
 """Microframes per iso transfer (docs/benchmarks.md, "USB-DUX bus timing")."""
+ISO_PACKETS_RANGE = (1, 64)
+WATCHDOG_RANGE_MS = (1.0, 10_000.0)
+QUICK_WRITES = 4
+"""EP4 writes in a row that returned at once, past its two packets: the board is not NAKing."""
 WATCHDOG_PERIODS = 5
 WATCHDOG_MIN_MS = 60.0
 """Longer than read()'s 50 ms wait, so a late AD scan is reported as that, not as a stall."""
@@ -113,13 +119,13 @@ class UsbDuxBoard(Board):
         self.dev: Any = None
         self._order = sorted(self.ad, key=self.ad.__getitem__)
         self._seq = 0
-        try:
-            self._pwm_delay = p.pwm_delay_for(pwm_frame_ms / 1e3)
-        except ValueError as exc:
-            raise BoardConfigError(f"usbdux:// pwm_frame_ms={pwm_frame_ms:g}: {exc}") from None
+        for key, value, (lo, hi) in (("pwm_frame_ms", pwm_frame_ms, PWM_FRAME_RANGE_MS),
+                                     ("iso_packets", iso_packets, ISO_PACKETS_RANGE),
+                                     ("watchdog_ms", watchdog_ms, WATCHDOG_RANGE_MS)):
+            if value is not None and not lo <= value <= hi:
+                raise BoardConfigError(f"usbdux:// {key}={value:g}: expected {lo:g}–{hi:g}")
+        self._pwm_delay = p.pwm_delay_for(pwm_frame_ms / 1e3)
         self.pwm_frame_s = p.pwm_period_s(self._pwm_delay)
-        if not 1 <= iso_packets <= 64:
-            raise BoardConfigError(f"usbdux:// iso_packets={iso_packets}: 1–64")
         self.iso_packets = iso_packets
         self.watchdog_s = (max(WATCHDOG_PERIODS / self.rate_hz, WATCHDOG_MIN_MS / 1e3)
                            if watchdog_ms is None else watchdog_ms / 1e3)
@@ -156,13 +162,10 @@ class UsbDuxBoard(Board):
         elif location:
             check_options("usbdux", location, {}, set())
         kwargs: dict[str, Any] = {}
-        if "pwm_frame_ms" in options:
-            kwargs["pwm_frame_ms"] = option(options, "pwm_frame_ms", float, None, 3.0, 26.0)
-        if "iso_packets" in options:
-            kwargs["iso_packets"] = option(options, "iso_packets", int, None, 1, 64)
-        if "watchdog_ms" in options:
-            kwargs["watchdog_ms"] = option(options, "watchdog_ms", float, None, 1.0,
-                                           10_000.0)
+        for key, kind in (("pwm_frame_ms", float), ("iso_packets", int),
+                          ("watchdog_ms", float)):
+            if key in options:  # the constructor checks the ranges
+                kwargs[key] = option(options, key, kind, None)
         for key, arg in (("ad", "ad_channels"), ("da", "da_channels")):
             if key in options:
                 kwargs[arg] = _channel_map(key, options[key])
@@ -307,6 +310,7 @@ class UsbDuxBoard(Board):
         self._command(p.command(p.CMD_PWM_ON, [self._pwm_delay]), "PWM on")
         self._pattern = self._pattern_for(self.ubc_zero_pulse_us)
         self._packet_size = dev[0][(p.INTERFACE, p.ALT_SETTING)][3].wMaxPacketSize
+        self._blank = array.array("B", bytes([NO_DATA]) * (self._packet_size * self.iso_packets))
         if self.threaded:
             self._stop.clear()
             self._last_write = None
@@ -353,7 +357,7 @@ class UsbDuxBoard(Board):
         """One iso transfer of ``iso_packets`` packets: the scans in it, and the time of the
         microframe that carried the newest (timed by its packet index, §4)."""
         size, n = self._packet_size, 2 * len(self._order)
-        buff = array.array("B", bytes([NO_DATA]) * (size * self.iso_packets))
+        buff = self._blank[:]
         self._usb("AD read", self.dev.read, p.EP_AI, buff, p.TIMEOUT_MS)
         done = time.monotonic_ns()
         scans, newest = [], 0
@@ -388,24 +392,21 @@ class UsbDuxBoard(Board):
             t = time.monotonic()
             self._usb("UBC PWM", self.dev.write, p.EP_PWM, self._pattern, p.TIMEOUT_MS)
             quick = quick + 1 if time.monotonic() - t < self.pwm_frame_s / 8 else 0
-            if quick > 2 * 2:  # EP4 holds two; a board that never NAKs must not spin us
+            if quick > QUICK_WRITES:  # a board that never NAKs must not spin us
                 self._stop.wait(self.pwm_frame_s / 2)
 
     def _send_outputs(self) -> None:
         """The newest DA update, if any; the watchdog when ``write()`` stopped coming."""
         command, self._da = self._da, None
         if command is not None:
-            with self._cmd_lock:
-                self._command(p.ao(self._da_values(command)), "DA write")
+            self._send_da(command, "DA write")
         elif not self._safe and self._last_write is not None and \
                 time.monotonic() - self._last_write > self.watchdog_s:
             self._trip()
 
     def _trip(self) -> None:
         self._pattern = self._pattern_for(self.ubc_zero_pulse_us)
-        with self._cmd_lock:
-            self._command(p.ao(self._da_values(zero_command(self.ubc_zero_pulse_us))),
-                          "watchdog DA write")
+        self._send_da(zero_command(self.ubc_zero_pulse_us), "watchdog DA write")
         self._safe = True
         self.trips += 1
         with self._cond:
@@ -428,10 +429,11 @@ class UsbDuxBoard(Board):
             thread.join(2.0 + self.pwm_frame_s)
         self._threads = []
         last, self._da = self._da, None
-        if self.dev is not None and self.threaded and not isinstance(self._fault, _BUS_GONE):
+        if self.dev is not None and self.threaded and \
+                not isinstance(self._fault, BoardDisconnectedError):
             with contextlib.suppress(BoardError):
                 if last is not None:  # the last write (the final safe-off) goes out
-                    self._command(p.ao(self._da_values(last)), "DA write")
+                    self._send_da(last, "DA write")
                 self._command(p.command(p.CMD_PWM_OFF), "PWM off")  # then PWM stops (§7)
         dev, self.dev = self.dev, None
         if dev is not None:
@@ -471,22 +473,25 @@ class UsbDuxBoard(Board):
         self._seq += 1
         return RawSample(t_ns=t_ns, analog=analog, seq=self._seq)
 
-    def _da_values(self, command: RawCommand) -> list[tuple[int, int]]:
-        return [(self.da[j], p.da_code(command.motor_v.get(j, 0.0))) for j in JOINTS]
+    def _send_da(self, command: RawCommand, what: str) -> None:
+        """Command 1 with the four motor volts, never interleaved with another command."""
+        values = [(self.da[j], p.da_code(command.motor_v.get(j, 0.0))) for j in JOINTS]
+        with self._cmd_lock:
+            self._command(p.ao(values), what)
 
     def _write(self, command: RawCommand) -> None:
         if not self.threaded:
             self._usb("UBC PWM", self.dev.write, p.EP_PWM,
                       self._pattern_for(command.ubc_pulse_us), p.TIMEOUT_MS)
-            self._command(p.ao(self._da_values(command)), "DA write")
+            self._send_da(command, "DA write")
             return
         safe = command.ubc_pulse_us == self.ubc_zero_pulse_us and \
             not any(command.motor_v.values())  # zero_command's, without building one
         if self._fault is not None:
             if not safe or isinstance(self._fault, BoardDisconnectedError):
                 raise self._fault
-            with self._cmd_lock:  # the bus threads failed, the DA may still listen: safe-off
-                self._command(p.ao(self._da_values(command)), "safe-off DA write")
+            # the bus threads failed, the DA may still listen: the safe-off goes out from here
+            self._send_da(command, "safe-off DA write")
             self._pattern = self._pattern_for(command.ubc_pulse_us)
             return
         if not safe:  # the safe command may always go out, and leaves the trip to be raised
@@ -503,9 +508,6 @@ class UsbDuxBoard(Board):
                 "threaded": self.threaded, "pwm_frame_ms": round(self.pwm_frame_s * 1e3, 3),
                 "iso_packets": self.iso_packets, "watchdog_ms": self.watchdog_s * 1e3,
                 "restarts": self.restarts, "coalesced": self.coalesced, "trips": self.trips}
-
-
-_BUS_GONE = BoardDisconnectedError
 
 
 def _channel_map(key: str, text: str) -> dict[str, int]:

@@ -145,7 +145,8 @@ class IMLearning:
     """None: learn on every tick (the ungated rule, to show what goes wrong)."""
 
     def as_dict(self) -> dict[str, Any]:
-        return {"rate": self.rate, "gate_n": self.gate_n}
+        """The layout of a config's ``im_learning:`` section (config.parse_im_learning)."""
+        return {"enabled": True, "rate": self.rate, "gate_n": self.gate_n}
 
 
 class IMState(NamedTuple):
