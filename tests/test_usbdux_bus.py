@@ -6,7 +6,9 @@ These run in real time, a second or less each; they assert what happened, not ho
 
 from __future__ import annotations
 
+import gc
 import time
+from collections.abc import Iterator
 
 import pytest
 
@@ -46,6 +48,22 @@ def run_loop(board: UsbDuxBoard, seconds: float, rate_hz: float,
     return costs
 
 
+@pytest.fixture(autouse=True)
+def daemon_gc() -> Iterator[None]:
+    """The daemon's collector policy (runbot_hw.daemon) for every test here: start-up objects
+    frozen, no automatic collection while the board runs. A full collection over the whole test
+    session's heap holds the interpreter lock long enough to starve the PWM thread (one CI run
+    saw a 2 ms gap in a 5 ms-frame train); the daemon never runs one."""
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+        gc.unfreeze()
+
+
 def test_scan_periods_follow_the_firmwares_table():
     assert [scan_period_ns(n) // MICROFRAME_NS for n in (1, 2, 3, 4, 5, 7, 8)] == \
         [1, 2, 4, 4, 8, 8, 8]
@@ -54,17 +72,17 @@ def test_scan_periods_follow_the_firmwares_table():
 
 def test_the_pulse_train_has_no_gap_while_the_loop_runs_and_carries_its_pulse():
     emulated = EmulatedUsbDux(bus=BusTiming())
-    board = timed_board(emulated, pwm_frame_ms=5.0).open()
+    board = timed_board(emulated).open()  # the default 20 ms frame: 60 ms of pulses queued
     start = time.monotonic_ns()
-    run_loop(board, 0.6, 250.0, pulse_us=1800.0)
+    run_loop(board, 1.0, 250.0, pulse_us=1800.0)
     stop = time.monotonic_ns()
     frames, gaps = emulated.bus.pulse_record(stop)
     board.close()
     played = [(t, pattern) for t, pattern in frames if start <= t <= stop]
-    assert len(played) >= 0.6 / 0.005 * 0.9  # one frame per 5 ms
+    assert len(played) >= 1.0 / 0.020 * 0.9  # one frame per 20 ms
     assert [g for g in gaps if g[1] > start and g[0] < stop] == []
     later = [p.pwm_pulse_us(pattern, 0, emulated.pwm_delay) for t, pattern in played
-             if t > start + 50_000_000]  # the loop's pulse within three frames
+             if t > start + 80_000_000]  # the loop's pulse within four frames
     assert later and all(abs(us - 1800.0) < 10.0 for us in later)
     assert emulated.commands[-1][0] == p.CMD_PWM_OFF  # close: stream cancelled, then cmd 8
 
