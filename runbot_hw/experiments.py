@@ -65,6 +65,10 @@ class TrialSpec:
     """The slope of ``track="ramp"``."""
     learn_im_rate: float | None = None
     """If given, the IM learns online at this rate, gated (stages.internal_model.IMLearning)."""
+    calibration: str | None = None
+    """A calibration file instead of the config's (the fit's accelerometer chain)."""
+    board: tuple[tuple[str, Any], ...] = ()
+    """More ``sim://`` options, (name, value) pairs: the fit's physical parameters."""
 
 
 _pipelines: dict[tuple[Any, ...], Any] = {}
@@ -80,7 +84,9 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
         config = config.replace(im=Path(spec.im))
     if spec.log_dir:
         config = config.replace(log_dir=Path(spec.log_dir))
-    key = (spec.config, spec.im)
+    if spec.calibration:
+        config = config.replace(calibration=Path(spec.calibration))
+    key = (spec.config, spec.im, spec.calibration)
     if key not in _pipelines:
         _pipelines[key] = build_pipeline(config)
     pipeline = _pipelines[key].with_w(spec.w)
@@ -94,6 +100,7 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
         if spec.lean_deg is not None else {}
     if spec.slope_deg is not None:
         options["slope"] = spec.slope_deg
+    options.update(spec.board)
     result = run_trial(config, track=spec.track, seed=spec.seed, duration_s=spec.duration_s,
                        log=spec.log_dir is not None, pipeline=pipeline, board_options=options)
     s = result.series
@@ -124,12 +131,23 @@ def run_all(specs: list[TrialSpec], executor: Executor, label: str,
 
 def training_walks(config_path: str | None, seeds: Iterable[int], duration_s: float,
                    log_dir: Path, executor: Executor,
-                   progress: Callable[[str, int, int], None] | None = None) -> list[Path]:
+                   progress: Callable[[str, int, int], None] | None = None,
+                   calibration: str | None = None, board: tuple[tuple[str, Any], ...] = ()
+                   ) -> list[Path]:
     """Level walks at w = 0 (UBC fixed at zero), each logged, for ``runbot train-im``."""
-    specs = [TrialSpec(config_path, "level", s, 0.0, duration_s, log_dir=str(log_dir))
-             for s in seeds]
-    results = run_all(specs, executor, "training walks", progress)
-    return [Path(r["log"]) for r in results]
+    return [Path(r["log"]) for r in walk_results(config_path, seeds, duration_s, log_dir,
+                                                 executor, progress, calibration, board)]
+
+
+def walk_results(config_path: str | None, seeds: Iterable[int], duration_s: float,
+                 log_dir: Path, executor: Executor,
+                 progress: Callable[[str, int, int], None] | None = None,
+                 calibration: str | None = None, board: tuple[tuple[str, Any], ...] = ()
+                 ) -> list[dict[str, Any]]:
+    """The training walks' full results (outcome, log path), for the fit's gait measures."""
+    specs = [TrialSpec(config_path, "level", s, 0.0, duration_s, log_dir=str(log_dir),
+                       calibration=calibration, board=board) for s in seeds]
+    return run_all(specs, executor, "training walks", progress)
 
 
 # -- Fig. 4 ---------------------------------------------------------------------------------
@@ -155,11 +173,14 @@ def fig4(logs: list[Path], epochs: int = 1500, restarts: int = 2
 
 def exp1(config_path: str | None, tracks: list[str], ws: list[float], runs: int,
          executor: Executor, im: str | None = None, duration_s: float = 60.0,
-         progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+         progress: Callable[[str, int, int], None] | None = None,
+         calibration: str | None = None, board: tuple[tuple[str, Any], ...] = ()
+         ) -> dict[str, Any]:
     """Fig. 8: the outcome section of ``runs`` trials per track and w."""
     table: dict[str, Any] = {"tracks": tracks, "w": ws, "runs": runs, "cells": []}
     for t in tracks:
-        specs = [TrialSpec(config_path, t, seed, w, duration_s, im=im)
+        specs = [TrialSpec(config_path, t, seed, w, duration_s, im=im, calibration=calibration,
+                           board=board)
                  for w in ws for seed in range(runs)]
         results = run_all(specs, executor, f"exp1 track {t}", progress)
         for w in ws:

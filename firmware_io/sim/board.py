@@ -15,6 +15,12 @@ advances the physics by one control period as fast as the CPU allows (lockstep).
 angle from a track position on, overriding the controller, as a person holding it would (the
 paper's fixed-lean trials).
 
+Physical parameters the fit moves (``runbot experiment fit``; firmware_io/sim/README.md cites
+each): ``accel_bw_hz`` is the accelerometer's output filter (an ADXL335's bandwidth, set by its
+capacitor: 5 µF / C), a first-order low-pass applied at every physics step (default: none, the
+ideal sensor sampled at the tick); ``pitch_damping`` is the boom's friction against the trunk's
+pitch in N·m·s (default 0, a free bearing).
+
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
 """
@@ -108,6 +114,8 @@ class SimBoard(Board):
         lean_from_m: float = 0.0,
         jig: bool = False,
         slope: float | None = None,
+        accel_bw_hz: float | None = None,
+        pitch_damping: float = 0.0,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -129,6 +137,12 @@ class SimBoard(Board):
         self.lean_deg = lean_deg
         self.lean_from_m = lean_from_m
         self.hidden = HiddenRobot.draw(robot)
+        if accel_bw_hz is not None and not 0.0 < accel_bw_hz <= 1600.0:
+            raise BoardConfigError(f"sim:// accel_bw_hz={accel_bw_hz} is outside 0–1600 Hz")
+        if not 0.0 <= pitch_damping <= 1.0:
+            raise BoardConfigError(f"sim:// pitch_damping={pitch_damping} is outside 0–1 N·m·s")
+        self.accel_bw_hz = accel_bw_hz
+        self.pitch_damping = pitch_damping
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -140,7 +154,7 @@ class SimBoard(Board):
         cls, location: str, options: Mapping[str, str], overrides: Mapping[str, Any]
     ) -> Board:
         allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "jig",
-                   "lean_deg", "lean_from_m", "slope"}
+                   "lean_deg", "lean_from_m", "slope", "accel_bw_hz", "pitch_damping"}
         check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
@@ -153,6 +167,8 @@ class SimBoard(Board):
             "lean_from_m": option(options, "lean_from_m", float, 0.0, 0.0, 1000.0),
             "jig": option(options, "jig", flag, False),
             "slope": option(options, "slope", float, None, *tracks.RAMP_SLOPE_DEG),
+            "accel_bw_hz": option(options, "accel_bw_hz", float, None, 0.01, 1600.0),
+            "pitch_damping": option(options, "pitch_damping", float, 0.0, 0.0, 1.0),
         }
         kwargs.update(overrides)
         return cls(**kwargs)
@@ -176,6 +192,7 @@ class SimBoard(Board):
         self._touch_adr = (int(m.sensor("lfoot").adr[0]), int(m.sensor("rfoot").adr[0]))
         self._foot_geoms = (m.geom("lfoot").id, m.geom("rfoot").id)
         self._act = {n: m.actuator(n).id for n in (*JOINTS, "ubc")}
+        m.dof_damping[self._vadr["pitch"]] = self.pitch_damping
         start = {"lhip": 95.0, "lknee": 175.0, "rhip": 82.0, "rknee": 175.0}
         for j in JOINTS:
             start[j] += float(rng.normal(0.0, 1.5))
@@ -205,6 +222,9 @@ class SimBoard(Board):
         else:
             d.qvel[self._vadr["rootx"]] = START_SPEED_MPS * (1.0 + 0.2 * float(rng.normal()))
         mujoco.mj_forward(m, d)
+        self._accel = float(d.sensordata[self._accel_adr])
+        self._accel_k = (0.0 if self.accel_bw_hz is None else
+                         1.0 - math.exp(-2.0 * math.pi * self.accel_bw_hz * m.opt.timestep))
         self._joint_q = tuple(q[j] for j in JOINTS)
         self._motors = [(j, self._act[j], self.hidden.motor_sign[j], self.hidden.motor_strength[j])
                         for j in JOINTS]
@@ -230,6 +250,7 @@ class SimBoard(Board):
             **super().describe(), "track": self.track.name, "seed": self.seed,
             "robot": self.robot_id, "noise": self.noise, "irregularity": self.irregularity,
             "lean_deg": self.lean_deg, "lean_from_m": self.lean_from_m,
+            "accel_bw_hz": self.accel_bw_hz, "pitch_damping": self.pitch_damping,
         }
 
     # -- board side -----------------------------------------------------------------------
@@ -250,7 +271,8 @@ class SimBoard(Board):
         volts = [h_mid[i] + h_gain[i] * (angles[i] - MID[i]) for i in range(4)]
         volts.append(h.foot_contact_v[0] if contact[0] else h.foot_open_v[0])
         volts.append(h.foot_contact_v[1] if contact[1] else h.foot_open_v[1])
-        volts.append(h.accel_zero_v + h.accel_v_per_ms2 * touch[self._accel_adr])
+        accel = self._accel if self._accel_k else touch[self._accel_adr]
+        volts.append(h.accel_zero_v + h.accel_v_per_ms2 * accel)
         if self.noise:
             if not self._noise_block:
                 # drawn in blocks: one numpy call per 1024 ticks instead of one per tick
@@ -282,7 +304,13 @@ class SimBoard(Board):
         if self.jig:
             m.qpos_spring[self._qadr["rootz"]] = self.jig_height_m - 0.23
             m.qpos_spring[self._qadr["pitch"]] = math.radians(self.jig_pitch_deg)
-        mujoco.mj_step(m, d, nstep=self._substeps)
+        if self._accel_k:  # the sensor's output filter sees every physics step
+            k, adr, sensed = self._accel_k, self._accel_adr, d.sensordata
+            for _ in range(self._substeps):
+                mujoco.mj_step(m, d)
+                self._accel += k * (sensed[adr] - self._accel)
+        else:
+            mujoco.mj_step(m, d, nstep=self._substeps)
         self._tick += 1
         self._track_events()
 

@@ -79,8 +79,10 @@ V_AS rises 0.2 per m/s² of forward specific force; see firmware_io/sim/README.m
 V_AS_PER_MS2 = 0.2
 
 
-def calibration_data(robot: HiddenRobot, name: str = "sim") -> dict[str, object]:
-    """The exact calibration of a hidden robot, in the calibration/<robot>.yaml layout."""
+def calibration_data(robot: HiddenRobot, name: str = "sim",
+                     v_as_per_ms2: float = V_AS_PER_MS2) -> dict[str, object]:
+    """The exact calibration of a hidden robot, in the calibration/<robot>.yaml layout;
+    ``v_as_per_ms2`` is the accelerometer chain's scale into eq. (3) (the fit moves it)."""
     joints = {}
     for j in JOINTS:
         gain = 1.0 / robot.pot_gain_v_per_deg[j]
@@ -96,7 +98,7 @@ def calibration_data(robot: HiddenRobot, name: str = "sim") -> dict[str, object]
                "contact_below": True}
         for i, side in enumerate(("lfoot", "rfoot"))
     }
-    scale = V_AS_PER_MS2 / robot.accel_v_per_ms2
+    scale = v_as_per_ms2 / robot.accel_v_per_ms2
     return {
         "version": 1,
         "robot": name,

@@ -20,15 +20,18 @@ def register(sub: Any) -> None:
         "exp2 with the defaults, written to docs/experiments.md with its figures. "
         "learn-w (beyond the paper): K trials in a row on one track, each from the w that "
         "ICO learning (runbot_hw.stages.ico) took from the falls before it. steepest: success "
-        "on ramps of --slopes per fixed w (0 included) and for the w learned on each ramp.")
+        "on ramps of --slopes per fixed w (0 included) and for the w learned on each ramp. "
+        "fit: score the simulator's physical parameters (--grid) against the paper's numbers "
+        "(runbot_hw.fit states the loss); each candidate's result goes to OUT/fit.jsonl as "
+        "soon as it is scored, and a rerun skips what is there.")
     exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report", "learn-w",
-                                       "steepest"),
+                                       "steepest", "fit"),
                      help="the experiment to run")
     exp.add_argument("--track", action="append", metavar="N",
                      help="track of Table 1 (repeatable; exp1 default 1 and 2, exp2 4 and 5)")
     add_settings(exp, "config", "im", "w", sweep_w=True)
-    exp.add_argument("--runs", type=integer(1, 100_000), default=20,
-                     help="runs per setting (default 20)")
+    exp.add_argument("--runs", type=integer(1, 100_000),
+                     help="runs per setting (default 20; fit: 4 per Exp. 1 cell)")
     exp.add_argument("--jobs", type=integer(1, 256), default=2,
                      help="worker processes (default 2)")
     exp.add_argument("--logs", nargs="*", type=Path, metavar="LOG",
@@ -56,6 +59,16 @@ def register(sub: Any) -> None:
     learn.add_argument("--json", action="store_true",
                        help="one JSON object with a 'trials' list of "
                        "{w, reached_end, section, w_after}")
+    fitting = exp.add_argument_group("fit")
+    fitting.add_argument("--grid", default="accel_bw_hz=none,10,5;v_as_per_ms2=0.2,0.1,0.05",
+                         metavar="NAME=V[,V...][;NAME=...]",
+                         help="candidates: every combination; names: accel_bw_hz (none = the "
+                         "ideal sensor), pitch_damping, v_as_per_ms2 (default "
+                         "'accel_bw_hz=none,10,5;v_as_per_ms2=0.2,0.1,0.05')")
+    fitting.add_argument("--epochs-fit", type=integer(1, 10**6), default=800, metavar="N",
+                         help="fit: batch epochs of each IM (default 800)")
+    fitting.add_argument("--walk-s", type=positive, default=20.0, metavar="S",
+                         help="fit: seconds of each of the 6 level walks (default 20)")
     add_out(exp, "folder for PNG, CSV and JSON (default logs/experiments)", metavar="DIR")
     exp.set_defaults(func=experiment_command)
 
@@ -68,8 +81,8 @@ def _slopes(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"--slopes {text!r}: {exc}") from None
 
 
-def _out_folder(out: Path | None) -> Path:
-    folder = out or Path("logs/experiments")
+def _out_folder(out: Path | None, default: Path = Path("logs/experiments")) -> Path:
+    folder = out or default
     if out is None:  # the default folder is made as needed; a given one must have a home
         folder.mkdir(parents=True, exist_ok=True)
     if folder.exists() and not folder.is_dir():
@@ -86,6 +99,9 @@ def experiment_command(args: argparse.Namespace) -> int:
 
     if args.which == "learn-w":
         return _learn_w(args)
+    if args.which == "fit":
+        return _fit(args)
+    args.runs = args.runs or 20
     out = _out_folder(args.out)
     executor = ex.ProcessExecutor(args.jobs)
     config = str(args.config) if args.config else None
@@ -185,4 +201,29 @@ def _learn_w(args: argparse.Namespace) -> int:
           f"learned w = {result['w_learned']:.4f}; 60 s on the level at it: "
           f"{'fell' if level['fell'] else 'walked'}, UBC {level['ubc_deg_min']:.1f}–"
           f"{level['ubc_deg_max']:.1f}°, {level['ubc_deg_last_10s']:.1f}° over the last 10 s")
+    return 0
+
+
+def _fit(args: argparse.Namespace) -> int:
+    from runbot_hw import experiments as ex
+    from runbot_hw import fit
+    from runbot_hw.progress import progress_bar
+
+    candidates = fit.parse_grid(args.grid)
+    out = _out_folder(args.out, Path("logs/experiments/fit"))
+    settings = fit.FitSettings(runs=args.runs or 4, walk_s=args.walk_s,
+                               epochs=args.epochs_fit,
+                               config=str(args.config) if args.config else None)
+
+    def show(row: dict[str, Any]) -> None:
+        terms = " ".join(f"{k} {v:.2f}" for k, v in row["terms"].items())
+        print(f"loss {row['loss']:7.2f}  {row['key']}  ({terms})", flush=True)
+
+    print(f"fit: {len(candidates)} candidates, {settings.runs} runs per Exp. 1 cell, "
+          f"results in {out / 'fit.jsonl'}", flush=True)
+    rows = fit.fit(candidates, settings, out, ex.ProcessExecutor(args.jobs), progress_bar,
+                   on_result=show)
+    fit.plot_fit(rows, out / "fit.png")
+    best = rows[0]
+    print(f"best: {best['key']} loss {best['loss']:.2f}; plot: {out / 'fit.png'}")
     return 0

@@ -1,0 +1,261 @@
+"""``runbot experiment fit``: score physical parameter sets of the simulated RunBot against the
+paper's numbers, so the simulator is fitted to published data rather than tuned by hand.
+
+One candidate is a set of :data:`PARAMETERS` values. Scoring it runs, on the process pool:
+
+1. level walks at w = 0 on ``sim://`` with the candidate's physics and a calibration with its
+   accelerometer chain: the gait's speed and cadence;
+2. the IM trained on those walks for each input set (Fig. 4): the MSE of "both" and the order;
+3. Exp. 1 on tracks #1 and #2 at the paper's w grid with the IM just trained: success rates
+   and where w = 0 falls.
+
+The loss is the sum of the :func:`loss_terms`, each scaled so that 1 is the edge of the issue's
+acceptance band. Every candidate's parameters, measures, terms and loss are appended as one
+JSON line to ``fit.jsonl`` as soon as it is scored: an interrupted fit loses at most the
+candidate in progress, and a rerun with the same folder skips what is already there.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from runbot_hw.errors import ConfigError
+from runbot_hw.experiments import Executor, exp1, walk_results
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One physical parameter the fit may move: its range, its default and why it is there."""
+
+    name: str
+    unit: str
+    lo: float
+    hi: float
+    default: float | None
+    where: str
+    """``board``: a ``sim://`` option; ``calibration``: the accelerometer chain's scale."""
+    source: str
+
+
+PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
+    Parameter("accel_bw_hz", "Hz", 0.5, 1600.0, None, "board",
+              "ADXL335 datasheet: output bandwidth 5 µF / C_X (0.5–1600 Hz); none = ideal"),
+    Parameter("pitch_damping", "N·m·s", 0.0, 0.05, 0.0, "board",
+              "boom bearing friction on the trunk's pitch; not found for the real boom "
+              "(runbot-robot.md §6b), lpzrobots models it free"),
+    Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, 0.2, "calibration",
+              "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
+              "(runbot-robot.md §6b), the real scale is not published"),
+)}
+
+PAPER_EXP1: dict[tuple[str, float], float] = {
+    ("1", 0.0): 0.0, ("1", 0.025): 0.20, ("1", 0.05): 0.90, ("1", 0.075): 0.625,
+    ("1", 0.1): 0.625, ("2", 0.0): 0.0, ("2", 0.025): 0.0, ("2", 0.075): 0.45,
+}
+"""Exp. 1 success rates the paper gives (runbot-robot.md §0.9); 'larger' w on #1 as 60–65 %."""
+PAPER_W0_SECTION = {"1": "D", "2": "B"}
+PAPER_IM_MSE = 0.00127
+PAPER_SPEED_MPS = 0.47
+PAPER_CADENCE_HZ = (3.0, 4.0)
+FIG4_ORDER = ("both", "sensors", "motor")
+"""Fig. 4: MSE rising in this order."""
+W_GRID = (0.0, 0.025, 0.05, 0.075, 0.1)
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    runs: int = 4
+    """Exp. 1 runs per track and w (the paper: 20)."""
+    walks: int = 6
+    walk_s: float = 20.0
+    epochs: int = 800
+    trial_s: float = 60.0
+    config: str | None = None
+
+
+def parse_grid(text: str) -> list[dict[str, float | None]]:
+    """``name=v1,v2;name=v3`` → every combination; ``none`` where a parameter allows it
+    (``accel_bw_hz=none``: the ideal sensor). Unnamed parameters keep their defaults."""
+    axes: dict[str, list[float | None]] = {}
+    for part in filter(None, (p.strip() for p in text.split(";"))):
+        name, sep, values = part.partition("=")
+        name = name.strip()
+        if not sep or name not in PARAMETERS:
+            raise ConfigError(f"--grid {part!r}: want NAME=V[,V...] with NAME one of "
+                              f"{', '.join(PARAMETERS)}")
+        if name in axes:
+            raise ConfigError(f"--grid: {name} is given twice")
+        p = PARAMETERS[name]
+        axes[name] = []
+        for item in values.split(","):
+            item = item.strip()
+            if item.lower() == "none" and p.default is None:
+                axes[name].append(None)
+                continue
+            try:
+                value = float(item)
+            except ValueError:
+                raise ConfigError(f"--grid {name}={item!r}: not a number") from None
+            if not p.lo <= value <= p.hi:
+                raise ConfigError(f"--grid {name}={item}: outside {p.lo:g}–{p.hi:g} {p.unit}")
+            axes[name].append(value)
+    defaults = {n: p.default for n, p in PARAMETERS.items()}
+    names = list(axes)
+    return [{**defaults, **dict(zip(names, combo))}
+            for combo in itertools.product(*(axes[n] for n in names))]
+
+
+def key_of(params: Mapping[str, float | None]) -> str:
+    """A candidate's identity in fit.jsonl and its folder name."""
+    return "_".join(f"{n}-{'none' if params.get(n) is None else f'{params[n]:g}'}"
+                    for n in PARAMETERS)
+
+
+def loss_terms(m: Mapping[str, Any]) -> dict[str, float]:
+    """Each term is 1 at the edge of the issue's acceptance band, 0 on the paper's value.
+
+    - ``im``: (ln(MSE_both / 0.00127) / ln 3)², the 3× band;
+    - ``fig4_order``: pairs of Fig. 4's order (both < sensors < motor) the wrong way round;
+    - ``exp1``: mean over the paper's cells of ((success − paper) / 0.20)², the ±20 pp band;
+    - ``w0_section``: mean over tracks of ((0.70 − share falling in the paper's section)⁺
+      / 0.70)² · 4, 1 when half the ≥ 70 % is missing;
+    - ``speed``: ((v − 0.47) / (0.15 · 0.47))², the ±15 % band;
+    - ``cadence``: (distance of steps/s from 3–4 / 0.5)².
+    """
+    mse = m["im_mse"]
+    order = [mse[k] for k in FIG4_ORDER]
+    exp = [((m["exp1"][f"{t}/{w:g}"] - want) / 0.20) ** 2
+           for (t, w), want in PAPER_EXP1.items() if f"{t}/{w:g}" in m["exp1"]]
+    w0 = [((max(0.0, 0.70 - m["w0_share"][t]) / 0.70) ** 2) * 4 for t in PAPER_W0_SECTION]
+    lo, hi = PAPER_CADENCE_HZ
+    cadence = m["cadence_hz"]
+    off = lo - cadence if cadence < lo else cadence - hi if cadence > hi else 0.0
+    return {
+        "im": (math.log(max(mse["both"], 1e-12) / PAPER_IM_MSE) / math.log(3.0)) ** 2,
+        "fig4_order": float(sum(a >= b for a, b in itertools.pairwise(order))),
+        "exp1": sum(exp) / len(exp) if exp else 0.0,
+        "w0_section": sum(w0) / len(w0),
+        "speed": ((m["speed_mps"] - PAPER_SPEED_MPS) / (0.15 * PAPER_SPEED_MPS)) ** 2,
+        "cadence": (off / 0.5) ** 2,
+    }
+
+
+def _board_options(params: Mapping[str, float | None]) -> tuple[tuple[str, Any], ...]:
+    return tuple((n, v) for n, v in params.items()
+                 if PARAMETERS[n].where == "board" and v is not None)
+
+
+def _calibration_file(params: Mapping[str, float | None], folder: Path) -> Path:
+    from firmware_io.sim.hidden import HiddenRobot, calibration_data
+    from runbot_hw.yamlfile import write_yaml
+
+    scale = params.get("v_as_per_ms2") or PARAMETERS["v_as_per_ms2"].default
+    assert scale is not None
+    path = folder / "calibration.yaml"
+    write_yaml(path, calibration_data(HiddenRobot.draw(0), "sim", v_as_per_ms2=scale),
+               f"robot 0's exact calibration with the fit's accelerometer scale {scale:g}")
+    return path
+
+
+def score(params: Mapping[str, float | None], settings: FitSettings, folder: Path,
+          executor: Executor,
+          progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Measure one candidate (walks, Fig. 4, Exp. 1) and score it."""
+    from runbot_hw.train import load_dataset, train, weights_yaml
+    from runbot_hw.yamlfile import write_yaml
+
+    t0 = time.perf_counter()
+    folder.mkdir(parents=True, exist_ok=True)
+    board = _board_options(params)
+    calibration = str(_calibration_file(params, folder))
+    walks = walk_results(settings.config, range(settings.walks), settings.walk_s,
+                         folder / "walks", executor, progress, calibration, board)
+    fell = sum(r["fell"] for r in walks)
+    speed = sum(r["mean_speed_mps"] for r in walks) / len(walks)
+    cadence = sum(r["steps"] / r["time_s"] for r in walks) / len(walks)
+    logs = [Path(r["log"]) for r in walks]
+    data = load_dataset(logs)
+    mse: dict[str, float] = {}
+    for inputs in FIG4_ORDER:
+        result = train(data, inputs=inputs, method="batch", epochs=settings.epochs, restarts=1,
+                       center_bias=inputs == "both")
+        mse[inputs] = result.train_mse
+        if inputs == "both":
+            im_path = folder / "im.yaml"
+            write_yaml(im_path, weights_yaml(result, "fit", logs, "batch", settings.epochs),
+                       "Forward internal model trained by runbot experiment fit")
+    graded = float(((data.y > 0.1) & (data.y < 0.9)).mean())
+    table = exp1(settings.config, ["1", "2"], list(W_GRID), settings.runs, executor,
+                 im=str(im_path), duration_s=settings.trial_s, progress=progress,
+                 calibration=calibration, board=board)
+    success = {f"{c['track']}/{c['w']:g}": c["success"] for c in table["cells"]}
+    w0_share = {}
+    for c in table["cells"]:
+        if c["w"] == 0.0:
+            w0_share[c["track"]] = c["counts"][PAPER_W0_SECTION[c["track"]]] / settings.runs
+    measures = {"im_mse": mse, "a_as_graded": graded, "a_as_std": float(data.y.std()),
+                "exp1": success, "w0_share": w0_share, "speed_mps": speed,
+                "cadence_hz": cadence, "walks_fell": fell}
+    terms = loss_terms(measures)
+    return {"key": key_of(params), "params": dict(params), "settings": settings.__dict__,
+            "measures": measures, "terms": terms, "loss": sum(terms.values()),
+            "seconds": time.perf_counter() - t0}
+
+
+def fit(candidates: Sequence[Mapping[str, float | None]], settings: FitSettings, out: Path,
+        executor: Executor, progress: Callable[[str, int, int], None] | None = None,
+        on_result: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Score every candidate not yet in ``out/fit.jsonl`` (same settings); all rows, best
+    first."""
+    journal = out / "fit.jsonl"
+    done = {}
+    if journal.exists():
+        for n, line in enumerate(journal.read_text(encoding="utf-8").splitlines(), 1):
+            try:
+                row = json.loads(line)
+                done[(row["key"], json.dumps(row["settings"], sort_keys=True))] = row
+            except (ValueError, KeyError, TypeError):
+                raise ConfigError(f"{journal}:{n}: not a fit result line; move the file away "
+                                  "or pick another --out") from None
+    same = json.dumps(settings.__dict__, sort_keys=True)
+    rows = []
+    for params in candidates:
+        row = done.get((key_of(params), same))
+        if row is None:
+            row = score(params, settings, out / key_of(params), executor, progress)
+            with journal.open("a", encoding="utf-8") as f:
+                f.write(json.dumps(row) + "\n")
+        rows.append(row)
+        if on_result:
+            on_result(row)
+    return sorted(rows, key=lambda r: r["loss"])
+
+
+def plot_fit(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    """Each candidate's loss, split into its terms, best first."""
+    from runbot_hw.plots import pyplot
+
+    plt = pyplot()
+    names = list(rows[0]["terms"]) if rows else []
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.6 * len(rows) + 3), 4.5))
+    bottom = [0.0] * len(rows)
+    for name in names:
+        values = [r["terms"][name] for r in rows]
+        ax.bar(range(len(rows)), values, bottom=bottom, label=name)
+        bottom = [b + v for b, v in zip(bottom, values)]
+    ax.set_xticks(range(len(rows)))
+    ax.set_xticklabels([r["key"].replace("_", "\n") for r in rows], fontsize=6)
+    ax.set_ylabel("loss (1 per term = edge of its band)")
+    ax.set_title("experiment fit: loss by candidate, best first")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

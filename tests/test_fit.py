@@ -1,0 +1,114 @@
+"""``runbot experiment fit``: candidates from --grid, the loss against the paper, the journal
+that survives an interruption, and the simulator's physical parameters it moves."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from firmware_io import BoardConfigError, open_board
+from firmware_io.samples import RawCommand
+from runbot_hw import experiments as ex
+from runbot_hw import fit
+from runbot_hw.cli import main
+from runbot_hw.errors import ConfigError
+
+
+def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
+    rows = fit.parse_grid("accel_bw_hz=none,10; v_as_per_ms2=0.2,0.1,0.05")
+    assert len(rows) == 6
+    assert rows[0] == {"accel_bw_hz": None, "pitch_damping": 0.0, "v_as_per_ms2": 0.2}
+    assert rows[-1] == {"accel_bw_hz": 10.0, "pitch_damping": 0.0, "v_as_per_ms2": 0.05}
+    assert len({fit.key_of(r) for r in rows}) == 6
+
+
+@pytest.mark.parametrize(("grid", "names"), [
+    ("mass=1", "mass"), ("accel_bw_hz", "accel_bw_hz"), ("pitch_damping=none", "pitch_damping"),
+    ("accel_bw_hz=2000", "outside"), ("v_as_per_ms2=abc", "not a number"),
+    ("accel_bw_hz=5;accel_bw_hz=10", "twice")])
+def test_a_bad_grid_is_refused_by_name(grid, names):
+    with pytest.raises(ConfigError, match=names):
+        fit.parse_grid(grid)
+
+
+def paper_measures() -> dict:
+    """Measures exactly at the paper's numbers."""
+    return {"im_mse": {"both": fit.PAPER_IM_MSE, "sensors": 0.0017, "motor": 0.0047},
+            "exp1": {f"{t}/{w:g}": s for (t, w), s in fit.PAPER_EXP1.items()},
+            "w0_share": {"1": 0.9, "2": 0.8}, "speed_mps": fit.PAPER_SPEED_MPS,
+            "cadence_hz": 3.5}
+
+
+def test_the_loss_is_zero_at_the_papers_numbers_and_one_per_term_at_each_bands_edge():
+    assert all(v == pytest.approx(0.0) for v in fit.loss_terms(paper_measures()).values())
+    edge = paper_measures()
+    edge["im_mse"] = {"both": 3 * fit.PAPER_IM_MSE, "sensors": 0.01, "motor": 0.02}
+    edge["exp1"] = {k: min(1.0, v + 0.2) if v < 0.8 else v - 0.2 for k, v in edge["exp1"].items()}
+    edge["speed_mps"] = 1.15 * fit.PAPER_SPEED_MPS
+    edge["cadence_hz"] = 2.5
+    edge["w0_share"] = {"1": 0.35, "2": 0.35}  # half of the 70 % missing
+    terms = fit.loss_terms(edge)
+    for name in ("im", "exp1", "speed", "cadence", "w0_section"):
+        assert terms[name] == pytest.approx(1.0), name
+    assert terms["fig4_order"] == 0.0
+    wrong = paper_measures()
+    wrong["im_mse"] = {"both": 0.001, "sensors": 0.01, "motor": 0.005}  # Fig. 4's order broken
+    assert fit.loss_terms(wrong)["fig4_order"] == 1.0
+
+
+def test_a_fit_journals_each_candidate_and_a_rerun_skips_it(tmp_path):
+    settings = fit.FitSettings(runs=1, walks=2, walk_s=3.0, epochs=5, trial_s=1.0)
+    candidates = fit.parse_grid("accel_bw_hz=10")
+    rows = fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
+    (row,) = rows
+    journal = tmp_path / "fit.jsonl"
+    lines = journal.read_text().splitlines()
+    assert len(lines) == 1 and json.loads(lines[0]) == row
+    assert row["loss"] == pytest.approx(sum(row["terms"].values()))
+    assert math.isfinite(row["loss"]) and set(row["measures"]["im_mse"]) == {
+        "both", "sensors", "motor"}
+    calibration = (tmp_path / row["key"] / "calibration.yaml").read_text()
+    assert "scale" in calibration
+    again = fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
+    assert again == rows and len(journal.read_text().splitlines()) == 1
+    journal.write_text(lines[0] + "\n{not json\n")
+    with pytest.raises(ConfigError, match=r"fit.jsonl:2"):
+        fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
+
+
+def test_experiment_fit_refuses_a_bad_grid_in_one_line(tmp_path, capsys):
+    assert main(["experiment", "fit", "--grid", "trunk_mass=1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "trunk_mass" in err and "Traceback" not in err
+
+
+def walk_accel(url: str, ticks: int = 400) -> np.ndarray:
+    board = open_board(url, rate_hz=250.0).open()
+    volts = []
+    for _ in range(ticks):
+        volts.append(board.read().analog["accel"])
+        board.write(RawCommand({}, 1500.0))
+    board.close()
+    return np.array(volts[100:])
+
+
+def test_the_accelerometers_output_filter_smooths_what_the_board_reads():
+    ideal = walk_accel("sim://?seed=1&noise=0")
+    wide = walk_accel("sim://?seed=1&noise=0&accel_bw_hz=1600")
+    narrow = walk_accel("sim://?seed=1&noise=0&accel_bw_hz=2")
+    assert np.max(np.abs(wide - ideal)) < 0.2 * np.ptp(ideal)  # 1600 Hz: nearly ideal
+    assert np.std(np.diff(narrow)) < 0.3 * np.std(np.diff(ideal))
+
+
+def test_the_physical_parameters_reach_the_model_and_are_range_checked():
+    board = open_board("sim://?pitch_damping=0.01", rate_hz=250.0).open()
+    assert board.model.dof_damping[board.model.joint("pitch").dofadr[0]] == 0.01
+    assert board.describe()["pitch_damping"] == 0.01
+    board.close()
+    for url, name in (("sim://?accel_bw_hz=0", "accel_bw_hz"),
+                      ("sim://?pitch_damping=-1", "pitch_damping")):
+        with pytest.raises(BoardConfigError, match=name):
+            open_board(url)
