@@ -5,7 +5,9 @@ One candidate is a set of :data:`PARAMETERS` values. Scoring it runs, on the pro
 
 1. level walks at w = 0 on ``sim://`` with the candidate's physics and a calibration with its
    accelerometer chain: the gait's speed and cadence;
-2. the IM trained on those walks for each input set (Fig. 4): the MSE of "both" and the order;
+2. the IM trained on those walks for each input set by the paper's method (incremental
+   backprop, 12-3-1 tanh, output bias centred as the shipped IM's): the MSE of "both", and
+   Fig. 4's order;
 3. Exp. 1 on tracks #1 and #2 at the paper's w grid with the IM just trained: success rates
    and where w = 0 falls.
 
@@ -50,6 +52,9 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     Parameter("pitch_damping", "N·m·s", 0.0, 0.05, 0.0, "board",
               "boom bearing friction on the trunk's pitch; not found for the real boom "
               "(runbot-robot.md §6b), lpzrobots models it free"),
+    Parameter("trunk_com_x_m", "m", -0.02, 0.06, None, "board",
+              "the trunk's centre of mass forward of the hip axis; runbot.xml's 0.0253 m is "
+              "[6a]'s, the real robot's is not published; none = the model's"),
     Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, 0.2, "calibration",
               "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
               "(runbot-robot.md §6b), the real scale is not published"),
@@ -75,7 +80,8 @@ class FitSettings:
     """Exp. 1 runs per track and w (the paper: 20)."""
     walks: int = 6
     walk_s: float = 20.0
-    epochs: int = 800
+    epochs: int = 60
+    """Incremental backprop epochs of each IM: the paper's method, as the shipped IM."""
     trial_s: float = 60.0
     config: str | None = None
 
@@ -184,12 +190,12 @@ def score(params: Mapping[str, float | None], settings: FitSettings, folder: Pat
     data = load_dataset(logs)
     mse: dict[str, float] = {}
     for inputs in FIG4_ORDER:
-        result = train(data, inputs=inputs, method="batch", epochs=settings.epochs, restarts=1,
-                       center_bias=inputs == "both")
+        result = train(data, inputs=inputs, method="incremental", epochs=settings.epochs,
+                       restarts=1, center_bias=inputs == "both")
         mse[inputs] = result.train_mse
         if inputs == "both":
             im_path = folder / "im.yaml"
-            write_yaml(im_path, weights_yaml(result, "fit", logs, "batch", settings.epochs),
+            write_yaml(im_path, weights_yaml(result, "fit", logs, "incremental", settings.epochs),
                        "Forward internal model trained by runbot experiment fit")
     graded = float(((data.y > 0.1) & (data.y < 0.9)).mean())
     table = exp1(settings.config, ["1", "2"], list(W_GRID), settings.runs, executor,

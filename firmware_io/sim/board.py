@@ -19,7 +19,9 @@ Physical parameters the fit moves (``runbot experiment fit``; firmware_io/sim/RE
 each): ``accel_bw_hz`` is the accelerometer's output filter (an ADXL335's bandwidth, set by its
 capacitor: 5 µF / C), a first-order low-pass applied at every physics step (default: none, the
 ideal sensor sampled at the tick); ``pitch_damping`` is the boom's friction against the trunk's
-pitch in N·m·s (default 0, a free bearing).
+pitch in N·m·s (default 0, a free bearing); ``trunk_com_x_m`` moves the trunk's centre of mass
+forward of the hip axis (default 0.0253 m, runbot.xml), which sets how far the walking trunk
+leans back.
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -116,6 +118,7 @@ class SimBoard(Board):
         slope: float | None = None,
         accel_bw_hz: float | None = None,
         pitch_damping: float = 0.0,
+        trunk_com_x_m: float | None = None,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -141,8 +144,12 @@ class SimBoard(Board):
             raise BoardConfigError(f"sim:// accel_bw_hz={accel_bw_hz} is outside 0–1600 Hz")
         if not 0.0 <= pitch_damping <= 1.0:
             raise BoardConfigError(f"sim:// pitch_damping={pitch_damping} is outside 0–1 N·m·s")
+        if trunk_com_x_m is not None and not -0.02 <= trunk_com_x_m <= 0.06:
+            raise BoardConfigError(f"sim:// trunk_com_x_m={trunk_com_x_m} is outside "
+                                   "-0.02–0.06 m")
         self.accel_bw_hz = accel_bw_hz
         self.pitch_damping = pitch_damping
+        self.trunk_com_x_m = trunk_com_x_m
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -154,7 +161,8 @@ class SimBoard(Board):
         cls, location: str, options: Mapping[str, str], overrides: Mapping[str, Any]
     ) -> Board:
         allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "jig",
-                   "lean_deg", "lean_from_m", "slope", "accel_bw_hz", "pitch_damping"}
+                   "lean_deg", "lean_from_m", "slope", "accel_bw_hz", "pitch_damping",
+                   "trunk_com_x_m"}
         check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
@@ -169,6 +177,7 @@ class SimBoard(Board):
             "slope": option(options, "slope", float, None, *tracks.RAMP_SLOPE_DEG),
             "accel_bw_hz": option(options, "accel_bw_hz", float, None, 0.01, 1600.0),
             "pitch_damping": option(options, "pitch_damping", float, 0.0, 0.0, 1.0),
+            "trunk_com_x_m": option(options, "trunk_com_x_m", float, None, -0.02, 0.06),
         }
         kwargs.update(overrides)
         return cls(**kwargs)
@@ -193,6 +202,8 @@ class SimBoard(Board):
         self._foot_geoms = (m.geom("lfoot").id, m.geom("rfoot").id)
         self._act = {n: m.actuator(n).id for n in (*JOINTS, "ubc")}
         m.dof_damping[self._vadr["pitch"]] = self.pitch_damping
+        if self.trunk_com_x_m is not None:
+            m.body_ipos[m.body("trunk").id][0] = self.trunk_com_x_m
         start = {"lhip": 95.0, "lknee": 175.0, "rhip": 82.0, "rknee": 175.0}
         for j in JOINTS:
             start[j] += float(rng.normal(0.0, 1.5))
@@ -251,6 +262,7 @@ class SimBoard(Board):
             "robot": self.robot_id, "noise": self.noise, "irregularity": self.irregularity,
             "lean_deg": self.lean_deg, "lean_from_m": self.lean_from_m,
             "accel_bw_hz": self.accel_bw_hz, "pitch_damping": self.pitch_damping,
+            "trunk_com_x_m": self.trunk_com_x_m,
         }
 
     # -- board side -----------------------------------------------------------------------

@@ -65,8 +65,9 @@ def register(sub: Any) -> None:
                          help="candidates: every combination; names: accel_bw_hz (none = the "
                          "ideal sensor), pitch_damping, v_as_per_ms2 (default "
                          "'accel_bw_hz=none,10,5;v_as_per_ms2=0.2,0.1,0.05')")
-    fitting.add_argument("--epochs-fit", type=integer(1, 10**6), default=800, metavar="N",
-                         help="fit: batch epochs of each IM (default 800)")
+    fitting.add_argument("--epochs-fit", type=integer(1, 10**6), default=60, metavar="N",
+                         help="fit: incremental epochs of each IM (default 60, as the "
+                         "shipped IM)")
     fitting.add_argument("--walk-s", type=positive, default=20.0, metavar="S",
                          help="fit: seconds of each of the 6 level walks (default 20)")
     add_out(exp, "folder for PNG, CSV and JSON (default logs/experiments)", metavar="DIR")
