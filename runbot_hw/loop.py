@@ -34,7 +34,7 @@ from runbot_hw.commands import (
     check_argument,
 )
 from runbot_hw.pipeline import Pipeline, PipelineState, TickRecord
-from runbot_hw.recording.writer import Recorder
+from runbot_hw.recording.writer import LogSink
 from runbot_hw.safety import SafetyMonitor, sample_fault
 from runbot_hw.stages.gait import GaitProfile
 
@@ -173,7 +173,7 @@ class ControlLoop:
         self,
         board: Board,
         pipeline: Pipeline,
-        recorder: Recorder | None,
+        recorder: LogSink | None,
         pacer: Pacer,
         *,
         stop: threading.Event | None = None,
@@ -400,7 +400,7 @@ class ControlLoop:
         except Exception as exc:  # a status detail; never a reason to stop
             self.board_description = {"error": f"{type(exc).__name__}: {exc}"}
 
-    def _tick(self, board: Board, recorder: Recorder | None, safety: SafetyMonitor | None,
+    def _tick(self, board: Board, recorder: LogSink | None, safety: SafetyMonitor | None,
               clock: Callable[[], int], lateness: int, skipped: int,
               record_us: float) -> str | float:
         """One running tick: the fault that stops it, or the time it took to record (µs)."""

@@ -16,7 +16,8 @@ from runbot_hw.config import Config
 from runbot_hw.live import LiveView
 from runbot_hw.loop import ControlLoop, LockstepPacer, RealTimePacer
 from runbot_hw.pipeline import Pipeline, TickRecord
-from runbot_hw.recording.writer import Recorder, log_path
+from runbot_hw.recording.sink import ProcessRecorder
+from runbot_hw.recording.writer import LogSink, Recorder, log_path
 from runbot_hw.session import build_pipeline, log_metadata, source_files
 
 
@@ -88,14 +89,16 @@ def run_trial(
         if board.done:
             stop.set()
 
-    recorder = None
+    recorder: LogSink | None = None
     with board:
         if log:
-            recorder = Recorder(log_path(config.log_dir, f"sim-track{track}-seed{seed}"),
-                                {**log_metadata(config, pipeline, board), "trial": {
-                                    "track": track, "seed": seed, "w": pipeline.w,
-                                    "duration_s": duration_s}},
-                                source_files(config), taps=[live.tap] if live else None)
+            path = log_path(config.log_dir, f"sim-track{track}-seed{seed}")
+            metadata = {**log_metadata(config, pipeline, board), "trial": {
+                "track": track, "seed": seed, "w": pipeline.w, "duration_s": duration_s}}
+            # A writer process keeps the log's encoding off the simulating thread's
+            # interpreter lock; the live view's tap needs the writer in this process.
+            recorder = (Recorder(path, metadata, source_files(config), taps=[live.tap])
+                        if live else ProcessRecorder(path, metadata, source_files(config)))
             recorder.event("start", f"{url} w={pipeline.w}")
         try:
             pacer = RealTimePacer(config.rate_hz) if realtime else LockstepPacer()

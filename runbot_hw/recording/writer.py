@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import orjson
 from mcap.writer import CompressionType, Writer
@@ -66,6 +66,30 @@ def reserve_space(fd: int, offset: int, length: int) -> None:
     if _fallocate(fd, _FALLOC_FL_KEEP_SIZE, offset, length) != 0:
         code = ctypes.get_errno()
         raise OSError(code, os.strerror(code))
+
+
+class LogSink(Protocol):
+    """What the control loop writes a log through: :class:`Recorder` (a writer thread) or
+    :class:`~runbot_hw.recording.sink.ProcessRecorder` (a writer process)."""
+
+    path: Path
+    paths: list[Path]
+    written: int
+    problem: str | None
+
+    @property
+    def dropped(self) -> int: ...
+
+    def tick(self, tick: int, record: TickRecord, timing: dict[str, float | int]) -> None: ...
+
+    def event(self, kind: str, message: str, tick: int | None = None, level: str = "info",
+              data: dict[str, Any] | None = None) -> None: ...
+
+    def truth(self, tick: int, t_ns: int, body: dict[str, Any]) -> None: ...
+
+    def im(self, tick: int, t_ns: int, hidden: Any, output: Any) -> None: ...
+
+    def close(self) -> None: ...
 
 
 def log_path(log_dir: Path, prefix: str = "run") -> Path:
@@ -177,7 +201,7 @@ class Recorder:
         self._add(EVENT_TOPIC, now, now, 0, event_body(kind, message, None, level, now))
 
     def _add(self, topic: str, log_ns: int, pub_ns: int, seq: int, body: Any) -> None:
-        data = orjson.dumps(body)
+        data = orjson.dumps(body, option=orjson.OPT_SERIALIZE_NUMPY)  # a numpy number too
         self._writer.add_message(self._channels[topic], log_time=log_ns, data=data,
                                  publish_time=pub_ns, sequence=seq % 2**32)
         self.written += 1
@@ -245,6 +269,11 @@ class Recorder:
         except BaseException as exc:  # the control thread learns of it in close()
             self._error = exc
             self.problem = f"writing the log failed: {exc}"
+
+    def put_waiting(self, item: tuple[Any, ...]) -> None:
+        """Queue one (topic, log ns, publish ns, seq, body, timing) record, waiting for room:
+        for a feeder with no deadline (the writer process, recording.sink)."""
+        self._put_final(item)
 
     def _put_final(self, item: tuple[Any, ...] | None) -> None:
         """Queue past the drop policy, without hanging if the writer thread has died."""

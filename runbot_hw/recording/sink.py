@@ -1,0 +1,286 @@
+"""The MCAP log written by a child process: :class:`ProcessRecorder` has the
+:class:`~runbot_hw.recording.writer.Recorder`'s interface, but the JSON encoding, the MCAP
+chunking and the file writes happen in ``python -m runbot_hw.recording.sink``, which runs an
+ordinary ``Recorder`` fed from a socket.
+
+Why: in one process the writer thread's ≈ 55 µs of Python per tick shares the interpreter lock
+with the thread that simulates, and a logged lockstep trial ran at about half the unlogged
+rate. Here the parent's share is the queue put on the calling thread and, on a feed thread,
+turning records into builtins (:func:`~runbot_hw.recording.schemas.tick_fields`) and one
+``pickle`` per batch; the socket write releases the lock. The socket is a private pair
+between the two processes, so unpickling in the child reads only what the parent wrote.
+
+The control side never blocks: a full queue drops and counts, as the ``Recorder`` does. The
+child never drops (it waits for its own writer), so a slow disk backs up into the parent's
+queue. When the parent dies, even by SIGKILL, the child sees the socket close and finishes
+the file with what it has; it ignores terminal signals (its own session).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import pickle
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Mapping
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+from runbot_hw.errors import LogError
+from runbot_hw.pipeline import TickRecord
+from runbot_hw.recording.schemas import (
+    EVENT_TOPIC,
+    IM_TOPIC,
+    TICK_TOPIC,
+    TRUTH_TOPIC,
+    event_body,
+    tick_fields,
+    tick_from_fields,
+)
+
+PROTOCOL = 5
+BATCH = 256
+"""Records per frame at most: one pickle and one socket write for all of them."""
+STATUS_S = 0.25
+START_TIMEOUT_S = 30.0
+CLOSE_TIMEOUT_S = 60.0
+
+
+def _frame(items: list[tuple[Any, ...]]) -> bytes:
+    """One batch for the socket. ``pickle``, not ``marshal``: marshal writes a numpy number
+    as its raw bytes, silently."""
+    return pickle.dumps([(topic, log_ns, pub_ns, seq,
+                          tick_fields(body) if topic == TICK_TOPIC else body, timing)
+                         for topic, log_ns, pub_ns, seq, body, timing in items], PROTOCOL)
+
+
+class ProcessRecorder:
+    """A :class:`~runbot_hw.recording.writer.Recorder` in a child process; same calls, same
+    file. ``written``, ``dropped_disk``, ``problem`` and ``paths`` are the child's, as of its
+    last status (at most :data:`STATUS_S` old, exact after :meth:`close`)."""
+
+    def __init__(
+        self,
+        path: Path,
+        metadata: Mapping[str, Any] | None = None,
+        attachments: Mapping[str, bytes] | None = None,
+        queue_size: int = 4096,
+        rotate_bytes: int | None = None,
+        rotate_s: float | None = None,
+    ) -> None:
+        self.path = path
+        self.paths = [path]
+        self.dropped_queue = 0
+        self.dropped_disk = 0
+        self.written = 0
+        self.problem: str | None = None
+        self._closed = False
+        self._error: str | None = None
+        mine, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            self._process = subprocess.Popen(
+                [sys.executable, "-m", "runbot_hw.recording.sink", str(child.fileno())],
+                pass_fds=[child.fileno()], stdin=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            child.close()
+        self._conn = Connection(mine.detach())
+        self._conn.send_bytes(pickle.dumps({
+            "path": str(path), "metadata": dict(metadata or {}),
+            "attachments": dict(attachments or {}), "queue_size": queue_size,
+            "rotate_bytes": rotate_bytes, "rotate_s": rotate_s}))
+        first = self._status(timeout=START_TIMEOUT_S)
+        if first is None or "error" in first:
+            self._conn.close()
+            self._process.wait(CLOSE_TIMEOUT_S)
+            why = first["error"] if first else f"{path}: the log writer process did not start"
+            raise LogError(why)
+        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
+        self._thread = threading.Thread(target=self._feed, name="mcap-feed", daemon=True)
+        self._thread.start()
+
+    @property
+    def dropped(self) -> int:
+        return self.dropped_queue + self.dropped_disk
+
+    # -- the calling thread: the Recorder's calls ------------------------------------------
+
+    def _put(self, item: tuple[Any, ...]) -> None:
+        if self._error is not None:
+            self.dropped_queue += 1
+            return
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped_queue += 1
+
+    def tick(self, tick: int, record: TickRecord, timing: dict[str, float | int]) -> None:
+        """Queue one tick (never blocks)."""
+        self._put((TICK_TOPIC, time.time_ns(), record.raw.t_ns, tick, record, timing))
+
+    def event(self, kind: str, message: str, tick: int | None = None, level: str = "info",
+              data: dict[str, Any] | None = None) -> None:
+        now = time.time_ns()
+        self._put((EVENT_TOPIC, now, now, tick or 0,
+                   event_body(kind, message, tick, level, now, data), None))
+
+    def truth(self, tick: int, t_ns: int, body: dict[str, Any]) -> None:
+        self._put((TRUTH_TOPIC, time.time_ns(), t_ns, tick, body, None))
+
+    def im(self, tick: int, t_ns: int, hidden: Any, output: Any) -> None:
+        self._put((IM_TOPIC, time.time_ns(), t_ns, tick,
+                   {"tick": tick, "hidden": hidden, "output": output}, None))
+
+    # -- the feed thread -----------------------------------------------------------------
+
+    def _status(self, timeout: float = 0.0, final: bool = False) -> dict[str, Any] | None:
+        """Take the child's status messages (waiting up to ``timeout`` for the first, or with
+        ``final`` for the one that says it closed); the newest, or None when the child is
+        gone."""
+        newest: dict[str, Any] | None = {}
+        deadline = time.monotonic() + timeout
+        try:
+            while self._conn.poll(max(0.0, deadline - time.monotonic())):
+                if not final:
+                    deadline = 0.0
+                newest = pickle.loads(self._conn.recv_bytes())
+                assert newest is not None
+                self.written = newest.get("written", self.written)
+                self.dropped_disk = newest.get("dropped_disk", self.dropped_disk)
+                self.problem = newest.get("problem", self.problem)
+                self.paths = [Path(p) for p in newest.get("paths", self.paths)]
+                if "closed" in newest or "error" in newest:
+                    return newest
+        except (EOFError, OSError):
+            return None
+        return newest
+
+    def _feed(self) -> None:
+        next_status = 0.0
+        try:
+            while True:
+                items = [self._queue.get()]
+                while len(items) < BATCH and items[-1] is not None:
+                    try:
+                        items.append(self._queue.get_nowait())
+                    except queue.Empty:
+                        break
+                last = items[-1] is None
+                records = items[:-1] if last else items
+                if records:
+                    self._conn.send_bytes(_frame(records))  # type: ignore[arg-type]
+                if last:
+                    self._conn.send_bytes(pickle.dumps(None, PROTOCOL))
+                    return
+                now = time.monotonic()
+                if now >= next_status:
+                    next_status = now + STATUS_S
+                    if self._status() is None:
+                        raise LogError("the log writer process ended")
+        except (OSError, LogError, ValueError) as exc:
+            self._error = str(exc)
+            self.problem = f"writing the log failed: {exc}"
+
+    def _put_final(self, item: tuple[Any, ...] | None) -> None:
+        while self._thread.is_alive():
+            try:
+                self._queue.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def close(self) -> None:
+        """Drain the queue, let the child finish the file, and wait for it. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self.dropped_queue:
+            self.event("dropped", f"{self.dropped_queue} records dropped while the writer "
+                       "process fell behind", level="warning")
+        self._put_final(None)
+        self._thread.join()
+        final = self._status(CLOSE_TIMEOUT_S, final=True) if self._error is None else None
+        self._conn.close()
+        try:
+            code = self._process.wait(CLOSE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            code = self._process.wait()
+        if final is not None and "error" in final:
+            self.problem = final["error"]
+            raise LogError(final["error"])
+        if final is None or "closed" not in final:
+            why = self._error or f"the log writer process ended with status {code}"
+            self.problem = f"writing the log failed: {why}"
+            raise LogError(f"{self.paths[-1]}: writing the log failed: {why}; "
+                           f"{self.written} records written, `runbot log recover` rebuilds "
+                           "the file")
+
+    def __enter__(self) -> ProcessRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# -- the child process ----------------------------------------------------------------------
+
+def serve(conn: Connection) -> int:
+    """Run a Recorder fed from ``conn`` until the parent says so or goes away."""
+    from runbot_hw.recording.writer import Recorder
+
+    setup = pickle.loads(conn.recv_bytes())
+    try:
+        recorder = Recorder(Path(setup["path"]), setup["metadata"], setup["attachments"],
+                            queue_size=setup["queue_size"], rotate_bytes=setup["rotate_bytes"],
+                            rotate_s=setup["rotate_s"])
+    except LogError as exc:
+        conn.send_bytes(pickle.dumps({"error": str(exc)}))
+        return 1
+
+    def status(**extra: Any) -> bytes:
+        return pickle.dumps({"written": recorder.written, "dropped_disk": recorder.dropped_disk,
+                              "problem": recorder.problem,
+                              "paths": [str(p) for p in recorder.paths], **extra})
+
+    conn.send_bytes(status(ready=True))
+    next_status = time.monotonic() + STATUS_S
+    while True:
+        try:
+            frame = pickle.loads(conn.recv_bytes())
+        except (EOFError, OSError):
+            frame = None  # the parent is gone: finish the file with what came
+        if frame is None:
+            break
+        for topic, log_ns, pub_ns, seq, body, timing in frame:
+            if topic == TICK_TOPIC:
+                body = tick_from_fields(body)
+            recorder.put_waiting((topic, log_ns, pub_ns, seq, body, timing))
+        if time.monotonic() >= next_status:
+            next_status = time.monotonic() + STATUS_S
+            with contextlib.suppress(OSError):
+                conn.send_bytes(status())
+    try:
+        recorder.close()
+    except LogError as exc:
+        with contextlib.suppress(OSError):
+            conn.send_bytes(status(error=str(exc)))
+        return 1
+    with contextlib.suppress(OSError):
+        conn.send_bytes(status(closed=True))
+    return 0
+
+
+def main() -> int:
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)  # the parent decides; its death is the socket's EOF
+    return serve(Connection(int(sys.argv[1])))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

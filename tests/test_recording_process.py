@@ -1,0 +1,124 @@
+"""The log written by a child process (recording.sink): the same messages as the in-process
+recorder, a finished file when the parent is killed, and one-line errors."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from firmware_io.mock import MockBoard
+from runbot_hw.errors import LogError
+from runbot_hw.loop import ControlLoop, LockstepPacer
+from runbot_hw.recording.reader import read_log
+from runbot_hw.recording.schemas import (
+    EVENT_TOPIC,
+    IM_TOPIC,
+    TICK_TOPIC,
+    TRUTH_TOPIC,
+    tick_fields,
+    tick_from_fields,
+)
+from runbot_hw.recording.sink import ProcessRecorder
+from runbot_hw.recording.writer import Recorder
+
+
+def records(pipeline, ticks=400):
+    board = MockBoard(lockstep=True, noise_v=0.01, seed=2).open()
+    out = []
+    ControlLoop(board, pipeline, None, LockstepPacer(), max_ticks=ticks,
+                on_tick=lambda i, r: out.append(r)).run()
+    return out
+
+
+def feed(recorder, recs):
+    recorder.event("start", "test", data={"w": 0.05})
+    for i, rec in enumerate(recs):
+        timing = {"lateness_us": 1.0, "read_us": 2.0, "compute_us": 3.0, "write_us": 4.0,
+                  "record_us": 5.0, "missed": 0}
+        recorder.tick(i, rec, timing)
+        recorder.truth(i, rec.raw.t_ns, {"x_m": np.float64(0.001 * i), "fallen": False,
+                                         "section": "I"})
+    recorder.im(len(recs), 0, ((0.5, -0.25),), (1.0, float("nan")))
+    recorder.close()
+
+
+def test_a_tick_survives_its_builtin_form_exactly(pipeline):
+    import pickle
+
+    for rec in records(pipeline, 50):
+        assert tick_from_fields(pickle.loads(pickle.dumps(tick_fields(rec)))) == rec
+
+
+def test_the_writer_process_writes_what_the_thread_writes(pipeline, tmp_path):
+    recs = records(pipeline)
+    feed(Recorder(tmp_path / "thread.mcap", {"config": {"w": 0.05}}, {"a.yaml": b"w: 1\n"}),
+         recs)
+    child = ProcessRecorder(tmp_path / "process.mcap", {"config": {"w": 0.05}},
+                            {"a.yaml": b"w: 1\n"})
+    feed(child, recs)
+    assert child.written == 2 * len(recs) + 2 and child.dropped == 0
+    a, b = read_log(tmp_path / "thread.mcap"), read_log(tmp_path / "process.mcap")
+    assert b.complete and b.metadata == a.metadata
+    for topic in (TICK_TOPIC, TRUTH_TOPIC, IM_TOPIC):
+        assert b.topic(topic) == a.topic(topic), topic
+    assert [e["data"] for e in b.topic(EVENT_TOPIC)] == [e["data"] for e in a.topic(EVENT_TOPIC)]
+    assert b.topic(TRUTH_TOPIC)[3]["x_m"] == 0.003  # a numpy number, written as a number
+
+
+KILLED = """
+import os, signal, sys
+from pathlib import Path
+from firmware_io.mock import MockBoard
+from runbot_hw.config import SHIPPED, load_config
+from runbot_hw.loop import ControlLoop, LockstepPacer
+from runbot_hw.recording.sink import ProcessRecorder
+from runbot_hw.session import build_pipeline
+
+pipeline = build_pipeline(load_config(SHIPPED / "config" / "mock.yaml"))
+recorder = ProcessRecorder(Path(sys.argv[1]), queue_size=100_000)
+recorder.event("start", "killed")
+ControlLoop(MockBoard(lockstep=True).open(), pipeline, recorder, LockstepPacer(),
+            max_ticks=2000).run()
+import time; time.sleep(0.5)  # the feed thread hands everything over
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_killed_parent_still_leaves_a_finished_log(tmp_path):
+    script = tmp_path / "killed.py"
+    script.write_text(KILLED)
+    path = tmp_path / "run.mcap"
+    run = subprocess.run([sys.executable, str(script), str(path)], capture_output=True,
+                         timeout=120)
+    assert run.returncode == -signal.SIGKILL
+    for _ in range(100):  # the child finishes on its own, after its parent is gone
+        log = read_log(path)
+        if log.complete:
+            break
+        import time
+
+        time.sleep(0.1)
+    assert log.complete
+    assert [t["tick"] for t in log.topic(TICK_TOPIC)] == list(range(2000))
+
+
+def test_a_log_that_cannot_be_created_is_one_line_naming_it(tmp_path):
+    missing = tmp_path / "no" / "such" / "run.mcap"
+    with pytest.raises(LogError, match="does not exist") as error:
+        ProcessRecorder(missing)
+    assert str(missing) in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_writer_process_that_dies_is_reported_at_close(pipeline, tmp_path):
+    recorder = ProcessRecorder(tmp_path / "run.mcap")
+    os.kill(recorder._process.pid, signal.SIGKILL)
+    recorder._process.wait()
+    for i, rec in enumerate(records(pipeline, 300)):
+        recorder.tick(i, rec, {})
+    with pytest.raises(LogError, match="log recover"):
+        recorder.close()
