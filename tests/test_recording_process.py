@@ -115,10 +115,56 @@ def test_a_log_that_cannot_be_created_is_one_line_naming_it(tmp_path):
 
 
 def test_a_writer_process_that_dies_is_reported_at_close(pipeline, tmp_path):
+    import time
+
+    recs = records(pipeline, 300)
     recorder = ProcessRecorder(tmp_path / "run.mcap")
+    for i, rec in enumerate(recs[:100]):
+        recorder.tick(i, rec, {})
+    deadline = time.monotonic() + 30
+    while recorder.written < 100 and time.monotonic() < deadline:  # the child's status
+        recorder.truth(0, 0, {})
+        time.sleep(0.05)
+    assert recorder.written >= 100
     os.kill(recorder._process.pid, signal.SIGKILL)
     recorder._process.wait()
-    for i, rec in enumerate(records(pipeline, 300)):
+    for i, rec in enumerate(recs[100:], 100):
         recorder.tick(i, rec, {})
-    with pytest.raises(LogError, match="log recover"):
+    with pytest.raises(LogError, match="log recover") as error:
         recorder.close()
+    assert "run.mcap" in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_writer_process_that_never_starts_is_reported_at_close(tmp_path):
+    recorder = ProcessRecorder(tmp_path / "run.mcap")
+    os.kill(recorder._process.pid, signal.SIGKILL)
+    with pytest.raises(LogError, match="run.mcap: the log writer process did not start"):
+        recorder.close()
+
+
+def test_a_stalled_writer_process_costs_drops_never_a_wait(pipeline, tmp_path):
+    """The child stopped (SIGSTOP): the socket fills, then the queue; the caller's puts still
+    return at once, the drops are counted and the log says so."""
+    import time
+
+    recs = records(pipeline, 50)
+    recorder = ProcessRecorder(tmp_path / "run.mcap", queue_size=100)
+    recorder.event("start", "stall")
+    deadline = time.monotonic() + 30
+    while recorder.written < 1 and time.monotonic() < deadline:
+        recorder.truth(0, 0, {})
+        time.sleep(0.05)
+    os.kill(recorder._process.pid, signal.SIGSTOP)
+    worst = 0.0
+    for i in range(5000):
+        t = time.perf_counter()
+        recorder.tick(i, recs[i % 50], {})
+        worst = max(worst, time.perf_counter() - t)
+    os.kill(recorder._process.pid, signal.SIGCONT)
+    assert recorder.dropped_queue > 1000
+    assert worst < 0.05  # a blocked put would wait for the whole stall
+    recorder.close()
+    log = read_log(tmp_path / "run.mcap")
+    assert log.complete and len(log.topic(TICK_TOPIC)) + recorder.dropped_queue == 5000
+    dropped = [e for e in log.topic(EVENT_TOPIC) if e["kind"] == "dropped"]
+    assert dropped and str(recorder.dropped_queue) in dropped[0]["message"]

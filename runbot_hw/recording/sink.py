@@ -43,6 +43,7 @@ from runbot_hw.recording.schemas import (
     tick_fields,
     tick_from_fields,
 )
+from runbot_hw.recording.writer import create_log_file
 
 PROTOCOL = 5
 BATCH = 256
@@ -70,7 +71,7 @@ class ProcessRecorder:
         path: Path,
         metadata: Mapping[str, Any] | None = None,
         attachments: Mapping[str, bytes] | None = None,
-        queue_size: int = 4096,
+        queue_size: int = 16384,
         rotate_bytes: int | None = None,
         rotate_s: float | None = None,
     ) -> None:
@@ -82,6 +83,7 @@ class ProcessRecorder:
         self.problem: str | None = None
         self._closed = False
         self._error: str | None = None
+        create_log_file(path).close()  # a path that cannot be a log is refused here, at once
         mine, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         try:
             self._process = subprocess.Popen(
@@ -93,13 +95,8 @@ class ProcessRecorder:
         self._conn.send_bytes(pickle.dumps({
             "path": str(path), "metadata": dict(metadata or {}),
             "attachments": dict(attachments or {}), "queue_size": queue_size,
-            "rotate_bytes": rotate_bytes, "rotate_s": rotate_s}))
-        first = self._status(timeout=START_TIMEOUT_S)
-        if first is None or "error" in first:
-            self._conn.close()
-            self._process.wait(CLOSE_TIMEOUT_S)
-            why = first["error"] if first else f"{path}: the log writer process did not start"
-            raise LogError(why)
+            "rotate_bytes": rotate_bytes, "rotate_s": rotate_s}, PROTOCOL))
+        # The child's start (≈ 0.15 s of imports) overlaps the run: records wait in the queue.
         self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
         self._thread = threading.Thread(target=self._feed, name="mcap-feed", daemon=True)
         self._thread.start()
@@ -138,15 +135,15 @@ class ProcessRecorder:
 
     # -- the feed thread -----------------------------------------------------------------
 
-    def _status(self, timeout: float = 0.0, final: bool = False) -> dict[str, Any] | None:
-        """Take the child's status messages (waiting up to ``timeout`` for the first, or with
-        ``final`` for the one that says it closed); the newest, or None when the child is
-        gone."""
+    def _status(self, timeout: float = 0.0, until: str | None = None) -> dict[str, Any] | None:
+        """Take the child's status messages, waiting up to ``timeout`` for the first, or with
+        ``until`` for one with that key (``ready``, ``closed``; an ``error`` ends the wait
+        too); the newest, or None when the child is gone."""
         newest: dict[str, Any] | None = {}
         deadline = time.monotonic() + timeout
         try:
             while self._conn.poll(max(0.0, deadline - time.monotonic())):
-                if not final:
+                if until is None:
                     deadline = 0.0
                 newest = pickle.loads(self._conn.recv_bytes())
                 assert newest is not None
@@ -154,7 +151,7 @@ class ProcessRecorder:
                 self.dropped_disk = newest.get("dropped_disk", self.dropped_disk)
                 self.problem = newest.get("problem", self.problem)
                 self.paths = [Path(p) for p in newest.get("paths", self.paths)]
-                if "closed" in newest or "error" in newest:
+                if (until and until in newest) or "error" in newest:
                     return newest
         except (EOFError, OSError):
             return None
@@ -163,6 +160,10 @@ class ProcessRecorder:
     def _feed(self) -> None:
         next_status = 0.0
         try:
+            first = self._status(START_TIMEOUT_S, until="ready")
+            if first is None or "error" in first:
+                raise LogError(first["error"] if first else
+                               f"{self.path}: the log writer process did not start")
             while True:
                 items = [self._queue.get()]
                 while len(items) < BATCH and items[-1] is not None:
@@ -181,10 +182,16 @@ class ProcessRecorder:
                 if now >= next_status:
                     next_status = now + STATUS_S
                     if self._status() is None:
-                        raise LogError("the log writer process ended")
-        except (OSError, LogError, ValueError) as exc:
+                        raise LogError(self._broken("the log writer process ended"))
+        except LogError as exc:  # its message names the file
             self._error = str(exc)
-            self.problem = f"writing the log failed: {exc}"
+        except (OSError, ValueError) as exc:
+            self._error = self._broken(str(exc))
+        self.problem = self._error
+
+    def _broken(self, why: str) -> str:
+        return (f"{self.paths[-1]}: writing the log failed: {why}; {self.written} records "
+                "written, `runbot log recover` rebuilds the file")
 
     def _put_final(self, item: tuple[Any, ...] | None) -> None:
         while self._thread.is_alive():
@@ -200,11 +207,13 @@ class ProcessRecorder:
             return
         self._closed = True
         if self.dropped_queue:
-            self.event("dropped", f"{self.dropped_queue} records dropped while the writer "
-                       "process fell behind", level="warning")
+            now = time.time_ns()
+            self._put_final((EVENT_TOPIC, now, now, 0, event_body(
+                "dropped", f"{self.dropped_queue} records dropped while the writer process "
+                "fell behind", None, "warning", now), None))
         self._put_final(None)
         self._thread.join()
-        final = self._status(CLOSE_TIMEOUT_S, final=True) if self._error is None else None
+        final = self._status(CLOSE_TIMEOUT_S, until="closed") if self._error is None else None
         self._conn.close()
         try:
             code = self._process.wait(CLOSE_TIMEOUT_S)
@@ -212,14 +221,12 @@ class ProcessRecorder:
             self._process.kill()
             code = self._process.wait()
         if final is not None and "error" in final:
-            self.problem = final["error"]
-            raise LogError(final["error"])
-        if final is None or "closed" not in final:
-            why = self._error or f"the log writer process ended with status {code}"
-            self.problem = f"writing the log failed: {why}"
-            raise LogError(f"{self.paths[-1]}: writing the log failed: {why}; "
-                           f"{self.written} records written, `runbot log recover` rebuilds "
-                           "the file")
+            self._error = final["error"]
+        elif self._error is None and (final is None or "closed" not in final):
+            self._error = self._broken(f"the log writer process ended with status {code}")
+        if self._error is not None:
+            self.problem = self._error
+            raise LogError(self._error)
 
     def __enter__(self) -> ProcessRecorder:
         return self

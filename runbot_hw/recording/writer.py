@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, BinaryIO, Protocol
 
 import orjson
 from mcap.writer import CompressionType, Writer
@@ -92,6 +92,18 @@ class LogSink(Protocol):
     def close(self) -> None: ...
 
 
+def create_log_file(path: Path) -> BinaryIO:
+    """Create (or empty) a log file, and its folder but never the folder's parents."""
+    try:
+        path.parent.mkdir(exist_ok=True)
+        return path.open("wb")
+    except FileNotFoundError:
+        raise LogError(f"{path}: cannot create log: folder {path.parent.parent} does not "
+                       "exist") from None
+    except OSError as exc:
+        raise LogError(f"{path}: cannot create log: {exc.strerror}") from None
+
+
 def log_path(log_dir: Path, prefix: str = "run") -> Path:
     """A new file in ``log_dir`` named by the UTC start time."""
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
@@ -145,14 +157,7 @@ class Recorder:
 
     def _open_file(self, path: Path) -> None:
         """Start a file: header, schemas, channels, metadata and attachments."""
-        try:
-            path.parent.mkdir(exist_ok=True)  # the log folder itself, never its parents
-            self._file = path.open("wb")
-        except FileNotFoundError:
-            raise LogError(f"{path}: cannot create log: folder {path.parent.parent} does not "
-                           "exist") from None
-        except OSError as exc:
-            raise LogError(f"{path}: cannot create log: {exc.strerror}") from None
+        self._file = create_log_file(path)
         self.paths.append(path)
         self._opened = time.monotonic()
         self._reserved_to = 0.0
