@@ -432,3 +432,37 @@ def plot_steepest(result: dict[str, Any], path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+# -- Fig. 9 ---------------------------------------------------------------------------------
+
+def fig9(config_path: str | None, png: Path, log_dir: Path, seed: int = 0,
+         w: float = 0.05) -> dict[str, Any]:
+    """Fig. 9: one logged walk on track #1, replayed and drawn (a_AS and a_IM, their
+    difference, N_UBC, sections marked), with the numbers the paper's text gives of it."""
+    from runbot_hw.plots import plot_replay
+    from runbot_hw.replay import replay
+    from runbot_hw.session import build_pipeline
+    from runbot_hw.trial import run_trial
+
+    config = load_config(Path(config_path) if config_path else None).replace(log_dir=log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    trial = run_trial(config, track="1", seed=seed, duration_s=60.0,
+                      pipeline=build_pipeline(config).with_w(w))
+    assert trial.log is not None
+    result, _pipeline, _log = replay(trial.log, with_truth=True)
+    rate = config.rate_hz
+    plot_replay(result, png, rate, f"Fig. 9 (sim): track #1, w = {w:g}, seed {seed}: "
+                f"{trial.outcome.verdict()}")
+    recs, sections = result.records, result.sections
+    level = [i for i, s in enumerate(sections) if s == "I"]
+    slope = [i for i, s in enumerate(sections) if s not in ("I", "G")]
+    late = level[len(level) // 2:]
+    return {
+        **trial.outcome.as_dict(), "seed": seed, "w": w, "log": str(trial.log),
+        "identical_on_replay": result.identical,
+        "part_i_s": len(level) / rate,
+        "n_ubc_late_part_i": float(np.mean([recs[i].n_ubc for i in late])) if late else None,
+        "error_positive_on_slope": float(np.mean([recs[i].a_as > recs[i].a_im
+                                                  for i in slope])) if slope else None,
+    }

@@ -36,6 +36,7 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
     eq = ex.exp2(config, [("4", 0.1), ("4", 0.05), ("5", 0.05)], runs, executor,
                  progress=progress)
     ex.plot_exp2(eq, figures / "fig10.png")
+    f9 = ex.fig9(config, figures / "fig9.png", walks_dir.parent / "report-fig9")
     t3 = time.perf_counter()
 
     lines = [
@@ -75,6 +76,19 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
         "",
         "Paper: track #1, w = 0 always falls (90 % D, 10 % E), w = 0.025 20 % success, w = 0.05 "
         "90 %, larger w 60–65 %; track #2, w = 0 80 % in B, best w = 0.075 with 45 %.",
+        "",
+        "## Fig. 9: one walk up track #1, w = 0.05",
+        "",
+        "![Fig. 9](figures/fig9.png)",
+        "",
+        "| | paper (Fig. 9 text) | sim |",
+        "|---|---|---|",
+        f"| outcome | reached the end | {'reached G' if f9['reached_end'] else f9['section']} |",
+        f"| time on the level part I | 4.6 s | {f9['part_i_s']:.1f} s |",
+        "| UBC in the second half of part I | an equilibrium slightly below zero (N < 1), "
+        f"oscillating | mean N_UBC {f9['n_ubc_late_part_i']:.2f} |",
+        "| prediction error on the slope | mostly positive, the UBC rises to the end | "
+        f"positive in {f9['error_positive_on_slope']:.0%} of the ticks |",
         "",
         "## Exp. 2 (Fig. 10): UBC equilibrium",
         "",

@@ -56,3 +56,13 @@ def test_exp2_on_the_simulator_runs_end_to_end():
     (curve,) = result["curves"]
     assert curve["track"] == "5" and curve["n"] in (0, 1)
     assert len(curve["pos_m"]) == len(curve["mean_deg"]) == len(curve["std_deg"])
+
+
+def test_fig9_draws_one_replayed_walk_with_the_papers_measures(tmp_path, capsys):
+    code = main(["experiment", "fig9", "--out", str(tmp_path)])
+    assert code == 0
+    assert (tmp_path / "fig9.png").stat().st_size > 20_000
+    out = capsys.readouterr().out
+    assert "reached G" in out and "part I" in out  # track #1 at w = 0.05 climbs in the sim
+    (log,) = (tmp_path / "fig9-logs").glob("*.mcap")
+    assert main(["replay", "--check", str(log)]) == 0

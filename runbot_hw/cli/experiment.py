@@ -21,11 +21,13 @@ def register(sub: Any) -> None:
         "learn-w (beyond the paper): K trials in a row on one track, each from the w that "
         "ICO learning (runbot_hw.stages.ico) took from the falls before it. steepest: success "
         "on ramps of --slopes per fixed w (0 included) and for the w learned on each ramp. "
-        "fit: score the simulator's physical parameters (--grid) against the paper's numbers "
-        "(runbot_hw.fit states the loss); each candidate's result goes to OUT/fit.jsonl as "
-        "soon as it is scored, and a rerun skips what is there.")
+        "fig9: one logged walk up track #1 (--w, default 0.05; --seed), replayed and drawn "
+        "as the paper's Fig. 9. fit: score the simulator's physical parameters (--grid) "
+        "against the paper's numbers (runbot_hw.fit states the loss); each candidate's "
+        "result goes to OUT/fit.jsonl as soon as it is scored, and a rerun skips what is "
+        "there.")
     exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report", "learn-w",
-                                       "steepest", "fit"),
+                                       "steepest", "fit", "fig9"),
                      help="the experiment to run")
     exp.add_argument("--track", action="append", metavar="N",
                      help="track of Table 1 (repeatable; exp1 default 1 and 2, exp2 4 and 5)")
@@ -47,7 +49,7 @@ def register(sub: Any) -> None:
     learn.add_argument("--trials", type=integer(1, 10_000), default=23,
                        help="trials in a row (default 23: up to 3 falls, then 20)")
     learn.add_argument("--seed", type=seed, default=0,
-                       help="trial k runs with seed S + k (default 0)")
+                       help="trial k runs with seed S + k (default 0); fig9: its seed")
     learn.add_argument("--mu", type=number(0.0, 100.0), default=0.15,
                        help="ICO learning rate: Δw per unit of low-passed error at a fall "
                        "(default 0.15)")
@@ -103,6 +105,18 @@ def experiment_command(args: argparse.Namespace) -> int:
     if args.which == "fit":
         return _fit(args)
     args.runs = args.runs or 20
+    if args.which == "fig9":
+        from runbot_hw import experiments as ex
+
+        folder = _out_folder(args.out)
+        f9 = ex.fig9(str(args.config) if args.config else None, folder / "fig9.png",
+                     folder / "fig9-logs", seed=args.seed, w=args.w[0] if args.w else 0.05)
+        print(f"{'reached G' if f9['reached_end'] else 'fell in ' + f9['section']} after "
+              f"{f9['time_s']:.1f} s; part I {f9['part_i_s']:.1f} s (paper 4.6 s); N_UBC "
+              f"{f9['n_ubc_late_part_i']:.2f} late in part I (paper: slightly below 1); error "
+              f"positive on the slope in {f9['error_positive_on_slope']:.0%} of the ticks")
+        print(f"plot: {folder / 'fig9.png'}; log: {f9['log']}")
+        return 0
     out = _out_folder(args.out)
     executor = ex.ProcessExecutor(args.jobs)
     config = str(args.config) if args.config else None
