@@ -138,7 +138,7 @@ def test_a_writer_process_that_dies_is_reported_at_close(pipeline, tmp_path):
 def test_a_writer_process_that_never_starts_is_reported_at_close(tmp_path):
     recorder = ProcessRecorder(tmp_path / "run.mcap")
     os.kill(recorder._process.pid, signal.SIGKILL)
-    with pytest.raises(LogError, match="run.mcap: the log writer process did not start"):
+    with pytest.raises(LogError, match=r"run\.mcap: the log writer process did not start"):
         recorder.close()
 
 

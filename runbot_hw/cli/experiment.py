@@ -36,6 +36,9 @@ def register(sub: Any) -> None:
                      help="runs per setting (default 20; fit: 4 per Exp. 1 cell)")
     exp.add_argument("--jobs", type=integer(1, 256), default=2,
                      help="worker processes (default 2)")
+    exp.add_argument("--cluster", metavar="ADDRESS",
+                     help="run the trials as Ray tasks on this cluster instead (ray://HOST:PORT, "
+                     "auto, or local for a Ray instance here); needs the 'cluster' extra")
     exp.add_argument("--logs", nargs="*", type=Path, metavar="LOG",
                      help="fig4: training logs (from `experiment walks`)")
     exp.add_argument("--epochs", type=integer(1, 10**7), default=1500,
@@ -84,6 +87,19 @@ def _slopes(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"--slopes {text!r}: {exc}") from None
 
 
+def _executor(args: argparse.Namespace) -> Any:
+    """The local process pool, or the Ray cluster of --cluster (shut down at exit)."""
+    from runbot_hw import experiments as ex
+
+    if not args.cluster:
+        return ex.ProcessExecutor(args.jobs)
+    import atexit
+
+    executor = ex.RayExecutor(args.cluster)
+    atexit.register(executor.close)
+    return executor
+
+
 def _out_folder(out: Path | None, default: Path = Path("logs/experiments")) -> Path:
     folder = out or default
     if out is None:  # the default folder is made as needed; a given one must have a home
@@ -118,7 +134,7 @@ def experiment_command(args: argparse.Namespace) -> int:
         print(f"plot: {folder / 'fig9.png'}; log: {f9['log']}")
         return 0
     out = _out_folder(args.out)
-    executor = ex.ProcessExecutor(args.jobs)
+    executor = _executor(args)
     config = str(args.config) if args.config else None
     im = str(args.im) if args.im else None
     if args.which == "report":
@@ -220,7 +236,6 @@ def _learn_w(args: argparse.Namespace) -> int:
 
 
 def _fit(args: argparse.Namespace) -> int:
-    from runbot_hw import experiments as ex
     from runbot_hw import fit
     from runbot_hw.progress import progress_bar
 
@@ -236,7 +251,7 @@ def _fit(args: argparse.Namespace) -> int:
 
     print(f"fit: {len(candidates)} candidates, {settings.runs} runs per Exp. 1 cell, "
           f"results in {out / 'fit.jsonl'}", flush=True)
-    rows = fit.fit(candidates, settings, out, ex.ProcessExecutor(args.jobs), progress_bar,
+    rows = fit.fit(candidates, settings, out, _executor(args), progress_bar,
                    on_result=show)
     fit.plot_fit(rows, out / "fit.png")
     best = rows[0]
