@@ -58,6 +58,9 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, 0.2, "calibration",
               "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
               "(runbot-robot.md §6b), the real scale is not published"),
+    Parameter("v_as_at_rest", "V", -0.5, 1.5, 0.5, "calibration",
+              "the chain's V_AS at 0 m/s² (its offset); the walking trunk leans back, so "
+              "the level walk's mean sits above it; the real offset is not published"),
 )}
 
 PAPER_EXP1: dict[tuple[str, float], float] = {
@@ -162,11 +165,12 @@ def _calibration_file(params: Mapping[str, float | None], folder: Path) -> Path:
     from firmware_io.sim.hidden import HiddenRobot, calibration_data
     from runbot_hw.yamlfile import write_yaml
 
-    scale = params.get("v_as_per_ms2") or PARAMETERS["v_as_per_ms2"].default
-    assert scale is not None
+    chain = {n: PARAMETERS[n].default if params.get(n) is None else params[n]
+             for n in ("v_as_per_ms2", "v_as_at_rest")}
     path = folder / "calibration.yaml"
-    write_yaml(path, calibration_data(HiddenRobot.draw(0), "sim", v_as_per_ms2=scale),
-               f"robot 0's exact calibration with the fit's accelerometer scale {scale:g}")
+    write_yaml(path, calibration_data(HiddenRobot.draw(0), "sim", **chain),  # type: ignore[arg-type]
+               "robot 0's exact calibration with the fit's accelerometer chain "
+               + ", ".join(f"{n} {v:g}" for n, v in chain.items()))
     return path
 
 

@@ -21,9 +21,9 @@ def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
     rows = fit.parse_grid("accel_bw_hz=none,10; v_as_per_ms2=0.2,0.1,0.05")
     assert len(rows) == 6
     assert rows[0] == {"accel_bw_hz": None, "pitch_damping": 0.0, "trunk_com_x_m": None,
-                       "v_as_per_ms2": 0.2}
+                       "v_as_per_ms2": 0.2, "v_as_at_rest": 0.5}
     assert rows[-1] == {"accel_bw_hz": 10.0, "pitch_damping": 0.0, "trunk_com_x_m": None,
-                        "v_as_per_ms2": 0.05}
+                        "v_as_per_ms2": 0.05, "v_as_at_rest": 0.5}
     assert len({fit.key_of(r) for r in rows}) == 6
 
 
@@ -73,7 +73,7 @@ def test_a_fit_journals_each_candidate_and_a_rerun_skips_it(tmp_path):
     assert math.isfinite(row["loss"]) and set(row["measures"]["im_mse"]) == {
         "both", "sensors", "motor"}
     calibration = (tmp_path / row["key"] / "calibration.yaml").read_text()
-    assert "scale" in calibration
+    assert "v_as_at_rest 0.5" in calibration and "scale" in calibration
     again = fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
     assert again == rows and len(journal.read_text().splitlines()) == 1
     journal.write_text(lines[0] + "\n{not json\n")

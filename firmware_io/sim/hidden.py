@@ -80,9 +80,11 @@ V_AS_PER_MS2 = 0.2
 
 
 def calibration_data(robot: HiddenRobot, name: str = "sim",
-                     v_as_per_ms2: float = V_AS_PER_MS2) -> dict[str, object]:
+                     v_as_per_ms2: float = V_AS_PER_MS2,
+                     v_as_at_rest: float = V_AS_AT_REST) -> dict[str, object]:
     """The exact calibration of a hidden robot, in the calibration/<robot>.yaml layout;
-    ``v_as_per_ms2`` is the accelerometer chain's scale into eq. (3) (the fit moves it)."""
+    ``v_as_per_ms2`` and ``v_as_at_rest`` are the accelerometer chain's scale and offset into
+    eq. (3) (the fit moves them)."""
     joints = {}
     for j in JOINTS:
         gain = 1.0 / robot.pot_gain_v_per_deg[j]
@@ -105,7 +107,7 @@ def calibration_data(robot: HiddenRobot, name: str = "sim",
         "board": "sim",
         "joints": joints,
         "feet": feet,
-        "accel": {"zero_v": round(robot.accel_zero_v - V_AS_AT_REST / scale, 6),
+        "accel": {"zero_v": round(robot.accel_zero_v - v_as_at_rest / scale, 6),
                   "scale": round(scale, 6)},
         "motors": {j: {"sign": robot.motor_sign[j], "limit_v": 4.0} for j in JOINTS},
         "ubc": {"min_deg": UBC_MIN_DEG, "max_deg": UBC_MAX_DEG,
