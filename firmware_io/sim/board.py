@@ -386,25 +386,27 @@ class SimBoard(Board):
         """The simulator's ground truth for the log (never for the controller)."""
         d, q = self.data, self._qadr
         assert d is not None
-        x = float(d.qpos[q["rootx"]])
+        qpos = d.qpos.tolist()  # Python floats: cheaper to read than numpy scalars
+        x = qpos[q["rootx"]]
         s = self.ground.position(x)
+        degrees = math.degrees
         return {
             "t_s": self.time_s,
             "x_m": x,
-            "z_m": float(d.qpos[q["rootz"]]) + 0.23,
-            "pitch_deg": math.degrees(d.qpos[q["pitch"]]),
+            "z_m": qpos[q["rootz"]] + 0.23,
+            "pitch_deg": degrees(qpos[q["pitch"]]),
             "speed_mps": float(d.qvel[self._vadr["rootx"]]),
             "track_pos_m": s,
             "part": self.track.part_at(s)[0],
             "section": self.track.section_at(s),
             "slope_deg": self.ground.slope_deg(x),
             "joints_deg": {
-                "lhip": 90.0 + math.degrees(d.qpos[q["lhip"]]),
-                "lknee": 180.0 + math.degrees(d.qpos[q["lknee"]]),
-                "rhip": 90.0 + math.degrees(d.qpos[q["rhip"]]),
-                "rknee": 180.0 + math.degrees(d.qpos[q["rknee"]]),
+                "lhip": 90.0 + degrees(qpos[q["lhip"]]),
+                "lknee": 180.0 + degrees(qpos[q["lknee"]]),
+                "rhip": 90.0 + degrees(qpos[q["rhip"]]),
+                "rknee": 180.0 + degrees(qpos[q["rknee"]]),
             },
-            "ubc_deg": math.degrees(d.qpos[q["ubc"]]),
+            "ubc_deg": degrees(qpos[q["ubc"]]),
             "contact": {"left": bool(self._contact_prev[0]), "right": bool(self._contact_prev[1])},
             "fallen": self.fallen,
             "steps": self._steps,

@@ -12,6 +12,7 @@ a small seeded random amount, joined without steps.
 
 from __future__ import annotations
 
+import functools
 import math
 from bisect import bisect_right
 from dataclasses import dataclass
@@ -48,13 +49,18 @@ class Track:
     name: str
     parts: tuple[tuple[str, float, float], ...]
 
-    @property
+    @functools.cached_property
     def end_m(self) -> float:
         return sum(length for _, length, _ in self.parts)
 
-    @property
+    @functools.cached_property
     def sloped(self) -> bool:
         return len(self.parts) > 1
+
+    @functools.cached_property
+    def slope_start_m(self) -> float:
+        """Where part III (section A) begins."""
+        return sum(length for _, length, _ in self.parts[:2])
 
     def part_at(self, s: float) -> tuple[str, float]:
         """(part name, nominal angle) at position s."""
@@ -71,10 +77,9 @@ class Track:
             return "G"
         if not self.sloped:
             return "I"
-        slope_start = sum(length for _, length, _ in self.parts[:2])
-        if s < slope_start:
+        if s < self.slope_start_m:
             return self.part_at(s)[0]
-        return SECTIONS[min(5, int((s - slope_start) / SECTION_LENGTH_M))]
+        return SECTIONS[min(5, int((s - self.slope_start_m) / SECTION_LENGTH_M))]
 
 
 RAMP = "ramp"

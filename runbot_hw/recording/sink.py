@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import contextlib
 import pickle
-import queue
 import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Mapping
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -46,7 +46,9 @@ from runbot_hw.recording.schemas import (
 from runbot_hw.recording.writer import create_log_file
 
 PROTOCOL = 5
-BATCH = 256
+FEED_PERIOD_S = 0.02
+"""How often the feed thread takes what the queue holds."""
+BATCH = 512
 """Records per frame at most: one pickle and one socket write for all of them."""
 STATUS_S = 0.25
 START_TIMEOUT_S = 30.0
@@ -82,6 +84,7 @@ class ProcessRecorder:
         self.written = 0
         self.problem: str | None = None
         self._closed = False
+        self._closing = threading.Event()
         self._error: str | None = None
         create_log_file(path).close()  # a path that cannot be a log is refused here, at once
         mine, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -96,8 +99,10 @@ class ProcessRecorder:
             "path": str(path), "metadata": dict(metadata or {}),
             "attachments": dict(attachments or {}), "queue_size": queue_size,
             "rotate_bytes": rotate_bytes, "rotate_s": rotate_s}, PROTOCOL))
-        # The child's start (≈ 0.15 s of imports) overlaps the run: records wait in the queue.
-        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
+        # The child's start (≈ 0.15 s of imports) overlaps the run: records wait in the queue,
+        # a deque (append and popleft need no lock; the feed thread polls it on a clock).
+        self._pending: deque[tuple[Any, ...]] = deque()
+        self._limit = queue_size
         self._thread = threading.Thread(target=self._feed, name="mcap-feed", daemon=True)
         self._thread.start()
 
@@ -108,13 +113,10 @@ class ProcessRecorder:
     # -- the calling thread: the Recorder's calls ------------------------------------------
 
     def _put(self, item: tuple[Any, ...]) -> None:
-        if self._error is not None:
+        if self._error is not None or self._closed or len(self._pending) >= self._limit:
             self.dropped_queue += 1
             return
-        try:
-            self._queue.put_nowait(item)
-        except queue.Full:
-            self.dropped_queue += 1
+        self._pending.append(item)
 
     def tick(self, tick: int, record: TickRecord, timing: dict[str, float | int]) -> None:
         """Queue one tick (never blocks)."""
@@ -164,18 +166,15 @@ class ProcessRecorder:
             if first is None or "error" in first:
                 raise LogError(first["error"] if first else
                                f"{self.path}: the log writer process did not start")
+            pending = self._pending
             while True:
-                items = [self._queue.get()]
-                while len(items) < BATCH and items[-1] is not None:
-                    try:
-                        items.append(self._queue.get_nowait())
-                    except queue.Empty:
-                        break
-                last = items[-1] is None
-                records = items[:-1] if last else items
-                if records:
-                    self._conn.send_bytes(_frame(records))  # type: ignore[arg-type]
-                if last:
+                # Wake on a clock, not per record: a wake-up per put would hand the
+                # interpreter lock back and forth with the thread that puts.
+                closing = self._closing.wait(FEED_PERIOD_S)
+                while pending:
+                    batch = [pending.popleft() for _ in range(min(len(pending), BATCH))]
+                    self._conn.send_bytes(_frame(batch))
+                if closing:
                     self._conn.send_bytes(pickle.dumps(None, PROTOCOL))
                     return
                 now = time.monotonic()
@@ -193,14 +192,6 @@ class ProcessRecorder:
         return (f"{self.paths[-1]}: writing the log failed: {why}; {self.written} records "
                 "written, `runbot log recover` rebuilds the file")
 
-    def _put_final(self, item: tuple[Any, ...] | None) -> None:
-        while self._thread.is_alive():
-            try:
-                self._queue.put(item, timeout=0.1)
-                return
-            except queue.Full:
-                continue
-
     def close(self) -> None:
         """Drain the queue, let the child finish the file, and wait for it. Idempotent."""
         if self._closed:
@@ -208,10 +199,10 @@ class ProcessRecorder:
         self._closed = True
         if self.dropped_queue:
             now = time.time_ns()
-            self._put_final((EVENT_TOPIC, now, now, 0, event_body(
+            self._pending.append((EVENT_TOPIC, now, now, 0, event_body(
                 "dropped", f"{self.dropped_queue} records dropped while the writer process "
                 "fell behind", None, "warning", now), None))
-        self._put_final(None)
+        self._closing.set()
         self._thread.join()
         final = self._status(CLOSE_TIMEOUT_S, until="closed") if self._error is None else None
         self._conn.close()
