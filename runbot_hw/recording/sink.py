@@ -33,17 +33,14 @@ from pathlib import Path
 from typing import Any
 
 from runbot_hw.errors import LogError
-from runbot_hw.pipeline import TickRecord
 from runbot_hw.recording.schemas import (
     EVENT_TOPIC,
-    IM_TOPIC,
     TICK_TOPIC,
-    TRUTH_TOPIC,
     event_body,
     tick_fields,
     tick_from_fields,
 )
-from runbot_hw.recording.writer import create_log_file
+from runbot_hw.recording.writer import Records, create_log_file
 
 PROTOCOL = 5
 FEED_PERIOD_S = 0.02
@@ -63,7 +60,7 @@ def _frame(items: list[tuple[Any, ...]]) -> bytes:
                          for topic, log_ns, pub_ns, seq, body, timing in items], PROTOCOL)
 
 
-class ProcessRecorder:
+class ProcessRecorder(Records):
     """A :class:`~runbot_hw.recording.writer.Recorder` in a child process; same calls, same
     file. ``written``, ``dropped_disk``, ``problem`` and ``paths`` are the child's, as of its
     last status (at most :data:`STATUS_S` old, exact after :meth:`close`)."""
@@ -117,23 +114,6 @@ class ProcessRecorder:
             self.dropped_queue += 1
             return
         self._pending.append(item)
-
-    def tick(self, tick: int, record: TickRecord, timing: dict[str, float | int]) -> None:
-        """Queue one tick (never blocks)."""
-        self._put((TICK_TOPIC, time.time_ns(), record.raw.t_ns, tick, record, timing))
-
-    def event(self, kind: str, message: str, tick: int | None = None, level: str = "info",
-              data: dict[str, Any] | None = None) -> None:
-        now = time.time_ns()
-        self._put((EVENT_TOPIC, now, now, tick or 0,
-                   event_body(kind, message, tick, level, now, data), None))
-
-    def truth(self, tick: int, t_ns: int, body: dict[str, Any]) -> None:
-        self._put((TRUTH_TOPIC, time.time_ns(), t_ns, tick, body, None))
-
-    def im(self, tick: int, t_ns: int, hidden: Any, output: Any) -> None:
-        self._put((IM_TOPIC, time.time_ns(), t_ns, tick,
-                   {"tick": tick, "hidden": hidden, "output": output}, None))
 
     # -- the feed thread -----------------------------------------------------------------
 

@@ -92,6 +92,34 @@ class LogSink(Protocol):
     def close(self) -> None: ...
 
 
+class Records:
+    """The calls that put records on a log's queue, as (topic, log ns, publish ns, seq,
+    body, timing) tuples; ``_put`` decides what a full queue does. Times are
+    ``time.time_ns()`` when the call is made; the encoding happens wherever the queue goes."""
+
+    def _put(self, item: tuple[Any, ...]) -> None:
+        raise NotImplementedError
+
+    def tick(self, tick: int, record: TickRecord, timing: dict[str, float | int]) -> None:
+        """Queue one tick (called on the control thread; never blocks)."""
+        self._put((TICK_TOPIC, time.time_ns(), record.raw.t_ns, tick, record, timing))
+
+    def event(self, kind: str, message: str, tick: int | None = None, level: str = "info",
+              data: dict[str, Any] | None = None) -> None:
+        """Queue one event; ``data`` carries what replay needs of it (a new w, a gait)."""
+        now = time.time_ns()
+        self._put((EVENT_TOPIC, now, now, tick or 0,
+                   event_body(kind, message, tick, level, now, data), None))
+
+    def truth(self, tick: int, t_ns: int, body: dict[str, Any]) -> None:
+        self._put((TRUTH_TOPIC, time.time_ns(), t_ns, tick, body, None))
+
+    def im(self, tick: int, t_ns: int, hidden: Any, output: Any) -> None:
+        """The IM's weights while it learns (tuples; encoded by the writer)."""
+        self._put((IM_TOPIC, time.time_ns(), t_ns, tick,
+                   {"tick": tick, "hidden": hidden, "output": output}, None))
+
+
 def create_log_file(path: Path) -> BinaryIO:
     """Create (or empty) a log file, and its folder but never the folder's parents."""
     try:
@@ -110,7 +138,7 @@ def log_path(log_dir: Path, prefix: str = "run") -> Path:
     return log_dir / f"{prefix}-{stamp}.mcap"
 
 
-class Recorder:
+class Recorder(Records):
     """Writes ticks, events and ground truth to MCAP from a background thread.
 
     With ``rotate_bytes`` or ``rotate_s`` the log continues in ``<stem>-001.mcap``, ``-002``…
@@ -236,25 +264,6 @@ class Recorder:
             self._queue.put_nowait(item)
         except queue.Full:
             self.dropped_queue += 1
-
-    def tick(self, tick: int, record: TickRecord, timing: dict[str, float | int]) -> None:
-        """Queue one tick (called on the control thread; never blocks)."""
-        self._put((TICK_TOPIC, time.time_ns(), record.raw.t_ns, tick, record, timing))
-
-    def event(self, kind: str, message: str, tick: int | None = None, level: str = "info",
-              data: dict[str, Any] | None = None) -> None:
-        """Queue one event; ``data`` carries what replay needs of it (a new w, a gait)."""
-        now = time.time_ns()
-        self._put((EVENT_TOPIC, now, now, tick or 0,
-                   event_body(kind, message, tick, level, now, data), None))
-
-    def truth(self, tick: int, t_ns: int, body: dict[str, Any]) -> None:
-        self._put((TRUTH_TOPIC, time.time_ns(), t_ns, tick, body, None))
-
-    def im(self, tick: int, t_ns: int, hidden: Any, output: Any) -> None:
-        """The IM's weights while it learns (tuples; encoded on the writer thread)."""
-        self._put((IM_TOPIC, time.time_ns(), t_ns, tick,
-                   {"tick": tick, "hidden": hidden, "output": output}, None))
 
     def _run(self) -> None:
         try:
