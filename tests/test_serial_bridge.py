@@ -112,6 +112,22 @@ def test_device_watchdog_zeroes_the_motors_when_the_host_goes_quiet():
         assert board.emulator.device.watchdog_trips == 1
 
 
+def test_an_unplug_reads_the_same_from_either_side():
+    """Whether the reader thread or a write notices first, the error says the device is
+    gone, in one line."""
+    from firmware_io import BoardDisconnectedError
+
+    board = bridge(realtime=False).open()
+    board.read()
+    board.emulator.unplug()
+    with pytest.raises(BoardDisconnectedError, match="device gone") as error:
+        for _ in range(100):
+            board.write(RawCommand(dict.fromkeys(JOINTS, 0.0), 1500.0))
+            time.sleep(0.01)
+    assert "\n" not in str(error.value)
+    board.close()
+
+
 def test_version_mismatch_is_refused_clearly():
     board = bridge(version=2)
     with pytest.raises(BoardProtocolError, match="version 1 not supported; this board speaks 2"):

@@ -111,7 +111,8 @@ class SerialBridgeBoard(Board):
         try:
             self._port.write(framing.encode_frame(kind, self._seq, body, _crc))
         except (serial.SerialException, OSError) as exc:
-            raise BoardDisconnectedError(f"{self.port_name}: write failed: {exc}") from None
+            # the same words as the reader thread's, whichever notices the unplug first
+            raise BoardDisconnectedError(f"{self.port_name}: device gone ({exc})") from None
 
     def _reader(self) -> None:
         port = self._port
