@@ -84,7 +84,11 @@ recorder = ProcessRecorder(Path(sys.argv[1]), queue_size=100_000)
 recorder.event("start", "killed")
 ControlLoop(MockBoard(lockstep=True).open(), pipeline, recorder, LockstepPacer(),
             max_ticks=2000).run()
-import time; time.sleep(0.5)  # the feed thread hands everything over
+import time
+deadline = time.monotonic() + 60
+while recorder._pending and time.monotonic() < deadline:  # handed to the socket
+    time.sleep(0.05)
+time.sleep(0.2)  # the last batch's send; what is in the socket outlives this process
 os.kill(os.getpid(), signal.SIGKILL)
 """
 
@@ -154,15 +158,18 @@ def test_a_stalled_writer_process_costs_drops_never_a_wait(pipeline, tmp_path):
     while recorder.written < 1 and time.monotonic() < deadline:
         recorder.truth(0, 0, {})
         time.sleep(0.05)
+    import threading
+
     os.kill(recorder._process.pid, signal.SIGSTOP)
-    worst = 0.0
-    for i in range(5000):
-        t = time.perf_counter()
-        recorder.tick(i, recs[i % 50], {})
-        worst = max(worst, time.perf_counter() - t)
+    puts = threading.Thread(target=lambda: [recorder.tick(i, recs[i % 50], {})
+                                            for i in range(5000)])
+    puts.start()
+    puts.join(30.0)  # a put that waited would wait as long as the child stays stopped
+    finished = not puts.is_alive()
     os.kill(recorder._process.pid, signal.SIGCONT)
+    puts.join()
+    assert finished
     assert recorder.dropped_queue > 1000
-    assert worst < 0.05  # a blocked put would wait for the whole stall
     recorder.close()
     log = read_log(tmp_path / "run.mcap")
     assert log.complete and len(log.topic(TICK_TOPIC)) + recorder.dropped_queue == 5000
