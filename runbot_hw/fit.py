@@ -55,6 +55,12 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     Parameter("trunk_com_x_m", "m", -0.02, 0.06, None, "board",
               "the trunk's centre of mass forward of the hip axis; runbot.xml's 0.0253 m is "
               "[6a]'s, the real robot's is not published; none = the model's"),
+    Parameter("hip_gear_nm", "N·m", 0.2, 1.5, None, "board",
+              "the hip motors' stall torque; [6a] 0.4, the model 0.6 (firmware_io/sim/README.md); "
+              "the real servo's is not published; none = the model's"),
+    Parameter("hip_damping_nms", "N·m·s", 0.01, 0.3, None, "board",
+              "the hip motors' back-EMF damping: no-load speed = stall torque / damping, "
+              "RunBot II's model 5.8 rad/s (runbot-robot.md §1.4); none = the model's 0.07"),
     Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, 0.2, "calibration",
               "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
               "(runbot-robot.md §6b), the real scale is not published"),

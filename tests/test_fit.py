@@ -20,10 +20,10 @@ from runbot_hw.errors import ConfigError
 def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
     rows = fit.parse_grid("accel_bw_hz=none,10; v_as_per_ms2=0.2,0.1,0.05")
     assert len(rows) == 6
-    assert rows[0] == {"accel_bw_hz": None, "pitch_damping": 0.0, "trunk_com_x_m": None,
-                       "v_as_per_ms2": 0.2, "v_as_at_rest": 0.5}
-    assert rows[-1] == {"accel_bw_hz": 10.0, "pitch_damping": 0.0, "trunk_com_x_m": None,
-                        "v_as_per_ms2": 0.05, "v_as_at_rest": 0.5}
+    rest = {"pitch_damping": 0.0, "trunk_com_x_m": None, "hip_gear_nm": None,
+            "hip_damping_nms": None, "v_as_at_rest": 0.5}
+    assert rows[0] == {"accel_bw_hz": None, "v_as_per_ms2": 0.2, **rest}
+    assert rows[-1] == {"accel_bw_hz": 10.0, "v_as_per_ms2": 0.05, **rest}
     assert len({fit.key_of(r) for r in rows}) == 6
 
 
@@ -106,14 +106,20 @@ def test_the_accelerometers_output_filter_smooths_what_the_board_reads():
 
 
 def test_the_physical_parameters_reach_the_model_and_are_range_checked():
-    board = open_board("sim://?pitch_damping=0.01&trunk_com_x_m=0.03", rate_hz=250.0).open()
+    board = open_board("sim://?pitch_damping=0.01&trunk_com_x_m=0.03&hip_gear_nm=0.5"
+                       "&hip_damping_nms=0.1", rate_hz=250.0).open()
     m = board.model
     assert m.dof_damping[m.joint("pitch").dofadr[0]] == 0.01
     assert m.body_ipos[m.body("trunk").id][0] == 0.03
+    for hip in ("lhip", "rhip"):
+        assert m.actuator_gear[m.actuator(hip).id][0] == 0.5
+        assert m.dof_damping[m.joint(hip).dofadr[0]] == 0.1
+    assert m.actuator_gear[m.actuator("lknee").id][0] == 0.3  # the knees keep theirs
     assert board.describe()["pitch_damping"] == 0.01
     board.close()
     for url, name in (("sim://?accel_bw_hz=0", "accel_bw_hz"),
                       ("sim://?pitch_damping=-1", "pitch_damping"),
-                      ("sim://?trunk_com_x_m=0.2", "trunk_com_x_m")):
+                      ("sim://?trunk_com_x_m=0.2", "trunk_com_x_m"),
+                      ("sim://?hip_gear_nm=5", "hip_gear_nm")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)

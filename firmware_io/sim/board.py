@@ -21,7 +21,8 @@ capacitor: 5 µF / C), a first-order low-pass applied at every physics step (def
 ideal sensor sampled at the tick); ``pitch_damping`` is the boom's friction against the trunk's
 pitch in N·m·s (default 0, a free bearing); ``trunk_com_x_m`` moves the trunk's centre of mass
 forward of the hip axis (default 0.0253 m, runbot.xml), which sets how far the walking trunk
-leans back.
+leans back; ``hip_gear_nm`` and ``hip_damping_nms`` are the hip motors' stall torque and
+back-EMF damping (defaults 0.6 and 0.07, runbot.xml: no-load speed = their ratio).
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -119,6 +120,8 @@ class SimBoard(Board):
         accel_bw_hz: float | None = None,
         pitch_damping: float = 0.0,
         trunk_com_x_m: float | None = None,
+        hip_gear_nm: float | None = None,
+        hip_damping_nms: float | None = None,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -150,6 +153,12 @@ class SimBoard(Board):
         self.accel_bw_hz = accel_bw_hz
         self.pitch_damping = pitch_damping
         self.trunk_com_x_m = trunk_com_x_m
+        for name, value, lo, hi in (("hip_gear_nm", hip_gear_nm, 0.2, 1.5),
+                                    ("hip_damping_nms", hip_damping_nms, 0.01, 0.3)):
+            if value is not None and not lo <= value <= hi:
+                raise BoardConfigError(f"sim:// {name}={value} is outside {lo}–{hi}")
+        self.hip_gear_nm = hip_gear_nm
+        self.hip_damping_nms = hip_damping_nms
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -162,7 +171,7 @@ class SimBoard(Board):
     ) -> Board:
         allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "jig",
                    "lean_deg", "lean_from_m", "slope", "accel_bw_hz", "pitch_damping",
-                   "trunk_com_x_m"}
+                   "trunk_com_x_m", "hip_gear_nm", "hip_damping_nms"}
         check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
@@ -178,6 +187,8 @@ class SimBoard(Board):
             "accel_bw_hz": option(options, "accel_bw_hz", float, None, 0.01, 1600.0),
             "pitch_damping": option(options, "pitch_damping", float, 0.0, 0.0, 1.0),
             "trunk_com_x_m": option(options, "trunk_com_x_m", float, None, -0.02, 0.06),
+            "hip_gear_nm": option(options, "hip_gear_nm", float, None, 0.2, 1.5),
+            "hip_damping_nms": option(options, "hip_damping_nms", float, None, 0.01, 0.3),
         }
         kwargs.update(overrides)
         return cls(**kwargs)
@@ -204,6 +215,11 @@ class SimBoard(Board):
         m.dof_damping[self._vadr["pitch"]] = self.pitch_damping
         if self.trunk_com_x_m is not None:
             m.body_ipos[m.body("trunk").id][0] = self.trunk_com_x_m
+        for hip in ("lhip", "rhip"):
+            if self.hip_gear_nm is not None:
+                m.actuator_gear[m.actuator(hip).id][0] = self.hip_gear_nm
+            if self.hip_damping_nms is not None:
+                m.dof_damping[m.joint(hip).dofadr[0]] = self.hip_damping_nms
         start = {"lhip": 95.0, "lknee": 175.0, "rhip": 82.0, "rknee": 175.0}
         for j in JOINTS:
             start[j] += float(rng.normal(0.0, 1.5))
@@ -262,7 +278,8 @@ class SimBoard(Board):
             "robot": self.robot_id, "noise": self.noise, "irregularity": self.irregularity,
             "lean_deg": self.lean_deg, "lean_from_m": self.lean_from_m,
             "accel_bw_hz": self.accel_bw_hz, "pitch_damping": self.pitch_damping,
-            "trunk_com_x_m": self.trunk_com_x_m,
+            "trunk_com_x_m": self.trunk_com_x_m, "hip_gear_nm": self.hip_gear_nm,
+            "hip_damping_nms": self.hip_damping_nms,
         }
 
     # -- board side -----------------------------------------------------------------------
