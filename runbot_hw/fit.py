@@ -262,19 +262,20 @@ def plot_fit(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     plt = pyplot()
     names = list(rows[0]["terms"]) if rows else []
     varying = [n for n in PARAMETERS if len({str(r["params"].get(n)) for r in rows}) > 1]
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.8 * len(rows) + 3), 4.8))
+    labels = [", ".join(f"{n}={r['params'].get(n)}" for n in varying) or "default"
+              for r in rows]
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.5 * len(rows) + 3), 4.5))
     bottom = [0.0] * len(rows)
     for name in names:
         values = [r["terms"][name] for r in rows]
         ax.bar(range(len(rows)), values, bottom=bottom, label=name)
         bottom = [b + v for b, v in zip(bottom, values)]
     ax.set_xticks(range(len(rows)))
-    ax.set_xticklabels(["\n".join(f"{n}={r['params'].get(n)}" for n in varying) or "default"
-                        for r in rows], fontsize=6)
+    ax.set_xticklabels(labels, fontsize=6, rotation=90)
     ax.set_ylabel("loss (1 per term = edge of its band)")
     ax.set_title("experiment fit: loss by candidate, best first")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
