@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from runbot_hw.errors import ConfigError
+from runbot_hw.errors import ConfigError, RunbotError
 from runbot_hw.experiments import Executor, exp1, walk_results
 
 
@@ -81,6 +81,8 @@ PAPER_CADENCE_HZ = (3.0, 4.0)
 FIG4_ORDER = ("both", "sensors", "motor")
 """Fig. 4: MSE rising in this order."""
 W_GRID = (0.0, 0.025, 0.05, 0.075, 0.1)
+FAILED_LOSS = 1e6
+"""The loss of a candidate that could not be scored (its walks fell at once): last, not fatal."""
 
 
 @dataclass(frozen=True)
@@ -197,7 +199,13 @@ def score(params: Mapping[str, float | None], settings: FitSettings, folder: Pat
     speed = sum(r["mean_speed_mps"] for r in walks) / len(walks)
     cadence = sum(r["steps"] / r["time_s"] for r in walks) / len(walks)
     logs = [Path(r["log"]) for r in walks]
-    data = load_dataset(logs)
+    try:
+        data = load_dataset(logs)
+    except RunbotError as exc:  # e.g. every walk fell before the IM's 2 s run-in ended
+        return {"key": key_of(params), "params": dict(params), "settings": settings.__dict__,
+                "measures": {"walks_fell": fell, "speed_mps": speed, "cadence_hz": cadence},
+                "error": f"no IM could be trained: {exc}", "terms": {}, "loss": FAILED_LOSS,
+                "seconds": time.perf_counter() - t0}
     mse: dict[str, float] = {}
     for inputs in FIG4_ORDER:
         result = train(data, inputs=inputs, method="incremental", epochs=settings.epochs,
@@ -260,6 +268,7 @@ def plot_fit(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     from runbot_hw.plots import pyplot
 
     plt = pyplot()
+    rows = [r for r in rows if r["terms"]]  # a failed candidate has no terms to draw
     names = list(rows[0]["terms"]) if rows else []
     varying = [n for n in PARAMETERS if len({str(r["params"].get(n)) for r in rows}) > 1]
     labels = [", ".join(f"{n}={r['params'].get(n)}" for n in varying) or "default"
@@ -274,7 +283,8 @@ def plot_fit(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     ax.set_xticklabels(labels, fontsize=6, rotation=90)
     ax.set_ylabel("loss (1 per term = edge of its band)")
     ax.set_title("experiment fit: loss by candidate, best first")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    if names:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.tight_layout()
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)

@@ -123,3 +123,15 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
                       ("sim://?hip_gear_nm=5", "hip_gear_nm")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)
+
+
+def test_a_candidate_that_cannot_be_scored_is_journalled_last_not_fatal(tmp_path):
+    """Walks shorter than the IM's 2 s run-in leave nothing to train on: that candidate is
+    recorded with its reason and the worst loss, and the fit goes on."""
+    settings = fit.FitSettings(runs=1, walks=2, walk_s=1.5, epochs=5, trial_s=1.0)
+    rows = fit.fit(fit.parse_grid("accel_bw_hz=10,5"), settings, tmp_path,
+                   ex.ProcessExecutor(1))
+    assert len(rows) == 2 and all(r["loss"] == fit.FAILED_LOSS for r in rows)
+    assert all("no IM could be trained" in r["error"] for r in rows)
+    assert len((tmp_path / "fit.jsonl").read_text().splitlines()) == 2
+    fit.plot_fit(rows, tmp_path / "fit.png")  # nothing to draw, and no error

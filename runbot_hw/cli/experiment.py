@@ -246,6 +246,9 @@ def _fit(args: argparse.Namespace) -> int:
                                config=str(args.config) if args.config else None)
 
     def show(row: dict[str, Any]) -> None:
+        if "error" in row:
+            print(f"failed        {row['key']}  ({row['error']})", flush=True)
+            return
         terms = " ".join(f"{k} {v:.2f}" for k, v in row["terms"].items())
         print(f"loss {row['loss']:7.2f}  {row['key']}  ({terms})", flush=True)
 
