@@ -233,21 +233,42 @@ def score(params: Mapping[str, float | None], settings: FitSettings, folder: Pat
             "seconds": time.perf_counter() - t0}
 
 
+_ROW_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "key": str, "params": dict, "settings": dict, "terms": dict, "loss": (int, float)}
+
+
+def read_journal(journal: Path) -> list[dict[str, Any]]:
+    """The rows of a ``fit.jsonl`` (none if it does not exist); a line that is not one whole
+    result row is refused by file and line, so a damaged journal is never half-trusted."""
+    if not journal.exists():
+        return []
+    try:
+        lines = journal.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{journal}: cannot read the fit journal: "
+                          f"{getattr(exc, 'strerror', None) or exc}") from None
+    rows = []
+    for n, line in enumerate(lines, 1):
+        try:
+            row = json.loads(line)
+        except ValueError:
+            row = None
+        if not isinstance(row, dict) or not all(
+                isinstance(row.get(k), t) for k, t in _ROW_FIELDS.items()):
+            raise ConfigError(f"{journal}:{n}: not a fit result line; move the file away or "
+                              "pick another --out")
+        rows.append(row)
+    return rows
+
+
 def fit(candidates: Sequence[Mapping[str, float | None]], settings: FitSettings, out: Path,
         executor: Executor, progress: Callable[[str, int, int], None] | None = None,
         on_result: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Score every candidate not yet in ``out/fit.jsonl`` (same settings); all rows, best
     first."""
     journal = out / "fit.jsonl"
-    done = {}
-    if journal.exists():
-        for n, line in enumerate(journal.read_text(encoding="utf-8").splitlines(), 1):
-            try:
-                row = json.loads(line)
-                done[(row["key"], json.dumps(row["settings"], sort_keys=True))] = row
-            except (ValueError, KeyError, TypeError):
-                raise ConfigError(f"{journal}:{n}: not a fit result line; move the file away "
-                                  "or pick another --out") from None
+    done = {(row["key"], json.dumps(row["settings"], sort_keys=True)): row
+            for row in read_journal(journal)}
     same = json.dumps(settings.__dict__, sort_keys=True)
     rows = []
     for params in candidates:

@@ -79,6 +79,15 @@ def test_a_fit_journals_each_candidate_and_a_rerun_skips_it(tmp_path):
     journal.write_text(lines[0] + "\n{not json\n")
     with pytest.raises(ConfigError, match=r"fit.jsonl:2"):
         fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
+    whole = json.loads(lines[0])
+    del whole["terms"]  # the row it would reuse, without what the ranking needs
+    journal.write_text(json.dumps(whole) + "\n")
+    with pytest.raises(ConfigError, match=r"fit.jsonl:1: not a fit result line"):
+        fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
+    journal.write_bytes(bytes(range(128, 256)))
+    with pytest.raises(ConfigError, match=r"fit.jsonl: cannot read the fit journal"):
+        fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
+    assert journal.read_bytes() == bytes(range(128, 256))  # refused, not overwritten
 
 
 def test_experiment_fit_refuses_a_bad_grid_in_one_line(tmp_path, capsys):
