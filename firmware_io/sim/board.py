@@ -64,6 +64,15 @@ Lowering ``jig_height_m`` to 0.23 puts both feet on the ground (for the foot swi
 """The robot is let go with a small forward push, as the experimenter does."""
 
 
+PHYSICS_RANGES = {
+    "accel_bw_hz": (0.01, 1600.0, "Hz"), "pitch_damping": (0.0, 1.0, "N·m·s"),
+    "trunk_com_x_m": (-0.02, 0.06, "m"), "hip_gear_nm": (0.2, 1.5, "N·m"),
+    "hip_damping_nms": (0.01, 0.3, "N·m·s"),
+}
+"""What the board accepts of each physical parameter, by URL or directly (the fit's own,
+physically chosen ranges are narrower: runbot_hw/fit.py)."""
+
+
 CHANNELS = (*JOINTS, "lfoot", "rfoot", "accel")
 MID = tuple(MID_DEG[j] for j in JOINTS)
 INV_LSB = 1.0 / AD_LSB_V
@@ -143,20 +152,16 @@ class SimBoard(Board):
         self.lean_deg = lean_deg
         self.lean_from_m = lean_from_m
         self.hidden = HiddenRobot.draw(robot)
-        if accel_bw_hz is not None and not 0.0 < accel_bw_hz <= 1600.0:
-            raise BoardConfigError(f"sim:// accel_bw_hz={accel_bw_hz} is outside 0–1600 Hz")
-        if not 0.0 <= pitch_damping <= 1.0:
-            raise BoardConfigError(f"sim:// pitch_damping={pitch_damping} is outside 0–1 N·m·s")
-        if trunk_com_x_m is not None and not -0.02 <= trunk_com_x_m <= 0.06:
-            raise BoardConfigError(f"sim:// trunk_com_x_m={trunk_com_x_m} is outside "
-                                   "-0.02–0.06 m")
+        physics = {"accel_bw_hz": accel_bw_hz, "pitch_damping": pitch_damping,
+                   "trunk_com_x_m": trunk_com_x_m, "hip_gear_nm": hip_gear_nm,
+                   "hip_damping_nms": hip_damping_nms}
+        for name, value in physics.items():
+            lo, hi, unit = PHYSICS_RANGES[name]
+            if value is not None and not lo <= value <= hi:
+                raise BoardConfigError(f"sim:// {name}={value} is outside {lo:g}–{hi:g} {unit}")
         self.accel_bw_hz = accel_bw_hz
         self.pitch_damping = pitch_damping
         self.trunk_com_x_m = trunk_com_x_m
-        for name, value, lo, hi in (("hip_gear_nm", hip_gear_nm, 0.2, 1.5),
-                                    ("hip_damping_nms", hip_damping_nms, 0.01, 0.3)):
-            if value is not None and not lo <= value <= hi:
-                raise BoardConfigError(f"sim:// {name}={value} is outside {lo}–{hi}")
         self.hip_gear_nm = hip_gear_nm
         self.hip_damping_nms = hip_damping_nms
         self.jig = jig
@@ -170,8 +175,7 @@ class SimBoard(Board):
         cls, location: str, options: Mapping[str, str], overrides: Mapping[str, Any]
     ) -> Board:
         allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "jig",
-                   "lean_deg", "lean_from_m", "slope", "accel_bw_hz", "pitch_damping",
-                   "trunk_com_x_m", "hip_gear_nm", "hip_damping_nms"}
+                   "lean_deg", "lean_from_m", "slope", *PHYSICS_RANGES}
         check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
@@ -184,11 +188,8 @@ class SimBoard(Board):
             "lean_from_m": option(options, "lean_from_m", float, 0.0, 0.0, 1000.0),
             "jig": option(options, "jig", flag, False),
             "slope": option(options, "slope", float, None, *tracks.RAMP_SLOPE_DEG),
-            "accel_bw_hz": option(options, "accel_bw_hz", float, None, 0.01, 1600.0),
-            "pitch_damping": option(options, "pitch_damping", float, 0.0, 0.0, 1.0),
-            "trunk_com_x_m": option(options, "trunk_com_x_m", float, None, -0.02, 0.06),
-            "hip_gear_nm": option(options, "hip_gear_nm", float, None, 0.2, 1.5),
-            "hip_damping_nms": option(options, "hip_damping_nms", float, None, 0.01, 0.3),
+            **{name: option(options, name, float, 0.0 if name == "pitch_damping" else None,
+                            lo, hi) for name, (lo, hi, _unit) in PHYSICS_RANGES.items()},
         }
         kwargs.update(overrides)
         return cls(**kwargs)
