@@ -95,8 +95,8 @@ def run_trial(
             path = log_path(config.log_dir, f"sim-track{track}-seed{seed}")
             metadata = {**log_metadata(config, pipeline, board), "trial": {
                 "track": track, "seed": seed, "w": pipeline.w, "duration_s": duration_s}}
-            # A writer process keeps the log's encoding off the simulating thread's
-            # interpreter lock; the live view's tap needs the writer in this process.
+            # A writer process finishes the log even if this process is killed (it is no
+            # faster here: docs/benchmarks.md); the live view's tap needs the writer thread.
             recorder = (Recorder(path, metadata, source_files(config), taps=[live.tap])
                         if live else ProcessRecorder(path, metadata, source_files(config)))
             recorder.event("start", f"{url} w={pipeline.w}")

@@ -3,11 +3,13 @@
 chunking and the file writes happen in ``python -m runbot_hw.recording.sink``, which runs an
 ordinary ``Recorder`` fed from a socket.
 
-Why: in one process the writer thread's ≈ 55 µs of Python per tick shares the interpreter lock
-with the thread that simulates, and a logged lockstep trial ran at about half the unlogged
-rate. Here the parent's share is the queue put on the calling thread and, on a feed thread,
-turning records into builtins (:func:`~runbot_hw.recording.schemas.tick_fields`) and one
-``pickle`` per batch; the socket write releases the lock. The socket is a private pair
+Why: the log is finished even when the process that runs the trial is killed (the child sees
+the socket close), and the encoding's ≈ 55 µs of Python per tick leaves the interpreter lock
+of the thread that simulates. The parent's share is the queue put on the calling thread and,
+on a feed thread, turning records into builtins
+(:func:`~runbot_hw.recording.schemas.tick_fields`) and one ``pickle`` per batch. Measured on
+a 2-core VM it is no faster than the writer thread (docs/benchmarks.md): producing the records
+costs the simulating thread as much as the encoding did. The socket is a private pair
 between the two processes, so unpickling in the child reads only what the parent wrote.
 
 The control side never blocks: a full queue drops and counts, as the ``Recorder`` does. The
@@ -74,12 +76,8 @@ class ProcessRecorder(Records):
         rotate_bytes: int | None = None,
         rotate_s: float | None = None,
     ) -> None:
-        self.path = path
+        super().__init__(path)
         self.paths = [path]
-        self.dropped_queue = 0
-        self.dropped_disk = 0
-        self.written = 0
-        self.problem: str | None = None
         self._closed = False
         self._closing = threading.Event()
         self._error: str | None = None
@@ -102,10 +100,6 @@ class ProcessRecorder(Records):
         self._limit = queue_size
         self._thread = threading.Thread(target=self._feed, name="mcap-feed", daemon=True)
         self._thread.start()
-
-    @property
-    def dropped(self) -> int:
-        return self.dropped_queue + self.dropped_disk
 
     # -- the calling thread: the Recorder's calls ------------------------------------------
 

@@ -95,7 +95,24 @@ class LogSink(Protocol):
 class Records:
     """The calls that put records on a log's queue, as (topic, log ns, publish ns, seq,
     body, timing) tuples; ``_put`` decides what a full queue does. Times are
-    ``time.time_ns()`` when the call is made; the encoding happens wherever the queue goes."""
+    ``time.time_ns()`` when the call is made; the encoding happens wherever the queue goes.
+    Also the counts every writer keeps for ``ctl status``."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.paths: list[Path] = []
+        """The files written so far (more than one once the log rotates)."""
+        self.dropped_queue = 0
+        """Records dropped because the writer fell behind (the caller's count)."""
+        self.dropped_disk = 0
+        """Records dropped because the disk was full (the writer's count)."""
+        self.written = 0
+        self.problem: str | None = None
+        """Why records are being dropped (disk full, write error), for status reports."""
+
+    @property
+    def dropped(self) -> int:
+        return self.dropped_queue + self.dropped_disk
 
     def _put(self, item: tuple[Any, ...]) -> None:
         raise NotImplementedError
@@ -159,18 +176,10 @@ class Recorder(Records):
         rotate_s: float | None = None,
         taps: list[Callable[[str, bytes, int], None]] | None = None,
     ) -> None:
-        self.path = path
+        super().__init__(path)
         self.taps = list(taps or [])
         """Called on the writer thread with (topic, encoded message, log time ns) for each
         message written: the live view. They must not block or raise."""
-        self.paths: list[Path] = []
-        self.dropped_queue = 0
-        """Records dropped because the writer fell behind (control thread's count)."""
-        self.dropped_disk = 0
-        """Records dropped because the disk was full (writer thread's count)."""
-        self.written = 0
-        self.problem: str | None = None
-        """Why records are being dropped (disk full, write error), for status reports."""
         self._full = False
         self._closed = False
         self.rotate_bytes = rotate_bytes
@@ -204,10 +213,6 @@ class Recorder(Records):
             self._writer.add_attachment(now, now, name, "application/yaml", data)
         if full:
             self._disk_full_event()
-
-    @property
-    def dropped(self) -> int:
-        return self.dropped_queue + self.dropped_disk
 
     def _reserve(self) -> bool:
         """Keep RESERVE_BYTES allocated past the end; True when the disk has just filled."""
