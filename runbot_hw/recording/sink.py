@@ -42,7 +42,7 @@ from runbot_hw.recording.schemas import (
     tick_fields,
     tick_from_fields,
 )
-from runbot_hw.recording.writer import Records, create_log_file
+from runbot_hw.recording.writer import Recorder, Records, create_log_file
 
 PROTOCOL = 5
 FEED_PERIOD_S = 0.02
@@ -204,8 +204,6 @@ class ProcessRecorder(Records):
 
 def serve(conn: Connection) -> int:
     """Run a Recorder fed from ``conn`` until the parent says so or goes away."""
-    from runbot_hw.recording.writer import Recorder
-
     setup = pickle.loads(conn.recv_bytes())
     try:
         recorder = Recorder(Path(setup["path"]), setup["metadata"], setup["attachments"],
@@ -251,6 +249,10 @@ def serve(conn: Connection) -> int:
 def main() -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)  # the parent decides; its death is the socket's EOF
+    if len(sys.argv) != 2 or not sys.argv[1].isdigit():
+        print("usage: python -m runbot_hw.recording.sink FD (started by ProcessRecorder, "
+              "with its socket's descriptor)", file=sys.stderr)
+        return 2
     return serve(Connection(int(sys.argv[1])))
 
 
