@@ -33,6 +33,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -44,21 +45,15 @@ from firmware_io.usbdux import protocol as p  # noqa: E402
 from firmware_io.usbdux.bus import BusTiming  # noqa: E402
 from firmware_io.usbdux.driver import DEFAULT_AD, UsbDuxBoard  # noqa: E402
 from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend  # noqa: E402
+from firmware_io.usbdux.remote import (  # noqa: E402
+    EmulatorProcess,
+    time_code_age_ns,
+    time_code_volts,
+)
 from runbot_hw.loop import RealTimePacer  # noqa: E402
 from runbot_hw.realtime import SWITCH_INTERVAL_S  # noqa: E402
 
-CODE_NS = 10_000
-"""The time code's unit: 10 µs; 4096 codes span 40.96 ms."""
 COMPUTE_NS = 70_000
-
-
-def time_code_volts(t_ns: int) -> float:
-    return ((t_ns // CODE_NS) % 4096 - 2048) * 0.002
-
-
-def age_ns(volts: float, now_ns: int) -> int:
-    code = (round(volts / 0.002) + 2048) % 4096
-    return ((now_ns // CODE_NS - code) % 4096) * CODE_NS
 
 
 def pct(values: list[float], q: float) -> float:
@@ -82,19 +77,51 @@ class FloorBoard(Board):
         self.last = command
 
 
-def run(rate: float, seconds: float, packets: int | None, frame_ms: float) -> dict[str, float]:
-    bus = BusTiming()
-    accel = DEFAULT_AD["accel"]
-    emulated = EmulatedUsbDux(
-        lambda ch: time_code_volts(bus.converting_ns) if ch == accel else 0.0, bus=bus)
+class InlineBoard:
+    """The timed emulator in this process, sharing the driver's interpreter lock; the same
+    three questions as an EmulatorProcess answers."""
+
+    def __init__(self) -> None:
+        self.bus = BusTiming()
+        accel = DEFAULT_AD["accel"]
+        self.emulated = EmulatedUsbDux(
+            lambda ch: time_code_volts(self.bus.converting_ns) if ch == accel else 0.0,
+            bus=self.bus)
+
+    def backend(self) -> UsbDuxBackend:
+        return UsbDuxBackend(self.emulated)
+
+    def get(self, path: str) -> Any:
+        return {"bus.scans_skipped": self.bus.scans_skipped,
+                "pwm_delay": self.emulated.pwm_delay}[path]
+
+    def call(self, path: str, *args: Any) -> Any:
+        assert path == "bus.pulse_record"
+        return self.bus.pulse_record(*args)
+
+    def close(self) -> None:
+        pass
+
+
+def run(rate: float, seconds: float, packets: int | None, frame_ms: float,
+        emulator: str) -> dict[str, float]:
     board: Board
+    em = EmulatorProcess() if emulator == "process" and packets != 0 else InlineBoard()
     if packets == 0:
         board = FloorBoard(rate_hz=rate)
     else:
-        board = UsbDuxBoard(backend=UsbDuxBackend(emulated), firmware=bytes(1770),
+        board = UsbDuxBoard(backend=em.backend(), firmware=bytes(1770),
                             rate_hz=rate, threaded=packets is not None,
                             iso_packets=packets or 1, pwm_frame_ms=frame_ms)
-    board.open()
+    try:
+        board.open()
+        return measure(board, em, rate, seconds)
+    finally:
+        board.close()
+        em.close()
+
+
+def measure(board: Board, em: Any, rate: float, seconds: float) -> dict[str, float]:
     pacer = RealTimePacer(rate)
     command = RawCommand(dict.fromkeys(JOINTS, 0.5), 1500.0)
     costs, ages, missed_ticks = [], [], 0
@@ -108,7 +135,7 @@ def run(rate: float, seconds: float, packets: int | None, frame_ms: float) -> di
         if not stop_at and time.monotonic_ns() >= warm_until:
             start_ns = time.monotonic_ns()
             stop_at = start_ns + round(seconds * 1e9)
-            skipped0, missed0 = bus.scans_skipped, getattr(board, "missed", 0)
+            skipped0, missed0 = em.get("bus.scans_skipped"), getattr(board, "missed", 0)
         try:
             sample = board.read()
         except BoardError as exc:  # a late scan or the watchdog: counted, and on
@@ -128,15 +155,15 @@ def run(rate: float, seconds: float, packets: int | None, frame_ms: float) -> di
         if stop_at:
             missed_ticks += skipped_ticks
             costs.append(cost / 1e3)
-            ages.append(age_ns(sample.analog["accel"], now) / 1e6)
+            ages.append(time_code_age_ns(sample.analog["accel"], now) / 1e6)
     stop_ns = time.monotonic_ns()
     span = (stop_ns - start_ns) / 1e9
-    frames, gaps = bus.pulse_record(stop_ns)
-    skipped, missed = bus.scans_skipped - skipped0, getattr(board, "missed", 0) - missed0
-    board.close()
+    frames, gaps = em.call("bus.pulse_record", stop_ns)
+    skipped = em.get("bus.scans_skipped") - skipped0
+    missed = getattr(board, "missed", 0) - missed0
+    delay = em.get("pwm_delay")
     inside = [(a, b) for a, b in gaps if b > start_ns and a < stop_ns]
-    pulses = [p.pwm_pulse_us(pat, 0, emulated.pwm_delay) for t, pat in frames
-              if start_ns <= t <= stop_ns]
+    pulses = [p.pwm_pulse_us(pat, 0, delay) for t, pat in frames if start_ns <= t <= stop_ns]
     return {"write_p50": pct(costs, 0.5), "write_p99": pct(costs, 0.99), "write_max": max(costs),
             "frames": len(pulses), "gaps": len(inside),
             "gap_ms": sum(min(b, stop_ns) - max(a, start_ns) for a, b in inside) / 1e6,
@@ -153,26 +180,38 @@ def main() -> None:
     ap.add_argument("--packets", default="1,2,8", help="iso packets per transfer to compare")
     ap.add_argument("--frame-ms", type=float, default=20.0, help="the PWM frame")
     ap.add_argument("--no-sync", action="store_true", help="skip the driver-before baseline")
+    ap.add_argument("--emulators", default="process,inline",
+                    help="where the emulated board runs: process (its own, as a real board "
+                         "runs on its own chip) and/or inline (sharing the driver's GIL)")
     args = ap.parse_args()
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     print(f"# {platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"{time.strftime('%Y-%m-%d')}, {args.seconds:g} s per run, PWM frame "
           f"{args.frame_ms:g} ms")
-    print("| rate | driver | write() p50 / p99 / max (µs) | frames / gaps (ms) | "
+    print("| rate | emulator | driver | write() p50 / p99 / max (µs) | frames / gaps (ms) | "
           "age p50 / p99 (ms) | scans skipped / missed per s | missed ticks | errors |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     ways: list[int | None] = [0] if args.no_sync else [0, None]
     ways += [int(k) for k in args.packets.split(",")]
     for rate in (float(r) for r in args.rates.split(",")):
-        for packets in ways:
-            name = {0: "floor", None: "sync"}.get(packets, f"threads, {packets} packets")
-            r = run(rate, args.seconds, packets, args.frame_ms)
-            print(f"| {rate:g} Hz | {name} | {r['write_p50']:.1f} / {r['write_p99']:.1f} / "
-                  f"{r['write_max']:.0f} | {r['frames']} / {r['gaps']} ({r['gap_ms']:.1f}) | "
-                  f"{r['age_p50']:.2f} / {r['age_p99']:.2f} | {r['skipped_per_s']:.0f} / "
-                  f"{r['missed_per_s']:.0f} | {r['missed_ticks']} | {r['errors']} |", flush=True)
-            if r["first_error"]:
-                print(f"<!-- first error: {r['first_error']} -->", flush=True)
+        emulators = args.emulators.split(",")
+        for emulator in emulators:
+            for packets in ways:
+                if packets == 0 and emulator != emulators[0]:
+                    continue  # the floor has no emulator: once per rate
+                report(rate, emulator, packets, run(rate, args.seconds, packets,
+                                                    args.frame_ms, emulator))
+
+
+def report(rate: float, emulator: str, packets: int | None, r: dict[str, Any]) -> None:
+    name = {0: "floor", None: "sync"}.get(packets, f"threads, {packets} packets")
+    where = "–" if packets == 0 else emulator
+    print(f"| {rate:g} Hz | {where} | {name} | {r['write_p50']:.1f} / {r['write_p99']:.1f} / "
+          f"{r['write_max']:.0f} | {r['frames']} / {r['gaps']} ({r['gap_ms']:.1f}) | "
+          f"{r['age_p50']:.2f} / {r['age_p99']:.2f} | {r['skipped_per_s']:.0f} / "
+          f"{r['missed_per_s']:.0f} | {r['missed_ticks']} | {r['errors']} |", flush=True)
+    if r["first_error"]:
+        print(f"<!-- first error: {r['first_error']} -->", flush=True)
 
 
 if __name__ == "__main__":
