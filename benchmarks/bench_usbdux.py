@@ -1,11 +1,16 @@
 """The USB-DUX driver against the emulated board with its bus in time (firmware_io.usbdux.bus).
 
     .venv/bin/python benchmarks/bench_usbdux.py [--seconds 60] [--rates 250,1000]
-                                                [--packets 1,8] [--frame-ms 20]
+        [--packets 1,2,8] [--frame-ms 20] [--emulators process,inline] [--no-sync] [--no-rt]
 
 A control loop at each rate reads, spends 70 µs "computing" (the daemon's measured tick work)
-and writes, paced like the daemon (RealTimePacer, the daemon's GIL switch interval). For each
-way of driving the board it reports:
+and writes, run like the daemon's: on a thread of its own that takes the daemon's real-time
+measures (SCHED_FIFO, mlockall, PM QoS, where permitted; ``--no-rt`` leaves them out), while
+the board and its threads were opened on the main thread with normal scheduling; paced by
+RealTimePacer with the daemon's GIL switch interval. The emulated board runs in a process of
+its own (firmware_io.usbdux.remote), as a real board's firmware runs on its own chip, or
+inline, where its Python shares the driver's interpreter lock. For each way of driving the
+board it reports:
 
 - write(): what it cost the control thread, p50 / p99 / max (µs);
 - the pulse train the servo saw while the loop ran: frames played and gaps (§7: EP4 empty);
@@ -31,6 +36,7 @@ import os
 import platform
 import statistics
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -51,7 +57,7 @@ from firmware_io.usbdux.remote import (  # noqa: E402
     time_code_volts,
 )
 from runbot_hw.loop import RealTimePacer  # noqa: E402
-from runbot_hw.realtime import SWITCH_INTERVAL_S  # noqa: E402
+from runbot_hw.realtime import SWITCH_INTERVAL_S, enter_realtime  # noqa: E402
 
 COMPUTE_NS = 70_000
 
@@ -104,7 +110,7 @@ class InlineBoard:
 
 
 def run(rate: float, seconds: float, packets: int | None, frame_ms: float,
-        emulator: str) -> dict[str, float]:
+        emulator: str, realtime: bool, spin_ns: int | None = None) -> dict[str, float]:
     board: Board
     em = EmulatorProcess() if emulator == "process" and packets != 0 else InlineBoard()
     if packets == 0:
@@ -114,15 +120,29 @@ def run(rate: float, seconds: float, packets: int | None, frame_ms: float,
                             rate_hz=rate, threaded=packets is not None,
                             iso_packets=packets or 1, pwm_frame_ms=frame_ms)
     try:
-        board.open()
-        return measure(board, em, rate, seconds)
+        board.open()  # here, so the board's threads keep normal scheduling, as in the daemon
+        results: list[dict[str, float]] = []
+
+        def control() -> None:
+            """The daemon's control thread: its real-time measures end with it."""
+            if realtime:
+                enter_realtime()
+            results.append(measure(board, em, rate, seconds, spin_ns))
+
+        thread = threading.Thread(target=control, name="control")
+        thread.start()
+        thread.join()
+        if not results:
+            raise SystemExit("the control loop failed (above)")
+        return results[0]
     finally:
         board.close()
         em.close()
 
 
-def measure(board: Board, em: Any, rate: float, seconds: float) -> dict[str, float]:
-    pacer = RealTimePacer(rate)
+def measure(board: Board, em: Any, rate: float, seconds: float,
+            spin_ns: int | None) -> dict[str, float]:
+    pacer = RealTimePacer(rate, spin_ns=spin_ns)
     command = RawCommand(dict.fromkeys(JOINTS, 0.5), 1500.0)
     costs, ages, missed_ticks = [], [], 0
     errors: list[str] = []
@@ -183,14 +203,23 @@ def main() -> None:
     ap.add_argument("--emulators", default="process,inline",
                     help="where the emulated board runs: process (its own, as a real board "
                          "runs on its own chip) and/or inline (sharing the driver's GIL)")
+    ap.add_argument("--spin-us", type=float,
+                    help="the pacer's final busy-spin (default: the pacer's choice, 50 µs "
+                         "under SCHED_FIFO, else 150 µs)")
+    ap.add_argument("--no-rt", action="store_true",
+                    help="without the daemon's real-time measures for the control thread "
+                         "(SCHED_FIFO, mlockall, PM QoS, where permitted)")
     args = ap.parse_args()
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     print(f"# {platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}, "
           f"{time.strftime('%Y-%m-%d')}, {args.seconds:g} s per run, PWM frame "
-          f"{args.frame_ms:g} ms")
+          f"{args.frame_ms:g} ms, pacer spin "
+          f"{'default' if args.spin_us is None else f'{args.spin_us:g} µs'}, control thread: "
+          f"{'normal scheduling' if args.no_rt else ', '.join(probe_realtime())}")
     print("| rate | emulator | driver | write() p50 / p99 / max (µs) | frames / gaps (ms) | "
           "age p50 / p99 (ms) | scans skipped / missed per s | missed ticks | errors |")
     print("|---|---|---|---|---|---|---|---|---|")
+    spin_ns = None if args.spin_us is None else round(args.spin_us * 1e3)
     ways: list[int | None] = [0] if args.no_sync else [0, None]
     ways += [int(k) for k in args.packets.split(",")]
     for rate in (float(r) for r in args.rates.split(",")):
@@ -199,8 +228,18 @@ def main() -> None:
             for packets in ways:
                 if packets == 0 and emulator != emulators[0]:
                     continue  # the floor has no emulator: once per rate
-                report(rate, emulator, packets, run(rate, args.seconds, packets,
-                                                    args.frame_ms, emulator))
+                r = run(rate, args.seconds, packets, args.frame_ms, emulator,
+                        not args.no_rt, spin_ns)
+                report(rate, emulator, packets, r)
+
+
+def probe_realtime() -> list[str]:
+    """What the daemon's real-time measures get on this machine (tried on a passing thread)."""
+    notes: list[str] = []
+    thread = threading.Thread(target=lambda: notes.extend(enter_realtime()))
+    thread.start()
+    thread.join()
+    return notes
 
 
 def report(rate: float, emulator: str, packets: int | None, r: dict[str, Any]) -> None:

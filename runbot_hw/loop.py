@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import queue
 import threading
 import time
@@ -41,7 +42,15 @@ from runbot_hw.stages.gait import GaitProfile
 IM_LOG_TICKS = 250
 """How often the weights of an IM that learns online go to the log (/runbot/im)."""
 SPIN_NS = 150_000
-"""The last part of each wait is a busy-spin: sleep wakes up to ~100 µs late."""
+"""The last part of each wait is a busy-spin: sleep wakes up to ~100 µs late (timer slack
+and the CPU's wake-up)."""
+SPIN_FIFO_NS = 50_000
+"""The spin of a SCHED_FIFO thread, which the kernel wakes with no timer slack: here its
+sleep's p99 lateness was ≈ 40 µs, and a 50 µs spin kept the wait's p99 at 3 µs. It is kept
+short because the spin holds the interpreter lock: another thread that wants the lock during
+the spin waits out the switch interval (0.1 ms) and then forces a switch, which lands in the
+tick that follows. With a 150 µs spin that put the USB-DUX driver's write() p99 at 60-145 µs
+at 250 Hz (its bus threads); with 50 µs at 14-24 µs (docs/benchmarks.md)."""
 
 
 class Pacer(Protocol):
@@ -63,14 +72,22 @@ class LockstepPacer:
 
 
 class RealTimePacer:
-    """Absolute deadlines on the monotonic clock, overruns skipped with ceil()."""
+    """Absolute deadlines on the monotonic clock, overruns skipped with ceil().
 
-    def __init__(self, rate_hz: float, spin_ns: int = SPIN_NS) -> None:
+    ``spin_ns`` None: :data:`SPIN_FIFO_NS` when the thread that starts the pacer runs
+    SCHED_FIFO, else :data:`SPIN_NS`."""
+
+    def __init__(self, rate_hz: float, spin_ns: int | None = None) -> None:
         self.period_ns = round(1e9 / rate_hz)
-        self.spin_ns = spin_ns
+        self._spin_ns = spin_ns
+        self.spin_ns = SPIN_NS if spin_ns is None else spin_ns
         self._next = 0
 
     def start(self) -> None:
+        """Call on the thread that will wait, after its real-time measures."""
+        if self._spin_ns is None:
+            self.spin_ns = SPIN_FIFO_NS if os.sched_getscheduler(0) == os.SCHED_FIFO \
+                else SPIN_NS
         self._next = time.monotonic_ns()
 
     def wait(self) -> tuple[int, int]:

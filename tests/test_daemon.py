@@ -21,7 +21,7 @@ from firmware_io.mock import MockBoard, MockFault
 from firmware_io.samples import JOINTS
 from runbot_hw.config import SHIPPED, load_config
 from runbot_hw.daemon import run_daemon
-from runbot_hw.loop import ControlLoop, LockstepPacer
+from runbot_hw.loop import SPIN_FIFO_NS, SPIN_NS, ControlLoop, LockstepPacer, RealTimePacer
 from runbot_hw.recording.reader import read_log, recover
 from runbot_hw.recording.schemas import TICK_TOPIC
 from runbot_hw.safety import SafetyMonitor
@@ -130,7 +130,6 @@ def test_commands_apply_between_ticks_and_bad_ones_change_nothing(mock_pipeline)
 
 def test_lost_heartbeat_latches(mock_pipeline):
     board = MockBoard(rate_hz=250.0).open()
-    from runbot_hw.loop import RealTimePacer
 
     loop = ControlLoop(board, mock_pipeline, None, RealTimePacer(250.0), max_ticks=150,
                        latch=True, heartbeat_s=0.2)
@@ -354,3 +353,30 @@ def test_ctl_prints_the_human_line_or_only_json(tmp_path, capsys):
     assert main(["ctl", "start", "--socket", str(sock)]) == 1  # latched: not now
     assert "reset first" in capsys.readouterr().err
     thread.join(10)
+
+
+def test_the_pacer_spins_shorter_on_a_sched_fifo_thread():
+    """The spin holds the interpreter lock; under SCHED_FIFO (no timer slack) it is 50 µs."""
+    seen: dict[str, int] = {}
+
+    def start(name: str, fifo: bool) -> None:
+        if fifo:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            except PermissionError:
+                return
+        pacer = RealTimePacer(250.0)
+        pacer.start()
+        seen[name] = pacer.spin_ns
+
+    for name, fifo in (("normal", False), ("fifo", True)):
+        thread = threading.Thread(target=start, args=(name, fifo))
+        thread.start()
+        thread.join()
+    assert seen["normal"] == SPIN_NS
+    if "fifo" not in seen:
+        pytest.skip("SCHED_FIFO not permitted here")
+    assert seen["fifo"] == SPIN_FIFO_NS
+    fixed = RealTimePacer(250.0, spin_ns=7)
+    fixed.start()
+    assert fixed.spin_ns == 7
