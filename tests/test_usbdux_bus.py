@@ -240,3 +240,12 @@ def test_safe_off_reaches_the_da_after_a_bus_thread_failed():
     zeroed = {ch for t, ch, volts in emulated.bus.da_log if t >= before and abs(volts) < 0.002}
     assert zeroed == {0, 1, 2, 3}
     board.close()
+
+
+def test_iso_transfers_are_one_packet_from_500_hz_on_unless_given():
+    assert UsbDuxBoard(backend=None, firmware=IMAGE, rate_hz=250.0).iso_packets == 2
+    assert UsbDuxBoard(backend=None, firmware=IMAGE, rate_hz=1000.0).iso_packets == 1
+    assert UsbDuxBoard(backend=None, firmware=IMAGE, rate_hz=1000.0,
+                       iso_packets=4).iso_packets == 4
+    board = open_board("usbdux://?emulate=mock&timed=1&iso_packets=3", rate_hz=1000.0)
+    assert board.describe()["iso_packets"] == 3

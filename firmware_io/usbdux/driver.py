@@ -20,7 +20,8 @@ accept shorter frames get finer steps (``pwm_frame_ms=5``: 9.8 µs, 0.75°). 3�
 On hardware (and against the timed emulator) the bus is worked by the driver's own threads,
 so the control thread never waits on it:
 
-- ``usbdux-ai`` keeps iso transfers of ``iso_packets`` packets (microframes) running on EP 0x86,
+- ``usbdux-ai`` keeps iso transfers of ``iso_packets`` packets (microframes; by default 2 below
+  500 Hz, 1 from there on) running on EP 0x86,
   hands ``read()`` the newest scan (waiting at most 50 ms for a new one), counts scans never
   read (``missed``), and restarts the stream (command 0 again) when no scan came for 20 ms.
   Between two transfers it sends the newest DA values (command 1), so a ``write()`` reaches
@@ -80,7 +81,12 @@ PWM_FRAME_MS = 20.0
 PWM_FRAME_RANGE_MS = (3.0, 26.0)
 """Longer than the longest pulse (2.6 ms), within the firmware's fx2delay (§7)."""
 ISO_PACKETS = 2
-"""Microframes per iso transfer (docs/benchmarks.md, "USB-DUX bus timing")."""
+"""Microframes per iso transfer below :data:`ONE_PACKET_HZ` (docs/benchmarks.md, "USB-DUX on a
+bus in time"): at 250 Hz the lowest write() cost with the sample's age well inside 2 ms."""
+ONE_PACKET_HZ = 500.0
+"""From this loop rate on, transfers of one packet: read() waits for each new scan (1 ms for
+the 7 inputs), and longer transfers hand it over late enough to miss ticks (at 1 kHz with 2
+packets 941 in 60 s, with 1 packet 50)."""
 ISO_PACKETS_RANGE = (1, 64)
 WATCHDOG_RANGE_MS = (1.0, 10_000.0)
 QUICK_WRITES = 4
@@ -103,7 +109,7 @@ class UsbDuxBoard(Board):
                  sha256: str | None = None, ad_channels: Mapping[str, int] | None = None,
                  da_channels: Mapping[str, int] | None = None, source: Board | None = None,
                  threaded: bool | None = None, pwm_frame_ms: float = PWM_FRAME_MS,
-                 iso_packets: int = ISO_PACKETS, watchdog_ms: float | None = None,
+                 iso_packets: int | None = None, watchdog_ms: float | None = None,
                  **base: Any) -> None:
         super().__init__(**base)
         self.backend = backend
@@ -126,7 +132,7 @@ class UsbDuxBoard(Board):
                 raise BoardConfigError(f"usbdux:// {key}={value:g}: expected {lo:g}–{hi:g}")
         self._pwm_delay = p.pwm_delay_for(pwm_frame_ms / 1e3)
         self.pwm_frame_s = p.pwm_period_s(self._pwm_delay)
-        self.iso_packets = iso_packets
+        self.iso_packets = iso_packets or (ISO_PACKETS if self.rate_hz < ONE_PACKET_HZ else 1)
         self.watchdog_s = (max(WATCHDOG_PERIODS / self.rate_hz, WATCHDOG_MIN_MS / 1e3)
                            if watchdog_ms is None else watchdog_ms / 1e3)
         # The driver's threads work the bus; a lockstep simulator behind the emulator is
