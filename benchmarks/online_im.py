@@ -1,6 +1,7 @@
 """Online IM learning (``--learn-im``) against the shipped offline-trained IM.
 
-    .venv/bin/python benchmarks/online_im.py [--rate 0.2] [--seeds 20] [--jobs 2]
+    .venv/bin/python benchmarks/online_im.py [--method backprop|ekf] [--rate 0.2] [--seeds 20]
+                                             [--jobs 2]
 
 1. From a fresh random 12-3-1 (weights uniform in [0.01, 0.05], as the paper), 60 s of level
    walking at w = 0 with learning; the prediction MSE over the last 10 s against the shipped
@@ -8,13 +9,17 @@
 2. That learned IM, frozen, on track #1 at w = 0.05 (the shipped IM's best w, Exp. 1), 20
    seeds, against the shipped IM.
 3. The gate: the shipped IM learning while it climbs track #1 at w = 0.05, gated (only while
-   the UBC is at its zero) and ungated, at three rates, 20 seeds each.
+   the UBC is at its zero) and ungated, at three rates (backprop) or at the config's p0, r, q
+   (ekf), 20 seeds each.
+4. What one learning tick costs (forward only, backprop step, EKF step), µs.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -26,7 +31,12 @@ import numpy as np  # noqa: E402
 from runbot_hw.config import load_config  # noqa: E402
 from runbot_hw.experiments import ProcessExecutor  # noqa: E402
 from runbot_hw.session import build_pipeline  # noqa: E402
-from runbot_hw.stages.internal_model import IMLearning, IMWeights  # noqa: E402
+from runbot_hw.stages.internal_model import (  # noqa: E402
+    IMLearning,
+    IMState,
+    IMWeights,
+    internal_model,
+)
 from runbot_hw.trial import run_trial  # noqa: E402
 
 CONFIG = load_config()
@@ -47,12 +57,12 @@ def last_mse(series: object, seconds: float = 10.0) -> float:
     return float(np.mean((a - m) ** 2))
 
 
-def learn_from_random(job: tuple[int, float]) -> tuple[float, float, IMWeights]:
-    seed, rate = job
+def learn_from_random(job: tuple[int, IMLearning]) -> tuple[float, float, IMWeights]:
+    seed, learning_rule = job
     level = BASE.with_w(0.0)
     shipped = run_trial(CONFIG, track="level", seed=seed, duration_s=60.0, log=False,
                         pipeline=level)
-    learning = replace(level, im=random_im(seed, BASE.im), im_learning=IMLearning(rate=rate))
+    learning = replace(level, im=random_im(seed, BASE.im), im_learning=learning_rule)
     learned = run_trial(CONFIG, track="level", seed=seed, duration_s=60.0, log=False,
                         pipeline=learning)
     assert learned.im_learned is not None
@@ -68,7 +78,8 @@ def climb(job: tuple[int, IMWeights, IMLearning | None]) -> bool:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--rate", type=float, default=0.2)
+    ap.add_argument("--method", choices=("backprop", "ekf"), default="backprop")
+    ap.add_argument("--rate", type=float, default=0.2, help="backprop's learning rate")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
@@ -78,7 +89,8 @@ def main() -> None:
     print("| seed | shipped IM MSE, last 10 s | learned from random | ratio |")
     print("|---|---|---|---|")
     for seed, (shipped, learned, im) in zip(range(3), pool.map(
-            learn_from_random, [(s, args.rate) for s in range(3)]), strict=True):
+            learn_from_random, [(s, IMLearning(rate=args.rate, method=args.method))
+                                for s in range(3)]), strict=True):
         ratios.append(learned / shipped)
         learned_ims.append(im)
         print(f"| {seed} | {shipped:.4f} | {learned:.4f} | {learned / shipped:.2f} |",
@@ -87,7 +99,13 @@ def main() -> None:
     rows: list[tuple[str, IMWeights, IMLearning | None]] = [
         ("shipped IM, frozen", BASE.im, None),
         ("learned IM (seed 0), frozen", learned_ims[0], None)]
-    for rate in sorted({args.rate, 0.01, 0.002}, reverse=True):
+    if args.method == "ekf":
+        ekf = IMLearning(method="ekf")
+        rows += [(f"shipped IM learning by EKF (p0 {ekf.p0:g}), gated", BASE.im, ekf),
+                 (f"shipped IM learning by EKF (p0 {ekf.p0:g}), ungated", BASE.im,
+                  replace(ekf, gate_n=None))]
+    for rate in sorted({args.rate, 0.01, 0.002}, reverse=True) if args.method == "backprop" \
+            else ():
         rows += [(f"shipped IM learning at rate {rate:g}, gated", BASE.im,
                   IMLearning(rate=rate)),
                  (f"shipped IM learning at rate {rate:g}, ungated", BASE.im,
@@ -98,6 +116,30 @@ def main() -> None:
     for name, im, learning in rows:
         reached = sum(pool.map(climb, [(s, im, learning) for s in seeds]))
         print(f"| {name} | {reached} of {args.seeds} |", flush=True)
+    print()
+    print("| one tick of the IM | µs |")
+    print("|---|---|")
+    for name, micros in tick_costs().items():
+        print(f"| {name} | {micros:.1f} |")
+
+
+def tick_costs(n: int = 20_000) -> dict[str, float]:
+    """Median over batches of the IM stage alone: predicting, and predicting while learning."""
+    x = tuple(float(v) for v in np.linspace(0.1, 0.9, len(BASE.im.inputs)))
+    out = {}
+    for name, learning in (("forward only", None), ("backprop step + forward",
+                                                     IMLearning(rate=0.002, gate_n=None)),
+                           ("EKF step + forward", IMLearning(method="ekf", gate_n=None))):
+        state = IMState()
+        batches = []
+        for _ in range(5):
+            t = time.perf_counter()
+            for k in range(n // 5):
+                _, state = internal_model(x, 0.5 + 1e-4 * (k % 7), state, BASE.im, learning,
+                                          learning is not None)
+            batches.append((time.perf_counter() - t) / (n // 5) * 1e6)
+        out[name] = statistics.median(batches)
+    return out
 
 
 if __name__ == "__main__":

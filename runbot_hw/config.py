@@ -19,7 +19,12 @@ from typing import Any
 from runbot_hw.errors import ConfigError
 from runbot_hw.stages.body_controller import W_RANGE
 from runbot_hw.stages.gait import GaitProfile
-from runbot_hw.stages.internal_model import DEFAULT_ANGLE_RANGE_DEG, IMLearning, IMWeights
+from runbot_hw.stages.internal_model import (
+    DEFAULT_ANGLE_RANGE_DEG,
+    LEARNING_METHODS,
+    IMLearning,
+    IMWeights,
+)
 from runbot_hw.yamlfile import Fields, load_yaml
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -80,6 +85,10 @@ class Config:
     """Online IM learning (the ``im_learning:`` section, ``--learn-im``)."""
     im_rate: float = 0.002
     im_gate_n: float | None = 0.05
+    im_method: str = "backprop"
+    im_p0: float = 1.0
+    im_r: float = 0.02
+    im_q: float = 1e-6
     source: str = "<defaults>"
 
     def as_dict(self) -> dict[str, Any]:
@@ -135,17 +144,26 @@ def _im_learning(f: Fields) -> dict[str, Any]:
     if not f.has("im_learning"):
         return {}
     enabled, learning = parse_im_learning(f.section("im_learning"))
-    return {"learn_im": enabled, "im_rate": learning.rate, "im_gate_n": learning.gate_n}
+    return {"learn_im": enabled, "im_rate": learning.rate, "im_gate_n": learning.gate_n,
+            "im_method": learning.method, "im_p0": learning.p0, "im_r": learning.r,
+            "im_q": learning.q}
 
 
 def parse_im_learning(s: Fields) -> tuple[bool, IMLearning]:
     """Online IM learning settings (a config's ``im_learning:`` or a log's metadata): enabled
-    (bool), rate, gate_n (a number, or null: learn on every tick)."""
+    (bool), method (backprop or ekf), rate (backprop), gate_n (a number, or null: learn on
+    every tick), p0, r, q (ekf)."""
     gate = s.raw("gate_n", 0.05)
     enabled = s.get("enabled", bool, False)
+    method = s.get("method", str, "backprop")
+    if method not in LEARNING_METHODS:
+        raise s.error("method", f"expected one of {', '.join(LEARNING_METHODS)}, got {method!r}")
     learning = IMLearning(rate=s.number("rate", 0.002, lo=1e-9, hi=10.0),
                           gate_n=None if gate is None else s.number("gate_n", 0.05, lo=0.0,
-                                                                    hi=4.0))
+                                                                    hi=4.0),
+                          method=method, p0=s.number("p0", 1.0, lo=1e-9, hi=1e6),
+                          r=s.number("r", 0.02, lo=1e-9, hi=1e6),
+                          q=s.number("q", 1e-6, lo=0.0, hi=1.0))
     s.done()
     return enabled, learning
 

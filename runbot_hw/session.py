@@ -22,7 +22,8 @@ def build_pipeline(config: Config) -> Pipeline:
         gait=load_gait(config.gait_file, config.gait),
         im=load_im(config.im),
         w=config.w,
-        im_learning=IMLearning(config.im_rate, config.im_gate_n) if config.learn_im else None,
+        im_learning=IMLearning(config.im_rate, config.im_gate_n, config.im_method, config.im_p0,
+                               config.im_r, config.im_q) if config.learn_im else None,
     )
 
 

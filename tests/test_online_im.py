@@ -11,7 +11,14 @@ import pytest
 from runbot_hw.config import SHIPPED, load_im
 from runbot_hw.pipeline import PipelineState
 from runbot_hw.stages.body_controller import BodyState
-from runbot_hw.stages.internal_model import IMLearning, IMState, forward, learn_step
+from runbot_hw.stages.internal_model import (
+    IMLearning,
+    IMState,
+    ekf_step,
+    forward,
+    initial_cov,
+    learn_step,
+)
 from runbot_hw.train import _incremental_epoch
 
 IM = load_im(SHIPPED / "calibration" / "im" / "sim-level.yaml")
@@ -54,12 +61,13 @@ def test_the_gate_learns_only_while_the_ubc_is_at_its_zero(tmp_path):
     assert after.im.weights != IM
 
 
-def test_a_learning_run_replays_bit_for_bit_and_writes_its_im(tmp_path, capsys):
+@pytest.mark.parametrize("method", ["backprop", "ekf"])
+def test_a_learning_run_replays_bit_for_bit_and_writes_its_im(tmp_path, capsys, method):
     from runbot_hw.cli import main
 
     out = tmp_path / "learned.yaml"
-    assert main(["-q", "sim", "--learn-im", "--duration", "3", "--log-dir", str(tmp_path),
-                 "--im-out", str(out)]) == 0
+    assert main(["-q", "sim", "--learn-im", "--im-method", method, "--duration", "3",
+                 "--log-dir", str(tmp_path), "--im-out", str(out)]) == 0
     learned = load_im(out)
     assert learned.name == "learned" and learned.hidden != IM.hidden
     (log,) = tmp_path.glob("*.mcap")
@@ -90,6 +98,10 @@ def test_the_daemon_learns_with_the_configs_settings_and_writes_the_im(tmp_path)
     config.write_text(shipped + "im_learning:\n  enabled: true\n")  # the defaults
     defaults = load_config(config)
     assert defaults.learn_im and (defaults.im_rate, defaults.im_gate_n) == (0.002, 0.05)
+    assert defaults.im_method == "backprop"
+    config.write_text(shipped + "im_learning:\n  enabled: true\n  method: ekf\n  r: 0.05\n")
+    ekf = load_config(config)
+    assert (ekf.im_method, ekf.im_p0, ekf.im_r, ekf.im_q) == ("ekf", 1.0, 0.05, 1e-6)
     config.write_text(shipped + "im_learning:\n  enabled: true\n  rate: 0.01\n  gate_n: null\n")
     out = tmp_path / "run-learned.yaml"
     assert main(["-q", "run", "--config", str(config), "--duration", "1", "--no-socket",
@@ -97,7 +109,39 @@ def test_the_daemon_learns_with_the_configs_settings_and_writes_the_im(tmp_path)
     assert load_im(out).hidden != load_im(loaded.im).hidden
 
 
+def test_one_ekf_step_moves_the_weights_along_the_outputs_gradient():
+    """With a tiny covariance the EKF step is (p0/r)·e·∇y: checked against finite differences
+    of forward(), which checks the Jacobian; the covariance shrinks along that gradient."""
+    x = tuple(np.linspace(-0.8, 0.9, len(IM.inputs)))
+    learning = IMLearning(method="ekf", p0=1e-6, r=1.0, q=0.0)
+    cov = initial_cov(IM, learning)
+    target = forward(IM, x) + 0.3
+    learned, new_cov = ekf_step(IM, cov, x, target, learning)
+    flat = [*(w for row in IM.hidden for w in row), *IM.output]
+    moved = [*(w for row in learned.hidden for w in row), *learned.output]
+
+    def y_at(k: int, dw: float) -> float:
+        values = list(flat)
+        values[k] += dw
+        n = len(IM.inputs) + 1
+        rows = tuple(tuple(values[i * n:(i + 1) * n]) for i in range(len(IM.hidden)))
+        return forward(replace(IM, hidden=rows, output=tuple(values[n * len(IM.hidden):])), x)
+
+    grad = np.array([(y_at(k, 1e-6) - y_at(k, -1e-6)) / 2e-6 for k in range(len(flat))])
+    step = np.array(moved) - np.array(flat)
+    expected = 1e-6 * 0.3 * grad / (1e-6 * grad @ grad + 1.0)
+    assert np.allclose(step, expected, rtol=1e-5, atol=1e-13)
+    assert np.allclose(new_cov, new_cov.T)
+    assert grad @ new_cov @ grad < grad @ cov @ grad
+    # a full step from a wide prior closes most of the gap at once
+    wide = IMLearning(method="ekf", p0=1.0, r=0.02, q=0.0)
+    again, _ = ekf_step(IM, initial_cov(IM, wide), x, target, wide)
+    assert abs(forward(again, x) - target) < 0.2 * 0.3
+
+
 @pytest.mark.parametrize(("section", "message"), [
+    ("im_learning:\n  method: newton\n", "im_learning.method"),
+    ("im_learning:\n  method: ekf\n  p0: 0\n", "im_learning.p0"),
     ("im_learning:\n  rate: -1\n", "im_learning.rate"),
     ("im_learning:\n  enabled: 1\n", "im_learning.enabled"),
     ("im_learning:\n  gate: 0.1\n", "im_learning.gate"),

@@ -27,6 +27,7 @@ from runbot_hw.config import (
 )
 from runbot_hw.errors import ConfigError
 from runbot_hw.stages.body_controller import W_RANGE
+from runbot_hw.stages.internal_model import LEARNING_METHODS
 
 EXIT_OK = 0
 EXIT_FAULT = 1
@@ -134,6 +135,7 @@ def settings(args: argparse.Namespace) -> Config:
     if getattr(args, "learn_im", False):
         overrides["learn_im"] = True
     overrides["im_rate"] = getattr(args, "im_rate", None)
+    overrides["im_method"] = getattr(args, "im_method", None)
     gate = getattr(args, "im_gate", None)
     if gate is not None and gate != "off":
         overrides["im_gate_n"] = gate
@@ -168,8 +170,14 @@ def add_learn_im(parser: argparse.ArgumentParser) -> None:
     learn.add_argument("--learn-im", action="store_true",
                        help="update the IM's weights every tick from its own prediction error "
                        "(incremental backprop), only while the UBC is at its zero")
+    learn.add_argument("--im-method", choices=LEARNING_METHODS,
+                       help="--learn-im: backprop (incremental, as the paper's offline "
+                       "training; the default) or ekf (extended Kalman filter over all the "
+                       "weights: from random weights near the offline IM in 60 s; p0, r, q in "
+                       "the config's im_learning)")
     learn.add_argument("--im-rate", type=number(0.0, 10.0, positive=True),
-                       help="--learn-im: learning rate (config im_learning.rate, default "
+                       help="--learn-im with backprop: learning rate (config "
+                       "im_learning.rate, default "
                        "0.002, slow enough to leave a slope's error to the body controller)")
     learn.add_argument("--im-gate", type=_gate, metavar="N|off",
                        help="--learn-im: learn while |N_UBC - 1| <= N (default 0.05); off: "
@@ -189,6 +197,13 @@ def check_learn_im(args: argparse.Namespace, config: Config, command: str) -> No
         raise ConfigError(f"{command} --im-out writes what --learn-im learned: add --learn-im")
 
 
+def learning_summary(config: Config) -> str:
+    """The online learning rule and its parameters, in a few words."""
+    if config.im_method == "ekf":
+        return f"EKF p0 {config.im_p0:g}, r {config.im_r:g}, q {config.im_q:g}"
+    return f"backprop, rate {config.im_rate:g}"
+
+
 def write_learned_im(path: Path | None, weights: Any, config: Config, what: str) -> None:
     """The learned IM as an IM file (atomically), named after the file."""
     if path is None or weights is None:
@@ -197,8 +212,8 @@ def write_learned_im(path: Path | None, weights: Any, config: Config, what: str)
 
     learned = dataclasses.replace(weights, name=path.stem)
     write_yaml(path, {**learned.as_dict(), "source": "runbot --learn-im"},
-               f"IM weights learned online from {config.im.name}: {what}, rate "
-               f"{config.im_rate:g}, gate {config.im_gate_n}")
+               f"IM weights learned online from {config.im.name}: {what}, "
+               f"{learning_summary(config)}, gate {config.im_gate_n}")
     log.info(f"learned IM: {path}")
 
 

@@ -16,6 +16,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from firmware_io.robot import JOINT_RANGE_DEG
 from runbot_hw.stages.leg_controller import LegOutputs
 
@@ -130,32 +132,51 @@ def forward(weights: IMWeights, x: tuple[float, ...]) -> float:
     return weights.steepness_output * total
 
 
+LEARNING_METHODS = ("backprop", "ekf")
+
+
 @dataclass(frozen=True)
 class IMLearning:
     """Online learning of the IM from its own prediction error (``--learn-im``).
 
-    Incremental backpropagation, as the paper trained offline, one pattern per tick: last
-    tick's inputs and this tick's a_AS. Gated so that it cannot learn the slope away: on a
-    slope the error is what the body controller needs, so the model learns only while the UBC
-    sits at its zero (|N_UBC − 1| ≤ ``gate_n``), which on a slope it soon leaves.
+    One pattern per tick: last tick's inputs and this tick's a_AS. ``method``:
+
+    - ``backprop``: incremental backpropagation at ``rate``, as the paper trained offline;
+    - ``ekf``: the extended Kalman filter over all the weights (Puskorius & Feldkamp's
+      "global EKF" training): the weights are the state, the network the measurement, the
+      covariance starts at ``p0``·I, ``r`` is the measurement noise (a_AS's unexplained
+      variance) and ``q``·I the process noise that keeps it adapting. Each step is a
+      Gauss-Newton step, so it learns from random weights in tens of seconds what
+      backpropagation needs many epochs for (docs/experiments.md, the online IM).
+
+    Gated so that it cannot learn the slope away: on a slope the error is what the body
+    controller needs, so the model learns only while the UBC sits at its zero
+    (|N_UBC − 1| ≤ ``gate_n``), which on a slope it soon leaves.
     """
 
     rate: float = 0.02
     gate_n: float | None = 0.05
     """None: learn on every tick (the ungated rule, to show what goes wrong)."""
+    method: str = "backprop"
+    p0: float = 1.0
+    r: float = 0.02
+    q: float = 1e-6
 
     def as_dict(self) -> dict[str, Any]:
         """The layout of a config's ``im_learning:`` section (config.parse_im_learning)."""
-        return {"enabled": True, "rate": self.rate, "gate_n": self.gate_n}
+        return {"enabled": True, "method": self.method, "rate": self.rate,
+                "gate_n": self.gate_n, "p0": self.p0, "r": self.r, "q": self.q}
 
 
 class IMState(NamedTuple):
     """The prediction made last tick for this one (None before the first tick); while
-    learning, also the inputs it was made from and the weights learned so far."""
+    learning, also the inputs it was made from, the weights learned so far and, for the EKF,
+    their covariance (a new array each step: the state is never changed in place)."""
 
     prediction: float | None = None
     x: tuple[float, ...] | None = None
     weights: IMWeights | None = None
+    cov: np.ndarray | None = None
 
 
 def learn_step(weights: IMWeights, x: tuple[float, ...], target: float,
@@ -181,6 +202,40 @@ def learn_step(weights: IMWeights, x: tuple[float, ...], target: float,
     return dataclasses.replace(weights, hidden=tuple(hidden), output=output)
 
 
+def ekf_step(weights: IMWeights, cov: np.ndarray, x: tuple[float, ...], target: float,
+             learning: IMLearning) -> tuple[IMWeights, np.ndarray]:
+    """One extended-Kalman-filter step on all the weights toward ``target``.
+
+    The weights are ordered hidden rows (inputs, then bias) then the output layer; H is the
+    output's gradient with respect to them, K = P·H / (H·P·H + r), w += K·(target − y),
+    P −= K·(P·H)ᵀ, P += q·I."""
+    sh, so = weights.steepness_hidden, weights.steepness_output
+    w1 = np.array(weights.hidden)
+    w2 = np.array(weights.output)
+    xb = np.array((*x, 1.0))
+    h = np.tanh(sh * (w1 @ xb))
+    y = so * (w2[:-1] @ h + w2[-1])
+    grad_hidden = (so * sh) * (w2[:-1] * (1.0 - h * h))
+    jac = np.concatenate((np.outer(grad_hidden, xb).ravel(), so * h, (so,)))
+    ph = cov @ jac
+    gain = ph / (jac @ ph + learning.r)
+    step = gain * (target - y)
+    n1 = w1.size
+    new_w1 = w1 + step[:n1].reshape(w1.shape)
+    new_w2 = w2 + step[n1:]
+    new_cov = cov - np.outer(gain, ph)
+    new_cov.flat[::len(new_cov) + 1] += learning.q
+    learned = dataclasses.replace(weights, hidden=tuple(map(tuple, new_w1.tolist())),
+                                  output=tuple(new_w2.tolist()))
+    return learned, new_cov
+
+
+def initial_cov(weights: IMWeights, learning: IMLearning) -> np.ndarray:
+    """The EKF's starting covariance: p0·I over all the weights."""
+    n = sum(len(row) for row in weights.hidden) + len(weights.output)
+    return np.eye(n) * learning.p0
+
+
 def internal_model(
     x: tuple[float, ...], a_as: float, state: IMState, weights: IMWeights,
     learning: IMLearning | None = None, learn_now: bool = False,
@@ -196,9 +251,16 @@ def internal_model(
     if learning is None:
         return a_im, IMState(forward(weights, x))
     w = state.weights or weights
+    cov = state.cov
+    if learning.method == "ekf" and cov is None:
+        cov = initial_cov(w, learning)
     if learn_now and state.x is not None:
-        learned = learn_step(w, state.x, a_as, learning.rate)
+        new_cov = cov
+        if cov is None:
+            learned = learn_step(w, state.x, a_as, learning.rate)
+        else:
+            learned, new_cov = ekf_step(w, cov, state.x, a_as, learning)
         prediction = forward(learned, x)
         if math.isfinite(prediction):  # a rate too high diverges: keep the last good weights
-            return a_im, IMState(prediction, x, learned)
-    return a_im, IMState(forward(w, x), x, w)
+            return a_im, IMState(prediction, x, learned, new_cov)
+    return a_im, IMState(forward(w, x), x, w, cov)
