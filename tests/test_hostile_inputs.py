@@ -408,3 +408,9 @@ def test_yaml_given_as_a_directory_or_missing(tmp_path):
 def test_a_misspelt_shipped_name_lists_the_shipped_ones(capsys, argv, message):
     code, err = run_cli(capsys, *argv)
     assert code == 2 and message in one_error_line(err)
+
+
+def test_json_for_an_experiment_that_does_not_print_it_is_refused(capsys):
+    """--json belongs to learn-w; exp1 used to ignore it and print its table."""
+    code, err = run_cli(capsys, "experiment", "exp1", "--runs", "1", "--json")
+    assert code == 2 and "only learn-w prints JSON" in err and "Traceback" not in err

@@ -118,6 +118,9 @@ def experiment_command(args: argparse.Namespace) -> int:
 
     if args.which == "learn-w":
         return _learn_w(args)
+    if args.json:  # it used to be ignored: the table printed as if it had not been given
+        raise ConfigError(f"experiment {args.which} --json: only learn-w prints JSON; "
+                          f"{args.which} writes its results as JSON into --out")
     if args.which == "fit":
         return _fit(args)
     args.runs = args.runs or 20
