@@ -36,6 +36,8 @@ class PipelineState(NamedTuple):
     leg: LegState = LegState()
     im: IMState = IMState()
     body: BodyState = BodyState()
+    im_history: tuple[float, ...] = ()
+    """The IM's past inputs, for a model with delayed inputs (InputBuilder.with_history)."""
 
 
 class TickRecord(NamedTuple):
@@ -77,7 +79,12 @@ class Pipeline:
         frame = self.calibration.to_sensors(raw)
         neurons, s_state = sensor_neurons(frame, state.leg.stance, state.sensors, self.gait)
         leg, l_state = leg_controller(neurons, frame.angles_deg, state.leg, self.gait)
-        x = self._im_inputs(leg, frame.angles_deg)  # type: ignore[attr-defined]
+        build = self._im_inputs  # type: ignore[attr-defined]
+        history = state.im_history
+        if build.max_delay:
+            x, history = build.with_history(leg, frame.angles_deg, history)
+        else:
+            x = build(leg, frame.angles_deg)
         learning = self.im_learning
         learn_now = learning is not None and (
             learning.gate_n is None or abs(state.body.n_ubc - N_ZERO) <= learning.gate_n)
@@ -89,4 +96,4 @@ class Pipeline:
         record = TickRecord(
             raw, frame, neurons, leg, x, neurons.a_as, a_im, b_state.n_ubc, ubc_deg, command
         )
-        return record, PipelineState(s_state, l_state, im_state, b_state)
+        return record, PipelineState(s_state, l_state, im_state, b_state, history)

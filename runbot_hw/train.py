@@ -27,8 +27,11 @@ from runbot_hw.stages.internal_model import (
     ALL_INPUTS,
     ANGLE_INPUTS,
     DEFAULT_ANGLE_RANGE_DEG,
+    MAX_DELAY,
     MOTOR_INPUTS,
     IMWeights,
+    delayed_inputs,
+    split_input,
 )
 
 INPUT_SETS: dict[str, tuple[str, ...]] = {
@@ -47,7 +50,17 @@ class Dataset:
     names: tuple[str, ...] = ALL_INPUTS
 
     def columns(self, names: Sequence[str]) -> np.ndarray:
-        return self.x[:, [self.names.index(n) for n in names]]
+        """The named inputs; ``name@D`` is the input D patterns earlier in the same log, the
+        log's first pattern standing in before there is one (as the pipeline does)."""
+        out = np.empty((len(self.y), len(names)))
+        starts = np.flatnonzero(np.r_[True, self.groups[1:] != self.groups[:-1]])
+        first = np.repeat(starts, np.diff(np.r_[starts, len(self.y)]))
+        rows = np.arange(len(self.y))
+        for k, name in enumerate(names):
+            base, delay = split_input(name)
+            source = np.maximum(rows - delay, first)
+            out[:, k] = self.x[source, self.names.index(base)]
+        return out
 
 
 _TrainTick: Any = tick_struct("TrainTick", {
@@ -244,7 +257,7 @@ class TrainResult:
 
 
 def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs: int = 2000,
-          rate: float = 0.01,
+          rate: float = 0.01, delays: Sequence[int] = (),
           restarts: int = 3, seed: int = 0, hidden: int = 3, holdout: float = 0.2,
           max_patterns: int | None = None, center_bias: bool = False,
           held_out_curve: bool = False,
@@ -257,6 +270,8 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
     converged least-squares fit: a short incremental run leaves an offset, and eq. (2)
     integrates any offset into a steady drift of the UBC on the level. ``held_out_curve``
     also records the held-out MSE after every epoch (one more forward pass each, for Fig. 4).
+    ``delays`` (ticks) add each input as it was that many ticks ago: a time-delay network,
+    the forward model with memory (``train-im --arch tdnn``).
     """
     import time
 
@@ -264,7 +279,12 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
         raise ConfigError(f"--inputs must be one of {', '.join(INPUT_SETS)}, got {inputs!r}")
     if method not in ("batch", "incremental"):
         raise ConfigError(f"--method must be batch or incremental, got {method!r}")
-    names = INPUT_SETS[inputs]
+    bad = [d for d in delays if not 1 <= d <= MAX_DELAY] or \
+        [d for d in set(delays) if list(delays).count(d) > 1]
+    if bad:
+        raise ConfigError(f"--delays: each a distinct whole number of ticks in 1..{MAX_DELAY}, "
+                          f"got {list(delays)}")
+    names = delayed_inputs(INPUT_SETS[inputs], tuple(delays))
     x, y = data.columns(names), data.y
     groups = np.unique(data.groups)
     if len(groups) > 1:

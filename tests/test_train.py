@@ -128,3 +128,62 @@ def test_center_bias_leaves_no_mean_residual_on_the_training_walks(walk_logs):
     assert centred.bias_shift == pytest.approx(offset, abs=1e-15)
     np.testing.assert_array_equal(centred.network.w1, plain.network.w1)  # only the bias moved
     assert centred.train_mse < plain.train_mse
+
+
+# -- the forward model with memory (train-im --arch tdnn) ------------------------------------
+
+def test_delayed_columns_shift_within_each_log():
+    x = np.arange(12 * 5, dtype=float).reshape(5, 12)  # patterns 0-2 from log 0, 3-4 from 1
+    data = Dataset(x, np.zeros(5), np.array([0, 0, 0, 1, 1]))
+    cols = data.columns(["em_lhip", "em_lhip@1", "rknee@2"])
+    assert cols[:, 0].tolist() == x[:, 0].tolist()
+    assert cols[:, 1].tolist() == [x[0, 0], x[0, 0], x[1, 0], x[3, 0], x[3, 0]]
+    assert cols[:, 2].tolist() == [x[0, 11], x[0, 11], x[0, 11], x[3, 11], x[3, 11]]
+
+
+def test_the_pipeline_feeds_a_delayed_input_what_it_was_d_ticks_ago():
+    from runbot_hw.stages.internal_model import IMWeights, InputBuilder
+    from runbot_hw.stages.leg_controller import LegOutputs
+
+    im = IMWeights("d", ("em_lhip", "em_lhip@2"), ((0.0, 0.0, 0.0),), (0.0, 0.0))
+    build = InputBuilder(im)
+    assert build.max_delay == 2
+    history: tuple[float, ...] = ()
+    seen = []
+    for u in (0.1, 0.2, 0.3, 0.4):
+        zero = (0.0,) * 4
+        leg = LegOutputs((u, 0.0, 0.0, 0.0), zero, zero, zero, zero, (True, False))
+        x, history = build.with_history(leg, (0.0,) * 4, history)
+        seen.append(x)
+    assert seen == [(0.1, 0.1), (0.2, 0.1), (0.3, 0.1), (0.4, 0.2)]
+
+
+@pytest.mark.parametrize("name", ["em_lhip@0", "em_lhip@x", "em_lhip@251", "hip@3"])
+def test_a_bad_delayed_input_name_is_refused_by_name(tmp_path, name):
+    from runbot_hw.config import SHIPPED
+
+    data = yaml.safe_load((SHIPPED / "calibration" / "im" / "sim-level.yaml").read_text())
+    data["inputs"][-1] = name
+    path = tmp_path / "im.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="inputs"):
+        load_im(path)
+
+
+def test_train_im_tdnn_runs_in_the_pipeline_and_replays(walk_logs, tmp_path, capsys):
+    out = tmp_path / "tdnn.yaml"
+    assert main(["-q", "train-im", *map(str, walk_logs), "-o", str(out), "--arch", "tdnn",
+                 "--delays", "3,7", "--epochs", "20", "--restarts", "1"]) == 0
+    im = load_im(out)
+    assert len(im.inputs) == 36 and im.inputs[12] == "em_lhip@3" and im.inputs[-1] == "rknee@7"
+    assert main(["-q", "sim", "--im", str(out), "--w", "0.05", "--duration", "2",
+                 "--log-dir", str(tmp_path / "run")]) == 0
+    (log,) = (tmp_path / "run").glob("*.mcap")
+    assert main(["-q", "replay", str(log), "--check"]) == 0
+    net = tmp_path / "tdnn.net"
+    assert main(["-q", "im", "export", str(out), "-o", str(net)]) == 0
+    assert "layer_sizes=37 4 2" in net.read_text()
+    capsys.readouterr()
+    assert main(["train-im", str(walk_logs[0]), "-o", str(tmp_path / "x.yaml"),
+                 "--delays", "3"]) == 2
+    assert "--delays belongs to --arch tdnn" in capsys.readouterr().err

@@ -7,6 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from runbot_hw.cli.common import add_out, check_output, integer, log, number, positive, seed
+from runbot_hw.errors import ConfigError
+from runbot_hw.stages.internal_model import MAX_DELAY
 
 
 def register(sub: Any) -> None:
@@ -22,6 +24,13 @@ def register(sub: Any) -> None:
     add_out(train, "the weights file to write", required=True, metavar="YAML")
     train.add_argument("--inputs", default="both", choices=("both", "motor", "sensors"),
                        help="input set: efference copy and angles (both), or one of them")
+    train.add_argument("--arch", default="12-3-1", choices=ARCHES,
+                       help="12-3-1: the paper's network (default); tdnn: a forward model with "
+                       "memory, each input also as it was --delays ticks ago (a time-delay "
+                       "network; runs in the pipeline, FANN holds it as a wider n-3-1)")
+    train.add_argument("--delays", type=_delays, default=None, metavar="D[,D...]",
+                       help="--arch tdnn: the delays in ticks (default 5,10: 20 and 40 ms at "
+                       "250 Hz)")
     train.add_argument("--method", default="batch", choices=("batch", "incremental"),
                        help="batch iRPROP (default) or the paper's incremental backprop")
     train.add_argument("--epochs", type=integer(1, 10**7), default=2000,
@@ -44,11 +53,29 @@ def register(sub: Any) -> None:
     train.set_defaults(func=train_command)
 
 
+ARCHES = ("12-3-1", "tdnn")
+TDNN_DELAYS = (5, 10)
+
+
+def _delays(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected ticks like 5,10, got {text!r}") from None
+    if not all(1 <= v <= MAX_DELAY for v in values) or len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"each delay a distinct whole number of ticks in "
+                                         f"1..{MAX_DELAY}, got {text!r}")
+    return values
+
+
 def train_command(args: argparse.Namespace) -> int:
     from runbot_hw.progress import Progress
     from runbot_hw.train import load_dataset, train, weights_yaml
     from runbot_hw.yamlfile import write_yaml
 
+    if args.delays is not None and args.arch != "tdnn":
+        raise ConfigError("train-im --delays belongs to --arch tdnn")
+    delays = (args.delays or TDNN_DELAYS) if args.arch == "tdnn" else ()
     check_output(args.out, "train-im --out", *args.logs)
     check_output(args.plot, "train-im --plot", *args.logs, args.out)
     data = load_dataset(args.logs, skip_s=args.skip)
@@ -61,11 +88,12 @@ def train_command(args: argparse.Namespace) -> int:
 
     result = train(data, inputs=args.inputs, method=args.method, epochs=args.epochs,
                    restarts=args.restarts, seed=args.seed, max_patterns=args.max_patterns,
-                   rate=args.learning_rate, center_bias=args.center_bias, progress=progress)
+                   rate=args.learning_rate, center_bias=args.center_bias, progress=progress,
+                   delays=delays)
     name = args.name or args.out.stem
     write_yaml(args.out, weights_yaml(result, name, args.logs, args.method, args.epochs),
                f"Forward internal model trained by runbot train-im ({args.method}, "
-               f"{args.inputs})")
+               f"{args.inputs}, {args.arch}{' ' + ','.join(map(str, delays)) if delays else ''})")
     print(f"train MSE {result.train_mse:.5f}, held-out MSE {result.test_mse:.5f} "
           f"({result.seconds:.1f} s); weights: {args.out}")
     if args.plot:

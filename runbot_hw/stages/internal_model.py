@@ -28,6 +28,24 @@ ANGLE_INPUTS: tuple[str, ...] = ("lhip", "lknee", "rhip", "rknee")
 ALL_INPUTS: tuple[str, ...] = MOTOR_INPUTS + ANGLE_INPUTS
 DEFAULT_ANGLE_RANGE_DEG = JOINT_RANGE_DEG
 """The default normalisation range of each angle input: the joint's mechanical range."""
+DELAY_MARK = "@"
+"""``em_lhip@10``: the input ``em_lhip`` as it was 10 ticks ago (a time-delay network, the
+forward model with memory; the plain name is the current tick)."""
+MAX_DELAY = 250
+
+
+def split_input(name: str) -> tuple[str, int]:
+    """``"em_lhip@10"`` → ``("em_lhip", 10)``; ``"em_lhip"`` → ``("em_lhip", 0)``; a delay
+    that is not a whole number in 1..MAX_DELAY gives −1."""
+    base, mark, delay = name.partition(DELAY_MARK)
+    if not mark:
+        return base, 0
+    return base, int(delay) if delay.isdigit() and 1 <= int(delay) <= MAX_DELAY else -1
+
+
+def delayed_inputs(names: tuple[str, ...], delays: tuple[int, ...]) -> tuple[str, ...]:
+    """The inputs ``names`` now, then each of them ``d`` ticks ago for each delay."""
+    return (*names, *(f"{n}{DELAY_MARK}{d}" for d in delays for n in names))
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,9 +82,14 @@ class IMWeights:
     def shape_problems(self) -> list[str]:
         """What is wrong with the shapes, naming the part."""
         problems = []
-        unknown = [name for name in self.inputs if name not in ALL_INPUTS]
+        unknown = [name for name in self.inputs if split_input(name)[0] not in ALL_INPUTS]
         if unknown:
-            problems.append(f"inputs: unknown names {unknown}; known: {', '.join(ALL_INPUTS)}")
+            problems.append(f"inputs: unknown names {unknown}; known: {', '.join(ALL_INPUTS)}"
+                            f", each optionally {DELAY_MARK}D, D ticks ago")
+        bad = [name for name in self.inputs if split_input(name)[1] < 0]
+        if bad:
+            problems.append(f"inputs: {bad}: a delay is a whole number of ticks, "
+                            f"1..{MAX_DELAY}")
         if len(set(self.inputs)) != len(self.inputs):
             problems.append("inputs: names repeat")
         if not self.hidden:
@@ -91,33 +114,57 @@ def normalise_angle(angle_deg: float, lo: float, hi: float) -> float:
     return -1.0 if x < -1.0 else 1.0 if x > 1.0 else x
 
 
+CANDIDATES = 12
+"""Values per tick the builder chooses from: u_EM per joint (0–3), u_FM (4–7), angles (8–11)."""
+
+
 class InputBuilder:
     """Turns leg outputs and joint angles into the model's input vector, in the weights'
-    order. Built once per weights file so the tick does no name look-ups."""
+    order. Built once per weights file so the tick does no name look-ups.
+
+    A model with delayed inputs (``name@D``) needs the past: :meth:`with_history` takes and
+    returns the last :attr:`max_delay` ticks' values, newest first, as one flat tuple (the
+    pipeline carries it in its state). Before there is a past, the first tick's values stand
+    in for it."""
 
     def __init__(self, weights: IMWeights) -> None:
         ranges = {k: (lo, hi) for k, lo, hi in weights.angle_range_deg}
         self._ranges = tuple(ranges.get(name, DEFAULT_ANGLE_RANGE_DEG[name])
                              for name in ANGLE_INPUTS)
-        # Candidates in one tuple: u_EM per joint (0–3), u_FM (4–7), normalised angles (8–11).
         order = []
         for name in weights.inputs:
-            if name in MOTOR_INPUTS:
-                i = MOTOR_INPUTS.index(name)
-                order.append((0 if i % 2 == 0 else 4) + i // 2)
+            base, delay = split_input(name)
+            if base in MOTOR_INPUTS:
+                i = MOTOR_INPUTS.index(base)
+                slot = (0 if i % 2 == 0 else 4) + i // 2
             else:
-                order.append(8 + ANGLE_INPUTS.index(name))
+                slot = 8 + ANGLE_INPUTS.index(base)
+            order.append(delay * CANDIDATES + slot)
+        self.max_delay = max(order) // CANDIDATES
         pick = operator.itemgetter(*order)
         self._pick: Callable[[tuple[float, ...]], tuple[float, ...]] = (
             pick if len(order) > 1 else lambda values: (pick(values),))
 
-    def __call__(self, leg: LegOutputs, angles_deg: tuple[float, ...]) -> tuple[float, ...]:
+    def candidates(self, leg: LegOutputs, angles_deg: tuple[float, ...]) -> tuple[float, ...]:
         (lo0, hi0), (lo1, hi1), (lo2, hi2), (lo3, hi3) = self._ranges
-        return self._pick((
+        return (
             *leg.u_em, *leg.u_fm,
             normalise_angle(angles_deg[0], lo0, hi0), normalise_angle(angles_deg[1], lo1, hi1),
             normalise_angle(angles_deg[2], lo2, hi2), normalise_angle(angles_deg[3], lo3, hi3),
-        ))
+        )
+
+    def __call__(self, leg: LegOutputs, angles_deg: tuple[float, ...]) -> tuple[float, ...]:
+        """The inputs of a model without delays."""
+        return self._pick(self.candidates(leg, angles_deg))
+
+    def with_history(self, leg: LegOutputs, angles_deg: tuple[float, ...],
+                     history: tuple[float, ...]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The inputs, and the history for the next tick."""
+        now = self.candidates(leg, angles_deg)
+        if not history:
+            history = now * self.max_delay
+        values = now + history
+        return self._pick(values), values[:CANDIDATES * self.max_delay]
 
 
 def forward(weights: IMWeights, x: tuple[float, ...]) -> float:
