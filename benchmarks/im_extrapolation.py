@@ -1,7 +1,7 @@
 """Why an IM that fits the level as well as the shipped one may not climb: what it predicts on
 the slope.
 
-    .venv/bin/python benchmarks/im_extrapolation.py [--seed 0]
+    .venv/bin/python benchmarks/im_extrapolation.py [--seed 0] [--im F.yaml ...]
 
 1. Three level walks at w = 0 (seeds 0-2) and one walk up track #1 at w = 0 (seed 3, which
    falls back), logged.
@@ -12,6 +12,7 @@ the slope.
 3. Their MSE on each level walk (held out except the first) against the shipped IM's, and
    their mean prediction error a_AS − a_IM on track #1 by fifths of the walk up to the fall:
    the body controller leans on that error, so an IM that predicts the slope leaves it none.
+   ``--im`` adds IM files to the table (any input set or delays).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 from online_im import BASE, CONFIG, random_im  # noqa: E402
 
+from runbot_hw.config import load_im  # noqa: E402
 from runbot_hw.stages.internal_model import (  # noqa: E402
     MOTOR_INPUTS,
     IMLearning,
@@ -61,12 +63,14 @@ def learn(data: Dataset, im: IMWeights) -> IMWeights:
 
 
 def errors(data: Dataset, im: IMWeights) -> np.ndarray:
+    """a_AS − a_IM per pattern (a delayed input from the same log, Dataset.columns)."""
     return data.y - np.array([forward(im, x) for x in rows(data, im)])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seed", type=int, default=0, help="the random IM's seed")
+    ap.add_argument("--im", type=Path, nargs="*", default=[], help="more IM files to compare")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         level = [walk("level", s, Path(tmp)) for s in range(3)]
@@ -76,7 +80,8 @@ def main() -> None:
                          hidden=tuple(row[:len(MOTOR_INPUTS)] + row[-1:] for row in
                                       BASE.im.hidden))
     models = {"shipped IM": BASE.im, "EKF, all 12 inputs": learn(level[0], both),
-              "EKF, motor inputs only": learn(level[0], random_im(args.seed, motor_like))}
+              "EKF, motor inputs only": learn(level[0], random_im(args.seed, motor_like)),
+              **{str(path): load_im(path) for path in args.im}}
     print("| IM | MSE, level seed 0 (learned on) / 1 / 2 | track #1 at w = 0: mean a_AS − a_IM "
           "by fifths up to the fall |")
     print("|---|---|---|")

@@ -18,7 +18,11 @@ def register(sub: Any) -> None:
         "shuffle, weights from [0.01, 0.05], target = a_AS of the next tick; incremental "
         "backpropagation (weights updated after each pattern) or batch iRPROP (fast); "
         "several seeds, the best on held-out logs kept. The logs must be walks with the UBC "
-        "fixed at zero (w = 0), e.g. from `runbot experiment walks`.")
+        "fixed at zero (w = 0), e.g. from `runbot experiment walks`. For a model the body "
+        "controller can climb with, stop early: --method incremental --epochs 60 "
+        "--center-bias (how the shipped IM was trained); trained to convergence the model "
+        "learns to predict a slope's lean from the joint angles and leaves eq. (2) no error "
+        "(docs/experiments.md, the online IM).")
     train.add_argument("logs", nargs="+", type=Path, metavar="LOG",
                        help="MCAP logs of level walks (the last one is held out)")
     add_out(train, "the weights file to write", required=True, metavar="YAML")
