@@ -333,6 +333,20 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
     return best
 
 
+SLOPE_ERROR_CLIMBS = 0.15
+"""On the simulated robot, IMs whose slope error (:func:`slope_error`) was at least this
+climbed track #1 at w = 0.05 in 18-20 of 20 runs; those at 0.04 or below in 0-10 of 20
+(docs/experiments.md, the online IM). A guide, measured on nine IMs, not a law."""
+
+
+def slope_error(result: TrainResult, data: Dataset) -> float:
+    """The mean prediction error a_AS − a_IM over the last fifth of a walk up a slope with the
+    UBC fixed (up to its fall): the signal eq. (2) would lean on there. An IM that has learned
+    to predict the lean from the joint angles leaves it near zero."""
+    error = data.y - result.network.forward(data.columns(result.inputs))[2]
+    return float(np.mean(error[len(error) * 4 // 5:]))
+
+
 def weights_yaml(result: TrainResult, name: str, logs: Sequence[Path], method: str,
                  epochs: int) -> dict[str, Any]:
     """The calibration/im/<name>.yaml layout, with how it was trained."""

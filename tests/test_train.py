@@ -187,3 +187,24 @@ def test_train_im_tdnn_runs_in_the_pipeline_and_replays(walk_logs, tmp_path, cap
     assert main(["train-im", str(walk_logs[0]), "-o", str(tmp_path / "x.yaml"),
                  "--delays", "3"]) == 2
     assert "--delays belongs to --arch tdnn" in capsys.readouterr().err
+
+
+def test_train_im_reports_the_slope_error_of_a_slope_log(walk_logs, tmp_path, capsys):
+    """--slope-log: the mean a_AS − a_IM over the log's last fifth, printed and kept."""
+    out = tmp_path / "im.yaml"
+    assert main(["train-im", *map(str, walk_logs[:2]), "-o", str(out), "--epochs", "30",
+                 "--restarts", "1", "--slope-log", str(walk_logs[2])]) == 0
+    printed = capsys.readouterr().out
+    kept = yaml.safe_load(out.read_text())["training"]["slope_error_last_fifth"]
+    im = load_im(out)
+    data = load_dataset(walk_logs[2:])
+    errors = data.y - np.array([forward(im, tuple(x)) for x in data.columns(im.inputs)])
+    assert kept == pytest.approx(float(np.mean(errors[len(errors) * 4 // 5:])), abs=1e-9)
+    assert f"{kept:+.3f}" in printed and "slope error over the last fifth" in printed
+    moving = tmp_path / "moving"
+    config = replace(load_config(), log_dir=moving, w=0.05)
+    moved = run_trial(config, track="level", seed=0, duration_s=3.0,
+                      pipeline=build_pipeline(config)).log
+    assert main(["train-im", str(walk_logs[0]), "-o", str(tmp_path / "x.yaml"),
+                 "--slope-log", str(moved)]) == 2
+    assert "the UBC moved" in capsys.readouterr().err

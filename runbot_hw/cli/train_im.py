@@ -52,6 +52,11 @@ def register(sub: Any) -> None:
                        help="after training, set the output bias so the mean residual on the "
                        "training patterns is zero (what a converged fit has; any offset makes "
                        "eq. (2) drift the UBC on the level)")
+    train.add_argument("--slope-log", type=Path, metavar="LOG",
+                       help="a walk up a slope with the UBC fixed (w = 0, until it falls): "
+                       "prints the trained model's mean prediction error over its last "
+                       "fifth, the signal eq. (2) leans on (on the simulated robot ≥ 0.15 "
+                       "climbed, ≤ 0.04 did not), and keeps it in the weights file")
     train.add_argument("--name", help="model name (default: the output file's stem)")
     train.add_argument("--plot", type=Path, metavar="PNG", help="plot the learning curve")
     train.set_defaults(func=train_command)
@@ -74,7 +79,7 @@ def _delays(text: str) -> tuple[int, ...]:
 
 def train_command(args: argparse.Namespace) -> int:
     from runbot_hw.progress import Progress
-    from runbot_hw.train import load_dataset, train, weights_yaml
+    from runbot_hw.train import SLOPE_ERROR_CLIMBS, load_dataset, slope_error, train, weights_yaml
     from runbot_hw.yamlfile import write_yaml
 
     if args.delays is not None and args.arch != "tdnn":
@@ -83,6 +88,7 @@ def train_command(args: argparse.Namespace) -> int:
     check_output(args.out, "train-im --out", *args.logs)
     check_output(args.plot, "train-im --plot", *args.logs, args.out)
     data = load_dataset(args.logs, skip_s=args.skip)
+    slope = load_dataset([args.slope_log], skip_s=args.skip) if args.slope_log else None
     log.info(f"{len(data.y)} patterns from {len(args.logs)} log(s)")
     bar = Progress("train-im")
 
@@ -95,11 +101,21 @@ def train_command(args: argparse.Namespace) -> int:
                    rate=args.learning_rate, center_bias=args.center_bias, progress=progress,
                    delays=delays)
     name = args.name or args.out.stem
-    write_yaml(args.out, weights_yaml(result, name, args.logs, args.method, args.epochs),
+    weights = weights_yaml(result, name, args.logs, args.method, args.epochs)
+    if slope is not None:
+        weights["training"]["slope_log"] = str(args.slope_log)
+        weights["training"]["slope_error_last_fifth"] = error = slope_error(result, slope)
+    write_yaml(args.out, weights,
                f"Forward internal model trained by runbot train-im ({args.method}, "
                f"{args.inputs}, {args.arch}{' ' + ','.join(map(str, delays)) if delays else ''})")
     print(f"train MSE {result.train_mse:.5f}, held-out MSE {result.test_mse:.5f} "
           f"({result.seconds:.1f} s); weights: {args.out}")
+    if slope is not None:
+        verdict = ("leaves eq. (2) its signal" if error >= SLOPE_ERROR_CLIMBS else
+                   "below what climbed, the model predicts part of the slope away: try "
+                   "--method incremental --epochs 60 --center-bias")
+        print(f"slope error over the last fifth of {args.slope_log}: {error:+.3f} "
+              f"(≥ {SLOPE_ERROR_CLIMBS:g} climbed on the simulated robot): {verdict}")
     if args.plot:
         from runbot_hw.plots import plot_curves
 
