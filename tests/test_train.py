@@ -208,3 +208,15 @@ def test_train_im_reports_the_slope_error_of_a_slope_log(walk_logs, tmp_path, ca
     assert main(["train-im", str(walk_logs[0]), "-o", str(tmp_path / "x.yaml"),
                  "--slope-log", str(moved)]) == 2
     assert "the UBC moved" in capsys.readouterr().err
+
+
+def test_train_im_never_writes_over_its_slope_log(walk_logs, tmp_path, capsys):
+    slope = tmp_path / "slope.mcap"
+    slope.write_bytes(walk_logs[2].read_bytes())
+    before = slope.read_bytes()
+    common = ["train-im", str(walk_logs[0]), "--slope-log", str(slope), "--epochs", "2",
+              "--restarts", "1"]
+    for outputs in (["-o", str(slope)], ["-o", str(tmp_path / "im.yaml"), "--plot", str(slope)]):
+        assert main([*common, *outputs]) == 2
+        assert "would overwrite the input" in capsys.readouterr().err
+    assert slope.read_bytes() == before

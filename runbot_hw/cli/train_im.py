@@ -85,8 +85,8 @@ def train_command(args: argparse.Namespace) -> int:
     if args.delays is not None and args.arch != "tdnn":
         raise ConfigError("train-im --delays belongs to --arch tdnn")
     delays = (args.delays or TDNN_DELAYS) if args.arch == "tdnn" else ()
-    check_output(args.out, "train-im --out", *args.logs)
-    check_output(args.plot, "train-im --plot", *args.logs, args.out)
+    check_output(args.out, "train-im --out", *args.logs, args.slope_log)
+    check_output(args.plot, "train-im --plot", *args.logs, args.slope_log, args.out)
     data = load_dataset(args.logs, skip_s=args.skip)
     slope = load_dataset([args.slope_log], skip_s=args.skip) if args.slope_log else None
     log.info(f"{len(data.y)} patterns from {len(args.logs)} log(s)")
