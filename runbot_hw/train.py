@@ -27,10 +27,10 @@ from runbot_hw.stages.internal_model import (
     ALL_INPUTS,
     ANGLE_INPUTS,
     DEFAULT_ANGLE_RANGE_DEG,
-    MAX_DELAY,
     MOTOR_INPUTS,
     IMWeights,
     delayed_inputs,
+    delays_problem,
     split_input,
 )
 
@@ -279,11 +279,9 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
         raise ConfigError(f"--inputs must be one of {', '.join(INPUT_SETS)}, got {inputs!r}")
     if method not in ("batch", "incremental"):
         raise ConfigError(f"--method must be batch or incremental, got {method!r}")
-    bad = [d for d in delays if not 1 <= d <= MAX_DELAY] or \
-        [d for d in set(delays) if list(delays).count(d) > 1]
-    if bad:
-        raise ConfigError(f"--delays: each a distinct whole number of ticks in 1..{MAX_DELAY}, "
-                          f"got {list(delays)}")
+    problem = delays_problem(tuple(delays))
+    if problem:
+        raise ConfigError(f"--delays: {problem}")
     names = delayed_inputs(INPUT_SETS[inputs], tuple(delays))
     x, y = data.columns(names), data.y
     groups = np.unique(data.groups)

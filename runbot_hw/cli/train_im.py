@@ -8,7 +8,7 @@ from typing import Any
 
 from runbot_hw.cli.common import add_out, check_output, integer, log, number, positive, seed
 from runbot_hw.errors import ConfigError
-from runbot_hw.stages.internal_model import MAX_DELAY
+from runbot_hw.stages.internal_model import delays_problem
 
 
 def register(sub: Any) -> None:
@@ -71,9 +71,9 @@ def _delays(text: str) -> tuple[int, ...]:
         values = tuple(int(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected ticks like 5,10, got {text!r}") from None
-    if not all(1 <= v <= MAX_DELAY for v in values) or len(set(values)) != len(values):
-        raise argparse.ArgumentTypeError(f"each delay a distinct whole number of ticks in "
-                                         f"1..{MAX_DELAY}, got {text!r}")
+    problem = delays_problem(values)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
     return values
 
 

@@ -43,6 +43,13 @@ def split_input(name: str) -> tuple[str, int]:
     return base, int(delay) if delay.isdigit() and 1 <= int(delay) <= MAX_DELAY else -1
 
 
+def delays_problem(delays: tuple[int, ...]) -> str | None:
+    """What is wrong with a list of delays (ticks), or None: each in 1..MAX_DELAY, distinct."""
+    if all(1 <= d <= MAX_DELAY for d in delays) and len(set(delays)) == len(delays):
+        return None
+    return f"each delay a distinct whole number of ticks in 1..{MAX_DELAY}, got {list(delays)}"
+
+
 def delayed_inputs(names: tuple[str, ...], delays: tuple[int, ...]) -> tuple[str, ...]:
     """The inputs ``names`` now, then each of them ``d`` ticks ago for each delay."""
     return (*names, *(f"{n}{DELAY_MARK}{d}" for d in delays for n in names))
