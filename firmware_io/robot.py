@@ -19,3 +19,11 @@ UBC_RANGE_DEG: tuple[float, float] = (19.0, 157.4)
 
 UBC_PULSE_US: tuple[float, float] = (600.0, 2400.0)
 """The servo's nominal pulse widths at the UBC's two ends (µs)."""
+
+V_AS_AT_REST = 0.25
+"""The accelerometer chain's target: V_AS (the input of eq. 3) reads this at rest, level."""
+V_AS_PER_MS2 = 0.1
+"""… and changes by this many volts per m/s² of forward specific force. The walking trunk
+leans back (≈ 17° on the simulated robot), so the level walk's mean sits near 0.53 V, inside
+eq. (3)'s graded window (0.28–1.05 V, runbot-robot.md §6b); fitted to the paper
+(docs/experiments.md, issue 15), the real robot's chain is not published."""

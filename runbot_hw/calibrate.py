@@ -33,7 +33,13 @@ from pathlib import Path
 from typing import Any
 
 from firmware_io.board import Board
-from firmware_io.robot import JOINT_RANGE_DEG, UBC_PULSE_US, UBC_RANGE_DEG
+from firmware_io.robot import (
+    JOINT_RANGE_DEG,
+    UBC_PULSE_US,
+    UBC_RANGE_DEG,
+    V_AS_AT_REST,
+    V_AS_PER_MS2,
+)
 from firmware_io.samples import FEET, JOINTS, PULSE_RANGE_US, RawCommand
 from runbot_hw import __version__
 from runbot_hw.errors import RunbotError
@@ -104,8 +110,8 @@ class Procedure:
     drive_s: float = 1.5
     settle_s: float = 2.0
     accel_sensitivity_v_per_ms2: float = 0.0306
-    v_as_per_ms2: float = 0.2
-    v_as_at_rest: float = 0.5
+    v_as_per_ms2: float = V_AS_PER_MS2
+    v_as_at_rest: float = V_AS_AT_REST
     ubc: Mapping[str, float] = field(default_factory=lambda: {
         "min_deg": UBC_RANGE_DEG[0], "max_deg": UBC_RANGE_DEG[1],
         "pulse_us_at_min": UBC_PULSE_US[0], "pulse_us_at_max": UBC_PULSE_US[1]})

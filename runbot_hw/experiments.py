@@ -24,6 +24,10 @@ import numpy as np
 from firmware_io.sim.tracks import SECTIONS, track
 from runbot_hw.config import load_config
 from runbot_hw.errors import ConfigError
+from runbot_hw.stages.ico import IcoSettings
+
+ICO_DEFAULTS = IcoSettings()
+"""The ICO rule's defaults (stages.ico.IcoSettings), for learn-w and its command line."""
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -131,7 +135,9 @@ class TrialSpec:
     lean_deg: float | None = None
     lean_from_m: float = 0.0
     x1_tau_s: float | None = None
-    """If given, the result carries ICO's predictive signal at the trial's end (stages.ico)."""
+    """If given, the result carries ICO's predictive signal (stages.ico) ``x1_lead_s`` before
+    the trial's end."""
+    x1_lead_s: float = 0.0
     slope_deg: float | None = None
     """The slope of ``track="ramp"``."""
     learn_im_rate: float | None = None
@@ -180,7 +186,8 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
     if spec.x1_tau_s is not None:
         from runbot_hw.stages.ico import predictive_signal
 
-        extra["x1"] = predictive_signal(s.a_as, s.a_im, 1.0 / config.rate_hz, spec.x1_tau_s)
+        extra["x1"] = predictive_signal(s.a_as, s.a_im, 1.0 / config.rate_hz, spec.x1_tau_s,
+                                        spec.x1_lead_s)
     return {
         **result.outcome.as_dict(), "track": spec.track, "seed": spec.seed, "w": spec.w,
         "slope": spec.slope_deg, "log": str(result.log) if result.log else None,
@@ -385,9 +392,10 @@ class LearnWSpec:
     trials: int
     seed: int = 0
     w0: float = 0.0
-    mu: float = 0.15
-    tau_s: float = 1.0
-    w_max: float = 0.2
+    mu: float = ICO_DEFAULTS.mu
+    tau_s: float = ICO_DEFAULTS.tau_s
+    w_max: float = ICO_DEFAULTS.w_max
+    lead_s: float = ICO_DEFAULTS.lead_s
     im: str | None = None
     duration_s: float = 60.0
     slope_deg: float | None = None
@@ -403,11 +411,12 @@ def learn_w(spec: LearnWSpec,
     Then the learned w walks 60 s on the level: where the UBC goes (``level``)."""
     from runbot_hw.stages.ico import IcoSettings, ico_update, reflex
 
-    settings = IcoSettings(spec.mu, spec.tau_s, spec.w_max)
+    settings = IcoSettings(spec.mu, spec.tau_s, spec.lead_s, spec.w_max)
     w, rows = spec.w0, []
     for k in range(spec.trials):
         r = run_spec(TrialSpec(spec.config, spec.track, spec.seed + k, w, spec.duration_s,
                                im=spec.im, x1_tau_s=settings.tau_s,
+                               x1_lead_s=settings.lead_s,
                                slope_deg=spec.slope_deg, log_dir=spec.log_dir))
         w_after = ico_update(w, r["x1"], reflex(r["fell"], r["fall_direction"]), settings)
         rows.append({"trial": k + 1, "seed": spec.seed + k, "w": w, "log": r["log"],
@@ -417,7 +426,8 @@ def learn_w(spec: LearnWSpec,
         w = w_after
         if progress:
             progress(f"learn-w track {spec.track}", k + 1, spec.trials)
-    result = {"track": spec.track, "mu": spec.mu, "tau_s": spec.tau_s, "w_max": spec.w_max,
+    result = {"track": spec.track, "mu": spec.mu, "tau_s": spec.tau_s, "lead_s": spec.lead_s,
+              "w_max": spec.w_max,
               "w0": spec.w0, "trials": rows, "w_learned": w}
     if not spec.level_check:
         return result

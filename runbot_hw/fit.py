@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_io.robot import V_AS_AT_REST, V_AS_PER_MS2
+from firmware_io.sim.board import ACCEL_BW_HZ
 from runbot_hw.errors import ConfigError, RunbotError
 from runbot_hw.experiments import Executor, exp1, walk_results
 
@@ -47,8 +49,9 @@ class Parameter:
 
 
 PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
-    Parameter("accel_bw_hz", "Hz", 0.5, 1600.0, None, "board",
-              "ADXL335 datasheet: output bandwidth 5 µF / C_X (0.5–1600 Hz); none = ideal"),
+    Parameter("accel_bw_hz", "Hz", 0.5, 1600.0, ACCEL_BW_HZ, "board",
+              "ADXL335 datasheet: output bandwidth 5 µF / C_X (0.5–1600 Hz); 1600 is "
+              "nearly the ideal sensor at the 1 kHz physics step"),
     Parameter("pitch_damping", "N·m·s", 0.0, 0.05, 0.0, "board",
               "boom bearing friction on the trunk's pitch; not found for the real boom "
               "(runbot-robot.md §6b), lpzrobots models it free"),
@@ -56,15 +59,16 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
               "the trunk's centre of mass forward of the hip axis; runbot.xml's 0.0253 m is "
               "[6a]'s, the real robot's is not published; none = the model's"),
     Parameter("hip_gear_nm", "N·m", 0.2, 1.5, None, "board",
-              "the hip motors' stall torque; [6a] 0.4, the model 0.6 (firmware_io/sim/README.md); "
-              "the real servo's is not published; none = the model's"),
+              "the hip motors' stall torque; [6a] 0.4, the model 1.3 (fitted, "
+              "firmware_io/sim/README.md); the real servo's is not published; none = the "
+              "model's"),
     Parameter("hip_damping_nms", "N·m·s", 0.01, 0.3, None, "board",
               "the hip motors' back-EMF damping: no-load speed = stall torque / damping, "
-              "RunBot II's model 5.8 rad/s (runbot-robot.md §1.4); none = the model's 0.07"),
-    Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, 0.2, "calibration",
+              "RunBot II's model 5.8 rad/s (runbot-robot.md §1.4); none = the model's 0.15"),
+    Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, V_AS_PER_MS2, "calibration",
               "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
               "(runbot-robot.md §6b), the real scale is not published"),
-    Parameter("v_as_at_rest", "V", -0.5, 1.5, 0.5, "calibration",
+    Parameter("v_as_at_rest", "V", -0.5, 1.5, V_AS_AT_REST, "calibration",
               "the chain's V_AS at 0 m/s² (its offset); the walking trunk leans back, so "
               "the level walk's mean sits above it; the real offset is not published"),
 )}
@@ -99,7 +103,7 @@ class FitSettings:
 
 def parse_grid(text: str) -> list[dict[str, float | None]]:
     """``name=v1,v2;name=v3`` → every combination; ``none`` where a parameter allows it
-    (``accel_bw_hz=none``: the ideal sensor). Unnamed parameters keep their defaults."""
+    (``hip_gear_nm=none``: the model's own). Unnamed parameters keep their defaults."""
     axes: dict[str, list[float | None]] = {}
     for part in filter(None, (p.strip() for p in text.split(";"))):
         name, sep, values = part.partition("=")

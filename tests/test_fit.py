@@ -18,17 +18,18 @@ from runbot_hw.errors import ConfigError
 
 
 def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
-    rows = fit.parse_grid("accel_bw_hz=none,10; v_as_per_ms2=0.2,0.1,0.05")
+    rows = fit.parse_grid("accel_bw_hz=1600,10; v_as_per_ms2=0.2,0.1,0.05")
     assert len(rows) == 6
     rest = {"pitch_damping": 0.0, "trunk_com_x_m": None, "hip_gear_nm": None,
-            "hip_damping_nms": None, "v_as_at_rest": 0.5}
-    assert rows[0] == {"accel_bw_hz": None, "v_as_per_ms2": 0.2, **rest}
+            "hip_damping_nms": None, "v_as_at_rest": 0.25}
+    assert rows[0] == {"accel_bw_hz": 1600.0, "v_as_per_ms2": 0.2, **rest}
     assert rows[-1] == {"accel_bw_hz": 10.0, "v_as_per_ms2": 0.05, **rest}
     assert len({fit.key_of(r) for r in rows}) == 6
 
 
 @pytest.mark.parametrize(("grid", "names"), [
     ("mass=1", "mass"), ("accel_bw_hz", "accel_bw_hz"), ("pitch_damping=none", "pitch_damping"),
+    ("accel_bw_hz=none", "not a number"),
     ("accel_bw_hz=2000", "outside"), ("v_as_per_ms2=abc", "not a number"),
     ("accel_bw_hz=5;accel_bw_hz=10", "twice")])
 def test_a_bad_grid_is_refused_by_name(grid, names):
@@ -73,7 +74,7 @@ def test_a_fit_journals_each_candidate_and_a_rerun_skips_it(tmp_path):
     assert math.isfinite(row["loss"]) and set(row["measures"]["im_mse"]) == {
         "both", "sensors", "motor"}
     calibration = (tmp_path / row["key"] / "calibration.yaml").read_text()
-    assert "v_as_at_rest 0.5" in calibration and "scale" in calibration
+    assert "v_as_at_rest 0.25" in calibration and "scale" in calibration
     again = fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
     assert again == rows and len(journal.read_text().splitlines()) == 1
     journal.write_text(lines[0] + "\n{not json\n")
@@ -96,8 +97,8 @@ def test_experiment_fit_refuses_a_bad_grid_in_one_line(tmp_path, capsys):
     assert "trunk_mass" in err and "Traceback" not in err
 
 
-def walk_accel(url: str, ticks: int = 400) -> np.ndarray:
-    board = open_board(url, rate_hz=250.0).open()
+def walk_accel(url: str, ticks: int = 400, **overrides: object) -> np.ndarray:
+    board = open_board(url, rate_hz=250.0, **overrides).open()
     volts = []
     for _ in range(ticks):
         volts.append(board.read().analog["accel"])
@@ -107,10 +108,12 @@ def walk_accel(url: str, ticks: int = 400) -> np.ndarray:
 
 
 def test_the_accelerometers_output_filter_smooths_what_the_board_reads():
-    ideal = walk_accel("sim://?seed=1&noise=0")
+    ideal = walk_accel("sim://?seed=1&noise=0", accel_bw_hz=None)  # no filter: code only
     wide = walk_accel("sim://?seed=1&noise=0&accel_bw_hz=1600")
+    default = walk_accel("sim://?seed=1&noise=0")  # 5 Hz
     narrow = walk_accel("sim://?seed=1&noise=0&accel_bw_hz=2")
     assert np.max(np.abs(wide - ideal)) < 0.2 * np.ptp(ideal)  # 1600 Hz: nearly ideal
+    assert np.std(np.diff(default)) < 0.5 * np.std(np.diff(ideal))
     assert np.std(np.diff(narrow)) < 0.3 * np.std(np.diff(ideal))
 
 

@@ -168,7 +168,10 @@ def test_a_diverging_rate_never_reaches_the_outputs():
     config = load_config()
     wild = replace(build_pipeline(config).with_w(0.05),
                    im_learning=IMLearning(rate=10.0, gate_n=None))
-    run = run_trial(config, track="level", seed=0, duration_s=4.0, log=False, pipeline=wild)
+    # the UBC held at its zero, so the wild commands the controller computes cannot tip the
+    # robot: the walk may end only by a fault
+    run = run_trial(config, track="level", seed=0, duration_s=4.0, log=False, pipeline=wild,
+                    board_options={"lean_deg": 53.6})
     assert all(math.isfinite(v) for v in run.series.a_im)
     assert all(math.isfinite(v) for v in run.series.ubc_deg)
     assert len(run.series.a_im) == 1000  # no fault ended the walk early

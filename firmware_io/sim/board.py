@@ -17,12 +17,13 @@ paper's fixed-lean trials).
 
 Physical parameters the fit moves (``runbot experiment fit``; firmware_io/sim/README.md cites
 each): ``accel_bw_hz`` is the accelerometer's output filter (an ADXL335's bandwidth, set by its
-capacitor: 5 µF / C), a first-order low-pass applied at every physics step (default: none, the
-ideal sensor sampled at the tick); ``pitch_damping`` is the boom's friction against the trunk's
-pitch in N·m·s (default 0, a free bearing); ``trunk_com_x_m`` moves the trunk's centre of mass
-forward of the hip axis (default 0.0253 m, runbot.xml), which sets how far the walking trunk
-leans back; ``hip_gear_nm`` and ``hip_damping_nms`` are the hip motors' stall torque and
-back-EMF damping (defaults 0.6 and 0.07, runbot.xml: no-load speed = their ratio).
+capacitor: 5 µF / C), a first-order low-pass applied at every physics step (default 5 Hz, a 1 µF
+capacitor; ``None`` in code is the ideal sensor sampled at the tick); ``pitch_damping`` is the
+boom's friction against the trunk's pitch in N·m·s (default 0, a free bearing);
+``trunk_com_x_m`` moves the trunk's centre of mass forward of the hip axis (default 0.0253 m,
+runbot.xml), which sets how far the walking trunk leans back; ``hip_gear_nm`` and
+``hip_damping_nms`` are the hip motors' stall torque and back-EMF damping (defaults 1.3 and
+0.15, runbot.xml: no-load speed = their ratio).
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -71,6 +72,12 @@ PHYSICS_RANGES = {
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
 physically chosen ranges are narrower: runbot_hw/fit.py)."""
+
+
+ACCEL_BW_HZ = 5.0
+"""The accelerometer's output filter by default (fitted to the paper, firmware_io/sim/README.md)."""
+PHYSICS_DEFAULTS: dict[str, float] = {"accel_bw_hz": ACCEL_BW_HZ, "pitch_damping": 0.0}
+"""The physical parameters whose default is not the model's own (None: runbot.xml's)."""
 
 
 CHANNELS = (*JOINTS, "lfoot", "rfoot", "accel")
@@ -126,7 +133,7 @@ class SimBoard(Board):
         lean_from_m: float = 0.0,
         jig: bool = False,
         slope: float | None = None,
-        accel_bw_hz: float | None = None,
+        accel_bw_hz: float | None = ACCEL_BW_HZ,
         pitch_damping: float = 0.0,
         trunk_com_x_m: float | None = None,
         hip_gear_nm: float | None = None,
@@ -188,8 +195,8 @@ class SimBoard(Board):
             "lean_from_m": option(options, "lean_from_m", float, 0.0, 0.0, 1000.0),
             "jig": option(options, "jig", flag, False),
             "slope": option(options, "slope", float, None, *tracks.RAMP_SLOPE_DEG),
-            **{name: option(options, name, float, 0.0 if name == "pitch_damping" else None,
-                            lo, hi) for name, (lo, hi, _unit) in PHYSICS_RANGES.items()},
+            **{name: option(options, name, float, PHYSICS_DEFAULTS.get(name), lo, hi)
+               for name, (lo, hi, _unit) in PHYSICS_RANGES.items()},
         }
         kwargs.update(overrides)
         return cls(**kwargs)

@@ -13,7 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_io.robot import JOINT_RANGE_DEG, UBC_PULSE_US, UBC_RANGE_DEG
+from firmware_io.robot import (
+    JOINT_RANGE_DEG,
+    UBC_PULSE_US,
+    UBC_RANGE_DEG,
+    V_AS_AT_REST,
+    V_AS_PER_MS2,
+)
 
 JOINTS = ("lhip", "lknee", "rhip", "rknee")
 MID_DEG = {"lhip": 90.0, "rhip": 90.0, "lknee": 135.0, "rknee": 135.0}
@@ -73,10 +79,6 @@ class HiddenRobot:
         return UBC_MIN_DEG + (UBC_MAX_DEG - UBC_MIN_DEG) * min(1.0, max(0.0, frac))
 
 
-V_AS_AT_REST = 0.5
-"""The calibration maps the accelerometer so V_AS = 0.5 at rest (a_AS = 0.12 by eq. 3) and
-V_AS rises 0.2 per m/s² of forward specific force; see firmware_io/sim/README.md."""
-V_AS_PER_MS2 = 0.2
 
 
 def calibration_data(robot: HiddenRobot, name: str = "sim",

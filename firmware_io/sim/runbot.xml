@@ -24,8 +24,9 @@
               solref="0.005 1" solimp="0.9 0.95 0.001" group="1" rgba="0.2 0.2 0.2 1"/>
       </default>
       <default class="hip">
-        <joint type="hinge" axis="0 -1 0" range="-0.6283 0.6283" damping="0.07" armature="0.001"/>
-        <motor gear="0.6" ctrlrange="-1 1" ctrllimited="true"/>
+        <!-- stall torque 1.3 N·m, back-EMF damping 0.15 N·m·s: no-load 8.7 rad/s (fitted, README) -->
+        <joint type="hinge" axis="0 -1 0" range="-0.6283 0.6283" damping="0.15" armature="0.001"/>
+        <motor gear="1.3" ctrlrange="-1 1" ctrllimited="true"/>
       </default>
       <default class="knee">
         <joint type="hinge" axis="0 -1 0" range="-1.5708 0" damping="0.03" armature="0.0005"

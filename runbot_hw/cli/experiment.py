@@ -9,6 +9,9 @@ from typing import Any
 
 from runbot_hw.cli.common import add_out, add_settings, integer, number, positive, seed
 from runbot_hw.errors import ConfigError
+from runbot_hw.stages.ico import IcoSettings
+
+ICO_DEFAULTS = IcoSettings()
 
 
 def register(sub: Any) -> None:
@@ -53,11 +56,15 @@ def register(sub: Any) -> None:
                        help="trials in a row (default 23: up to 3 falls, then 20)")
     learn.add_argument("--seed", type=seed, default=0,
                        help="trial k runs with seed S + k (default 0); fig9: its seed")
-    learn.add_argument("--mu", type=number(0.0, 100.0), default=0.15,
+    learn.add_argument("--mu", type=number(0.0, 100.0), default=ICO_DEFAULTS.mu,
                        help="ICO learning rate: Δw per unit of low-passed error at a fall "
-                       "(default 0.15)")
-    learn.add_argument("--tau", type=number(0.001, 60.0), default=1.0, metavar="S",
-                       help="the predictive signal's low-pass time constant (default 1 s)")
+                       f"(default {ICO_DEFAULTS.mu:g})")
+    learn.add_argument("--tau", type=number(0.001, 60.0), default=ICO_DEFAULTS.tau_s,
+                       metavar="S", help="the predictive signal's low-pass time constant "
+                       f"(default {ICO_DEFAULTS.tau_s:g} s)")
+    learn.add_argument("--lead", type=number(0.0, 10.0), default=ICO_DEFAULTS.lead_s,
+                       metavar="S", help="read the predictive signal this long before the "
+                       f"fall was detected, when it began (default {ICO_DEFAULTS.lead_s:g} s)")
     learn.add_argument("--log-dir", type=Path, metavar="DIR",
                        help="learn-w: log every trial into DIR (each log's metadata holds "
                        "its w; replay --check reproduces it)")
@@ -65,11 +72,13 @@ def register(sub: Any) -> None:
                        help="one JSON object with a 'trials' list of "
                        "{w, reached_end, section, w_after}")
     fitting = exp.add_argument_group("fit")
-    fitting.add_argument("--grid", default="accel_bw_hz=none,10,5;v_as_per_ms2=0.2,0.1,0.05",
+    fitting.add_argument("--grid", default="accel_bw_hz=1600,10,5;v_as_per_ms2=0.2,0.1,0.05",
                          metavar="NAME=V[,V...][;NAME=...]",
-                         help="candidates: every combination; names: accel_bw_hz (none = the "
-                         "ideal sensor), pitch_damping, v_as_per_ms2 (default "
-                         "'accel_bw_hz=none,10,5;v_as_per_ms2=0.2,0.1,0.05')")
+                         help="candidates: every combination; names: accel_bw_hz (1600 is "
+                         "nearly the ideal sensor), pitch_damping, trunk_com_x_m, "
+                         "hip_gear_nm, hip_damping_nms (none = the model's), v_as_per_ms2, "
+                         "v_as_at_rest; the rest stay at the shipped simulator's (default "
+                         "'accel_bw_hz=1600,10,5;v_as_per_ms2=0.2,0.1,0.05')")
     fitting.add_argument("--epochs-fit", type=integer(1, 10**6), default=60, metavar="N",
                          help="fit: incremental epochs of each IM (default 60, as the "
                          "shipped IM)")
@@ -214,7 +223,7 @@ def _learn_w(args: argparse.Namespace) -> int:
         raise ConfigError("experiment learn-w needs exactly one --track N")
     w0 = args.w[0] if args.w else 0.0
     spec = ex.LearnWSpec(str(args.config) if args.config else None, args.track[0],
-                         args.trials, args.seed, w0, args.mu, args.tau,
+                         args.trials, args.seed, w0, args.mu, args.tau, lead_s=args.lead,
                          im=str(args.im) if args.im else None,
                          log_dir=str(args.log_dir) if args.log_dir else None)
     if args.log_dir is not None and not args.log_dir.is_dir():

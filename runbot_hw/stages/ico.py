@@ -30,16 +30,21 @@ from runbot_hw.stages.body_controller import W_RANGE
 class IcoSettings:
     """The rule's constants; the defaults are what docs/experiments.md measured."""
 
-    mu: float = 0.15
+    mu: float = 1.0
     """Learning rate: Δw per unit of the low-passed prediction error at the fall."""
-    tau_s: float = 1.0
+    tau_s: float = 2.0
     """The predictive signal's low-pass time constant."""
+    lead_s: float = 0.5
+    """x1 is read this long before the fall was detected: when the fall began. While the trunk
+    pitches back past its walking range, the IM sees joint angles it never learned, and its
+    error in that last half second says nothing about the slope."""
     w_max: float = 0.2
     """Never beyond the paper's largest w."""
 
     def __post_init__(self) -> None:
         for name, value, lo, hi in (("mu", self.mu, 0.0, 100.0),
                                     ("tau_s", self.tau_s, 1e-3, 60.0),
+                                    ("lead_s", self.lead_s, 0.0, 10.0),
                                     ("w_max", self.w_max, 0.0, W_RANGE[1])):
             if not (isinstance(value, int | float) and math.isfinite(value)
                     and lo <= value <= hi):
@@ -47,11 +52,15 @@ class IcoSettings:
 
 
 def predictive_signal(a_as: Sequence[float], a_im: Sequence[float], dt: float,
-                      tau_s: float) -> float:
-    """x1 at the series' end: the prediction error through a first-order low-pass."""
+                      tau_s: float, lead_s: float = 0.0) -> float:
+    """x1 ``lead_s`` before the series' end: the prediction error through a first-order
+    low-pass."""
     k = dt / (tau_s + dt)
+    end = max(0, len(a_as) - round(lead_s / dt))
+    if len(a_im) != len(a_as):
+        raise ValueError("a_as and a_im differ in length")
     x1 = 0.0
-    for s, m in zip(a_as, a_im, strict=True):
+    for s, m in zip(a_as[:end], a_im[:end], strict=True):
         x1 += k * ((s - m) - x1)
     return x1
 

@@ -36,7 +36,7 @@ feet:
     contact_below: true
 accel:
   zero_v: 1.606051
-  scale: 6.406208
+  scale: 3.203104
 motors:
   lhip:
     sign: 1
