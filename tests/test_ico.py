@@ -29,6 +29,9 @@ def test_a_fall_moves_w_by_mu_times_the_signal_and_success_leaves_it():
     assert ico_update(0.05, 0.04, reflex(True, "forward"), s) == pytest.approx(0.03)
     assert ico_update(0.05, 0.3, reflex(False, None), s) == 0.05  # no reflex, no learning
     assert ico_update(0.19, 1.0, 1, s) == 0.2 and ico_update(0.01, 1.0, -1, s) == 0.0
+    # the fall's direction sets the sign, the error's size the step
+    assert ico_update(0.05, -0.04, reflex(True, "backward"), s) == pytest.approx(0.07)
+    assert ico_update(0.05, -0.04, reflex(True, "forward"), s) == pytest.approx(0.03)
 
 
 def test_settings_are_checked():

@@ -8,7 +8,7 @@ pathway's weight by the correlation of x1 with the reflex's derivative,
 
     dw/dt = mu · x1(t) · dx0/dt
 
-and with x0 a unit step at the fall that is one update per fall, Δw = mu · x1(t_fall): by how
+and with x0 a unit step at the fall that is one update per fall, Δw = mu · |x1(t_fall)|: by how
 strongly the robot's own prediction error foretold the fall. A trial without a fall changes
 nothing, so w stops where the robot climbs. x1 is the error low-passed over ``tau_s``
 (a first-order filter, as ICO's band-pass front end reduces to for a step reflex).
@@ -73,6 +73,11 @@ def reflex(fell: bool, direction: str | None) -> int:
 
 
 def ico_update(w: float, x1: float, x0_step: int, settings: IcoSettings) -> float:
-    """Δw = mu · x1 · Δx0, with w kept in [0, w_max]."""
-    w_new = w + settings.mu * x1 * x0_step
+    """Δw = mu · |x1| · Δx0, with w kept in [0, w_max].
+
+    The predictive input enters by its size, as ICO's inputs are non-negative signals: the
+    reflex's direction says which way w moves, the error how far. Once the body controller
+    leans, it drives the mean error towards zero, so x1 before a backward fall has either sign;
+    with the signed x1 those falls pushed w back down (track #2, docs/experiments.md)."""
+    w_new = w + settings.mu * abs(x1) * x0_step
     return min(settings.w_max, max(0.0, w_new))
