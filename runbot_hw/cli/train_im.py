@@ -33,8 +33,8 @@ def register(sub: Any) -> None:
                        "memory, each input also as it was --delays ticks ago (a time-delay "
                        "network; runs in the pipeline, FANN holds it as a wider n-3-1)")
     train.add_argument("--delays", type=_delays, default=None, metavar="D[,D...]",
-                       help="--arch tdnn: the delays in ticks (default 5,10: 20 and 40 ms at "
-                       "250 Hz)")
+                       help="--arch tdnn: the delays in ticks (default 25,50: 100 and 200 ms "
+                       "at 250 Hz, the best held-out MSE measured, docs/experiments.md)")
     train.add_argument("--method", default="batch", choices=("batch", "incremental"),
                        help="batch iRPROP (default) or the paper's incremental backprop")
     train.add_argument("--epochs", type=integer(1, 10**7), default=2000,
@@ -63,7 +63,7 @@ def register(sub: Any) -> None:
 
 
 ARCHES = ("12-3-1", "tdnn")
-TDNN_DELAYS = (5, 10)
+TDNN_DELAYS = (25, 50)
 
 
 def _delays(text: str) -> tuple[int, ...]:
