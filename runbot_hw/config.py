@@ -19,6 +19,7 @@ from typing import Any
 from runbot_hw.errors import ConfigError
 from runbot_hw.stages.body_controller import W_RANGE
 from runbot_hw.stages.gait import GaitProfile
+from runbot_hw.stages.ico import IcoOnline
 from runbot_hw.stages.internal_model import (
     DEFAULT_ANGLE_RANGE_DEG,
     LEARNING_METHODS,
@@ -89,6 +90,10 @@ class Config:
     im_p0: float = 1.0
     im_r: float = 0.02
     im_q: float = 1e-6
+    learn_w: bool = False
+    """Learning w inside the trial (the ``w_learning:`` section, ``--learn-w``)."""
+    w_learning: tuple[tuple[str, float], ...] = ()
+    """The ``w_learning:`` section's settings (stages.ico.IcoOnline), checked at load."""
     source: str = "<defaults>"
 
     def as_dict(self) -> dict[str, Any]:
@@ -133,6 +138,7 @@ def load_config(path: Path | None = None) -> Config:
         log_rotate_mb=f.number("log_rotate_mb", 512.0, lo=1.0, hi=1e6),
         log_rotate_min=f.number("log_rotate_min", 60.0, lo=0.1, hi=1e6),
         **_im_learning(f),
+        **_w_learning(f),
         source=str(path),
     )
     f.done()
@@ -147,6 +153,34 @@ def _im_learning(f: Fields) -> dict[str, Any]:
     return {"learn_im": enabled, "im_rate": learning.rate, "im_gate_n": learning.gate_n,
             "im_method": learning.method, "im_p0": learning.p0, "im_r": learning.r,
             "im_q": learning.q}
+
+
+def _w_learning(f: Fields) -> dict[str, Any]:
+    """The optional ``w_learning:`` section, as Config fields."""
+    if not f.has("w_learning"):
+        return {}
+    enabled, settings = parse_w_learning(f.section("w_learning"))
+    return {"learn_w": enabled, "w_learning": ico_settings_items(settings)}
+
+
+def ico_settings_items(settings: IcoOnline) -> tuple[tuple[str, float], ...]:
+    """The settings a Config keeps of in-trial ICO learning (the tick rate comes from it)."""
+    return tuple((k, float(v)) for k, v in settings.as_dict().items() if k != "enabled")
+
+
+def parse_w_learning(s: Fields) -> tuple[bool, IcoOnline]:
+    """In-trial learning of w (a config's ``w_learning:`` or a log's metadata): enabled, mu,
+    theta, reflex_tau_s, tau_s, rearm, w_max (stages.ico.IcoOnline)."""
+    enabled = s.get("enabled", bool, False)
+    d = IcoOnline()
+    settings = IcoOnline(mu=s.number("mu", d.mu, lo=0.0, hi=100.0),
+                         theta=s.number("theta", d.theta, lo=0.0, hi=1.0),
+                         reflex_tau_s=s.number("reflex_tau_s", d.reflex_tau_s, lo=1e-3, hi=60.0),
+                         tau_s=s.number("tau_s", d.tau_s, lo=1e-3, hi=60.0),
+                         rearm=s.number("rearm", d.rearm, lo=0.0, hi=1.0),
+                         w_max=s.number("w_max", d.w_max, lo=0.0, hi=W_RANGE[1]))
+    s.done()
+    return enabled, settings
 
 
 def parse_im_learning(s: Fields) -> tuple[bool, IMLearning]:

@@ -448,6 +448,7 @@ class ControlLoop:
             board.write(record.command)
         except BoardError as exc:
             return f"board write failed: {exc}"
+        w_before = self.state.w
         self.state = new_state
         t3 = clock()
         self.timing.add(lateness / 1e3, (t2 - t1) / 1e3)
@@ -463,6 +464,9 @@ class ControlLoop:
             learned = new_state.im.weights
             if learned is not None and self.tick % IM_LOG_TICKS == 0:
                 recorder.im(self.tick, raw.t_ns, learned.hidden, learned.output)
+            if new_state.w != w_before and new_state.w is not None:  # --learn-w stepped
+                recorder.event("w", f"w learned: {new_state.w:.6g}", self.tick, "info",
+                               {"w": new_state.w})
             record_us = (clock() - t3) / 1e3
         if self.on_tick:
             self.on_tick(self.tick, record)

@@ -18,6 +18,7 @@ from runbot_hw.calibration import Calibration
 from runbot_hw.frames import Command, SensorFrame
 from runbot_hw.stages.body_controller import N_ZERO, BodyState, body_controller, ubc_angle_deg
 from runbot_hw.stages.gait import GaitProfile
+from runbot_hw.stages.ico import IcoOnline, IcoState, ico_tick
 from runbot_hw.stages.internal_model import (
     IMLearning,
     IMState,
@@ -38,6 +39,9 @@ class PipelineState(NamedTuple):
     body: BodyState = BodyState()
     im_history: tuple[float, ...] = ()
     """The IM's past inputs, for a model with delayed inputs (InputBuilder.with_history)."""
+    ico: IcoState = IcoState()
+    w: float | None = None
+    """w as learned inside the trial (``--learn-w``); None: the pipeline's."""
 
 
 class TickRecord(NamedTuple):
@@ -65,6 +69,8 @@ class Pipeline:
     w: float
     im_learning: IMLearning | None = None
     """Online IM learning (``--learn-im``); None: the IM's weights stay as loaded."""
+    w_learning: IcoOnline | None = None
+    """Learning w inside the trial (``--learn-w``); None: w stays as given."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_im_inputs", InputBuilder(self.im))
@@ -73,7 +79,8 @@ class Pipeline:
         return PipelineState(body=BodyState(n_ubc))
 
     def with_w(self, w: float) -> Pipeline:
-        return Pipeline(self.calibration, self.gait, self.im, w, self.im_learning)
+        return Pipeline(self.calibration, self.gait, self.im, w, self.im_learning,
+                        self.w_learning)
 
     def step(self, raw: RawSample, state: PipelineState) -> tuple[TickRecord, PipelineState]:
         frame = self.calibration.to_sensors(raw)
@@ -89,11 +96,17 @@ class Pipeline:
         learn_now = learning is not None and (
             learning.gate_n is None or abs(state.body.n_ubc - N_ZERO) <= learning.gate_n)
         a_im, im_state = internal_model(x, neurons.a_as, state.im, self.im, learning, learn_now)
-        b_state = body_controller(neurons.a_as, a_im, self.w, state.body)
+        w = self.w if state.w is None else state.w
+        b_state = body_controller(neurons.a_as, a_im, w, state.body)
+        ico_state = state.ico
+        if self.w_learning is not None:
+            w, ico_state = ico_tick(neurons.a_as, neurons.a_as - a_im, w, state.ico,
+                                    self.w_learning)
         ubc = self.calibration.ubc
         ubc_deg = ubc_angle_deg(b_state.n_ubc, ubc.min_deg, ubc.max_deg)
         command = self.calibration.to_outputs(Command(leg.motor_v, ubc_deg))
         record = TickRecord(
             raw, frame, neurons, leg, x, neurons.a_as, a_im, b_state.n_ubc, ubc_deg, command
         )
-        return record, PipelineState(s_state, l_state, im_state, b_state, history)
+        return record, PipelineState(s_state, l_state, im_state, b_state, history, ico_state,
+                                     None if self.w_learning is None else w)

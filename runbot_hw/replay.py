@@ -22,7 +22,7 @@ import orjson
 from firmware_io.samples import JOINTS, RawSample
 from runbot_hw.calibration import parse_calibration
 from runbot_hw.commands import CommandRefused, check_w
-from runbot_hw.config import parse_gait, parse_im, parse_im_learning
+from runbot_hw.config import parse_gait, parse_im, parse_im_learning, parse_w_learning
 from runbot_hw.errors import ConfigError, LogError
 from runbot_hw.pipeline import Pipeline, TickRecord
 from runbot_hw.recording.reader import (
@@ -39,6 +39,7 @@ from runbot_hw.recording.schemas import (
     tick_message,
     tick_struct,
 )
+from runbot_hw.stages.ico import IcoOnline
 from runbot_hw.stages.internal_model import IMLearning, IMWeights
 from runbot_hw.yamlfile import Fields
 
@@ -59,6 +60,7 @@ def pipeline_from_log(log: LogContents, source: str) -> Pipeline:
             im=parse_im(md["im_weights"], f"{source} (metadata im_weights)"),
             w=check_w(md["controller"]["w"]),
             im_learning=_im_learning(md.get("im_learning"), source),
+            w_learning=_w_learning(md.get("w_learning"), source),
         )
     except (ConfigError, CommandRefused, KeyError, TypeError, ValueError) as exc:
         raise LogError(f"{source}: the log's settings cannot be read back: {exc}") from None
@@ -72,6 +74,21 @@ def _im_learning(data: Any, source: str) -> IMLearning | None:
         raise ConfigError(f"{source}: metadata im_learning: expected a mapping, got {data!r}")
     enabled, learning = parse_im_learning(Fields(data, source, "metadata im_learning."))
     return learning if enabled else None
+
+
+def _w_learning(data: Any, source: str) -> IcoOnline | None:
+    """The in-trial w-learning settings a log was recorded with, if it learned w."""
+    if data is None:
+        return None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: metadata w_learning: expected a mapping, got {data!r}")
+    data = dict(data)
+    rate = data.pop("rate_hz", None)
+    if not isinstance(rate, int | float) or isinstance(rate, bool):
+        raise ConfigError(f"{source}: metadata w_learning.rate_hz: expected a number, "
+                          f"got {rate!r}")
+    enabled, settings = parse_w_learning(Fields(data, source, "metadata w_learning."))
+    return replace(settings, rate_hz=float(rate)) if enabled else None
 
 
 LoggedTick: Any = tick_struct("LoggedTick", {

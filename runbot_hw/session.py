@@ -12,6 +12,7 @@ from firmware_io.board import Board
 from runbot_hw.calibration import load_calibration
 from runbot_hw.config import Config, load_gait, load_im
 from runbot_hw.pipeline import Pipeline
+from runbot_hw.stages.ico import IcoOnline
 from runbot_hw.stages.internal_model import IMLearning
 
 
@@ -24,6 +25,8 @@ def build_pipeline(config: Config) -> Pipeline:
         w=config.w,
         im_learning=IMLearning(config.im_rate, config.im_gate_n, config.im_method, config.im_p0,
                                config.im_r, config.im_q) if config.learn_im else None,
+        w_learning=IcoOnline(**dict(config.w_learning), rate_hz=config.rate_hz)  # type: ignore[arg-type]
+        if config.learn_w else None,
     )
 
 
@@ -46,6 +49,9 @@ def pipeline_metadata(pipeline: Pipeline) -> dict[str, Any]:
     }
     if pipeline.im_learning is not None:  # replay learns the same, from the same start
         data["im_learning"] = pipeline.im_learning.as_dict()
+    if pipeline.w_learning is not None:
+        data["w_learning"] = {**pipeline.w_learning.as_dict(),
+                              "rate_hz": pipeline.w_learning.rate_hz}
     return data
 
 

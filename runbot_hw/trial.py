@@ -44,6 +44,8 @@ class TrialResult:
     board: dict[str, Any]
     im_learned: Any = None
     """With online IM learning: the weights at the end (IMWeights), else None."""
+    w_learned: float | None = None
+    """With ``--learn-w``: w at the end, else None."""
 
 
 def sim_url(track: str, seed: int, **options: Any) -> str:
@@ -106,6 +108,7 @@ def run_trial(
                                max_ticks=round(duration_s * config.rate_hz), on_tick=on_tick)
             result = loop.run()
             learned = loop.state.im.weights
+            w_learned = loop.state.w
             outcome = board.outcome()
             board.safe_off()
             if recorder:
@@ -115,4 +118,5 @@ def run_trial(
             if recorder:
                 recorder.close()
         described = board.describe()
-    return TrialResult(outcome, recorder.path if recorder else None, series, described, learned)
+    return TrialResult(outcome, recorder.path if recorder else None, series, described, learned,
+                       w_learned)

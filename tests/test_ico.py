@@ -103,3 +103,71 @@ def test_a_learning_run_replays_bit_for_bit(tmp_path, capsys):
     metadata = read_log(Path(learned_log), set()).metadata
     assert float(metadata["trial"]["w"]) == first["w_after"] > 0.0
     assert main(["-q", "replay", learned_log, "--check"]) == 0
+
+
+# -- inside a trial -------------------------------------------------------------------------
+
+
+def test_a_near_fall_raises_w_once_by_mu_times_the_errors_size_then_rearms():
+    from runbot_hw.stages.ico import IcoOnline, IcoState, ico_tick
+
+    s = IcoOnline(mu=0.5, theta=0.3, reflex_tau_s=0.004, tau_s=0.004, rearm=0.02,
+                  rate_hz=250.0)  # tau = dt: each filter moves halfway per tick
+    w, st = ico_tick(0.2, -0.08, 0.01, IcoState(), s)
+    assert w == 0.01 and st.reflex == pytest.approx(0.1) and st.x1 == pytest.approx(-0.04)
+    w, st = ico_tick(0.9, -0.08, w, st, s)  # reflex 0.5 > theta: fires, by |x1| = 0.06
+    assert w == pytest.approx(0.01 + 0.5 * 0.06) and not st.armed
+    w2, st2 = ico_tick(0.9, -0.08, w, st, s)  # still above: no second update
+    assert w2 == w and not st2.armed
+    st3 = IcoState(x1=0.0, reflex=0.29, armed=False)
+    _, st3 = ico_tick(0.29, 0.0, w, st3, s)  # 0.29 is not below theta - rearm
+    assert not st3.armed
+    _, st3 = ico_tick(0.2, 0.0, w, st3, s)  # 0.245 is: armed again
+    assert st3.armed
+    w_top, _ = ico_tick(1.0, 1.0, 0.19, IcoState(x1=1.0, reflex=1.0), s)
+    assert w_top == 0.2  # never beyond w_max
+    with pytest.raises(ValueError, match="w_learning: theta"):
+        IcoOnline(theta=2.0)
+
+
+def test_learning_w_inside_a_run_is_logged_and_replays_bit_for_bit(tmp_path, capsys):
+    import json
+
+    from runbot_hw.cli import main
+    from runbot_hw.errors import LogError
+    from runbot_hw.recording.reader import read_log
+    from runbot_hw.recording.schemas import EVENT_TOPIC
+    from runbot_hw.replay import pipeline_from_log
+
+    assert main(["-q", "sim", "--track", "1", "--seed", "0", "--w", "0", "--learn-w",
+                 "--json", "--log-dir", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["reached_end"] and out["w_learned"] > 0.05  # w = 0 alone falls in C
+    (log,) = tmp_path.glob("*.mcap")
+    contents = read_log(log, {EVENT_TOPIC})
+    steps = [e for e in contents.topic(EVENT_TOPIC) if e["kind"] == "w"]
+    assert steps and steps[-1]["data"]["w"] == out["w_learned"]
+    assert pipeline_from_log(contents, str(log)).w_learning is not None
+    assert main(["-q", "replay", str(log), "--check"]) == 0
+    contents.metadata["w_learning"] = {**contents.metadata["w_learning"], "theta": 7}
+    with pytest.raises(LogError, match=r"w_learning\.theta"):
+        pipeline_from_log(contents, str(log))
+
+
+def test_the_config_section_is_read_and_checked_by_name(tmp_path):
+    from runbot_hw.config import SHIPPED, load_config
+    from runbot_hw.errors import ConfigError
+    from runbot_hw.session import build_pipeline
+
+    shipped = (SHIPPED / "config" / "mock.yaml").read_text()
+    path = tmp_path / "c.yaml"
+    path.write_text(shipped + "w_learning:\n  enabled: true\n  mu: 0.5\n")
+    config = load_config(path)
+    pipeline = build_pipeline(config)
+    assert config.learn_w and pipeline.w_learning is not None
+    assert pipeline.w_learning.mu == 0.5 and pipeline.w_learning.rate_hz == config.rate_hz
+    for bad, key in (("  theta: -1\n", r"w_learning\.theta"),
+                     ("  speed: 1\n", r"w_learning\.speed"), ("  mu: .nan\n", r"w_learning\.mu")):
+        path.write_text(shipped + "w_learning:\n  enabled: true\n" + bad)
+        with pytest.raises(ConfigError, match=key):
+            load_config(path)

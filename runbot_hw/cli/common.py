@@ -134,6 +134,8 @@ def settings(args: argparse.Namespace) -> Config:
     overrides["rate_hz"] = getattr(args, "rate_hz", None)
     if getattr(args, "learn_im", False):
         overrides["learn_im"] = True
+    if getattr(args, "learn_w", False):
+        overrides["learn_w"] = True
     overrides["im_rate"] = getattr(args, "im_rate", None)
     overrides["im_method"] = getattr(args, "im_method", None)
     gate = getattr(args, "im_gate", None)
@@ -184,6 +186,11 @@ def add_learn_im(parser: argparse.ArgumentParser) -> None:
                        "on every tick, which learns a slope's error away")
     learn.add_argument("--im-out", type=Path, metavar="FILE.yaml",
                        help="--learn-im: write the learned weights as an IM file at the end")
+    learn.add_argument("--learn-w", action="store_true",
+                       help="learn w inside the run by ICO: each near-fall (a_AS low-passed "
+                       "past w_learning.theta) raises w by mu times the size of the "
+                       "low-passed prediction error (stages.ico.IcoOnline; settings in the "
+                       "config's w_learning)")
 
 
 def _gate(text: str) -> float | str:

@@ -91,9 +91,13 @@ def sim_command(args: argparse.Namespace) -> int:
                    f"track {args.track}, seed {args.seed}, w = {config.w:g}: {o.verdict()}")
     if args.json:
         print(json.dumps({**o.as_dict(), "log": str(result.log) if result.log else None,
-                          "plot": str(args.plot) if args.plot else None}))
+                          "plot": str(args.plot) if args.plot else None,
+                          **({"w_learned": result.w_learned}
+                             if result.w_learned is not None else {})}))
     else:
         print(o.summary())
+        if result.w_learned is not None:
+            print(f"w learned inside the run: {config.w:g} → {result.w_learned:.4f}")
         if result.log:
             print(f"log: {result.log}")
         if args.plot:

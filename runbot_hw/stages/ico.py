@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from runbot_hw.stages.body_controller import W_RANGE
 
@@ -81,3 +82,68 @@ def ico_update(w: float, x1: float, x0_step: int, settings: IcoSettings) -> floa
     with the signed x1 those falls pushed w back down (track #2, docs/experiments.md)."""
     w_new = w + settings.mu * abs(x1) * x0_step
     return min(settings.w_max, max(0.0, w_new))
+
+
+# -- inside a trial: a near-fall reflex -----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class IcoOnline:
+    """ICO learning of w inside a trial, every tick (``--learn-w``, config ``w_learning:``).
+
+    The reflex x0 is a near-fall: a_AS low-passed over ``reflex_tau_s`` rising past ``theta``
+    (the trunk pitched far back puts gravity on the sensor's forward axis). Each rising edge is
+    one update, Δw = mu · |x1|, with x1 the prediction error low-passed over ``tau_s``; the
+    reflex re-arms once the low-passed a_AS is back below ``theta − rearm``. As w grows the
+    UBC leans the robot out of the near-fall, the reflex stops firing, and learning stops.
+    ``theta`` is in a_AS's units, so it belongs to the accelerometer chain of the calibration
+    (the shipped sim chain: level walks stay below 0.25, steep slopes reach 0.30–0.39)."""
+
+    mu: float = 1.0
+    theta: float = 0.30
+    reflex_tau_s: float = 0.5
+    tau_s: float = 2.0
+    rearm: float = 0.02
+    w_max: float = 0.2
+    rate_hz: float = 250.0
+    """The tick rate the filters are written for (the pipeline's)."""
+
+    def __post_init__(self) -> None:
+        for name, value, lo, hi in (("mu", self.mu, 0.0, 100.0),
+                                    ("theta", self.theta, 0.0, 1.0),
+                                    ("reflex_tau_s", self.reflex_tau_s, 1e-3, 60.0),
+                                    ("tau_s", self.tau_s, 1e-3, 60.0),
+                                    ("rearm", self.rearm, 0.0, 1.0),
+                                    ("w_max", self.w_max, 0.0, W_RANGE[1]),
+                                    ("rate_hz", self.rate_hz, 1e-3, 1e5)):
+            if not (isinstance(value, int | float) and not isinstance(value, bool)
+                    and math.isfinite(value) and lo <= value <= hi):
+                raise ValueError(f"w_learning: {name} must be in [{lo:g}, {hi:g}], "
+                                 f"got {value!r}")
+
+    def as_dict(self) -> dict[str, float | bool]:
+        """The layout of a config's ``w_learning:`` section (and of a log's metadata)."""
+        return {"enabled": True, "mu": self.mu, "theta": self.theta,
+                "reflex_tau_s": self.reflex_tau_s, "tau_s": self.tau_s, "rearm": self.rearm,
+                "w_max": self.w_max}
+
+
+class IcoState(NamedTuple):
+    x1: float = 0.0
+    reflex: float = 0.0
+    armed: bool = True
+
+
+def ico_tick(a_as: float, error: float, w: float, state: IcoState,
+             settings: IcoOnline) -> tuple[float, IcoState]:
+    """One tick of in-trial ICO: the new w and filter state."""
+    dt = 1.0 / settings.rate_hz
+    x1 = state.x1 + dt / (settings.tau_s + dt) * (error - state.x1)
+    reflex = state.reflex + dt / (settings.reflex_tau_s + dt) * (a_as - state.reflex)
+    armed = state.armed
+    if armed and reflex > settings.theta:
+        w = min(settings.w_max, w + settings.mu * abs(x1))
+        armed = False
+    elif not armed and reflex < settings.theta - settings.rearm:
+        armed = True
+    return w, IcoState(x1, reflex, armed)
