@@ -331,12 +331,6 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
     return best
 
 
-SLOPE_ERROR_CLIMBS = 0.15
-"""On the simulated robot, IMs whose slope error (:func:`slope_error`) was at least this
-climbed track #1 at w = 0.05 in 18-20 of 20 runs; those at 0.04 or below in 0-10 of 20
-(docs/experiments.md, the online IM). A guide, measured on nine IMs, not a law."""
-
-
 def slope_error(result: TrainResult, data: Dataset) -> float:
     """The mean prediction error a_AS − a_IM over the last fifth of a walk up a slope with the
     UBC fixed (up to its fall): the signal eq. (2) would lean on there. An IM that has learned

@@ -18,11 +18,11 @@ def register(sub: Any) -> None:
         "shuffle, weights from [0.01, 0.05], target = a_AS of the next tick; incremental "
         "backpropagation (weights updated after each pattern) or batch iRPROP (fast); "
         "several seeds, the best on held-out logs kept. The logs must be walks with the UBC "
-        "fixed at zero (w = 0), e.g. from `runbot experiment walks`. For a model the body "
-        "controller can climb with, stop early: --method incremental --epochs 60 "
-        "--center-bias (how the shipped IM was trained); trained to convergence the model "
-        "learns to predict a slope's lean from the joint angles and leaves eq. (2) no error "
-        "(docs/experiments.md, the online IM).")
+        "fixed at zero (w = 0), e.g. from `runbot experiment walks`. The shipped IM was "
+        "trained with --method incremental --epochs 60 --center-bias. On the simulator before "
+        "2026-12-17 (a saturated a_AS), models trained to convergence predicted a slope's "
+        "lean and climbed less; on the fitted simulator a batch-trained model climbs as well "
+        "(docs/experiments.md).")
     train.add_argument("logs", nargs="+", type=Path, metavar="LOG",
                        help="MCAP logs of level walks (the last one is held out)")
     add_out(train, "the weights file to write", required=True, metavar="YAML")
@@ -55,8 +55,8 @@ def register(sub: Any) -> None:
     train.add_argument("--slope-log", type=Path, metavar="LOG",
                        help="a walk up a slope with the UBC fixed (w = 0, until it falls): "
                        "prints the trained model's mean prediction error over its last "
-                       "fifth, the signal eq. (2) leans on (on the simulated robot ≥ 0.15 "
-                       "climbed, ≤ 0.04 did not), and keeps it in the weights file")
+                       "fifth, the signal eq. (2) leans on, and keeps it in the weights file "
+                       "(what value climbs depends on the sensor chain: docs/experiments.md)")
     train.add_argument("--name", help="model name (default: the output file's stem)")
     train.add_argument("--plot", type=Path, metavar="PNG", help="plot the learning curve")
     train.set_defaults(func=train_command)
@@ -79,7 +79,7 @@ def _delays(text: str) -> tuple[int, ...]:
 
 def train_command(args: argparse.Namespace) -> int:
     from runbot_hw.progress import Progress
-    from runbot_hw.train import SLOPE_ERROR_CLIMBS, load_dataset, slope_error, train, weights_yaml
+    from runbot_hw.train import load_dataset, slope_error, train, weights_yaml
     from runbot_hw.yamlfile import write_yaml
 
     if args.delays is not None and args.arch != "tdnn":
@@ -111,11 +111,10 @@ def train_command(args: argparse.Namespace) -> int:
     print(f"train MSE {result.train_mse:.5f}, held-out MSE {result.test_mse:.5f} "
           f"({result.seconds:.1f} s); weights: {args.out}")
     if slope is not None:
-        verdict = ("leaves eq. (2) its signal" if error >= SLOPE_ERROR_CLIMBS else
-                   "below what climbed, the model predicts part of the slope away: try "
-                   "--method incremental --epochs 60 --center-bias")
+        # no verdict: what climbed depends on the sensor chain (docs/experiments.md: ≥ 0.15
+        # on the simulator before 2026-12-17; on the fitted one the shipped IM climbs at 0.002)
         print(f"slope error over the last fifth of {args.slope_log}: {error:+.3f} "
-              f"(≥ {SLOPE_ERROR_CLIMBS:g} climbed on the simulated robot): {verdict}")
+              "(the mean a_AS − a_IM that eq. (2) leans on there)")
     if args.plot:
         from runbot_hw.plots import plot_curves
 
