@@ -284,6 +284,7 @@ class ControlLoop:
 
     def _cmd_set_w(self, w: float) -> dict[str, Any]:
         self.pipeline = self.pipeline.with_w(w)
+        self.state = self.state._replace(w=None)  # --learn-w goes on from the w just set
         self._event("set_w", f"w = {w!r}", data={"w": w})
         return {"w": w}
 

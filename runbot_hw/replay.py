@@ -212,6 +212,7 @@ def _apply_event(event: dict[str, Any], pipeline: Pipeline, state: Any, source: 
     try:
         if kind == "set_w" and not keep_w:
             pipeline = pipeline.with_w(float(data["w"]))
+            state = state._replace(w=None)  # as the loop does
         elif kind == "set_gait":
             gait = dict(data["gait"])
             name = str(gait.pop("name", "logged"))

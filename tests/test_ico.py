@@ -171,3 +171,25 @@ def test_the_config_section_is_read_and_checked_by_name(tmp_path):
         path.write_text(shipped + "w_learning:\n  enabled: true\n" + bad)
         with pytest.raises(ConfigError, match=key):
             load_config(path)
+
+
+def test_set_w_takes_over_from_the_learned_w_and_learning_goes_on_from_it():
+    from dataclasses import replace
+
+    from firmware_io.board import open_board
+    from runbot_hw.config import load_config
+    from runbot_hw.loop import ControlLoop, LockstepPacer
+    from runbot_hw.session import build_pipeline
+    from runbot_hw.stages.ico import IcoOnline
+
+    pipeline = replace(build_pipeline(load_config()).with_w(0.0), w_learning=IcoOnline())
+    board = open_board("sim://?track=1&seed=0", rate_hz=250.0).open()
+    loop = ControlLoop(board, pipeline, None, LockstepPacer(), max_ticks=2500)
+    loop.run()  # 10 s up track #1: near-falls on the slope
+    learned = loop.state.w
+    assert learned is not None and learned > 0.0
+    loop.submit("set_w", 0.01)
+    loop.max_ticks += 1
+    loop.run()
+    assert loop.pipeline.w == 0.01 and loop.state.w is not None and loop.state.w < learned
+    board.close()
