@@ -126,6 +126,8 @@ def test_a_near_fall_raises_w_once_by_mu_times_the_errors_size_then_rearms():
     assert st3.armed
     w_top, _ = ico_tick(1.0, 1.0, 0.19, IcoState(x1=1.0, reflex=1.0), s)
     assert w_top == 0.2  # never beyond w_max
+    assert ico_tick(float("nan"), 0.1, 0.05, st, s) == (0.05, st)
+    assert ico_tick(0.9, float("inf"), 0.05, st, s) == (0.05, st)
     with pytest.raises(ValueError, match="w_learning: theta"):
         IcoOnline(theta=2.0)
 

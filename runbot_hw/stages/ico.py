@@ -136,7 +136,10 @@ class IcoState(NamedTuple):
 
 def ico_tick(a_as: float, error: float, w: float, state: IcoState,
              settings: IcoOnline) -> tuple[float, IcoState]:
-    """One tick of in-trial ICO: the new w and filter state."""
+    """One tick of in-trial ICO: the new w and filter state. A non-finite input changes
+    nothing (w goes to a motor through eq. 2)."""
+    if not (math.isfinite(a_as) and math.isfinite(error)):
+        return w, state
     dt = 1.0 / settings.rate_hz
     x1 = state.x1 + dt / (settings.tau_s + dt) * (error - state.x1)
     reflex = state.reflex + dt / (settings.reflex_tau_s + dt) * (a_as - state.reflex)
