@@ -19,7 +19,7 @@ from typing import Any
 from runbot_hw.errors import ConfigError
 from runbot_hw.stages.body_controller import W_RANGE
 from runbot_hw.stages.gait import GaitProfile
-from runbot_hw.stages.ico import IcoOnline
+from runbot_hw.stages.ico import ONLINE_RANGES, IcoOnline
 from runbot_hw.stages.internal_model import (
     DEFAULT_ANGLE_RANGE_DEG,
     LEARNING_METHODS,
@@ -173,12 +173,8 @@ def parse_w_learning(s: Fields) -> tuple[bool, IcoOnline]:
     theta, reflex_tau_s, tau_s, rearm, w_max (stages.ico.IcoOnline)."""
     enabled = s.get("enabled", bool, False)
     d = IcoOnline()
-    settings = IcoOnline(mu=s.number("mu", d.mu, lo=0.0, hi=100.0),
-                         theta=s.number("theta", d.theta, lo=0.0, hi=1.0),
-                         reflex_tau_s=s.number("reflex_tau_s", d.reflex_tau_s, lo=1e-3, hi=60.0),
-                         tau_s=s.number("tau_s", d.tau_s, lo=1e-3, hi=60.0),
-                         rearm=s.number("rearm", d.rearm, lo=0.0, hi=1.0),
-                         w_max=s.number("w_max", d.w_max, lo=0.0, hi=W_RANGE[1]))
+    settings = IcoOnline(**{name: s.number(name, getattr(d, name), lo=lo, hi=hi)
+                            for name, (lo, hi) in ONLINE_RANGES.items() if name != "rate_hz"})
     s.done()
     return enabled, settings
 

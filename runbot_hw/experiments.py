@@ -24,10 +24,7 @@ import numpy as np
 from firmware_io.sim.tracks import SECTIONS, track
 from runbot_hw.config import load_config
 from runbot_hw.errors import ConfigError
-from runbot_hw.stages.ico import IcoSettings
-
-ICO_DEFAULTS = IcoSettings()
-"""The ICO rule's defaults (stages.ico.IcoSettings), for learn-w and its command line."""
+from runbot_hw.stages.ico import DEFAULTS as ICO_DEFAULTS
 
 T = TypeVar("T")
 R = TypeVar("R")

@@ -25,7 +25,7 @@ def build_pipeline(config: Config) -> Pipeline:
         w=config.w,
         im_learning=IMLearning(config.im_rate, config.im_gate_n, config.im_method, config.im_p0,
                                config.im_r, config.im_q) if config.learn_im else None,
-        w_learning=IcoOnline(**dict(config.w_learning), rate_hz=config.rate_hz)  # type: ignore[arg-type]
+        w_learning=IcoOnline(**dict(config.w_learning), rate_hz=config.rate_hz)
         if config.learn_w else None,
     )
 

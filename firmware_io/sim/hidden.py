@@ -79,8 +79,6 @@ class HiddenRobot:
         return UBC_MIN_DEG + (UBC_MAX_DEG - UBC_MIN_DEG) * min(1.0, max(0.0, frac))
 
 
-
-
 def calibration_data(robot: HiddenRobot, name: str = "sim",
                      v_as_per_ms2: float = V_AS_PER_MS2,
                      v_as_at_rest: float = V_AS_AT_REST) -> dict[str, object]:

@@ -9,9 +9,7 @@ from typing import Any
 
 from runbot_hw.cli.common import add_out, add_settings, integer, number, positive, seed
 from runbot_hw.errors import ConfigError
-from runbot_hw.stages.ico import IcoSettings
-
-ICO_DEFAULTS = IcoSettings()
+from runbot_hw.stages.ico import DEFAULTS as ICO_DEFAULTS
 
 
 def register(sub: Any) -> None:

@@ -43,13 +43,22 @@ class IcoSettings:
     """Never beyond the paper's largest w."""
 
     def __post_init__(self) -> None:
-        for name, value, lo, hi in (("mu", self.mu, 0.0, 100.0),
-                                    ("tau_s", self.tau_s, 1e-3, 60.0),
-                                    ("lead_s", self.lead_s, 0.0, 10.0),
-                                    ("w_max", self.w_max, 0.0, W_RANGE[1])):
-            if not (isinstance(value, int | float) and math.isfinite(value)
-                    and lo <= value <= hi):
-                raise ValueError(f"ico: {name} must be in [{lo:g}, {hi:g}], got {value!r}")
+        check_ranges(self, "ico", {"mu": (0.0, 100.0), "tau_s": (1e-3, 60.0),
+                                   "lead_s": (0.0, 10.0), "w_max": (0.0, W_RANGE[1])})
+
+
+def check_ranges(settings: object, prefix: str,
+                 ranges: dict[str, tuple[float, float]]) -> None:
+    """Each named field a finite number within its range, or a ValueError naming it."""
+    for name, (lo, hi) in ranges.items():
+        value = getattr(settings, name)
+        if not (isinstance(value, int | float) and not isinstance(value, bool)
+                and math.isfinite(value) and lo <= value <= hi):
+            raise ValueError(f"{prefix}: {name} must be in [{lo:g}, {hi:g}], got {value!r}")
+
+
+DEFAULTS = IcoSettings()
+"""The across-trial rule's defaults (learn-w and its command line)."""
 
 
 def predictive_signal(a_as: Sequence[float], a_im: Sequence[float], dt: float,
@@ -109,23 +118,19 @@ class IcoOnline:
     """The tick rate the filters are written for (the pipeline's)."""
 
     def __post_init__(self) -> None:
-        for name, value, lo, hi in (("mu", self.mu, 0.0, 100.0),
-                                    ("theta", self.theta, 0.0, 1.0),
-                                    ("reflex_tau_s", self.reflex_tau_s, 1e-3, 60.0),
-                                    ("tau_s", self.tau_s, 1e-3, 60.0),
-                                    ("rearm", self.rearm, 0.0, 1.0),
-                                    ("w_max", self.w_max, 0.0, W_RANGE[1]),
-                                    ("rate_hz", self.rate_hz, 1e-3, 1e5)):
-            if not (isinstance(value, int | float) and not isinstance(value, bool)
-                    and math.isfinite(value) and lo <= value <= hi):
-                raise ValueError(f"w_learning: {name} must be in [{lo:g}, {hi:g}], "
-                                 f"got {value!r}")
+        check_ranges(self, "w_learning", ONLINE_RANGES)
 
     def as_dict(self) -> dict[str, float | bool]:
         """The layout of a config's ``w_learning:`` section (and of a log's metadata)."""
         return {"enabled": True, "mu": self.mu, "theta": self.theta,
                 "reflex_tau_s": self.reflex_tau_s, "tau_s": self.tau_s, "rearm": self.rearm,
                 "w_max": self.w_max}
+
+
+ONLINE_RANGES: dict[str, tuple[float, float]] = {
+    "mu": (0.0, 100.0), "theta": (0.0, 1.0), "reflex_tau_s": (1e-3, 60.0), "tau_s": (1e-3, 60.0),
+    "rearm": (0.0, 1.0), "w_max": (0.0, W_RANGE[1]), "rate_hz": (1e-3, 1e5)}
+"""What :class:`IcoOnline` accepts of each setting (a config's ``w_learning:`` too)."""
 
 
 class IcoState(NamedTuple):
