@@ -105,3 +105,65 @@ def test_every_record_of_a_run_packs_and_comes_back_equal(pipeline):
     layout = Layout(spec_of(out[0]))
     for record in out:
         assert layout.unpack(layout.pack(record)) == record
+
+
+# -- views: a function of the record compiled to a function of the bytes -------------------
+
+RECORD = (1.5, -2.0, 7, "abc", Pair(0.25, (True, False)))
+
+
+@pytest.mark.parametrize("fn", [
+    lambda r: {"d": r[0] - r[1], "n": -r[0], "s": 2 * r[1] + 1, "q": r[2] / 4},
+    lambda r: [r[3], dict(zip(("x", "y"), r[4].b)), list(r[4]), (r[2],)],
+    lambda r: {"const": [None, True, 3, "k", 0.5], "pair": tuple(r[4])},
+])
+def test_a_view_is_the_function_of_the_unpacked_record(fn):
+    layout = Layout(spec_of(RECORD), tag=4)
+    view = layout.view(fn, layout.pack(RECORD))
+    assert view is not None
+    for record in (RECORD, (math.nan, math.inf, -3, "", Pair(-0.0, (False, False)))):
+        data = b"??" + layout.pack(record)
+        assert repr(view(data, 2)) == repr(fn(layout.unpack(data, 2)))
+
+
+@pytest.mark.parametrize("fn", [
+    lambda r: r[0] if r[0] > 0 else 0.0,                  # a comparison
+    lambda r: {"x": r[0]} if r[4].b[0] else {},           # truth
+    lambda r: f"{r[0]:.2f}",                              # formatting
+    lambda r: {r[3]: 1},                                  # a value as a key
+    lambda r: math.isnan(r[0]),                           # a conversion
+    lambda r: r[3].upper(),                               # a method of a value
+    lambda r: abs(r[1]),
+    lambda r: [math.nan, r[0]],                           # a constant no literal says
+    lambda r: "float" if type(r[0]) is float else "?",    # caught by the sample check
+    lambda r: r[4],                                       # a named tuple: no literal
+])
+def test_a_function_that_reads_a_value_gets_no_view(fn):
+    layout = Layout(spec_of(RECORD))
+    assert layout.view(fn, layout.pack(RECORD)) is None
+
+
+def test_the_writer_process_compiles_the_tick_message_and_reads_every_record(pipeline):
+    """The child's FrameReader: a packed tick and ground-truth record become the very message
+    the writer thread would write (tick_message), through a generated view."""
+    from runbot_hw.recording.schemas import TICK_TOPIC, TRUTH_TOPIC
+    from runbot_hw.recording.sink import FrameReader, _pickled
+    from runbot_hw.recording.writer import topic_message
+
+    board = MockBoard(lockstep=True, noise_v=0.01, seed=3).open()
+    items = []
+    ControlLoop(board, pipeline, None, LockstepPacer(), max_ticks=120,
+                on_tick=lambda i, r: items.extend([
+                    (TICK_TOPIC, i, r.raw.t_ns, i, r, {"lateness_us": 1.0 * i, "late": i > 9}),
+                    (TRUTH_TOPIC, i, r.raw.t_ns, i, {"x_m": 0.01 * i, "section": "I"}, None)])
+                ).run()
+    items[4] = (*items[4][:4], items[4][4]._replace(a_im=math.nan), items[4][5])
+    layouts = {topic: Layout(spec_of(items[k]), tag=k + 1)
+               for k, topic in enumerate((TICK_TOPIC, TRUTH_TOPIC))}
+    frame = b"".join(_pickled(("layout", layout.tag, layout.spec, topic))
+                     for topic, layout in layouts.items())
+    frame += b"".join(layouts[item[0]].pack(item) for item in items)
+    reader = FrameReader()
+    messages = reader.messages(frame)
+    assert reader.compiled == 2
+    assert repr(messages) == repr([topic_message(item[0])(item) for item in items])

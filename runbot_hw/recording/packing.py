@@ -23,6 +23,7 @@ comes back with its keys in the layout's order.
 from __future__ import annotations
 
 import dataclasses
+import math
 import struct
 from collections.abc import Callable
 from typing import Any
@@ -146,7 +147,7 @@ class Layout:
         self._pack = _compile("pack", lines, names)
 
         rebuild_names: dict[str, Any] = {"_unpack": self._struct.unpack_from,
-                                         "_new": tuple.__new__}
+                                         "_new": tuple.__new__, "_str": _str}
         position = iter(range(0 if tag is None else 1, len(fmt)))
 
         def build(node: Spec) -> str:
@@ -156,7 +157,7 @@ class Layout:
             if kind == "str":
                 n = next(position)
                 next(position)
-                return f"f[{n + 1}][:f[{n}]].decode()"
+                return f"_str(f, {n})"
             if kind == "none":
                 return "None"
             if kind == "dict":
@@ -177,9 +178,13 @@ class Layout:
             return f"_new({cname}, (" + "".join(f"{item}, " for item in items) + "))"
 
         body = build(spec)
+        self._fields = len(fmt)
+        self._names = rebuild_names
         self._unpack = _compile("unpack", ["def unpack(data, offset):",
                                            "    f = _unpack(data, offset)",
                                            f"    return {body}"], rebuild_names)
+        self._rebuild_traced = _compile("rebuild", ["def rebuild(f):", f"    return {body}"],
+                                        {**rebuild_names, "_str": _Traced.string})
 
     def pack(self, value: Any) -> bytes | None:
         """``value`` as ``size`` bytes, or None when it does not have this layout's shape."""
@@ -194,9 +199,94 @@ class Layout:
         """The record packed at ``offset`` of ``data``."""
         return self._unpack(data, offset)
 
+    def view(self, fn: Callable[[Any], Any], sample: bytes) -> Callable[[Any, int], Any] | None:
+        """``fn(self.unpack(data, offset))`` as one generated function of the packed bytes, or
+        None when ``fn`` cannot be compiled so.
+
+        ``fn`` is traced once on a record whose values are placeholders: it may pick parts of
+        the record, copy them into dicts, lists and tuples, and do arithmetic on numbers, but
+        anything that reads a value (a comparison, ``if``, a conversion, formatting, a dict
+        key) makes it untraceable. What it builds becomes a literal of the packed fields, so
+        the record's objects are never made (the writer process's tick message: docs/
+        benchmarks.md). The result is checked against ``fn`` on ``sample`` (a packed record)."""
+        placeholders = tuple(_Traced(f"f[{i}]") for i in range(self._fields))
+        try:
+            source = _literal(fn(self._rebuild_traced(placeholders)))
+        except (_Untraceable, TypeError, AttributeError, KeyError, IndexError, ValueError):
+            return None
+        view = _compile("view", ["def view(data, offset):", "    f = _unpack(data, offset)",
+                                 f"    return {source}"], self._names)
+        wanted = fn(self.unpack(sample))
+        return view if repr(view(sample, 0)) == repr(wanted) else None
+
 
 def _compile(name: str, lines: list[str], names: dict[str, Any]) -> Callable[..., Any]:
     namespace: dict[str, Any] = {}
     exec("\n".join(lines), dict(names), namespace)  # the source is built from a Spec, not read
     function: Callable[..., Any] = namespace[name]
     return function
+
+
+def _str(f: tuple[Any, ...], n: int) -> str:
+    """A packed string: its length at ``f[n]``, its padded bytes at ``f[n + 1]``."""
+    text: str = f[n + 1][:f[n]].decode()
+    return text
+
+
+class _Untraceable(Exception):
+    """The traced function read a value, or built something a literal cannot say."""
+
+
+class _Traced:
+    """A packed field while :meth:`Layout.view` traces a function: arithmetic makes an
+    expression of fields; whatever would read the value raises."""
+
+    __slots__ = ("expr",)
+
+    def __init__(self, expr: str) -> None:
+        self.expr = expr
+
+    @classmethod
+    def string(cls, f: tuple[Any, ...], n: int) -> _Traced:
+        return cls(f"_str(f, {n})")
+
+    def __neg__(self) -> _Traced:
+        return _Traced(f"(-{self.expr})")
+
+    def _refuse(self, *args: Any) -> Any:
+        raise _Untraceable(self.expr)
+
+    __bool__ = __eq__ = __ne__ = __lt__ = __le__ = __gt__ = __ge__ = __hash__ = _refuse
+    __float__ = __int__ = __index__ = __format__ = __str__ = __len__ = __iter__ = _refuse
+    __contains__ = __getitem__ = __abs__ = __round__ = _refuse
+
+
+def _arithmetic(symbol: str, reflected: bool = False) -> Callable[[_Traced, Any], _Traced]:
+    def op(self: _Traced, other: Any) -> _Traced:
+        right = other.expr if isinstance(other, _Traced) else _literal(other)
+        left, right = (right, self.expr) if reflected else (self.expr, right)
+        return _Traced(f"({left} {symbol} {right})")
+    return op
+
+
+for _symbol, _name in (("+", "add"), ("-", "sub"), ("*", "mul"), ("/", "truediv")):
+    setattr(_Traced, f"__{_name}__", _arithmetic(_symbol))
+    setattr(_Traced, f"__r{_name}__", _arithmetic(_symbol, reflected=True))
+
+
+def _literal(value: Any) -> str:
+    """Python source that builds ``value`` from the fields ``f`` it was traced from."""
+    if isinstance(value, _Traced):
+        return value.expr
+    kind = type(value)
+    if kind is dict:
+        if not all(type(key) is str for key in value):
+            raise _Untraceable("a key that is not a string")
+        return "{" + ", ".join(f"{key!r}: {_literal(item)}" for key, item in value.items()) + "}"
+    if kind is list:
+        return "[" + ", ".join(_literal(item) for item in value) + "]"
+    if kind is tuple:
+        return "(" + "".join(f"{_literal(item)}, " for item in value) + ")"
+    if value is None or kind in (bool, int, str) or (kind is float and math.isfinite(value)):
+        return repr(value)
+    raise _Untraceable(f"a {kind.__name__} in the result")

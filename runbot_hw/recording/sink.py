@@ -31,7 +31,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -39,7 +39,13 @@ from typing import Any
 from runbot_hw.errors import LogError
 from runbot_hw.recording.packing import Layout, spec_of
 from runbot_hw.recording.schemas import EVENT_TOPIC, event_body
-from runbot_hw.recording.writer import Recorder, Records, create_log_file
+from runbot_hw.recording.writer import (
+    Message,
+    Recorder,
+    Records,
+    create_log_file,
+    topic_message,
+)
 
 PROTOCOL = 5
 FEED_PERIOD_S = 0.02
@@ -53,7 +59,7 @@ CLOSE_TIMEOUT_S = 60.0
 
 _PICKLED = 0
 """A frame's record tag: a length (``_LENGTH``) and a pickle follow. Tags 1–255 are packed
-records of the layout with that tag, announced by a pickled ``("layout", tag, spec)``."""
+records of the layout with that tag, announced by a pickled ``("layout", tag, spec, topic)``."""
 _LENGTH = struct.Struct("<I")
 
 
@@ -64,25 +70,53 @@ def _pickled(message: Any) -> bytes:
     return bytes((_PICKLED,)) + _LENGTH.pack(len(data)) + data
 
 
-def read_frame(frame: bytes, layouts: dict[int, Layout]) -> list[tuple[Any, ...]]:
-    """The items of one frame, in order; learns the layouts it announces."""
-    items: list[tuple[Any, ...]] = []
-    view, offset = memoryview(frame), 0
-    while offset < len(frame):
-        tag = frame[offset]
-        if tag == _PICKLED:
-            (length,) = _LENGTH.unpack_from(frame, offset + 1)
-            message = pickle.loads(view[offset + 5:offset + 5 + length])
-            offset += 5 + length
-            if message[0] == "layout":
-                layouts[message[1]] = Layout(message[2], tag=message[1])
-            else:
-                items.append(message[1])
+class FrameReader:
+    """The child's side of the frames: the layouts announced so far, and for each a function
+    from packed bytes to the :data:`~runbot_hw.recording.writer.Message` the log holds,
+    generated on the layout's first packed record (:meth:`Layout.view`; a layout the view
+    cannot compile is unpacked and turned into its message as a pickled record is)."""
+
+    def __init__(self, views: bool = True) -> None:
+        self.views = views
+        """False: every packed record is unpacked, then made its message (the baseline of
+        benchmarks/bench_writer_child.py)."""
+        self.layouts: dict[int, tuple[Layout, str]] = {}
+        self.readers: dict[int, Callable[[Any, int], Message]] = {}
+        self.compiled = 0
+        """Layouts read through a generated view (for tests and benchmarks)."""
+
+    def messages(self, frame: bytes) -> list[Message]:
+        """The messages of one frame, in order; learns the layouts it announces."""
+        out: list[Message] = []
+        view, offset = memoryview(frame), 0
+        while offset < len(frame):
+            tag = frame[offset]
+            if tag == _PICKLED:
+                (length,) = _LENGTH.unpack_from(frame, offset + 1)
+                message = pickle.loads(view[offset + 5:offset + 5 + length])
+                offset += 5 + length
+                if message[0] == "layout":
+                    self.layouts[message[1]] = (Layout(message[2], tag=message[1]), message[3])
+                else:
+                    item = message[1]
+                    out.append(topic_message(item[0])(item))
+                continue
+            reader = self.readers.get(tag) or self._reader(tag, frame[offset:])
+            out.append(reader(frame, offset))
+            offset += self.layouts[tag][0].size
+        return out
+
+    def _reader(self, tag: int, sample: bytes) -> Callable[[Any, int], Message]:
+        layout, topic = self.layouts[tag]
+        to_message = topic_message(topic)
+        reader = layout.view(to_message, sample[:layout.size]) if self.views else None
+        if reader is None:
+            def reader(data: Any, offset: int) -> Message:
+                return to_message(layout.unpack(data, offset))
         else:
-            layout = layouts[tag]
-            items.append(layout.unpack(frame, offset))
-            offset += layout.size
-    return items
+            self.compiled += 1
+        self.readers[tag] = reader
+        return reader
 
 
 class ProcessRecorder(Records):
@@ -243,7 +277,7 @@ class ProcessRecorder(Records):
             self._unlaid.add(topic)
             return data
         layout = Layout(spec, tag=len(self._layouts) + 1)
-        data += _pickled(("layout", layout.tag, spec))
+        data += _pickled(("layout", layout.tag, spec, topic))
         self._layouts[topic] = layout  # from here on the calling thread packs this topic
         return data
 
@@ -303,7 +337,7 @@ def serve(conn: Connection) -> int:
                               "problem": recorder.problem,
                               "paths": [str(p) for p in recorder.paths], **extra})
 
-    layouts: dict[int, Layout] = {}
+    frames = FrameReader()
     conn.send_bytes(status(ready=True))
     next_status = time.monotonic() + STATUS_S
     while True:
@@ -313,8 +347,8 @@ def serve(conn: Connection) -> int:
             frame = b""  # the parent is gone: finish the file with what came
         if not frame:
             break
-        for item in read_frame(frame, layouts):
-            recorder.put_waiting(item)
+        for message in frames.messages(frame):
+            recorder.put_message(message)
         if time.monotonic() >= next_status:
             next_status = time.monotonic() + STATUS_S
             with contextlib.suppress(OSError):

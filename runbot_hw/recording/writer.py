@@ -137,6 +137,27 @@ class Records:
                    {"tick": tick, "hidden": hidden, "output": output}, None))
 
 
+Message = tuple[str, int, int, int, Any]
+"""A message as the log holds it: (topic, log ns, publish ns, seq, JSON-ready body)."""
+
+
+def _tick_item_message(item: tuple[Any, ...]) -> Message:
+    return TICK_TOPIC, item[1], item[2], item[3], tick_message(item[3], item[4], item[5])
+
+
+def _item_message(item: tuple[Any, ...]) -> Message:
+    return item[0], item[1], item[2], item[3], item[4]
+
+
+def topic_message(topic: str) -> Callable[[tuple[Any, ...]], Message]:
+    """What turns a queued (topic, log ns, publish ns, seq, body, timing) record of
+    ``topic`` into its :data:`Message`: a tick's body becomes its message
+    (:func:`~runbot_hw.recording.schemas.tick_message`), any other is one already. Neither
+    reads a value, so the writer process compiles it per layout
+    (:meth:`~runbot_hw.recording.packing.Layout.view`)."""
+    return _tick_item_message if topic == TICK_TOPIC else _item_message
+
+
 def create_log_file(path: Path) -> BinaryIO:
     """Create (or empty) a log file, and its folder but never the folder's parents."""
     try:
@@ -292,12 +313,16 @@ class Recorder(Records):
 
     def _write(self, item: tuple[Any, ...]) -> None:
         """Encode and write one record, on the writer's side."""
-        topic, log_ns, pub_ns, seq, body, timing = item
+        if self._full and item[0] != EVENT_TOPIC:
+            self.dropped_disk += 1
+            return
+        self._write_message(*topic_message(item[0])(item))
+
+    def _write_message(self, topic: str, log_ns: int, pub_ns: int, seq: int, body: Any) -> None:
+        """Write one message whose body is ready for JSON (:func:`topic_message`)."""
         if self._full and topic != EVENT_TOPIC:
             self.dropped_disk += 1
             return
-        if topic == TICK_TOPIC:
-            body = tick_message(seq, body, timing)
         self._add(topic, log_ns, pub_ns, seq, body)
         if self._file.tell() > self._reserved_to - RESERVE_BYTES / 2 and self._reserve():
             self._disk_full_event()
@@ -308,13 +333,18 @@ class Recorder(Records):
         """Queue one (topic, log ns, publish ns, seq, body, timing) record, waiting for room:
         for a feeder with no deadline. Without a writer thread, write it now."""
         if self._thread is None:
-            if self._error is None:
-                try:
-                    self._write(item)
-                except Exception as exc:  # reported by close(), as the thread's are
-                    self._failed(exc)
+            self.put_message(topic_message(item[0])(item))
             return
         self._put_final(item)
+
+    def put_message(self, message: Message) -> None:
+        """Write one :data:`Message` now (``thread=False``: the writer process's call). A
+        failure is kept for close() to raise, as the writer thread's are."""
+        if self._error is None:
+            try:
+                self._write_message(*message)
+            except Exception as exc:
+                self._failed(exc)
 
     def _put_final(self, item: tuple[Any, ...] | None) -> None:
         """Queue past the drop policy, without hanging if the writer thread has died."""
