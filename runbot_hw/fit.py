@@ -65,6 +65,14 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     Parameter("hip_damping_nms", "N·m·s", 0.01, 0.3, None, "board",
               "the hip motors' back-EMF damping: no-load speed = stall torque / damping, "
               "RunBot II's model 5.8 rad/s (runbot-robot.md §1.4); none = the model's 0.15"),
+    Parameter("boom_mass_kg", "kg", 0.03, 0.4, None, "board",
+              "the boom's effective mass at the robot, I/(1 m)², in travel and height: a "
+              "uniform 1 m arm of mass m gives m/3 (lpzrobots' 0.2 kg arm: 0.067 kg), a "
+              "counterweight and cable add; the real boom's is not published; none = the "
+              "model's 0.03 kg in travel"),
+    Parameter("boom_drag_nsm", "N·s/m", 0.0, 0.5, 0.0, "board",
+              "viscous drag against the robot's travel: the boom's bearing and the cable "
+              "bundle it drags; not published, lpzrobots models it free"),
     Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, V_AS_PER_MS2, "calibration",
               "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
               "(runbot-robot.md §6b), the real scale is not published"),

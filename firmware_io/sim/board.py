@@ -23,7 +23,10 @@ boom's friction against the trunk's pitch in N·m·s (default 0, a free bearing)
 ``trunk_com_x_m`` moves the trunk's centre of mass forward of the hip axis (default 0.0253 m,
 runbot.xml), which sets how far the walking trunk leans back; ``hip_gear_nm`` and
 ``hip_damping_nms`` are the hip motors' stall torque and back-EMF damping (defaults 1.3 and
-0.15, runbot.xml: no-load speed = their ratio).
+0.15, runbot.xml: no-load speed = their ratio); ``boom_mass_kg`` is the boom's effective mass
+at the robot (its moment of inertia about the post / 1 m², on the forward and the vertical
+slide; default runbot.xml's 0.03 kg forward, none vertical) and ``boom_drag_nsm`` a viscous
+drag against the forward travel (its bearing and the cable, N·s/m; default 0).
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -68,7 +71,8 @@ Lowering ``jig_height_m`` to 0.23 puts both feet on the ground (for the foot swi
 PHYSICS_RANGES = {
     "accel_bw_hz": (0.01, 1600.0, "Hz"), "pitch_damping": (0.0, 1.0, "N·m·s"),
     "trunk_com_x_m": (-0.02, 0.06, "m"), "hip_gear_nm": (0.2, 1.5, "N·m"),
-    "hip_damping_nms": (0.01, 0.3, "N·m·s"),
+    "hip_damping_nms": (0.01, 0.3, "N·m·s"), "boom_mass_kg": (0.0, 1.0, "kg"),
+    "boom_drag_nsm": (0.0, 2.0, "N·s/m"),
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
 physically chosen ranges are narrower: runbot_hw/fit.py)."""
@@ -76,7 +80,8 @@ physically chosen ranges are narrower: runbot_hw/fit.py)."""
 
 ACCEL_BW_HZ = 5.0
 """The accelerometer's output filter by default (fitted to the paper, firmware_io/sim/README.md)."""
-PHYSICS_DEFAULTS: dict[str, float] = {"accel_bw_hz": ACCEL_BW_HZ, "pitch_damping": 0.0}
+PHYSICS_DEFAULTS: dict[str, float] = {"accel_bw_hz": ACCEL_BW_HZ, "pitch_damping": 0.0,
+                                      "boom_drag_nsm": 0.0}
 """The physical parameters whose default is not the model's own (None: runbot.xml's)."""
 
 
@@ -138,6 +143,8 @@ class SimBoard(Board):
         trunk_com_x_m: float | None = None,
         hip_gear_nm: float | None = None,
         hip_damping_nms: float | None = None,
+        boom_mass_kg: float | None = None,
+        boom_drag_nsm: float = 0.0,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -161,7 +168,8 @@ class SimBoard(Board):
         self.hidden = HiddenRobot.draw(robot)
         physics = {"accel_bw_hz": accel_bw_hz, "pitch_damping": pitch_damping,
                    "trunk_com_x_m": trunk_com_x_m, "hip_gear_nm": hip_gear_nm,
-                   "hip_damping_nms": hip_damping_nms}
+                   "hip_damping_nms": hip_damping_nms, "boom_mass_kg": boom_mass_kg,
+                   "boom_drag_nsm": boom_drag_nsm}
         for name, value in physics.items():
             lo, hi, unit = PHYSICS_RANGES[name]
             if value is not None and not lo <= value <= hi:
@@ -171,6 +179,8 @@ class SimBoard(Board):
         self.trunk_com_x_m = trunk_com_x_m
         self.hip_gear_nm = hip_gear_nm
         self.hip_damping_nms = hip_damping_nms
+        self.boom_mass_kg = boom_mass_kg
+        self.boom_drag_nsm = boom_drag_nsm
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -228,6 +238,10 @@ class SimBoard(Board):
                 m.actuator_gear[m.actuator(hip).id][0] = self.hip_gear_nm
             if self.hip_damping_nms is not None:
                 m.dof_damping[m.joint(hip).dofadr[0]] = self.hip_damping_nms
+        if self.boom_mass_kg is not None:  # the boom pivots at its post in yaw and elevation
+            m.dof_armature[self._vadr["rootx"]] = m.dof_armature[self._vadr["rootz"]] = \
+                self.boom_mass_kg
+        m.dof_damping[self._vadr["rootx"]] = self.boom_drag_nsm
         start = {"lhip": 95.0, "lknee": 175.0, "rhip": 82.0, "rknee": 175.0}
         for j in JOINTS:
             start[j] += float(rng.normal(0.0, 1.5))
@@ -287,7 +301,8 @@ class SimBoard(Board):
             "lean_deg": self.lean_deg, "lean_from_m": self.lean_from_m,
             "accel_bw_hz": self.accel_bw_hz, "pitch_damping": self.pitch_damping,
             "trunk_com_x_m": self.trunk_com_x_m, "hip_gear_nm": self.hip_gear_nm,
-            "hip_damping_nms": self.hip_damping_nms,
+            "hip_damping_nms": self.hip_damping_nms, "boom_mass_kg": self.boom_mass_kg,
+            "boom_drag_nsm": self.boom_drag_nsm,
         }
 
     # -- board side -----------------------------------------------------------------------
