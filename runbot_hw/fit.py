@@ -73,6 +73,11 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     Parameter("boom_drag_nsm", "N·s/m", 0.0, 0.5, 0.0, "board",
               "viscous drag against the robot's travel: the boom's bearing and the cable "
               "bundle it drags; not published, lpzrobots models it free"),
+    Parameter("ubc_lever_m", "m", 0.02, 0.08, None, "board",
+              "the UBC's lever, pivot to the 98 g mass, with the robot balanced as before at "
+              "the UBC's zero; [6a]'s 6 cm, the real one is not published; it sets how much "
+              "each degree of lean moves the trunk, so the lean a slope needs (Exp. 2); none "
+              "= the model's"),
     Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, V_AS_PER_MS2, "calibration",
               "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
               "(runbot-robot.md §6b), the real scale is not published"),

@@ -11,6 +11,7 @@ import pytest
 
 from firmware_io import BoardConfigError, open_board
 from firmware_io.samples import RawCommand
+from firmware_io.sim.board import UBC_ZERO_DEG
 from runbot_hw import experiments as ex
 from runbot_hw import fit
 from runbot_hw.cli import main
@@ -134,12 +135,28 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
     assert m.actuator_gear[m.actuator("lknee").id][0] == 0.3  # the knees keep theirs
     assert board.describe()["pitch_damping"] == 0.01
     board.close()
+
+    def balance_at_the_zero(url):
+        """The forward position of trunk and UBC's common centre of mass, UBC at its zero."""
+        m = open_board(url, rate_hz=250.0).open().model
+        trunk, ubc = m.body("trunk").id, m.body("ubc_lever").id
+        zero = math.radians(UBC_ZERO_DEG)
+        lever = -m.body_ipos[ubc][0]
+        x_ubc = m.body_pos[ubc][0] - lever * math.cos(zero)  # the lever's angle from the back
+        return (m.body_mass[trunk] * m.body_ipos[trunk][0] + m.body_mass[ubc] * x_ubc) \
+            / (m.body_mass[trunk] + m.body_mass[ubc]), lever
+
+    default, lever = balance_at_the_zero("sim://")
+    short, short_lever = balance_at_the_zero("sim://?ubc_lever_m=0.03")
+    assert (lever, short_lever) == (0.06, 0.03)
+    assert short == pytest.approx(default, abs=1e-12)
     for url, name in (("sim://?accel_bw_hz=0", "accel_bw_hz"),
                       ("sim://?pitch_damping=-1", "pitch_damping"),
                       ("sim://?trunk_com_x_m=0.2", "trunk_com_x_m"),
                       ("sim://?hip_gear_nm=5", "hip_gear_nm"),
                       ("sim://?boom_mass_kg=-0.1", "boom_mass_kg"),
-                      ("sim://?boom_drag_nsm=nan", "boom_drag_nsm")):
+                      ("sim://?boom_drag_nsm=nan", "boom_drag_nsm"),
+                      ("sim://?ubc_lever_m=0.5", "ubc_lever_m")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)
 

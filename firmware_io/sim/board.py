@@ -26,7 +26,9 @@ runbot.xml), which sets how far the walking trunk leans back; ``hip_gear_nm`` an
 0.15, runbot.xml: no-load speed = their ratio); ``boom_mass_kg`` is the boom's effective mass
 at the robot (its moment of inertia about the post / 1 m², on the forward and the vertical
 slide; default runbot.xml's 0.03 kg forward, none vertical) and ``boom_drag_nsm`` a viscous
-drag against the forward travel (its bearing and the cable, N·s/m; default 0).
+drag against the forward travel (its bearing and the cable, N·s/m; default 0);
+``ubc_lever_m`` is the UBC's lever, pivot to mass (default runbot.xml's 0.06 m), with the
+trunk's centre of mass moved so the robot balances at the UBC's zero as before.
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -61,6 +63,9 @@ FALL_PITCH_DEG = 45.0
 FALL_HIP_HEIGHT_M = 0.12
 START_X_M = 0.0
 START_SPEED_MPS = 0.15
+UBC_ZERO_DEG = 54.5
+"""The UBC's zero position (robot 0's calibration): where it starts, and where ``ubc_lever_m``
+keeps the robot's balance."""
 JIG_HEIGHT_M = 0.40
 """With ``jig=1`` the trunk is held level with the hip axis this high: the feet hang free.
 Lowering ``jig_height_m`` to 0.23 puts both feet on the ground (for the foot switches);
@@ -72,7 +77,7 @@ PHYSICS_RANGES = {
     "accel_bw_hz": (0.01, 1600.0, "Hz"), "pitch_damping": (0.0, 1.0, "N·m·s"),
     "trunk_com_x_m": (-0.02, 0.06, "m"), "hip_gear_nm": (0.2, 1.5, "N·m"),
     "hip_damping_nms": (0.01, 0.3, "N·m·s"), "boom_mass_kg": (0.0, 1.0, "kg"),
-    "boom_drag_nsm": (0.0, 2.0, "N·s/m"),
+    "boom_drag_nsm": (0.0, 2.0, "N·s/m"), "ubc_lever_m": (0.01, 0.1, "m"),
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
 physically chosen ranges are narrower: runbot_hw/fit.py)."""
@@ -145,6 +150,7 @@ class SimBoard(Board):
         hip_damping_nms: float | None = None,
         boom_mass_kg: float | None = None,
         boom_drag_nsm: float = 0.0,
+        ubc_lever_m: float | None = None,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -169,7 +175,7 @@ class SimBoard(Board):
         physics = {"accel_bw_hz": accel_bw_hz, "pitch_damping": pitch_damping,
                    "trunk_com_x_m": trunk_com_x_m, "hip_gear_nm": hip_gear_nm,
                    "hip_damping_nms": hip_damping_nms, "boom_mass_kg": boom_mass_kg,
-                   "boom_drag_nsm": boom_drag_nsm}
+                   "boom_drag_nsm": boom_drag_nsm, "ubc_lever_m": ubc_lever_m}
         for name, value in physics.items():
             lo, hi, unit = PHYSICS_RANGES[name]
             if value is not None and not lo <= value <= hi:
@@ -181,6 +187,7 @@ class SimBoard(Board):
         self.hip_damping_nms = hip_damping_nms
         self.boom_mass_kg = boom_mass_kg
         self.boom_drag_nsm = boom_drag_nsm
+        self.ubc_lever_m = ubc_lever_m
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -233,6 +240,8 @@ class SimBoard(Board):
         m.dof_damping[self._vadr["pitch"]] = self.pitch_damping
         if self.trunk_com_x_m is not None:
             m.body_ipos[m.body("trunk").id][0] = self.trunk_com_x_m
+        if self.ubc_lever_m is not None:
+            self._set_ubc_lever(m, self.ubc_lever_m)
         for hip in ("lhip", "rhip"):
             if self.hip_gear_nm is not None:
                 m.actuator_gear[m.actuator(hip).id][0] = self.hip_gear_nm
@@ -247,7 +256,7 @@ class SimBoard(Board):
             start[j] += float(rng.normal(0.0, 1.5))
         start["lknee"] = min(start["lknee"], 179.0)
         start["rknee"] = min(start["rknee"], 179.0)
-        ubc0 = 54.5 + float(rng.normal(0.0, 3.0))
+        ubc0 = UBC_ZERO_DEG + float(rng.normal(0.0, 3.0))
         q = self._qadr
         d.qpos[q["rootx"]] = START_X_M
         for j in ("lhip", "rhip"):
@@ -290,6 +299,18 @@ class SimBoard(Board):
         self._fall_section = ""
         self._t0_wall = time.monotonic_ns()
 
+    @staticmethod
+    def _set_ubc_lever(m: mujoco.MjModel, lever_m: float) -> None:
+        """The UBC's mass at ``lever_m`` from its pivot, and the trunk's centre of mass moved
+        so that trunk and UBC together balance as before with the UBC at its zero: only the
+        lever arm changes, not where the robot's weight sits when it walks at the zero."""
+        ubc, trunk = m.body("ubc_lever").id, m.body("trunk").id
+        old = -float(m.body_ipos[ubc][0])
+        shift = (old - lever_m) * math.cos(math.radians(UBC_ZERO_DEG))  # forward at the zero
+        m.body_ipos[ubc][0] = -lever_m
+        m.geom_pos[m.geom("ubc_mass").id][0] = -lever_m
+        m.body_ipos[trunk][0] -= m.body_mass[ubc] * shift / m.body_mass[trunk]
+
     def _close(self) -> None:
         self.model = None
         self.data = None
@@ -302,7 +323,7 @@ class SimBoard(Board):
             "accel_bw_hz": self.accel_bw_hz, "pitch_damping": self.pitch_damping,
             "trunk_com_x_m": self.trunk_com_x_m, "hip_gear_nm": self.hip_gear_nm,
             "hip_damping_nms": self.hip_damping_nms, "boom_mass_kg": self.boom_mass_kg,
-            "boom_drag_nsm": self.boom_drag_nsm,
+            "boom_drag_nsm": self.boom_drag_nsm, "ubc_lever_m": self.ubc_lever_m,
         }
 
     # -- board side -----------------------------------------------------------------------

@@ -1,0 +1,85 @@
+"""One simulator candidate measured as the report measures the default: the shipped recipe
+trains its IM, then Exp. 1 and Exp. 2 run with it (docs/experiments.md, "The boom's mass and
+drag" and "The UBC's lever"). Where ``runbot experiment fit`` scores many candidates coarsely
+(six 20 s walks, four runs a cell), this scores one as the report would.
+
+    .venv/bin/python benchmarks/sim_candidate.py OUT [NAME=VALUE ...] [--runs 20]
+
+NAME=VALUE are ``sim://`` options (``boom_drag_nsm=0.15``, ``ubc_lever_m=0.04``); none is
+the default simulator. Steps: ten 40 s level walks at the UBC's zero (speed, cadence); the IM
+by ``train-im --method incremental --epochs 60 --max-patterns 6000 --restarts 2
+--center-bias``; Exp. 1 on tracks #1 and #2 at w = 0 … 0.15; the UBC's mean over part IV of
+tracks #4 and #5 at w = 0.1 (Exp. 2, ten runs). Writes OUT/result.json; about 2.5 minutes on
+2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_io.sim.board import PHYSICS_RANGES
+from firmware_io.sim.tracks import track
+from runbot_hw.experiments import ProcessExecutor, TrialSpec, exp1, run_all, walk_results
+from runbot_hw.train import load_dataset, train, weights_yaml
+from runbot_hw.yamlfile import write_yaml
+
+W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15]
+
+
+def option(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or name not in PHYSICS_RANGES:
+        raise argparse.ArgumentTypeError(f"{text!r}: want NAME=VALUE, NAME one of "
+                                         f"{', '.join(PHYSICS_RANGES)}")
+    return name, float(value)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("out", type=Path)
+    parser.add_argument("options", nargs="*", type=option, metavar="NAME=VALUE")
+    parser.add_argument("--runs", type=int, default=20, help="Exp. 1 runs per cell")
+    args = parser.parse_args()
+    board = tuple(args.options)
+    args.out.mkdir(parents=True, exist_ok=True)
+    executor = ProcessExecutor(2)
+    t0 = time.perf_counter()
+    walks = walk_results(None, range(10), 40.0, args.out / "walks", executor, None, None, board)
+    logs = [Path(r["log"]) for r in walks]
+    result: dict[str, Any] = {
+        "options": dict(board), "walks_fell": sum(r["fell"] for r in walks),
+        "speed_mps": float(np.mean([r["mean_speed_mps"] for r in walks])),
+        "cadence_hz": float(np.mean([r["steps"] / r["time_s"] for r in walks]))}
+    trained = train(load_dataset(logs), inputs="both", method="incremental", epochs=60,
+                    max_patterns=6000, restarts=2, center_bias=True)
+    im = args.out / "im.yaml"
+    write_yaml(im, weights_yaml(trained, "candidate", logs, "incremental", 60),
+               f"IM of the candidate {dict(board)}, by the shipped recipe")
+    result["im_train_mse"] = trained.train_mse
+    table = exp1(None, ["1", "2"], W_GRID, args.runs, executor, im=str(im), board=board)
+    result["exp1"] = {f"{c['track']}/{c['w']:g}": c["success"] for c in table["cells"]}
+    result["w0_sections"] = {c["track"]: {k: n for k, n in c["counts"].items() if n}
+                             for c in table["cells"] if c["w"] == 0.0}
+    for name in ("4", "5"):
+        specs = [TrialSpec(None, name, seed, 0.1, 60.0, im=str(im), board=board)
+                 for seed in range(10)]
+        part_iv = sum(length for _, length, _ in track(name).parts[:3])
+        means = [float(np.mean([u for s, u in zip(r["pos_m"], r["ubc_deg"], strict=True)
+                                if s >= part_iv]))
+                 for r in run_all(specs, executor, f"exp2 track {name}", None) if r["reached_end"]]
+        result[f"exp2_{name}_deg"] = float(np.mean(means)) if means else None
+        result[f"exp2_{name}_reached"] = len(means)
+    result["seconds"] = time.perf_counter() - t0
+    (args.out / "result.json").write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
