@@ -23,7 +23,7 @@ def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
     assert len(rows) == 6
     rest = {"pitch_damping": 0.0, "trunk_com_x_m": None, "hip_gear_nm": None,
             "hip_damping_nms": None, "boom_mass_kg": None, "boom_drag_nsm": 0.0,
-            "v_as_at_rest": 0.25}
+            "ubc_lever_m": None, "v_as_at_rest": 0.25}
     assert rows[0] == {"accel_bw_hz": 1600.0, "v_as_per_ms2": 0.2, **rest}
     assert rows[-1] == {"accel_bw_hz": 10.0, "v_as_per_ms2": 0.05, **rest}
     assert len({fit.key_of(r) for r in rows}) == 6
