@@ -5,12 +5,12 @@ drag" and "The UBC's lever"). Where ``runbot experiment fit`` scores many candid
 
     .venv/bin/python benchmarks/sim_candidate.py OUT [NAME=VALUE ...] [--runs 20]
 
-NAME=VALUE are ``sim://`` options (``boom_drag_nsm=0.15``, ``ubc_lever_m=0.04``); none is
-the default simulator. Steps: ten 40 s level walks at the UBC's zero (speed, cadence); the IM
-by ``train-im --method incremental --epochs 60 --max-patterns 6000 --restarts 2
---center-bias``; Exp. 1 on tracks #1 and #2 at w = 0 … 0.15; the UBC's mean over part IV of
-tracks #4 and #5 at w = 0.1 (Exp. 2, ten runs). Writes OUT/result.json; about 2.5 minutes on
-2 cores.
+NAME=VALUE are ``sim://`` options (``boom_drag_nsm=0.15``, ``ubc_lever_m=0.04``, the
+ground's ``irregularity`` scale); none is the default simulator. Steps: ten 40 s level walks
+at the UBC's zero (speed, cadence); the IM by ``train-im --method incremental --epochs 60
+--max-patterns 6000 --restarts 2 --center-bias``; Exp. 1 on tracks #1 and #2 at
+w = 0 … 0.15; the UBC's mean over part IV of tracks #4 and #5 at w = 0.1 (Exp. 2, ten runs).
+Writes OUT/result.json; about 2.5 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -30,13 +30,14 @@ from runbot_hw.train import load_dataset, train, weights_yaml
 from runbot_hw.yamlfile import write_yaml
 
 W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15]
+OPTIONS = (*PHYSICS_RANGES, "irregularity", "noise")
 
 
 def option(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
-    if not sep or name not in PHYSICS_RANGES:
+    if not sep or name not in OPTIONS:
         raise argparse.ArgumentTypeError(f"{text!r}: want NAME=VALUE, NAME one of "
-                                         f"{', '.join(PHYSICS_RANGES)}")
+                                         f"{', '.join(OPTIONS)}")
     return name, float(value)
 
 
