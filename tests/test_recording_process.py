@@ -36,13 +36,14 @@ def records(pipeline, ticks=400):
 
 
 def feed(recorder, recs):
-    """Every tick with its ground truth; after the first ten a pause until the writer process
-    has its layouts and packs the rest; some records then have another shape."""
+    """Every tick with its ground truth; after the first a pause until the writer process has
+    the layouts of both topics and packs the rest; some records then have another shape."""
     recorder.event("start", "test", data={"w": 0.05})
     for i, rec in enumerate(recs):
-        if i == 10 and isinstance(recorder, ProcessRecorder):
+        if i == 1 and isinstance(recorder, ProcessRecorder):
             deadline = time.monotonic() + 30
-            while len(recorder._layouts) < 2 and time.monotonic() < deadline:
+            while not {TICK_TOPIC, TRUTH_TOPIC} <= recorder._layouts.keys() \
+                    and time.monotonic() < deadline:
                 time.sleep(0.01)
         timing = {"lateness_us": 1.0, "read_us": 2.0, "compute_us": 3.0, "write_us": 4.0,
                   "record_us": 5.0, "missed": 0}
@@ -71,9 +72,9 @@ def test_the_writer_process_writes_what_the_thread_writes(pipeline, tmp_path):
                             {"a.yaml": b"w: 1\n"})
     feed(child, recs)
     assert child.written == 2 * len(recs) + 2 and child.dropped == 0
-    # Pickled: the 20 records before the pause, the event, the IM and the 5 records of
+    # Pickled: the tick and truth before the pause, the event, the IM and the 5 records of
     # another shape in every 50 ticks; the rest were packed.
-    assert child.unpacked == 20 + 1 + 1 + 5 * len(recs) // 50
+    assert child.unpacked == 2 + 1 + 1 + 5 * len(recs) // 50
     a, b = read_log(tmp_path / "thread.mcap"), read_log(tmp_path / "process.mcap")
     assert b.complete and b.metadata == a.metadata
     for topic in (TICK_TOPIC, TRUTH_TOPIC, IM_TOPIC):
