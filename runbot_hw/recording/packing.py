@@ -177,14 +177,12 @@ class Layout:
             # A named tuple as its _make does it, without the Python-level __new__.
             return f"_new({cname}, (" + "".join(f"{item}, " for item in items) + "))"
 
-        body = build(spec)
+        self._body = build(spec)
         self._fields = len(fmt)
         self._names = rebuild_names
         self._unpack = _compile("unpack", ["def unpack(data, offset):",
                                            "    f = _unpack(data, offset)",
-                                           f"    return {body}"], rebuild_names)
-        self._rebuild_traced = _compile("rebuild", ["def rebuild(f):", f"    return {body}"],
-                                        {**rebuild_names, "_str": _Traced.string})
+                                           f"    return {self._body}"], rebuild_names)
 
     def pack(self, value: Any) -> bytes | None:
         """``value`` as ``size`` bytes, or None when it does not have this layout's shape."""
@@ -209,9 +207,11 @@ class Layout:
         key) makes it untraceable. What it builds becomes a literal of the packed fields, so
         the record's objects are never made (the writer process's tick message: docs/
         benchmarks.md). The result is checked against ``fn`` on ``sample`` (a packed record)."""
+        rebuild = _compile("rebuild", ["def rebuild(f):", f"    return {self._body}"],
+                           {**self._names, "_str": _Traced.string})
         placeholders = tuple(_Traced(f"f[{i}]") for i in range(self._fields))
         try:
-            source = _literal(fn(self._rebuild_traced(placeholders)))
+            source = _literal(fn(rebuild(placeholders)))
         except (_Untraceable, TypeError, AttributeError, KeyError, IndexError, ValueError):
             return None
         view = _compile("view", ["def view(data, offset):", "    f = _unpack(data, offset)",

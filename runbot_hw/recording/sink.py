@@ -101,15 +101,17 @@ class FrameReader:
                     item = message[1]
                     out.append(topic_message(item[0])(item))
                 continue
-            reader = self.readers.get(tag) or self._reader(tag, frame[offset:])
+            reader = self.readers.get(tag) or self._reader(tag, frame, offset)
             out.append(reader(frame, offset))
             offset += self.layouts[tag][0].size
         return out
 
-    def _reader(self, tag: int, sample: bytes) -> Callable[[Any, int], Message]:
+    def _reader(self, tag: int, frame: bytes, offset: int) -> Callable[[Any, int], Message]:
+        """The reader of a layout, made from its first packed record, at ``offset``."""
         layout, topic = self.layouts[tag]
         to_message = topic_message(topic)
-        reader = layout.view(to_message, sample[:layout.size]) if self.views else None
+        sample = frame[offset:offset + layout.size]
+        reader = layout.view(to_message, sample) if self.views else None
         if reader is None:
             def reader(data: Any, offset: int) -> Message:
                 return to_message(layout.unpack(data, offset))

@@ -313,9 +313,6 @@ class Recorder(Records):
 
     def _write(self, item: tuple[Any, ...]) -> None:
         """Encode and write one record, on the writer's side."""
-        if self._full and item[0] != EVENT_TOPIC:
-            self.dropped_disk += 1
-            return
         self._write_message(*topic_message(item[0])(item))
 
     def _write_message(self, topic: str, log_ns: int, pub_ns: int, seq: int, body: Any) -> None:
