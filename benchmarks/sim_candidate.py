@@ -23,10 +23,12 @@ from typing import Any
 
 import numpy as np
 
+from firmware_io import BoardConfigError, open_board
 from firmware_io.sim.board import PHYSICS_RANGES
 from firmware_io.sim.tracks import track
 from runbot_hw.experiments import ProcessExecutor, TrialSpec, exp1, run_all, walk_results
 from runbot_hw.train import load_dataset, train, weights_yaml
+from runbot_hw.trial import sim_url
 from runbot_hw.yamlfile import write_yaml
 
 W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15]
@@ -49,6 +51,12 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=20, help="Exp. 1 runs per cell")
     args = parser.parse_args()
     board = tuple(args.options)
+    try:  # the board checks each value's range, once here rather than in every worker
+        open_board(sim_url("level", 0, **dict(board)))
+    except BoardConfigError as exc:
+        parser.error(str(exc))
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"{args.out}: exists and is not a folder")
     args.out.mkdir(parents=True, exist_ok=True)
     executor = ProcessExecutor(2)
     t0 = time.perf_counter()
