@@ -13,7 +13,9 @@ half of the raw mj_step RTF measured in the same run. Issue 15: a logged trial (
 process) at >= 80 % of the unlogged RTF, both measured here. ``--rounds`` repeats the
 closed-loop runs, interleaved, and reports each one's best. A fourth, unlogged run beside a
 process that only keeps a CPU busy shows what a second busy process costs on this machine
-by itself: the writer process's share cannot beat it.
+by itself: the writer process's share cannot beat it. The CPU time per tick of this process
+(all its threads) and of the writer child separate what the log costs the simulating process
+from what sharing the machine costs it.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import contextlib
 import copy
 import math
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -67,8 +70,12 @@ def main() -> None:
     pipeline = build_pipeline(config)
     ticks = round(args.seconds * config.rate_hz)
 
+    cpu: dict[str, float] = {}
+    """Per closed loop, the least CPU time per tick seen: this process's (all its threads),
+    and the writer child's (``child``)."""
+
     def closed_loop(sink: type[Recorder] | type[ProcessRecorder] | None,
-                    keep: list[np.ndarray] | None = None) -> float:
+                    keep: list[np.ndarray] | None = None, name: str = "") -> float:
         board = open_board("sim://?track=level&seed=1", rate_hz=config.rate_hz).open()
         on_tick = (lambda i, r: keep.append(np.array(board.data.ctrl))) if keep is not None \
             else None
@@ -77,13 +84,19 @@ def main() -> None:
                 if sink else None
             loop = ControlLoop(board, pipeline, recorder, LockstepPacer(), max_ticks=ticks,
                                on_tick=on_tick)
-            t0 = time.perf_counter()
+            children = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0, c0 = time.perf_counter(), time.process_time()
             loop.run()
-            seconds = time.perf_counter() - t0
+            seconds, parent = time.perf_counter() - t0, time.process_time() - c0
             if recorder:
                 recorder.close()
                 assert recorder.dropped == 0, "the benchmark's log dropped records"
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
         assert not board.fallen, "the benchmark walk fell"
+        if name:
+            child = (after.ru_utime + after.ru_stime) - (children.ru_utime + children.ru_stime)
+            cpu[name] = min(cpu.get(name, math.inf), parent / ticks)
+            cpu[name + " child"] = min(cpu.get(name + " child", math.inf), child / ticks)
         return seconds
 
     board = open_board("sim://?track=level&seed=1", rate_hz=config.rate_hz).open()
@@ -93,7 +106,7 @@ def main() -> None:
     best = {"none": math.inf, "thread": math.inf, "process": math.inf, "busy": math.inf}
     for _ in range(args.rounds):
         for name, sink in (("none", None), ("thread", Recorder), ("process", ProcessRecorder)):
-            best[name] = min(best[name], closed_loop(sink))
+            best[name] = min(best[name], closed_loop(sink, name=name))
         with busy_neighbour():
             best["busy"] = min(best["busy"], closed_loop(None))
     closed, logged, process = best["none"], best["thread"], best["process"]
@@ -117,6 +130,10 @@ def main() -> None:
     print(f"closed loop, MCAP log (writer process): RTF {rtf_process:6.1f}  "
           f"({process / ticks * 1e6:.0f} µs/tick), {rtf_process / rtf_closed:.0%} of unlogged "
           "(target >= 80 %)")
+    us = {name: value * 1e6 for name, value in cpu.items()}
+    print(f"CPU per tick (least of the rounds): this process {us['none']:.0f} µs unlogged, "
+          f"{us['process']:.0f} µs with the writer process ({us['none'] / us['process']:.0%}: "
+          f"the rate with a second core to itself), its child {us['process child']:.0f} µs")
     rtf_busy = args.seconds / best["busy"]
     print(f"closed loop, no log, a busy process beside it: RTF {rtf_busy:6.1f}, "
           f"{rtf_busy / rtf_closed:.0%} of unlogged (what sharing the machine costs here)")

@@ -9,7 +9,8 @@ NAME=VALUE are ``sim://`` options (``boom_drag_nsm=0.15``, ``ubc_lever_m=0.04``,
 ground's ``irregularity`` scale); none is the default simulator. Steps: ten 40 s level walks
 at the UBC's zero (speed, cadence); the IM by ``train-im --method incremental --epochs 60
 --max-patterns 6000 --restarts 2 --center-bias``; Exp. 1 on tracks #1 and #2 at
-w = 0 … 0.15; the UBC's mean over part IV of tracks #4 and #5 at w = 0.1 (Exp. 2, ten runs).
+w = 0 … 0.15; the UBC's mean over part IV of track #4 at w = 0.1 and #5 at w = 0.05 (Exp. 2
+as the paper ran it, ten runs each).
 Writes OUT/result.json; about 2.5 minutes on 2 cores.
 """
 
@@ -26,7 +27,14 @@ import numpy as np
 from firmware_io import BoardConfigError, open_board
 from firmware_io.sim.board import PHYSICS_RANGES
 from firmware_io.sim.tracks import track
-from runbot_hw.experiments import ProcessExecutor, TrialSpec, exp1, run_all, walk_results
+from runbot_hw.experiments import (
+    EXP2_SETTINGS,
+    ProcessExecutor,
+    TrialSpec,
+    exp1,
+    run_all,
+    walk_results,
+)
 from runbot_hw.train import load_dataset, train, weights_yaml
 from runbot_hw.trial import sim_url
 from runbot_hw.yamlfile import write_yaml
@@ -76,8 +84,8 @@ def main() -> None:
     result["exp1"] = {f"{c['track']}/{c['w']:g}": c["success"] for c in table["cells"]}
     result["w0_sections"] = {c["track"]: {k: n for k, n in c["counts"].items() if n}
                              for c in table["cells"] if c["w"] == 0.0}
-    for name in ("4", "5"):
-        specs = [TrialSpec(None, name, seed, 0.1, 60.0, im=str(im), board=board)
+    for name, w in EXP2_SETTINGS:
+        specs = [TrialSpec(None, name, seed, w, 60.0, im=str(im), board=board)
                  for seed in range(10)]
         part_iv = sum(length for _, length, _ in track(name).parts[:3])
         means = [float(np.mean([u for s, u in zip(r["pos_m"], r["ubc_deg"], strict=True)

@@ -316,6 +316,10 @@ def plot_exp1(table: dict[str, Any], path: Path) -> Path:
 
 # -- experiment 2 ---------------------------------------------------------------------------
 
+EXP2_SETTINGS = (("4", 0.1), ("5", 0.05))
+"""The paper's Exp. 2: track #4 (2.6°) with w = 0.1, track #5 (1.3°) with w = 0.05."""
+
+
 def exp2(config_path: str | None, settings: list[tuple[str, float]], runs: int,
          executor: Executor, im: str | None = None,
          progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:

@@ -200,7 +200,7 @@ def experiment_command(args: argparse.Namespace) -> int:
                   + " ".join(f"{k}:{v}" for k, v in c["counts"].items() if v))
         print(f"plot: {out / 'exp1.png'}; table: {out / 'exp1.csv'}")
         return 0
-    settings = [("4", 0.1), ("5", 0.05)]
+    settings = list(ex.EXP2_SETTINGS)
     if args.track:
         settings = [(t, w) for t in args.track for w in (args.w or [0.05])]
     result = ex.exp2(config, settings, args.runs, executor, im=im, progress=progress_bar)
