@@ -147,9 +147,9 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
             / (m.body_mass[trunk] + m.body_mass[ubc]), lever
 
     default, lever = balance_at_the_zero("sim://")
-    short, short_lever = balance_at_the_zero("sim://?ubc_lever_m=0.03")
-    assert (lever, short_lever) == (0.06, 0.03)
-    assert short == pytest.approx(default, abs=1e-12)
+    long, long_lever = balance_at_the_zero("sim://?ubc_lever_m=0.06")
+    assert (lever, long_lever) == (0.03, 0.06)
+    assert long == pytest.approx(default, abs=1e-12)
     for url, name in (("sim://?accel_bw_hz=0", "accel_bw_hz"),
                       ("sim://?pitch_damping=-1", "pitch_damping"),
                       ("sim://?trunk_com_x_m=0.2", "trunk_com_x_m"),
