@@ -12,6 +12,8 @@ cores, :class:`RayExecutor` over a Ray cluster (``--cluster``) with the same ``m
 from __future__ import annotations
 
 import logging
+import math
+import statistics
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -266,9 +268,23 @@ def exp1(config_path: str | None, tracks: list[str], ws: list[float], runs: int,
                 "track": t, "w": w,
                 "counts": {k: counts.get(k, 0) for k in (*OUTCOME_ORDER, "walking")},
                 "success": sum(r["reached_end"] for r in cell) / len(cell),
+                "success_95": success_interval(sum(r["reached_end"] for r in cell), len(cell)),
                 "fell_forward": sum(r["fall_direction"] == "forward" for r in cell),
             })
     return table
+
+
+def success_interval(successes: int, runs: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson's score interval for a success rate of ``successes`` in ``runs``: what the true
+    rate may be, given 20 runs (60 % of 20 is 39–78 %). It stays inside 0–1 and is not empty
+    at 0 or 20 of 20, where the normal approximation is."""
+    if not 0 <= successes <= runs or runs < 1:
+        raise ValueError(f"success_interval: {successes} successes in {runs} runs")
+    z = statistics.NormalDist().inv_cdf(0.5 + confidence / 2)
+    p = successes / runs
+    centre = (p + z * z / (2 * runs)) / (1 + z * z / runs)
+    half = z / (1 + z * z / runs) * math.sqrt(p * (1 - p) / runs + z * z / (4 * runs * runs))
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def write_exp1_csv(table: dict[str, Any], path: Path) -> None:
@@ -276,9 +292,10 @@ def write_exp1_csv(table: dict[str, Any], path: Path) -> None:
 
     with path.open("w", newline="", encoding="utf-8") as f:
         out = csv.writer(f)
-        out.writerow(["track", "w", "success", *OUTCOME_ORDER, "walking", "fell_forward"])
+        out.writerow(["track", "w", "success", "success_low_95", "success_high_95",
+                      *OUTCOME_ORDER, "walking", "fell_forward"])
         for c in table["cells"]:
-            out.writerow([c["track"], c["w"], c["success"],
+            out.writerow([c["track"], c["w"], c["success"], *c["success_95"],
                           *(c["counts"][k] for k in (*OUTCOME_ORDER, "walking")),
                           c["fell_forward"]])
 

@@ -66,13 +66,18 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
         "",
         "![Fig. 8](figures/fig8.png)",
         "",
-        "| track | w | reached G | outcomes |",
-        "|---|---|---|---|",
+        "| track | w | reached G | 95 % interval | outcomes |",
+        "|---|---|---|---|---|",
     ]
     for c in table["cells"]:
         outcomes = ", ".join(f"{k}: {v}" for k, v in c["counts"].items() if v)
-        lines.append(f"| #{c['track']} | {c['w']:g} | {c['success']:.0%} | {outcomes} |")
+        low, high = c["success_95"]
+        lines.append(f"| #{c['track']} | {c['w']:g} | {c['success']:.0%} | "
+                     f"{low:.0%}–{high:.0%} | {outcomes} |")
     lines += [
+        "",
+        "The interval is Wilson's 95 % score interval of the success rate: where the true rate "
+        f"may lie, given {table['runs']} runs.",
         "",
         "Paper: track #1, w = 0 always falls (90 % D, 10 % E), w = 0.025 20 % success, w = 0.05 "
         "90 %, larger w 60–65 %; track #2, w = 0 80 % in B, best w = 0.075 with 45 %.",

@@ -12,6 +12,35 @@ def test_exp1_counts_every_run_in_one_outcome():
     assert sum(cell["counts"].values()) == 2
     assert cell["success"] == 0.0  # w = 0 never climbs track #2
     assert cell["counts"]["G"] == 0
+    assert cell["success_95"] == ex.success_interval(0, 2)
+
+
+def test_success_interval_is_wilsons():
+    """Where Wilson's interval has a closed form (none or all of the runs), and its symmetry,
+    its growth with fewer runs, its bounds."""
+    import statistics
+
+    import pytest
+
+    z2 = statistics.NormalDist().inv_cdf(0.975) ** 2
+    for n in (1, 10, 20, 200):
+        low, high = ex.success_interval(0, n)
+        assert low == pytest.approx(0.0, abs=1e-12)
+        assert high == pytest.approx(z2 / (n + z2), rel=1e-12)
+        low, high = ex.success_interval(n, n)
+        assert high == pytest.approx(1.0) and low == pytest.approx(n / (n + z2), rel=1e-12)
+    assert ex.success_interval(0, 10)[1] == pytest.approx(0.2775, abs=1e-4)  # the textbook 0/10
+    for k in range(21):
+        low, high = ex.success_interval(k, 20)
+        assert 0.0 <= low <= k / 20 <= high <= 1.0
+        mirror = ex.success_interval(20 - k, 20)
+        assert (low, high) == pytest.approx((1 - mirror[1], 1 - mirror[0]), abs=1e-12)
+    wide, narrow = ex.success_interval(12, 20), ex.success_interval(120, 200)
+    assert wide[0] < narrow[0] < 0.6 < narrow[1] < wide[1]
+    assert ex.success_interval(12, 20, confidence=0.5)[1] < wide[1]
+    for bad in ((3, 2), (-1, 2), (0, 0)):
+        with pytest.raises(ValueError, match="success_interval"):
+            ex.success_interval(*bad)
 
 
 def test_process_executor_keeps_order():
@@ -28,7 +57,8 @@ def test_experiment_cli_writes_table_and_plot(tmp_path, capsys):
     table = json.loads((tmp_path / "exp1.json").read_text())
     assert table["cells"][0]["track"] == "1"
     assert (tmp_path / "exp1.png").stat().st_size > 10_000
-    assert (tmp_path / "exp1.csv").read_text().startswith("track,w,success")
+    assert (tmp_path / "exp1.csv").read_text().startswith(
+        "track,w,success,success_low_95,success_high_95")
     assert "track 1 w=0" in capsys.readouterr().out
 
 

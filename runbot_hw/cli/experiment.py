@@ -196,7 +196,9 @@ def experiment_command(args: argparse.Namespace) -> int:
         ex.write_exp1_csv(table, out / "exp1.csv")
         ex.plot_exp1(table, out / "exp1.png")
         for c in table["cells"]:
-            print(f"track {c['track']} w={c['w']:<6g} success {c['success']:5.0%}  "
+            low, high = c["success_95"]
+            print(f"track {c['track']} w={c['w']:<6g} success {c['success']:5.0%} "
+                  f"(95 % {low:.0%}–{high:.0%})  "
                   + " ".join(f"{k}:{v}" for k, v in c["counts"].items() if v))
         print(f"plot: {out / 'exp1.png'}; table: {out / 'exp1.csv'}")
         return 0
