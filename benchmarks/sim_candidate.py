@@ -9,8 +9,8 @@ NAME=VALUE are ``sim://`` options (``boom_drag_nsm=0.15``, ``ubc_lever_m=0.04``,
 ground's ``irregularity`` scale); none is the default simulator. Steps: ten 40 s level walks
 at the UBC's zero (speed, cadence); the IM by ``train-im --method incremental --epochs 60
 --max-patterns 6000 --restarts 2 --center-bias``; Exp. 1 on tracks #1 and #2 at
-w = 0 … 0.15; the UBC's mean over part IV of track #4 at w = 0.1 and #5 at w = 0.05 (Exp. 2
-as the paper ran it, ten runs each).
+w = 0 … 0.15; the UBC's equilibrium in part IV of track #4 at w = 0.1 and #5 at w = 0.05
+(Exp. 2 as the paper ran it, ten runs each; ``experiments.exp2``'s measure, the report's).
 Writes OUT/result.json; about 2.5 minutes on 2 cores.
 """
 
@@ -26,15 +26,7 @@ import numpy as np
 
 from firmware_io import BoardConfigError, open_board
 from firmware_io.sim.board import PHYSICS_RANGES
-from firmware_io.sim.tracks import track
-from runbot_hw.experiments import (
-    EXP2_SETTINGS,
-    ProcessExecutor,
-    TrialSpec,
-    exp1,
-    run_all,
-    walk_results,
-)
+from runbot_hw.experiments import EXP2_SETTINGS, ProcessExecutor, exp1, exp2, walk_results
 from runbot_hw.train import load_dataset, train, weights_yaml
 from runbot_hw.trial import sim_url
 from runbot_hw.yamlfile import write_yaml
@@ -84,15 +76,9 @@ def main() -> None:
     result["exp1"] = {f"{c['track']}/{c['w']:g}": c["success"] for c in table["cells"]}
     result["w0_sections"] = {c["track"]: {k: n for k, n in c["counts"].items() if n}
                              for c in table["cells"] if c["w"] == 0.0}
-    for name, w in EXP2_SETTINGS:
-        specs = [TrialSpec(None, name, seed, w, 60.0, im=str(im), board=board)
-                 for seed in range(10)]
-        part_iv = sum(length for _, length, _ in track(name).parts[:3])
-        means = [float(np.mean([u for s, u in zip(r["pos_m"], r["ubc_deg"], strict=True)
-                                if s >= part_iv]))
-                 for r in run_all(specs, executor, f"exp2 track {name}", None) if r["reached_end"]]
-        result[f"exp2_{name}_deg"] = float(np.mean(means)) if means else None
-        result[f"exp2_{name}_reached"] = len(means)
+    for curve in exp2(None, list(EXP2_SETTINGS), 10, executor, im=str(im), board=board)["curves"]:
+        result[f"exp2_{curve['track']}_deg"] = curve["equilibrium_part_iv_deg"]
+        result[f"exp2_{curve['track']}_reached"] = curve["n"]
     result["seconds"] = time.perf_counter() - t0
     (args.out / "result.json").write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result, indent=1))

@@ -339,12 +339,16 @@ EXP2_SETTINGS = (("4", 0.1), ("5", 0.05))
 
 def exp2(config_path: str | None, settings: list[tuple[str, float]], runs: int,
          executor: Executor, im: str | None = None,
-         progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """Fig. 10: mean ± std (n − 1) of the UBC angle over track position, successful runs."""
+         progress: Callable[[str, int, int], None] | None = None,
+         calibration: str | None = None, board: tuple[tuple[str, Any], ...] = (),
+         duration_s: float = 60.0) -> dict[str, Any]:
+    """Fig. 10: mean ± std (n − 1) of the UBC angle over track position, successful runs;
+    each curve's ``equilibrium_part_iv_deg`` is the mean from 0.3 m into part IV on."""
     out: dict[str, Any] = {"runs": runs, "curves": []}
     grid = np.arange(0.0, track("1").end_m, 0.02)
     for t, w in settings:
-        specs = [TrialSpec(config_path, t, seed, w, 60.0, im=im) for seed in range(runs)]
+        specs = [TrialSpec(config_path, t, seed, w, duration_s, im=im, calibration=calibration,
+                           board=board) for seed in range(runs)]
         results = run_all(specs, executor, f"exp2 track {t} w={w:g}", progress)
         good = [r for r in results if r["reached_end"]]
         curves = np.array([np.interp(grid, r["pos_m"], r["ubc_deg"]) for r in good]) \

@@ -9,7 +9,10 @@ One candidate is a set of :data:`PARAMETERS` values. Scoring it runs, on the pro
    backprop, 12-3-1 tanh, output bias centred as the shipped IM's): the MSE of "both", and
    Fig. 4's order;
 3. Exp. 1 on tracks #1 and #2 at the paper's w grid with the IM just trained: success rates
-   and where w = 0 falls.
+   and where w = 0 falls;
+4. Exp. 2 on tracks #4 and #5 at the paper's w with the same IM: the UBC's equilibrium in
+   part IV (a fit before 2026-12-18 had no Exp. 2 term; its journal's rows are not reused,
+   since the settings now include ``exp2_runs``).
 
 The loss is the sum of the :func:`loss_terms`, each scaled so that 1 is the edge of the issue's
 acceptance band. Every candidate's parameters, measures, terms and loss are appended as one
@@ -31,7 +34,7 @@ from typing import Any
 from firmware_io.robot import V_AS_AT_REST, V_AS_PER_MS2
 from firmware_io.sim.board import ACCEL_BW_HZ
 from runbot_hw.errors import ConfigError, RunbotError
-from runbot_hw.experiments import Executor, exp1, walk_results
+from runbot_hw.experiments import EXP2_SETTINGS, Executor, exp1, exp2, walk_results
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,11 @@ PAPER_EXP1: dict[tuple[str, float], float] = {
 }
 """Exp. 1 success rates the paper gives (runbot-robot.md §0.9); 'larger' w on #1 as 60–65 %."""
 PAPER_W0_SECTION = {"1": "D", "2": "B"}
+PAPER_EXP2_DEG = {"4": 122.0, "5": 63.0}
+"""Exp. 2: the UBC's equilibrium in part IV, track #4 at w = 0.1 and #5 at w = 0.05."""
+EXP2_BAND_DEG = 15.0
+EXP2_NONE_TERM = 4.0
+"""The exp2 term of a track where no run reached the end: twice the band's edge."""
 PAPER_IM_MSE = 0.00127
 PAPER_SPEED_MPS = 0.47
 PAPER_CADENCE_HZ = (3.0, 4.0)
@@ -114,6 +122,8 @@ class FitSettings:
     """Incremental backprop epochs of each IM: the paper's method, as the shipped IM."""
     trial_s: float = 60.0
     config: str | None = None
+    exp2_runs: int = 4
+    """Exp. 2 runs per track (the paper: 18 and 19 successful ones); ``--runs`` sets both."""
 
 
 def parse_grid(text: str) -> list[dict[str, float | None]]:
@@ -163,7 +173,9 @@ def loss_terms(m: Mapping[str, Any]) -> dict[str, float]:
     - ``w0_section``: mean over tracks of ((0.70 − share falling in the paper's section)⁺
       / 0.70)² · 4, 1 when half the ≥ 70 % is missing;
     - ``speed``: ((v − 0.47) / (0.15 · 0.47))², the ±15 % band;
-    - ``cadence``: (distance of steps/s from 3–4 / 0.5)².
+    - ``cadence``: (distance of steps/s from 3–4 / 0.5)²;
+    - ``exp2``: mean over tracks #4 and #5 of ((UBC in part IV − paper) / 15°)², the ±15° band;
+      4 for a track where no run reached the end.
     """
     mse = m["im_mse"]
     order = [mse[k] for k in FIG4_ORDER]
@@ -180,6 +192,9 @@ def loss_terms(m: Mapping[str, Any]) -> dict[str, float]:
         "w0_section": sum(w0) / len(w0),
         "speed": ((m["speed_mps"] - PAPER_SPEED_MPS) / (0.15 * PAPER_SPEED_MPS)) ** 2,
         "cadence": (off / 0.5) ** 2,
+        "exp2": sum(EXP2_NONE_TERM if m["exp2"].get(t) is None
+                    else ((m["exp2"][t] - want) / EXP2_BAND_DEG) ** 2
+                    for t, want in PAPER_EXP2_DEG.items()) / len(PAPER_EXP2_DEG),
     }
 
 
@@ -204,7 +219,7 @@ def _calibration_file(params: Mapping[str, float | None], folder: Path) -> Path:
 def score(params: Mapping[str, float | None], settings: FitSettings, folder: Path,
           executor: Executor,
           progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """Measure one candidate (walks, Fig. 4, Exp. 1) and score it."""
+    """Measure one candidate (walks, Fig. 4, Exp. 1, Exp. 2) and score it."""
     from runbot_hw.train import load_dataset, train, weights_yaml
     from runbot_hw.yamlfile import write_yaml
 
@@ -243,9 +258,14 @@ def score(params: Mapping[str, float | None], settings: FitSettings, folder: Pat
     for c in table["cells"]:
         if c["w"] == 0.0:
             w0_share[c["track"]] = c["counts"][PAPER_W0_SECTION[c["track"]]] / settings.runs
+    equilibrium = exp2(settings.config, list(EXP2_SETTINGS), settings.exp2_runs, executor,
+                       im=str(im_path), progress=progress, calibration=calibration, board=board,
+                       duration_s=settings.trial_s)
     measures = {"im_mse": mse, "a_as_graded": graded, "a_as_std": float(data.y.std()),
                 "exp1": success, "w0_share": w0_share, "speed_mps": speed,
-                "cadence_hz": cadence, "walks_fell": fell}
+                "cadence_hz": cadence, "walks_fell": fell,
+                "exp2": {c["track"]: c["equilibrium_part_iv_deg"]
+                         for c in equilibrium["curves"]}}
     terms = loss_terms(measures)
     return {"key": key_of(params), "params": dict(params), "settings": settings.__dict__,
             "measures": measures, "terms": terms, "loss": sum(terms.values()),
@@ -316,7 +336,7 @@ def plot_fit(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(max(6.0, 0.5 * len(rows) + 3), 4.5))
     bottom = [0.0] * len(rows)
     for name in names:
-        values = [r["terms"][name] for r in rows]
+        values = [r["terms"].get(name, 0.0) for r in rows]  # older rows lack newer terms
         ax.bar(range(len(rows)), values, bottom=bottom, label=name)
         bottom = [b + v for b, v in zip(bottom, values)]
     ax.set_xticks(range(len(rows)))

@@ -44,7 +44,7 @@ def paper_measures() -> dict:
     return {"im_mse": {"both": fit.PAPER_IM_MSE, "sensors": 0.0017, "motor": 0.0047},
             "exp1": {f"{t}/{w:g}": s for (t, w), s in fit.PAPER_EXP1.items()},
             "w0_share": {"1": 0.9, "2": 0.8}, "speed_mps": fit.PAPER_SPEED_MPS,
-            "cadence_hz": 3.5}
+            "cadence_hz": 3.5, "exp2": dict(fit.PAPER_EXP2_DEG)}
 
 
 def test_the_loss_is_zero_at_the_papers_numbers_and_one_per_term_at_each_bands_edge():
@@ -55,9 +55,13 @@ def test_the_loss_is_zero_at_the_papers_numbers_and_one_per_term_at_each_bands_e
     edge["speed_mps"] = 1.15 * fit.PAPER_SPEED_MPS
     edge["cadence_hz"] = 2.5
     edge["w0_share"] = {"1": 0.35, "2": 0.35}  # half of the 70 % missing
+    edge["exp2"] = {"4": 122.0 - 15.0, "5": 63.0 + 15.0}
     terms = fit.loss_terms(edge)
-    for name in ("im", "exp1", "speed", "cadence", "w0_section"):
+    for name in ("im", "exp1", "speed", "cadence", "w0_section", "exp2"):
         assert terms[name] == pytest.approx(1.0), name
+    no_climb = paper_measures()
+    no_climb["exp2"] = {"4": None, "5": 63.0}  # no run reached the end of #4
+    assert fit.loss_terms(no_climb)["exp2"] == pytest.approx(fit.EXP2_NONE_TERM / 2)
     assert terms["fig4_order"] == 0.0
     wrong = paper_measures()
     wrong["im_mse"] = {"both": 0.001, "sensors": 0.01, "motor": 0.005}  # Fig. 4's order broken
@@ -75,6 +79,7 @@ def test_a_fit_journals_each_candidate_and_a_rerun_skips_it(tmp_path):
     assert row["loss"] == pytest.approx(sum(row["terms"].values()))
     assert math.isfinite(row["loss"]) and set(row["measures"]["im_mse"]) == {
         "both", "sensors", "motor"}
+    assert set(row["measures"]["exp2"]) == {"4", "5"} and "exp2" in row["terms"]
     calibration = (tmp_path / row["key"] / "calibration.yaml").read_text()
     assert "v_as_at_rest 0.25" in calibration and "scale" in calibration
     again = fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))

@@ -35,7 +35,8 @@ def register(sub: Any) -> None:
                      help="track of Table 1 (repeatable; exp1 default 1 and 2, exp2 4 and 5)")
     add_settings(exp, "config", "im", "w", sweep_w=True)
     exp.add_argument("--runs", type=integer(1, 100_000),
-                     help="runs per setting (default 20; fit: 4 per Exp. 1 cell)")
+                     help="runs per setting (default 20; fit: 4 per Exp. 1 cell and per "
+                          "Exp. 2 track)")
     exp.add_argument("--jobs", type=integer(1, 256), default=2,
                      help="worker processes (default 2)")
     exp.add_argument("--cluster", metavar="ADDRESS",
@@ -255,7 +256,7 @@ def _fit(args: argparse.Namespace) -> int:
 
     candidates = fit.parse_grid(args.grid)
     out = _out_folder(args.out, Path("logs/experiments/fit"))
-    settings = fit.FitSettings(runs=args.runs or 4, walk_s=args.walk_s,
+    settings = fit.FitSettings(runs=args.runs or 4, exp2_runs=args.runs or 4, walk_s=args.walk_s,
                                epochs=args.epochs_fit,
                                config=str(args.config) if args.config else None)
 
