@@ -329,7 +329,7 @@ def plot_fit(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
 
     plt = pyplot()
     rows = [r for r in rows if r["terms"]]  # a failed candidate has no terms to draw
-    names = list(rows[0]["terms"]) if rows else []
+    names = list(dict.fromkeys(name for r in rows for name in r["terms"]))  # every row's
     varying = [n for n in PARAMETERS if len({str(r["params"].get(n)) for r in rows}) > 1]
     labels = [", ".join(f"{n}={r['params'].get(n)}" for n in varying) or "default"
               for r in rows]

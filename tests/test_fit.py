@@ -176,3 +176,12 @@ def test_a_candidate_that_cannot_be_scored_is_journalled_last_not_fatal(tmp_path
     assert all("no IM could be trained" in r["error"] for r in rows)
     assert len((tmp_path / "fit.jsonl").read_text().splitlines()) == 2
     fit.plot_fit(rows, tmp_path / "fit.png")  # nothing to draw, and no error
+
+
+def test_the_fit_plot_draws_rows_of_an_older_loss_beside_newer_ones(tmp_path):
+    """A journal row from before a term existed (no ``exp2``) is drawn with that term at 0."""
+    old = {"params": {"ubc_lever_m": 0.06}, "terms": {"im": 1.0, "exp1": 2.0}, "loss": 3.0}
+    new = {"params": {"ubc_lever_m": 0.03}, "terms": {"im": 0.5, "exp1": 1.0, "exp2": 1.5},
+           "loss": 3.0}
+    path = fit.plot_fit([new, old], tmp_path / "fit.png")
+    assert path.stat().st_size > 10_000
