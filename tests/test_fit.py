@@ -185,3 +185,13 @@ def test_the_fit_plot_draws_rows_of_an_older_loss_beside_newer_ones(tmp_path):
            "loss": 3.0}
     path = fit.plot_fit([new, old], tmp_path / "fit.png")
     assert path.stat().st_size > 10_000
+
+
+def test_the_grid_help_names_every_fit_parameter(capsys):
+    """The help lists the names by hand (importing the fit would import MuJoCo for --help):
+    a parameter added to fit.PARAMETERS must be added there too."""
+    with pytest.raises(SystemExit):
+        main(["experiment", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for name in fit.PARAMETERS:
+        assert name in text, name
