@@ -264,11 +264,12 @@ def exp1(config_path: str | None, tracks: list[str], ws: list[float], runs: int,
             cell = [r for r in results if r["w"] == w]
             counts = Counter(r["section"] if r["fell"] or r["reached_end"] else "walking"
                              for r in cell)
+            reached = sum(r["reached_end"] for r in cell)
             table["cells"].append({
                 "track": t, "w": w,
                 "counts": {k: counts.get(k, 0) for k in (*OUTCOME_ORDER, "walking")},
-                "success": sum(r["reached_end"] for r in cell) / len(cell),
-                "success_95": success_interval(sum(r["reached_end"] for r in cell), len(cell)),
+                "success": reached / len(cell),
+                "success_95": success_interval(reached, len(cell)),
                 "fell_forward": sum(r["fall_direction"] == "forward" for r in cell),
             })
     return table

@@ -256,7 +256,8 @@ def _fit(args: argparse.Namespace) -> int:
 
     candidates = fit.parse_grid(args.grid)
     out = _out_folder(args.out, Path("logs/experiments/fit"))
-    settings = fit.FitSettings(runs=args.runs or 4, exp2_runs=args.runs or 4, walk_s=args.walk_s,
+    runs = args.runs or 4
+    settings = fit.FitSettings(runs=runs, exp2_runs=runs, walk_s=args.walk_s,
                                epochs=args.epochs_fit,
                                config=str(args.config) if args.config else None)
 
