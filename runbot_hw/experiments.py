@@ -15,7 +15,7 @@ import logging
 import math
 import statistics
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -194,10 +194,12 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
     }
 
 
-def run_all(specs: list[TrialSpec], executor: Executor, label: str,
-            progress: Callable[[str, int, int], None] | None = None) -> list[dict[str, Any]]:
+def run_all(specs: Sequence[Any], executor: Executor, label: str,
+            progress: Callable[[str, int, int], None] | None = None,
+            fn: Callable[[Any], dict[str, Any]] = run_spec) -> list[dict[str, Any]]:
+    """``fn`` (a trial by default) of every spec over ``executor``, in order, with progress."""
     results = []
-    for i, r in enumerate(executor.map(run_spec, specs), 1):
+    for i, r in enumerate(executor.map(fn, specs), 1):
         results.append(r)
         if progress:
             progress(label, i, len(specs))
@@ -229,21 +231,57 @@ def walk_results(config_path: str | None, seeds: Iterable[int], duration_s: floa
 
 # -- Fig. 4 ---------------------------------------------------------------------------------
 
-def fig4(logs: list[Path], epochs: int = 1500, restarts: int = 2
+FIG4_INPUTS = ("motor", "sensors", "both")
+FIG4_PATTERNS = 6000
+"""Patterns drawn from the walks for Fig. 4's incremental training: one update per pattern
+costs about 15 µs here, so 1500 epochs of 6000 take about 2.5 minutes per input set."""
+
+
+@dataclass(frozen=True, eq=False)
+class Fig4Spec:
+    """One input set's training for Fig. 4, a job for the executor: the patterns travel with
+    it, so a cluster's node needs no access to the logs."""
+
+    data: Any  # runbot_hw.train.Dataset
+    inputs: str
+    epochs: int
+    method: str
+    restarts: int
+    max_patterns: int | None
+
+
+def _fig4_one(spec: Fig4Spec) -> dict[str, Any]:
+    from runbot_hw.train import train
+
+    r = train(spec.data, inputs=spec.inputs,
+              method=spec.method, epochs=spec.epochs, restarts=spec.restarts,
+              max_patterns=spec.max_patterns, held_out_curve=True)
+    return {"inputs": spec.inputs, "train_mse": r.train_mse, "test_mse": r.test_mse,
+            "curve": r.curve, "test_curve": r.test_curve}
+
+
+def fig4(logs: list[Path], epochs: int = 1500, restarts: int = 1, method: str = "incremental",
+         max_patterns: int | None = FIG4_PATTERNS, executor: Executor | None = None,
+         progress: Callable[[str, int, int], None] | None = None
          ) -> tuple[list[dict[str, Any]], dict[str, list[float]], dict[str, list[float]]]:
     """Train the IM on each input set: (rows of train/held-out MSE, training curves,
-    held-out curves)."""
-    from runbot_hw.train import load_dataset, train
+    held-out curves).
+
+    The default is the paper's method, incremental backpropagation for 1500 epochs: the
+    order of the input sets is a matter of how far training went (the joint angles learn
+    slowly and pass the motor neurons after a few hundred epochs; docs/experiments.md), so a
+    shorter or a batch run does not show the paper's Fig. 4. The three input sets train in
+    parallel over ``executor``."""
+    from runbot_hw.train import load_dataset
 
     data = load_dataset(logs)
-    rows, curves, held_out = [], {}, {}
-    for inputs in ("motor", "sensors", "both"):
-        r = train(data, inputs=inputs, method="batch", epochs=epochs, restarts=restarts,
-                  held_out_curve=True)
-        curves[inputs] = r.curve
-        held_out[inputs] = r.test_curve
-        rows.append({"inputs": inputs, "train_mse": r.train_mse, "test_mse": r.test_mse})
-    return rows, curves, held_out
+    specs = [Fig4Spec(data, inputs, epochs, method, restarts,
+                      max_patterns if method == "incremental" else None)
+             for inputs in FIG4_INPUTS]
+    results = run_all(specs, executor or ProcessExecutor(1), "Fig. 4", progress, _fig4_one)
+    rows = [{k: r[k] for k in ("inputs", "train_mse", "test_mse")} for r in results]
+    return (rows, {r["inputs"]: r["curve"] for r in results},
+            {r["inputs"]: r["test_curve"] for r in results})
 
 
 # -- experiment 1 ---------------------------------------------------------------------------

@@ -24,7 +24,7 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
     walks_dir = Path(load_config(Path(config) if config else None).log_dir) / "report-walks"
     t0 = time.perf_counter()
     logs = ex.training_walks(config, range(10), 40.0, walks_dir, executor, progress)
-    rows, curves, held_out = ex.fig4(logs)
+    rows, curves, held_out = ex.fig4(logs, executor=executor, progress=progress)
     fig4 = [(r["inputs"], r["train_mse"], r["test_mse"]) for r in rows]
     plot_curves(curves, figures / "fig4.png", "Fig. 4: IM learning curves by input set (sim)",
                 held_out)
@@ -53,6 +53,10 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
         "## Fig. 4: learning curves by input set",
         "",
         "![Fig. 4](figures/fig4.png)",
+        "",
+        "Trained as the paper trained its IM: a 12-3-1 tanh network, incremental "
+        f"backpropagation for 1500 epochs, one restart, on {ex.FIG4_PATTERNS} patterns drawn "
+        "from the eight training walks.",
         "",
         "| inputs | training MSE | held-out MSE (2 unseen walks) | paper (MSE) |",
         "|---|---|---|---|",

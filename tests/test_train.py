@@ -220,3 +220,19 @@ def test_train_im_never_writes_over_its_slope_log(walk_logs, tmp_path, capsys):
         assert main([*common, *outputs]) == 2
         assert "would overwrite the input" in capsys.readouterr().err
     assert slope.read_bytes() == before
+
+
+def test_fig4_trains_each_input_set_the_same_in_parallel_as_in_one_process(walk_logs):
+    from runbot_hw.experiments import FIG4_INPUTS, ProcessExecutor, fig4
+
+    seen = []
+    one = fig4(walk_logs, epochs=4, max_patterns=500)
+    two = fig4(walk_logs, epochs=4, max_patterns=500, executor=ProcessExecutor(2),
+               progress=lambda label, i, n: seen.append((label, i, n)))
+    assert one == two  # bit for bit: each input set's training is seeded
+    rows, curves, held_out = one
+    assert [r["inputs"] for r in rows] == list(FIG4_INPUTS)
+    assert all(len(curves[k]) == 4 and len(held_out[k]) == 4 for k in FIG4_INPUTS)
+    assert seen == [("Fig. 4", i, 3) for i in (1, 2, 3)]
+    batch = fig4(walk_logs, epochs=4, method="batch")[0]
+    assert batch != rows  # the method is passed on, not ignored

@@ -46,6 +46,10 @@ def register(sub: Any) -> None:
                      help="fig4: training logs (from `experiment walks`)")
     exp.add_argument("--epochs", type=integer(1, 10**7), default=1500,
                      help="fig4: epochs (default 1500)")
+    exp.add_argument("--method", choices=("incremental", "batch"), default="incremental",
+                     help="fig4: incremental backpropagation on 6000 patterns drawn from the "
+                     "logs, as the paper trained (default; about 2.5 min per input set at 1500 "
+                     "epochs), or batch iRPROP on all of them")
     exp.add_argument("--duration", type=positive, default=60.0, metavar="S",
                      help="walks: seconds each (default 60)")
     exp.add_argument("--slopes", type=_slopes, metavar="DEG[,DEG...]",
@@ -166,7 +170,8 @@ def experiment_command(args: argparse.Namespace) -> int:
 
         if not args.logs:
             raise ConfigError("experiment fig4 needs --logs LOG ... (from `experiment walks`)")
-        rows, curves, held_out = ex.fig4(args.logs, epochs=args.epochs)
+        rows, curves, held_out = ex.fig4(args.logs, epochs=args.epochs, method=args.method,
+                                         executor=executor, progress=progress_bar)
         for row in rows:
             print(f"{row['inputs']:8s} train MSE {row['train_mse']:.5f}  "
                   f"held-out MSE {row['test_mse']:.5f}")
