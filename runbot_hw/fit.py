@@ -168,7 +168,10 @@ def loss_terms(m: Mapping[str, Any]) -> dict[str, float]:
     """Each term is 1 at the edge of the issue's acceptance band, 0 on the paper's value.
 
     - ``im``: (ln(MSE_both / 0.00127) / ln 3)², the 3× band;
-    - ``fig4_order``: pairs of Fig. 4's order (both < sensors < motor) the wrong way round;
+    - ``fig4_order``: pairs of Fig. 4's order (both < sensors < motor) the wrong way round,
+      at the fit's short training: there it is the order of early convergence (the joint
+      angles learn slowly and pass the motor neurons only after a few hundred epochs), nearly
+      the same for every candidate; the report's Fig. 4 (1500 epochs) is the measure;
     - ``exp1``: mean over the paper's cells of ((success − paper) / 0.20)², the ±20 pp band;
     - ``w0_section``: mean over tracks of ((0.70 − share falling in the paper's section)⁺
       / 0.70)² · 4, 1 when half the ≥ 70 % is missing;
