@@ -384,27 +384,33 @@ def exp2(config_path: str | None, settings: list[tuple[str, float]], runs: int,
     """Fig. 10: mean ± std (n − 1) of the UBC angle over track position, successful runs;
     each curve's ``equilibrium_part_iv_deg`` is the mean from 0.3 m into part IV on."""
     out: dict[str, Any] = {"runs": runs, "curves": []}
-    grid = np.arange(0.0, track("1").end_m, 0.02)
     for t, w in settings:
         specs = [TrialSpec(config_path, t, seed, w, duration_s, im=im, calibration=calibration,
                            board=board) for seed in range(runs)]
         results = run_all(specs, executor, f"exp2 track {t} w={w:g}", progress)
-        good = [r for r in results if r["reached_end"]]
-        curves = np.array([np.interp(grid, r["pos_m"], r["ubc_deg"]) for r in good]) \
-            if good else np.zeros((0, len(grid)))
-        mean = curves.mean(axis=0) if len(good) else np.full(len(grid), np.nan)
-        std = curves.std(axis=0, ddof=1) if len(good) > 1 else np.zeros(len(grid))
-        tr = track(t)
-        iv_start = sum(length for _, length, _ in tr.parts[:3])
-        part4 = (grid >= iv_start + 0.3) & (grid < tr.end_m)
-        level = (grid >= 1.0) & (grid < tr.parts[0][1])
-        out["curves"].append({
-            "track": t, "w": w, "n": len(good), "pos_m": grid.tolist(),
-            "mean_deg": mean.tolist(), "std_deg": std.tolist(),
-            "equilibrium_part_iv_deg": float(np.nanmean(mean[part4])) if good else None,
-            "level_mean_deg": float(np.nanmean(mean[level])) if good else None,
-        })
+        out["curves"].append({"track": t, "w": w, **ubc_curve(results, track(t))})
     return out
+
+
+def ubc_curve(results: list[dict[str, Any]], tr: Any) -> dict[str, Any]:
+    """The UBC angle over position on track ``tr`` of the runs that reached its end: n, the
+    2 cm grid, mean and std (n − 1), the equilibrium (the mean from 0.3 m into part IV on)
+    and the mean on the level from 1 m to the end of part I."""
+    grid = np.arange(0.0, tr.end_m, 0.02)
+    good = [r for r in results if r["reached_end"]]
+    curves = np.array([np.interp(grid, r["pos_m"], r["ubc_deg"]) for r in good]) \
+        if good else np.zeros((0, len(grid)))
+    mean = curves.mean(axis=0) if len(good) else np.full(len(grid), np.nan)
+    std = curves.std(axis=0, ddof=1) if len(good) > 1 else np.zeros(len(grid))
+    iv_start = sum(length for _, length, _ in tr.parts[:3])
+    part4 = (grid >= iv_start + 0.3) & (grid < tr.end_m)
+    level = (grid >= 1.0) & (grid < tr.parts[0][1])
+    return {
+        "n": len(good), "pos_m": grid.tolist(), "mean_deg": mean.tolist(),
+        "std_deg": std.tolist(),
+        "equilibrium_part_iv_deg": float(np.nanmean(mean[part4])) if good else None,
+        "level_mean_deg": float(np.nanmean(mean[level])) if good else None,
+    }
 
 
 MIN_RUNS_FOR_BAND = 5

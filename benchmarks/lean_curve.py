@@ -1,0 +1,122 @@
+"""The UBC's equilibrium against the slope: ramps of one constant slope (part I level, then
+parts II–IV at the slope), Exp. 2's measure (the mean from 0.3 m into part IV on, runs that
+reached the end), for each w; beside the paper's two points (Fig. 10: 1.3° → ≈ 63°,
+2.6° → ≈ 122°) and their ±15° bands (issue 15).
+
+    .venv/bin/python benchmarks/lean_curve.py OUT [NAME=VALUE ...] [--runs 10]
+        [--slopes 0.6,1.3,2,2.6,3.2] [--w 0.05,0.1]
+
+NAME=VALUE are ``sim://`` options, as for ``sim_candidate.py`` (``irregularity=0`` is the
+ground without its tiles). Writes OUT/lean-curve.json and OUT/lean-curve.png; about 1 minute
+on 2 cores at the defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from sim_candidate import option  # noqa: E402
+
+from firmware_io import BoardConfigError, open_board  # noqa: E402
+from firmware_io.sim.board import UBC_ZERO_DEG  # noqa: E402
+from firmware_io.sim.tracks import RAMP, track  # noqa: E402
+from runbot_hw.experiments import ProcessExecutor, TrialSpec, run_all, ubc_curve  # noqa: E402
+from runbot_hw.stages.body_controller import W_RANGE  # noqa: E402
+from runbot_hw.trial import sim_url  # noqa: E402
+
+PAPER = {1.3: 63.0, 2.6: 122.0}
+"""Fig. 10: the UBC's equilibrium in part IV of tracks #5 (1.3°) and #4 (2.6°)."""
+BAND_DEG = 15.0
+
+
+def numbers(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: want numbers separated by commas") from None
+    if not all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"{text!r}: every value must be finite")
+    return values
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("out", type=Path)
+    parser.add_argument("options", nargs="*", type=option, metavar="NAME=VALUE")
+    parser.add_argument("--runs", type=int, default=10, help="runs per slope and w")
+    parser.add_argument("--slopes", type=numbers, default=[0.6, 1.3, 2.0, 2.6, 3.2])
+    parser.add_argument("--w", type=numbers, default=[0.05, 0.1])
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    if args.runs < 1 or args.jobs < 1:
+        parser.error("--runs and --jobs must be at least 1")
+    if not all(W_RANGE[0] <= w <= W_RANGE[1] for w in args.w):
+        parser.error(f"--w: every w must be within {W_RANGE[0]:g}…{W_RANGE[1]:g}")
+    board = tuple(args.options)
+    try:  # the board checks every value's range, slopes included, once here
+        for slope in args.slopes:
+            open_board(sim_url(RAMP, 0, slope=slope, **dict(board)))
+    except BoardConfigError as exc:
+        parser.error(str(exc))
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"{args.out}: exists and is not a folder")
+    args.out.mkdir(parents=True, exist_ok=True)
+    executor = ProcessExecutor(args.jobs)
+    t0 = time.perf_counter()
+    rows = []
+    for w in args.w:
+        for slope in args.slopes:
+            specs = [TrialSpec(None, RAMP, seed, w, 60.0, slope_deg=slope, board=board)
+                     for seed in range(args.runs)]
+            results = run_all(specs, executor, f"w {w:g} slope {slope:g}")
+            tr = track(RAMP, slope)
+            each = [ubc_curve([r], tr)["equilibrium_part_iv_deg"] for r in results]
+            reached = [e for e in each if e is not None]
+            rows.append({"w": w, "slope_deg": slope, "reached": len(reached),
+                         "runs": args.runs,
+                         "equilibrium_deg": ubc_curve(results, tr)["equilibrium_part_iv_deg"],
+                         "std_deg": float(np.std(reached, ddof=1)) if len(reached) > 1 else None})
+            print(json.dumps(rows[-1]), flush=True)
+    result = {"options": dict(board), "rows": rows, "paper": PAPER,
+              "seconds": time.perf_counter() - t0}
+    (args.out / "lean-curve.json").write_text(json.dumps(result, indent=1) + "\n")
+    print(f"plot: {plot(result, args.out / 'lean-curve.png')}")
+
+
+def plot(result: dict, path: Path) -> Path:
+    from runbot_hw.plots import pyplot
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for w in sorted({r["w"] for r in result["rows"]}):
+        rows = [r for r in result["rows"] if r["w"] == w and r["equilibrium_deg"] is not None]
+        ax.errorbar([r["slope_deg"] for r in rows], [r["equilibrium_deg"] for r in rows],
+                    yerr=[r["std_deg"] or 0.0 for r in rows], marker="o", capsize=3,
+                    label=f"sim, w = {w:g} (±1 std over runs)")
+    slopes = sorted(result["paper"])
+    ax.errorbar(slopes, [result["paper"][s] for s in slopes], yerr=BAND_DEG, fmt="s",
+                color="black", capsize=4, label="paper, Fig. 10 (±15°: the issue's band)")
+    ax.axhline(UBC_ZERO_DEG, color="grey", lw=0.6, ls=":", label=f"UBC zero ({UBC_ZERO_DEG}°)")
+    ax.set_xlabel("slope of parts II–IV (deg)")
+    ax.set_ylabel("UBC equilibrium in part IV (deg)")
+    options = ", ".join(f"{k}={v:g}" for k, v in result["options"].items()) or "defaults"
+    ax.set_title(f"UBC lean against slope (sim: {options})")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+if __name__ == "__main__":
+    main()
