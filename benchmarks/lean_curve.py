@@ -4,7 +4,7 @@ reached the end), for each w; beside the paper's two points (Fig. 10: 1.3° → 
 2.6° → ≈ 122°) and their ±15° bands (issue 15).
 
     .venv/bin/python benchmarks/lean_curve.py OUT [NAME=VALUE ...] [--runs 10]
-        [--slopes 0.6,1.3,2,2.6,3.2] [--w 0.05,0.1]
+        [--slopes 0.6,1.3,2,2.6,3.2] [--w 0.05,0.1] [--im YAML]
 
 NAME=VALUE are ``sim://`` options, as for ``sim_candidate.py`` (``irregularity=0`` is the
 ground without its tiles). Writes OUT/lean-curve.json and OUT/lean-curve.png; about 1 minute
@@ -57,6 +57,8 @@ def main() -> None:
     parser.add_argument("--slopes", type=numbers, default=[0.6, 1.3, 2.0, 2.6, 3.2])
     parser.add_argument("--w", type=numbers, default=[0.05, 0.1])
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--im", type=Path, metavar="YAML",
+                        help="the forward model (default: the config's, the shipped sim-level)")
     args = parser.parse_args()
     if args.runs < 1 or args.jobs < 1:
         parser.error("--runs and --jobs must be at least 1")
@@ -68,6 +70,14 @@ def main() -> None:
             open_board(sim_url(RAMP, 0, slope=slope, **dict(board)))
     except BoardConfigError as exc:
         parser.error(str(exc))
+    if args.im is not None:
+        from runbot_hw.config import load_im
+        from runbot_hw.errors import RunbotError
+
+        try:
+            load_im(args.im)
+        except RunbotError as exc:
+            parser.error(str(exc))
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"{args.out}: exists and is not a folder")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -76,7 +86,8 @@ def main() -> None:
     rows = []
     for w in args.w:
         for slope in args.slopes:
-            specs = [TrialSpec(None, RAMP, seed, w, 60.0, slope_deg=slope, board=board)
+            specs = [TrialSpec(None, RAMP, seed, w, 60.0, slope_deg=slope, board=board,
+                               im=None if args.im is None else str(args.im))
                      for seed in range(args.runs)]
             results = run_all(specs, executor, f"w {w:g} slope {slope:g}")
             tr = track(RAMP, slope)
@@ -87,7 +98,8 @@ def main() -> None:
                          "equilibrium_deg": ubc_curve(results, tr)["equilibrium_part_iv_deg"],
                          "std_deg": float(np.std(reached, ddof=1)) if len(reached) > 1 else None})
             print(json.dumps(rows[-1]), flush=True)
-    result = {"options": dict(board), "rows": rows, "paper": PAPER,
+    result = {"options": dict(board), "im": None if args.im is None else str(args.im),
+              "rows": rows, "paper": PAPER,
               "seconds": time.perf_counter() - t0}
     (args.out / "lean-curve.json").write_text(json.dumps(result, indent=1) + "\n")
     print(f"plot: {plot(result, args.out / 'lean-curve.png')}")
@@ -109,7 +121,9 @@ def plot(result: dict, path: Path) -> Path:
     ax.axhline(UBC_ZERO_DEG, color="grey", lw=0.6, ls=":", label=f"UBC zero ({UBC_ZERO_DEG}°)")
     ax.set_xlabel("slope of parts II–IV (deg)")
     ax.set_ylabel("UBC equilibrium in part IV (deg)")
-    options = ", ".join(f"{k}={v:g}" for k, v in result["options"].items()) or "defaults"
+    options = ", ".join([f"{k}={v:g}" for k, v in result["options"].items()]
+                        + ([f"IM {Path(result['im']).name}"] if result.get("im") else [])) \
+        or "defaults"
     ax.set_title(f"UBC lean against slope (sim: {options})")
     ax.legend(fontsize=8)
     fig.tight_layout()
