@@ -141,9 +141,10 @@ def test_learning_w_inside_a_run_is_logged_and_replays_bit_for_bit(tmp_path, cap
     from runbot_hw.recording.schemas import EVENT_TOPIC
     from runbot_hw.replay import pipeline_from_log
 
-    # Seed 1: one of the 7 in 20 that learn in time on the 3 cm lever (docs/experiments.md,
-    # "Inside a trial"); seed 0 falls in C with w at 0.057. Without learning every seed falls.
-    assert main(["-q", "sim", "--track", "1", "--seed", "1", "--w", "0", "--learn-w",
+    # Seed 6: one of the 5 in 20 that learn in time on the bounded floor (docs/experiments.md,
+    # "Inside a trial"); seed 1 climbed on the tiled floor before it. Without learning every
+    # seed falls.
+    assert main(["-q", "sim", "--track", "1", "--seed", "6", "--w", "0", "--learn-w",
                  "--json", "--log-dir", str(tmp_path)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["reached_end"] and out["w_learned"] > 0.05

@@ -124,6 +124,26 @@ def test_sections_follow_table1_geometry():
     assert ground.position(x_iv) == pytest.approx(3.74, abs=1e-6)
 
 
+def test_a_rough_floor_stays_within_millimetres_of_the_track():
+    """Each tile corner is moved by N(0, σ): the floor's height does not wander over a long
+    walk (as a random walk of slopes does), and each 25 cm tile's slope error has a std of
+    √2·σ / 25 cm."""
+    sigma = 0.002
+    level = track("level")
+    ground = lay_ground(level, sigma, seed=3)
+    assert max(abs(z) for z in ground.z) < 5 * sigma  # 60 m and 244 corners
+    slopes = np.radians(ground.angles_deg)
+    assert np.std(slopes) == pytest.approx(math.sqrt(2) * sigma / 0.25, rel=0.15)
+    assert abs(np.corrcoef(slopes[:-1], slopes[1:])[0, 1] + 0.5) < 0.15  # shared corners
+    assert lay_ground(level, sigma, seed=3) == ground  # seeded
+    assert lay_ground(level, sigma, seed=4) != ground
+    ramp = track("1")
+    nominal, rough = lay_ground(ramp), lay_ground(ramp, sigma, seed=1)
+    assert rough.x == nominal.x
+    assert max(abs(a - b) for a, b in zip(rough.z, nominal.z, strict=True)) < 5 * sigma
+    assert rough.position(4.0) == pytest.approx(nominal.position(4.0), abs=1e-3)
+
+
 def test_bad_sim_options():
     with pytest.raises(BoardConfigError, match="track '9'"):
         open_board("sim://?track=9")

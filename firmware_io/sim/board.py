@@ -7,7 +7,7 @@ one constant slope over parts II–IV, sections A–F as on the paper's tracks);
 the trial (start pose, UBC start, sensor noise, ground irregularity); ``robot`` draws the
 hidden robot (pot offsets and gains, switch levels, accelerometer zero; robot 0's calibration
 ships as calibration/sim.yaml);
-``noise`` and ``irregularity`` scale the default sensor noise and ground jitter (0 turns them
+``noise`` and ``irregularity`` scale the default sensor noise and ground roughness (0 turns them
 off); ``realtime=1`` lets the loop pace the board to wall-clock time, otherwise each tick
 advances the physics by one control period as fast as the CPU allows (lockstep).
 ``jig=1`` holds the trunk level in the air, as the calibration jig does (feet free; lower
@@ -58,8 +58,9 @@ AMPLIFIER_GAIN = 2.0
 UBC_SLEW_DEG_PER_S = 300.0
 """An RC servo's no-load speed, ~0.2 s per 60°."""
 NOISE_V = {"pot": 0.002, "foot": 0.01, "accel": 0.002}
-IRREGULARITY_DEG = 0.6
-"""The ground's tiles: the std of each one's slope error (firmware_io/sim/README.md)."""
+ROUGHNESS_M = 0.002
+"""The ground: the std of each tile corner's height about the track's profile, which gives
+each 25 cm tile a slope error of std 0.65° (firmware_io/sim/README.md)."""
 FALL_PITCH_DEG = 45.0
 FALL_HIP_HEIGHT_M = 0.12
 START_X_M = 0.0
@@ -224,9 +225,9 @@ class SimBoard(Board):
     def _open(self) -> None:
         rng = np.random.default_rng([self.seed, 0x5349])
         self._rng = rng
-        self.ground: Ground = lay_ground(self.track, IRREGULARITY_DEG * self.irregularity,
+        self.ground: Ground = lay_ground(self.track, ROUGHNESS_M * self.irregularity,
                                          self.seed)
-        xml = scene_mjcf(self.track, IRREGULARITY_DEG * self.irregularity, self.seed)
+        xml = scene_mjcf(self.track, ROUGHNESS_M * self.irregularity, self.seed)
         robot_xml = (HERE / "runbot.xml").read_bytes()
         self.model = m = mujoco.MjModel.from_xml_string(xml, {"runbot.xml": robot_xml})
         self.data = d = mujoco.MjData(m)

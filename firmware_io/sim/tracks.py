@@ -4,8 +4,10 @@ Positions along a track (``s``) are metres along the walking surface from the st
 level (2.14 m), then parts II, III, IV of 0.80, 0.80, 1.34 m at the track's angles; sections
 A–F (0.355 m each) cover parts III and IV, G is the end. A level landing follows the end.
 
-Ground irregularity: each part is laid in tiles whose slopes differ from the nominal angle by
-a small seeded random amount, joined without steps.
+Ground irregularity: each part is laid in tiles at its nominal angle, and every tile's corner
+is raised or lowered by a small seeded random height, so the tiles' slopes differ from the
+nominal one while the floor's height stays within a few millimetres of the track's (a floor,
+unlike a random walk of slopes, does not wander; the boom's robot circles the same 6 m of it).
 
     python -m firmware_io.sim.tracks     # rewrite the nominal scene_*.xml files
 """
@@ -153,22 +155,28 @@ class Ground:
         return self.angles_deg[self._tile(x)]
 
 
-def lay_ground(t: Track, irregularity_deg: float = 0.0, seed: int = 0) -> Ground:
-    """Tiles over every part (plus run-up and landing), slopes jittered by N(0, σ) degrees."""
+def lay_ground(t: Track, roughness_m: float = 0.0, seed: int = 0) -> Ground:
+    """Tiles over every part (plus run-up and landing); every corner after the first is moved
+    up or down by N(0, ``roughness_m``) from the nominal profile, each tile's slope follows."""
     rng = np.random.default_rng(seed)
     pieces = [("run-up", RUN_UP_M, 0.0), *t.parts]
     if t.sloped:
         pieces.append(("landing", LANDING_M, 0.0))
-    xs, zs, ss, angles = [-RUN_UP_M], [0.0], [-RUN_UP_M], []
+    xs, zs = [-RUN_UP_M], [0.0]
     for _, length, angle in pieces:
         n = max(1, round(length / TILE_M))
+        a = math.radians(angle)
         for _ in range(n):
-            a = angle + (float(rng.normal(0.0, irregularity_deg)) if irregularity_deg else 0.0)
-            step = length / n
-            xs.append(xs[-1] + step * math.cos(math.radians(a)))
-            zs.append(zs[-1] + step * math.sin(math.radians(a)))
-            ss.append(ss[-1] + step)
-            angles.append(a)
+            xs.append(xs[-1] + length / n * math.cos(a))
+            zs.append(zs[-1] + length / n * math.sin(a))
+    offsets = rng.normal(0.0, roughness_m, len(xs)) if roughness_m else np.zeros(len(xs))
+    offsets[0] = 0.0
+    zs = [z + float(dz) for z, dz in zip(zs, offsets, strict=True)]
+    ss, angles = [-RUN_UP_M], []
+    for i in range(len(xs) - 1):
+        dx, dz = xs[i + 1] - xs[i], zs[i + 1] - zs[i]
+        ss.append(ss[-1] + math.hypot(dx, dz))
+        angles.append(math.degrees(math.atan2(dz, dx)))
     return Ground(tuple(xs), tuple(zs), tuple(ss), tuple(angles))
 
 
@@ -189,9 +197,9 @@ def ground_mjcf(ground: Ground, thickness: float = 0.05) -> str:
     return "\n".join(lines)
 
 
-def scene_mjcf(t: Track, irregularity_deg: float = 0.0, seed: int = 0) -> str:
+def scene_mjcf(t: Track, roughness_m: float = 0.0, seed: int = 0) -> str:
     """A scene: RunBot (included from runbot.xml), light, and the laid track."""
-    ground = lay_ground(t, irregularity_deg, seed)
+    ground = lay_ground(t, roughness_m, seed)
     angles = ", ".join(f"{angle:g}°" for _, _, angle in t.parts)
     title = ("level floor" if not t.sloped else f"a {t.name} (angles {angles})"
              if t.name.startswith(RAMP) else f"track #{t.name} of Table 1, angles {angles}")
