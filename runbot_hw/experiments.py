@@ -19,14 +19,17 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import numpy as np
 
-from firmware_io.sim.tracks import SECTIONS, track
+from firmware_io.sim.tracks import SECTIONS, Track, track
 from runbot_hw.config import load_config
 from runbot_hw.errors import ConfigError
 from runbot_hw.stages.ico import DEFAULTS as ICO_DEFAULTS
+
+if TYPE_CHECKING:
+    from runbot_hw.train import Dataset
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -242,7 +245,7 @@ class Fig4Spec:
     """One input set's training for Fig. 4, a job for the executor: the patterns travel with
     it, so a cluster's node needs no access to the logs."""
 
-    data: Any  # runbot_hw.train.Dataset
+    data: Dataset
     inputs: str
     epochs: int
     method: str
@@ -253,9 +256,8 @@ class Fig4Spec:
 def _fig4_one(spec: Fig4Spec) -> dict[str, Any]:
     from runbot_hw.train import train
 
-    r = train(spec.data, inputs=spec.inputs,
-              method=spec.method, epochs=spec.epochs, restarts=spec.restarts,
-              max_patterns=spec.max_patterns, held_out_curve=True)
+    r = train(spec.data, inputs=spec.inputs, method=spec.method, epochs=spec.epochs,
+              restarts=spec.restarts, max_patterns=spec.max_patterns, held_out_curve=True)
     return {"inputs": spec.inputs, "train_mse": r.train_mse, "test_mse": r.test_mse,
             "curve": r.curve, "test_curve": r.test_curve}
 
@@ -392,7 +394,7 @@ def exp2(config_path: str | None, settings: list[tuple[str, float]], runs: int,
     return out
 
 
-def ubc_curve(results: list[dict[str, Any]], tr: Any) -> dict[str, Any]:
+def ubc_curve(results: list[dict[str, Any]], tr: Track) -> dict[str, Any]:
     """The UBC angle over position on track ``tr`` of the runs that reached its end: n, the
     2 cm grid, mean and std (n − 1), the equilibrium (the mean from 0.3 m into part IV on)
     and the mean on the level from 1 m to the end of part I."""
