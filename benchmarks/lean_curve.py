@@ -90,13 +90,10 @@ def main() -> None:
                                im=None if args.im is None else str(args.im))
                      for seed in range(args.runs)]
             results = run_all(specs, executor, f"w {w:g} slope {slope:g}")
-            tr = track(RAMP, slope)
-            each = [ubc_curve([r], tr)["equilibrium_part_iv_deg"] for r in results]
-            reached = [e for e in each if e is not None]
-            rows.append({"w": w, "slope_deg": slope, "reached": len(reached),
-                         "runs": args.runs,
-                         "equilibrium_deg": ubc_curve(results, tr)["equilibrium_part_iv_deg"],
-                         "std_deg": float(np.std(reached, ddof=1)) if len(reached) > 1 else None})
+            curve = ubc_curve(results, track(RAMP, slope))
+            rows.append({"w": w, "slope_deg": slope, "reached": curve["n"], "runs": args.runs,
+                         "equilibrium_deg": curve["equilibrium_part_iv_deg"],
+                         "std_deg": curve["equilibrium_runs_std_deg"]})
             print(json.dumps(rows[-1]), flush=True)
     result = {"options": dict(board), "im": None if args.im is None else str(args.im),
               "rows": rows, "paper": PAPER,

@@ -396,8 +396,9 @@ def exp2(config_path: str | None, settings: list[tuple[str, float]], runs: int,
 
 def ubc_curve(results: list[dict[str, Any]], tr: Track) -> dict[str, Any]:
     """The UBC angle over position on track ``tr`` of the runs that reached its end: n, the
-    2 cm grid, mean and std (n − 1), the equilibrium (the mean from 0.3 m into part IV on)
-    and the mean on the level from 1 m to the end of part I."""
+    2 cm grid, mean and std (n − 1), the equilibrium (the mean from 0.3 m into part IV on),
+    the spread of the runs' own equilibria (std, n − 1) and the mean on the level from 1 m to
+    the end of part I."""
     grid = np.arange(0.0, tr.end_m, 0.02)
     good = [r for r in results if r["reached_end"]]
     curves = np.array([np.interp(grid, r["pos_m"], r["ubc_deg"]) for r in good]) \
@@ -407,10 +408,12 @@ def ubc_curve(results: list[dict[str, Any]], tr: Track) -> dict[str, Any]:
     iv_start = sum(length for _, length, _ in tr.parts[:3])
     part4 = (grid >= iv_start + 0.3) & (grid < tr.end_m)
     level = (grid >= 1.0) & (grid < tr.parts[0][1])
+    each = curves[:, part4].mean(axis=1)
     return {
         "n": len(good), "pos_m": grid.tolist(), "mean_deg": mean.tolist(),
         "std_deg": std.tolist(),
         "equilibrium_part_iv_deg": float(np.nanmean(mean[part4])) if good else None,
+        "equilibrium_runs_std_deg": float(np.std(each, ddof=1)) if len(good) > 1 else None,
         "level_mean_deg": float(np.nanmean(mean[level])) if good else None,
     }
 

@@ -103,15 +103,17 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
         "",
         "![Fig. 10](figures/fig10.png)",
         "",
-        "| track | w | runs that reached G | UBC in part IV | UBC on the level | paper |",
-        "|---|---|---|---|---|---|",
+        "| track | w | runs that reached G | UBC in part IV | spread of the runs (std) | "
+        "UBC on the level | paper |",
+        "|---|---|---|---|---|---|---|",
     ]
     paper10 = {"4": "≈ 122° (n = 18)", "5": "≈ 63° (n = 19)"}
     for c in eq["curves"]:
-        e, lv = c["equilibrium_part_iv_deg"], c["level_mean_deg"]
+        e, lv, sd = c["equilibrium_part_iv_deg"], c["level_mean_deg"], c["equilibrium_runs_std_deg"]
         lines.append(
             f"| #{c['track']} | {c['w']:g} | {c['n']}/{runs} | "
-            f"{'–' if e is None else f'{e:.1f}°'} | {'–' if lv is None else f'{lv:.1f}°'} | "
+            f"{'–' if e is None else f'{e:.1f}°'} | {'–' if sd is None else f'{sd:.1f}°'} | "
+            f"{'–' if lv is None else f'{lv:.1f}°'} | "
             f"{paper10.get(c['track'], '')} |"
         )
     path = DOCS / "experiments.md"

@@ -78,6 +78,9 @@ def test_exp2_mean_std_and_equilibrium():
     assert curve["n"] == 2  # seed 2 did not reach G and is left out, as in Fig. 10
     assert curve["equilibrium_part_iv_deg"] == 55.0
     assert curve["std_deg"][0] == 50 ** 0.5  # sample std of 50 and 60
+    assert curve["equilibrium_runs_std_deg"] == 50 ** 0.5  # the runs' own equilibria
+    (one,) = ex.exp2(None, [("4", 0.1)], runs=1, executor=FakeTrials())["curves"]
+    assert one["n"] == 1 and one["equilibrium_runs_std_deg"] is None
     assert curve["level_mean_deg"] == 55.0
 
 

@@ -215,9 +215,11 @@ def experiment_command(args: argparse.Namespace) -> int:
     (out / "exp2.json").write_text(json.dumps(result))
     ex.plot_exp2(result, out / "exp2.png")
     for c in result["curves"]:
-        eq, lvl = c["equilibrium_part_iv_deg"], c["level_mean_deg"]
+        eq, lvl, sd = c["equilibrium_part_iv_deg"], c["level_mean_deg"], \
+            c["equilibrium_runs_std_deg"]
         print(f"track {c['track']} w={c['w']:g}: {c['n']} of {args.runs} reached G; "
-              f"UBC in part IV {eq if eq is None else f'{eq:.1f}°'}, "
+              f"UBC in part IV {eq if eq is None else f'{eq:.1f}°'}"
+              f"{'' if sd is None else f' (runs spread {sd:.1f}°)'}, "
               f"on the level {lvl if lvl is None else f'{lvl:.1f}°'}")
     print(f"plot: {out / 'exp2.png'}")
     return 0
