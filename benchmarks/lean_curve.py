@@ -24,14 +24,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sim_candidate import option  # noqa: E402
+from sim_candidate import candidate_parser, check_board, out_folder  # noqa: E402
 
-from firmware_io import BoardConfigError, open_board  # noqa: E402
 from firmware_io.sim.board import UBC_ZERO_DEG  # noqa: E402
 from firmware_io.sim.tracks import RAMP, track  # noqa: E402
 from runbot_hw.experiments import ProcessExecutor, TrialSpec, run_all, ubc_curve  # noqa: E402
 from runbot_hw.stages.body_controller import W_RANGE  # noqa: E402
-from runbot_hw.trial import sim_url  # noqa: E402
 
 PAPER = {1.3: 63.0, 2.6: 122.0}
 """Fig. 10: the UBC's equilibrium in part IV of tracks #5 (1.3°) and #4 (2.6°)."""
@@ -49,10 +47,7 @@ def numbers(text: str) -> list[float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("out", type=Path)
-    parser.add_argument("options", nargs="*", type=option, metavar="NAME=VALUE")
+    parser = candidate_parser(__doc__)
     parser.add_argument("--runs", type=int, default=10, help="runs per slope and w")
     parser.add_argument("--slopes", type=numbers, default=[0.6, 1.3, 2.0, 2.6, 3.2])
     parser.add_argument("--w", type=numbers, default=[0.05, 0.1])
@@ -65,11 +60,8 @@ def main() -> None:
     if not all(W_RANGE[0] <= w <= W_RANGE[1] for w in args.w):
         parser.error(f"--w: every w must be within {W_RANGE[0]:g}…{W_RANGE[1]:g}")
     board = tuple(args.options)
-    try:  # the board checks every value's range, slopes included, once here
-        for slope in args.slopes:
-            open_board(sim_url(RAMP, 0, slope=slope, **dict(board)))
-    except BoardConfigError as exc:
-        parser.error(str(exc))
+    for slope in args.slopes:
+        check_board(parser, board, RAMP, slope=slope)
     if args.im is not None:
         from runbot_hw.config import load_im
         from runbot_hw.errors import RunbotError
@@ -78,9 +70,7 @@ def main() -> None:
             load_im(args.im)
         except RunbotError as exc:
             parser.error(str(exc))
-    if args.out.exists() and not args.out.is_dir():
-        parser.error(f"{args.out}: exists and is not a folder")
-    args.out.mkdir(parents=True, exist_ok=True)
+    out_folder(parser, args.out)
     executor = ProcessExecutor(args.jobs)
     t0 = time.perf_counter()
     rows = []

@@ -43,21 +43,41 @@ def option(text: str) -> tuple[str, float]:
     return name, float(value)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
+def candidate_parser(doc: str) -> argparse.ArgumentParser:
+    """The arguments every candidate script takes: OUT and the ``sim://`` options."""
+    parser = argparse.ArgumentParser(description=doc,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", type=Path)
     parser.add_argument("options", nargs="*", type=option, metavar="NAME=VALUE")
+    return parser
+
+
+def check_board(parser: argparse.ArgumentParser, board: tuple[tuple[str, float], ...],
+                track: str, **url: float) -> None:
+    """The board checks each value's range, once here rather than in every worker."""
+    try:
+        open_board(sim_url(track, 0, **url, **dict(board)))
+    except BoardConfigError as exc:
+        parser.error(str(exc))
+
+
+def out_folder(parser: argparse.ArgumentParser, out: Path) -> None:
+    """OUT as a folder, made if missing; a file there, or one that cannot be made, is refused."""
+    if out.exists() and not out.is_dir():
+        parser.error(f"{out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        parser.error(f"{out}: cannot make the folder: {exc.strerror or exc}")
+
+
+def main() -> None:
+    parser = candidate_parser(__doc__)
     parser.add_argument("--runs", type=int, default=20, help="Exp. 1 runs per cell")
     args = parser.parse_args()
     board = tuple(args.options)
-    try:  # the board checks each value's range, once here rather than in every worker
-        open_board(sim_url("level", 0, **dict(board)))
-    except BoardConfigError as exc:
-        parser.error(str(exc))
-    if args.out.exists() and not args.out.is_dir():
-        parser.error(f"{args.out}: exists and is not a folder")
-    args.out.mkdir(parents=True, exist_ok=True)
+    check_board(parser, board, "level")
+    out_folder(parser, args.out)
     executor = ProcessExecutor(2)
     t0 = time.perf_counter()
     walks = walk_results(None, range(10), 40.0, args.out / "walks", executor, None, None, board)
