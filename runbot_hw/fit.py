@@ -59,8 +59,8 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
               "boom bearing friction on the trunk's pitch; not found for the real boom "
               "(runbot-robot.md §6b), lpzrobots models it free"),
     Parameter("trunk_com_x_m", "m", -0.02, 0.06, None, "board",
-              "the trunk's centre of mass forward of the hip axis; runbot.xml's 0.0212 m "
-              "(fitted with the 3 cm lever, firmware_io/sim/README.md), the real robot's is "
+              "the trunk's centre of mass forward of the hip axis; runbot.xml's 0.0215 m "
+              "(fitted with the 3.2 cm lever, firmware_io/sim/README.md), the real robot's is "
               "not published; none = the model's"),
     Parameter("hip_gear_nm", "N·m", 0.2, 1.5, None, "board",
               "the hip motors' stall torque; [6a] 0.4, the model 1.3 (fitted, "
@@ -79,7 +79,7 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
               "bundle it drags; not published, lpzrobots models it free"),
     Parameter("ubc_lever_m", "m", 0.02, 0.08, None, "board",
               "the UBC's lever, pivot to the 98 g mass, with the robot balanced as before at "
-              "the UBC's zero; [6a]'s 6 cm, the model's 3 cm (fitted), the real one is not "
+              "the UBC's zero; [6a]'s 6 cm, the model's 3.2 cm (fitted), the real one is not "
               "published; it sets how much "
               "each degree of lean moves the trunk, so the lean a slope needs (Exp. 2); none "
               "= the model's"),

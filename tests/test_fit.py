@@ -153,7 +153,7 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
 
     default, lever = balance_at_the_zero("sim://")
     long, long_lever = balance_at_the_zero("sim://?ubc_lever_m=0.06")
-    assert (lever, long_lever) == (0.03, 0.06)
+    assert (lever, long_lever) == (0.032, 0.06)
     assert long == pytest.approx(default, abs=1e-12)
     for url, name in (("sim://?accel_bw_hz=0", "accel_bw_hz"),
                       ("sim://?pitch_damping=-1", "pitch_damping"),

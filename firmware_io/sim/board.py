@@ -20,14 +20,14 @@ each): ``accel_bw_hz`` is the accelerometer's output filter (an ADXL335's bandwi
 capacitor: 5 µF / C), a first-order low-pass applied at every physics step (default 5 Hz, a 1 µF
 capacitor; ``None`` in code is the ideal sensor sampled at the tick); ``pitch_damping`` is the
 boom's friction against the trunk's pitch in N·m·s (default 0, a free bearing);
-``trunk_com_x_m`` moves the trunk's centre of mass forward of the hip axis (default 0.0212 m,
+``trunk_com_x_m`` moves the trunk's centre of mass forward of the hip axis (default 0.0215 m,
 runbot.xml), which sets how far the walking trunk leans back; ``hip_gear_nm`` and
 ``hip_damping_nms`` are the hip motors' stall torque and back-EMF damping (defaults 1.3 and
 0.15, runbot.xml: no-load speed = their ratio); ``boom_mass_kg`` is the boom's effective mass
 at the robot (its moment of inertia about the post / 1 m², on the forward and the vertical
 slide; default runbot.xml's 0.03 kg forward, none vertical) and ``boom_drag_nsm`` a viscous
 drag against the forward travel (its bearing and the cable, N·s/m; default 0);
-``ubc_lever_m`` is the UBC's lever, pivot to mass (default runbot.xml's 0.03 m), with the
+``ubc_lever_m`` is the UBC's lever, pivot to mass (default runbot.xml's 0.032 m), with the
 trunk's centre of mass moved so the robot balances at the UBC's zero as before.
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available

@@ -46,16 +46,16 @@
       <joint name="rootx" type="slide" axis="1 0 0" armature="0.03" limited="false"/>
       <joint name="rootz" type="slide" axis="0 0 1" limited="false"/>
       <joint name="pitch" type="hinge" axis="0 1 0" limited="false"/>
-      <inertial pos="0.02116 0 -0.0041" mass="0.32" diaginertia="0.0002 0.00028 0.0002"/>
+      <inertial pos="0.021516 0 -0.0041" mass="0.32" diaginertia="0.0002 0.00028 0.0002"/>
       <geom name="trunk" type="box" pos="0.015 0 0.0225" size="0.0425 0.04 0.0325"
             rgba="0.3 0.45 0.7 1"/>
       <site name="accel" pos="0 -0.015 0.01"/>
       <site name="hip_axis" pos="0 0 0"/>
       <body name="ubc_lever" pos="0 0 0.05">
         <joint name="ubc" class="ubc"/>
-        <inertial pos="-0.03 0 0" mass="0.098" diaginertia="1e-6 1e-6 1e-6"/>
-        <geom name="ubc_lever" fromto="0 0 0 -0.03 0 0" size="0.004"/>
-        <geom name="ubc_mass" type="sphere" pos="-0.03 0 0" size="0.014" rgba="0.8 0.3 0.2 1"/>
+        <inertial pos="-0.032 0 0" mass="0.098" diaginertia="1e-6 1e-6 1e-6"/>
+        <geom name="ubc_lever" fromto="0 0 0 -0.032 0 0" size="0.004"/>
+        <geom name="ubc_mass" type="sphere" pos="-0.032 0 0" size="0.014" rgba="0.8 0.3 0.2 1"/>
       </body>
       <body name="lthigh" pos="0 0.015 0">
         <joint name="lhip" class="hip"/>
