@@ -13,18 +13,15 @@ on 2 cores at the defaults.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sim_candidate import candidate_parser, check_board, out_folder  # noqa: E402
+from sim_candidate import candidate_parser, check_board, numbers, out_folder  # noqa: E402
 
 from firmware_io.sim.board import UBC_ZERO_DEG  # noqa: E402
 from firmware_io.sim.tracks import RAMP, track  # noqa: E402
@@ -34,16 +31,6 @@ from runbot_hw.stages.body_controller import W_RANGE  # noqa: E402
 PAPER = {1.3: 63.0, 2.6: 122.0}
 """Fig. 10: the UBC's equilibrium in part IV of tracks #5 (1.3°) and #4 (2.6°)."""
 BAND_DEG = 15.0
-
-
-def numbers(text: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: want numbers separated by commas") from None
-    if not all(np.isfinite(values)):
-        raise argparse.ArgumentTypeError(f"{text!r}: every value must be finite")
-    return values
 
 
 def main() -> None:

@@ -43,6 +43,17 @@ def option(text: str) -> tuple[str, float]:
     return name, float(value)
 
 
+def numbers(text: str) -> list[float]:
+    """A comma-separated list of finite numbers (``--slopes 0.6,1.3``)."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: want numbers separated by commas") from None
+    if not all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"{text!r}: every value must be finite")
+    return values
+
+
 def candidate_parser(doc: str) -> argparse.ArgumentParser:
     """The arguments every candidate script takes: OUT and the ``sim://`` options."""
     parser = argparse.ArgumentParser(description=doc,
