@@ -83,6 +83,10 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
               "published; it sets how much "
               "each degree of lean moves the trunk, so the lean a slope needs (Exp. 2); none "
               "= the model's"),
+    Parameter("foot_radius_m", "m", 0.015, 0.05, None, "board",
+              "each foot's sphere, its sole kept where it is: [6a]'s 4 cm (5–6 cm fell "
+              "forward there), the paper's 'small curved feet' are not measured; smaller "
+              "feet walk slower and climb less; none = the model's"),
     Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, V_AS_PER_MS2, "calibration",
               "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
               "(runbot-robot.md §6b), the real scale is not published"),

@@ -23,7 +23,7 @@ def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
     assert len(rows) == 6
     rest = {"pitch_damping": 0.0, "trunk_com_x_m": None, "hip_gear_nm": None,
             "hip_damping_nms": None, "boom_mass_kg": None, "boom_drag_nsm": 0.0,
-            "ubc_lever_m": None, "v_as_at_rest": 0.25}
+            "ubc_lever_m": None, "foot_radius_m": None, "v_as_at_rest": 0.25}
     assert rows[0] == {"accel_bw_hz": 1600.0, "v_as_per_ms2": 0.2, **rest}
     assert rows[-1] == {"accel_bw_hz": 10.0, "v_as_per_ms2": 0.05, **rest}
     assert len({fit.key_of(r) for r in rows}) == 6
@@ -161,7 +161,8 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
                       ("sim://?hip_gear_nm=5", "hip_gear_nm"),
                       ("sim://?boom_mass_kg=-0.1", "boom_mass_kg"),
                       ("sim://?boom_drag_nsm=nan", "boom_drag_nsm"),
-                      ("sim://?ubc_lever_m=0.5", "ubc_lever_m")):
+                      ("sim://?ubc_lever_m=0.5", "ubc_lever_m"),
+                      ("sim://?foot_radius_m=0.2", "foot_radius_m")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)
 
@@ -185,6 +186,34 @@ def test_the_fit_plot_draws_rows_of_an_older_loss_beside_newer_ones(tmp_path):
            "loss": 3.0}
     path = fit.plot_fit([new, old], tmp_path / "fit.png")
     assert path.stat().st_size > 10_000
+
+
+def test_a_smaller_foot_keeps_its_sole_and_starts_on_the_floor():
+    """foot_radius_m changes only the sole's curvature: the sphere's bottom stays where
+    runbot.xml has it on the shank (the leg keeps its length), the touch site follows, and the
+    robot starts with its lowest foot just on the floor."""
+    def feet(url):
+        board = open_board(url, rate_hz=250.0).open()
+        m, d = board.model, board.data
+        out = []
+        for side in ("l", "r"):
+            geom, site = m.geom(f"{side}foot").id, m.site(f"{side}foot").id
+            out.append((m.geom_pos[geom][2] - m.geom_size[geom][0], m.geom_size[geom][0],
+                        m.site_pos[site][2], m.site_size[site][0]))
+        lowest = min(d.geom_xpos[m.geom(f"{s}foot").id][2] - m.geom_size[m.geom(f"{s}foot").id][0]
+                     for s in "lr")
+        board.close()
+        return out, lowest
+
+    default, low_default = feet("sim://?irregularity=0")  # the floor exactly at height 0
+    small, low_small = feet("sim://?irregularity=0&foot_radius_m=0.02")
+    for (sole, radius, _, _), (sole2, radius2, site_z2, site_r2) in zip(default, small):
+        assert (radius, radius2) == (0.04, 0.02)
+        assert sole2 == pytest.approx(sole, abs=1e-12)
+        assert site_z2 == pytest.approx(sole2 + 0.02, abs=1e-12)
+        assert site_r2 == pytest.approx(0.022)
+    for low in (low_default, low_small):
+        assert low == pytest.approx(0.0005, abs=1e-6)
 
 
 def test_the_grid_help_names_every_fit_parameter(capsys):

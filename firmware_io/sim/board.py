@@ -28,7 +28,9 @@ at the robot (its moment of inertia about the post / 1 m², on the forward and t
 slide; default runbot.xml's 0.03 kg forward, none vertical) and ``boom_drag_nsm`` a viscous
 drag against the forward travel (its bearing and the cable, N·s/m; default 0);
 ``ubc_lever_m`` is the UBC's lever, pivot to mass (default runbot.xml's 0.032 m), with the
-trunk's centre of mass moved so the robot balances at the UBC's zero as before.
+trunk's centre of mass moved so the robot balances at the UBC's zero as before;
+``foot_radius_m`` is each foot's sphere (default runbot.xml's 0.04 m), its sole kept where
+it is on the shank, so the legs keep their length.
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -80,6 +82,7 @@ PHYSICS_RANGES = {
     "trunk_com_x_m": (-0.02, 0.06, "m"), "hip_gear_nm": (0.2, 1.5, "N·m"),
     "hip_damping_nms": (0.01, 0.3, "N·m·s"), "boom_mass_kg": (0.0, 1.0, "kg"),
     "boom_drag_nsm": (0.0, 2.0, "N·s/m"), "ubc_lever_m": (0.01, 0.1, "m"),
+    "foot_radius_m": (0.005, 0.06, "m"),
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
 physically chosen ranges are narrower: runbot_hw/fit.py)."""
@@ -153,6 +156,7 @@ class SimBoard(Board):
         boom_mass_kg: float | None = None,
         boom_drag_nsm: float = 0.0,
         ubc_lever_m: float | None = None,
+        foot_radius_m: float | None = None,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -177,7 +181,8 @@ class SimBoard(Board):
         physics = {"accel_bw_hz": accel_bw_hz, "pitch_damping": pitch_damping,
                    "trunk_com_x_m": trunk_com_x_m, "hip_gear_nm": hip_gear_nm,
                    "hip_damping_nms": hip_damping_nms, "boom_mass_kg": boom_mass_kg,
-                   "boom_drag_nsm": boom_drag_nsm, "ubc_lever_m": ubc_lever_m}
+                   "boom_drag_nsm": boom_drag_nsm, "ubc_lever_m": ubc_lever_m,
+                   "foot_radius_m": foot_radius_m}
         for name, value in physics.items():
             lo, hi, unit = PHYSICS_RANGES[name]
             if value is not None and not lo <= value <= hi:
@@ -190,6 +195,7 @@ class SimBoard(Board):
         self.boom_mass_kg = boom_mass_kg
         self.boom_drag_nsm = boom_drag_nsm
         self.ubc_lever_m = ubc_lever_m
+        self.foot_radius_m = foot_radius_m
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -244,6 +250,8 @@ class SimBoard(Board):
             m.body_ipos[m.body("trunk").id][0] = self.trunk_com_x_m
         if self.ubc_lever_m is not None:
             self._set_ubc_lever(m, self.ubc_lever_m)
+        if self.foot_radius_m is not None:
+            self._set_foot_radius(m, self.foot_radius_m)
         for hip in ("lhip", "rhip"):
             if self.hip_gear_nm is not None:
                 m.actuator_gear[m.actuator(hip).id][0] = self.hip_gear_nm
@@ -313,6 +321,17 @@ class SimBoard(Board):
         m.geom_pos[m.geom("ubc_mass").id][0] = -lever_m
         m.body_ipos[trunk][0] -= m.body_mass[ubc] * shift / m.body_mass[trunk]
 
+    @staticmethod
+    def _set_foot_radius(m: mujoco.MjModel, radius_m: float) -> None:
+        """Each foot a sphere of ``radius_m`` whose bottom stays where it was on the shank: the
+        legs keep their length, only the sole's curvature changes."""
+        for side in ("l", "r"):
+            geom, site = m.geom(f"{side}foot").id, m.site(f"{side}foot").id
+            sole = float(m.geom_pos[geom][2]) - float(m.geom_size[geom][0])
+            m.geom_size[geom][0] = m.geom_rbound[geom] = radius_m
+            m.geom_pos[geom][2] = m.site_pos[site][2] = sole + radius_m
+            m.site_size[site][0] = radius_m + 0.002
+
     def _close(self) -> None:
         self.model = None
         self.data = None
@@ -326,6 +345,7 @@ class SimBoard(Board):
             "trunk_com_x_m": self.trunk_com_x_m, "hip_gear_nm": self.hip_gear_nm,
             "hip_damping_nms": self.hip_damping_nms, "boom_mass_kg": self.boom_mass_kg,
             "boom_drag_nsm": self.boom_drag_nsm, "ubc_lever_m": self.ubc_lever_m,
+            "foot_radius_m": self.foot_radius_m,
         }
 
     # -- board side -----------------------------------------------------------------------
