@@ -87,6 +87,10 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
               "each foot's sphere, its sole kept where it is: [6a]'s 4 cm (5–6 cm fell "
               "forward there), the paper's 'small curved feet' are not measured; smaller "
               "feet walk slower and climb less; none = the model's"),
+    Parameter("boom_load_kg", "kg", 0.0, 0.2, 0.0, "board",
+              "the boom's weight resting on the robot at the hip axis: half a uniform arm's "
+              "without a counterweight (lpzrobots RunBot II's 0.2 kg arm on a free joint: "
+              "0.1 kg); the real boom's balance is not published; 0 = fully balanced"),
     Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, V_AS_PER_MS2, "calibration",
               "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
               "(runbot-robot.md §6b), the real scale is not published"),

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -23,7 +24,8 @@ def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
     assert len(rows) == 6
     rest = {"pitch_damping": 0.0, "trunk_com_x_m": None, "hip_gear_nm": None,
             "hip_damping_nms": None, "boom_mass_kg": None, "boom_drag_nsm": 0.0,
-            "ubc_lever_m": None, "foot_radius_m": None, "v_as_at_rest": 0.25}
+            "ubc_lever_m": None, "foot_radius_m": None, "boom_load_kg": 0.0,
+            "v_as_at_rest": 0.25}
     assert rows[0] == {"accel_bw_hz": 1600.0, "v_as_per_ms2": 0.2, **rest}
     assert rows[-1] == {"accel_bw_hz": 10.0, "v_as_per_ms2": 0.05, **rest}
     assert len({fit.key_of(r) for r in rows}) == 6
@@ -162,7 +164,8 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
                       ("sim://?boom_mass_kg=-0.1", "boom_mass_kg"),
                       ("sim://?boom_drag_nsm=nan", "boom_drag_nsm"),
                       ("sim://?ubc_lever_m=0.5", "ubc_lever_m"),
-                      ("sim://?foot_radius_m=0.2", "foot_radius_m")):
+                      ("sim://?foot_radius_m=0.2", "foot_radius_m"),
+                      ("sim://?boom_load_kg=-0.1", "boom_load_kg")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)
 
@@ -214,6 +217,32 @@ def test_a_smaller_foot_keeps_its_sole_and_starts_on_the_floor():
         assert site_r2 == pytest.approx(0.022)
     for low in (low_default, low_small):
         assert low == pytest.approx(0.0005, abs=1e-6)
+
+
+def test_the_boom_load_presses_the_robot_down_at_its_hip_axis():
+    """boom_load_kg is a constant downward force at the hip axis: on the vertical slide only
+    (no pitching moment), so the robot standing on the level floor weighs that much more on
+    its feet."""
+    def settled(url):
+        board = open_board(url, rate_hz=250.0).open()
+        m, d = board.model, board.data
+        q = d.qfrc_applied.copy()
+        for _ in range(300):  # no motor commands: 0.3 s standing on the left foot
+            mujoco.mj_step(m, d)
+        force = np.zeros(6)
+        total = 0.0
+        for i in range(d.ncon):
+            mujoco.mj_contactForce(m, d, i, force)
+            total += force[0]
+        board.close()
+        return q, m, total
+
+    q0, m, w0 = settled("sim://?irregularity=0")
+    q1, _, w1 = settled("sim://?irregularity=0&boom_load_kg=0.1")
+    rootz, pitch = m.joint("rootz").dofadr[0], m.joint("pitch").dofadr[0]
+    assert q0[rootz] == 0.0 and q1[rootz] == pytest.approx(-0.981)
+    assert q1[pitch] == 0.0 and np.count_nonzero(q1) == 1
+    assert w1 - w0 == pytest.approx(0.981, rel=0.1)
 
 
 def test_the_grid_help_names_every_fit_parameter(capsys):

@@ -30,7 +30,8 @@ drag against the forward travel (its bearing and the cable, N·s/m; default 0);
 ``ubc_lever_m`` is the UBC's lever, pivot to mass (default runbot.xml's 0.032 m), with the
 trunk's centre of mass moved so the robot balances at the UBC's zero as before;
 ``foot_radius_m`` is each foot's sphere (default runbot.xml's 0.04 m), its sole kept where
-it is on the shank, so the legs keep their length.
+it is on the shank, so the legs keep their length; ``boom_load_kg`` is the boom's weight
+resting on the robot at the hip axis (default 0: a balanced boom).
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -82,7 +83,7 @@ PHYSICS_RANGES = {
     "trunk_com_x_m": (-0.02, 0.06, "m"), "hip_gear_nm": (0.2, 1.5, "N·m"),
     "hip_damping_nms": (0.01, 0.3, "N·m·s"), "boom_mass_kg": (0.0, 1.0, "kg"),
     "boom_drag_nsm": (0.0, 2.0, "N·s/m"), "ubc_lever_m": (0.01, 0.1, "m"),
-    "foot_radius_m": (0.005, 0.06, "m"),
+    "foot_radius_m": (0.005, 0.06, "m"), "boom_load_kg": (0.0, 1.0, "kg"),
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
 physically chosen ranges are narrower: runbot_hw/fit.py)."""
@@ -91,7 +92,7 @@ physically chosen ranges are narrower: runbot_hw/fit.py)."""
 ACCEL_BW_HZ = 5.0
 """The accelerometer's output filter by default (fitted to the paper, firmware_io/sim/README.md)."""
 PHYSICS_DEFAULTS: dict[str, float] = {"accel_bw_hz": ACCEL_BW_HZ, "pitch_damping": 0.0,
-                                      "boom_drag_nsm": 0.0}
+                                      "boom_drag_nsm": 0.0, "boom_load_kg": 0.0}
 """The physical parameters whose default is not the model's own (None: runbot.xml's)."""
 
 
@@ -157,6 +158,7 @@ class SimBoard(Board):
         boom_drag_nsm: float = 0.0,
         ubc_lever_m: float | None = None,
         foot_radius_m: float | None = None,
+        boom_load_kg: float = 0.0,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -182,7 +184,7 @@ class SimBoard(Board):
                    "trunk_com_x_m": trunk_com_x_m, "hip_gear_nm": hip_gear_nm,
                    "hip_damping_nms": hip_damping_nms, "boom_mass_kg": boom_mass_kg,
                    "boom_drag_nsm": boom_drag_nsm, "ubc_lever_m": ubc_lever_m,
-                   "foot_radius_m": foot_radius_m}
+                   "foot_radius_m": foot_radius_m, "boom_load_kg": boom_load_kg}
         for name, value in physics.items():
             lo, hi, unit = PHYSICS_RANGES[name]
             if value is not None and not lo <= value <= hi:
@@ -196,6 +198,7 @@ class SimBoard(Board):
         self.boom_drag_nsm = boom_drag_nsm
         self.ubc_lever_m = ubc_lever_m
         self.foot_radius_m = foot_radius_m
+        self.boom_load_kg = boom_load_kg
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -289,6 +292,9 @@ class SimBoard(Board):
             d.qpos[q["rootz"]] = m.qpos_spring[q["rootz"]] = self.jig_height_m - 0.23
         else:
             d.qvel[self._vadr["rootx"]] = START_SPEED_MPS * (1.0 + 0.2 * float(rng.normal()))
+            # the boom's weight where it holds the trunk, the hip axis: on the vertical slide
+            # alone (rootz is a world-z slide whose point is that axis), constant, so set once
+            d.qfrc_applied[self._vadr["rootz"]] = self.boom_load_kg * m.opt.gravity[2]
         mujoco.mj_forward(m, d)
         self._accel = float(d.sensordata[self._accel_adr])
         self._accel_k = (0.0 if self.accel_bw_hz is None else
@@ -345,7 +351,7 @@ class SimBoard(Board):
             "trunk_com_x_m": self.trunk_com_x_m, "hip_gear_nm": self.hip_gear_nm,
             "hip_damping_nms": self.hip_damping_nms, "boom_mass_kg": self.boom_mass_kg,
             "boom_drag_nsm": self.boom_drag_nsm, "ubc_lever_m": self.ubc_lever_m,
-            "foot_radius_m": self.foot_radius_m,
+            "foot_radius_m": self.foot_radius_m, "boom_load_kg": self.boom_load_kg,
         }
 
     # -- board side -----------------------------------------------------------------------
