@@ -6,9 +6,9 @@ reached the end), for each w; beside the paper's two points (Fig. 10: 1.3° → 
     .venv/bin/python benchmarks/lean_curve.py OUT [NAME=VALUE ...] [--runs 10]
         [--slopes 0.6,1.3,2,2.6,3.2] [--w 0.05,0.1] [--im YAML]
 
-NAME=VALUE are ``sim://`` options, as for ``sim_candidate.py`` (``irregularity=0`` is the
-ground without its tiles). Writes OUT/lean-curve.json and OUT/lean-curve.png; about 1 minute
-on 2 cores at the defaults.
+NAME=VALUE are ``sim://`` options or the chain's calibration, as for ``sim_candidate.py``
+(``irregularity=0`` is the ground without its tiles). Writes OUT/lean-curve.json and
+OUT/lean-curve.png; about 1 minute on 2 cores at the defaults.
 """
 
 from __future__ import annotations
@@ -21,7 +21,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sim_candidate import candidate_parser, check_board, numbers, out_folder  # noqa: E402
+from sim_candidate import (  # noqa: E402
+    candidate_parser,
+    check_board,
+    numbers,
+    out_folder,
+    split_options,
+)
 
 from firmware_io.sim.board import UBC_ZERO_DEG  # noqa: E402
 from firmware_io.sim.tracks import RAMP, track  # noqa: E402
@@ -46,7 +52,7 @@ def main() -> None:
         parser.error("--runs and --jobs must be at least 1")
     if not all(W_RANGE[0] <= w <= W_RANGE[1] for w in args.w):
         parser.error(f"--w: every w must be within {W_RANGE[0]:g}…{W_RANGE[1]:g}")
-    board = tuple(args.options)
+    board, calibration = split_options(parser, args.options, args.out)
     for slope in args.slopes:
         check_board(parser, board, RAMP, slope=slope)
     if args.im is not None:
@@ -64,7 +70,8 @@ def main() -> None:
     for w in args.w:
         for slope in args.slopes:
             specs = [TrialSpec(None, RAMP, seed, w, 60.0, slope_deg=slope, board=board,
-                               im=None if args.im is None else str(args.im))
+                               im=None if args.im is None else str(args.im),
+                               calibration=calibration)
                      for seed in range(args.runs)]
             results = run_all(specs, executor, f"w {w:g} slope {slope:g}")
             curve = ubc_curve(results, track(RAMP, slope))
@@ -72,7 +79,7 @@ def main() -> None:
                          "equilibrium_deg": curve["equilibrium_part_iv_deg"],
                          "std_deg": curve["equilibrium_runs_std_deg"]})
             print(json.dumps(rows[-1]), flush=True)
-    result = {"options": dict(board), "im": None if args.im is None else str(args.im),
+    result = {"options": dict(args.options), "im": None if args.im is None else str(args.im),
               "rows": rows, "paper": PAPER,
               "seconds": time.perf_counter() - t0}
     (args.out / "lean-curve.json").write_text(json.dumps(result, indent=1) + "\n")

@@ -6,7 +6,8 @@ drag" and "The UBC's lever"). Where ``runbot experiment fit`` scores many candid
     .venv/bin/python benchmarks/sim_candidate.py OUT [NAME=VALUE ...] [--runs 20]
 
 NAME=VALUE are ``sim://`` options (``boom_drag_nsm=0.15``, ``ubc_lever_m=0.04``, the
-ground's ``irregularity`` scale); none is the default simulator. Steps: ten 40 s level walks
+ground's ``irregularity`` scale) or the accelerometer chain's calibration (``v_as_at_rest``,
+``v_as_per_ms2``); none is the default simulator. Steps: ten 40 s level walks
 at the UBC's zero (speed, cadence); the IM by ``train-im --method incremental --epochs 60
 --max-patterns 6000 --restarts 2 --center-bias``; Exp. 1 on tracks #1 and #2 at
 w = 0 … 0.15; the UBC's equilibrium in part IV of track #4 at w = 0.1 and #5 at w = 0.05
@@ -32,7 +33,9 @@ from runbot_hw.trial import sim_url
 from runbot_hw.yamlfile import write_yaml
 
 W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15]
-OPTIONS = (*PHYSICS_RANGES, "irregularity", "noise")
+CHAIN = ("v_as_per_ms2", "v_as_at_rest")
+"""The accelerometer chain's calibration (runbot_hw/fit.py), not ``sim://`` options."""
+OPTIONS = (*PHYSICS_RANGES, "irregularity", "noise", *CHAIN)
 
 
 def option(text: str) -> tuple[str, float]:
@@ -63,6 +66,24 @@ def candidate_parser(doc: str) -> argparse.ArgumentParser:
     return parser
 
 
+def split_options(parser: argparse.ArgumentParser, options: list[tuple[str, float]],
+                  out: Path) -> tuple[tuple[tuple[str, float], ...], str | None]:
+    """The ``sim://`` options, and the chain's as OUT/calibration.yaml (robot 0's exact
+    calibration with that chain, as the fit writes it), or None when none was given."""
+    from runbot_hw.fit import PARAMETERS, calibration_file
+
+    board = tuple((n, v) for n, v in options if n not in CHAIN)
+    chain = {n: v for n, v in options if n in CHAIN}
+    for name, value in chain.items():
+        lo, hi = PARAMETERS[name].lo, PARAMETERS[name].hi
+        if not lo <= value <= hi:
+            parser.error(f"{name}={value:g} is outside {lo:g}–{hi:g} {PARAMETERS[name].unit}")
+    if not chain:
+        return board, None
+    out_folder(parser, out)
+    return board, str(calibration_file(chain, out))
+
+
 def check_board(parser: argparse.ArgumentParser, board: tuple[tuple[str, float], ...],
                 track: str, **url: float) -> None:
     """The board checks each value's range, once here rather than in every worker."""
@@ -86,15 +107,16 @@ def main() -> None:
     parser = candidate_parser(__doc__)
     parser.add_argument("--runs", type=int, default=20, help="Exp. 1 runs per cell")
     args = parser.parse_args()
-    board = tuple(args.options)
+    board, calibration = split_options(parser, args.options, args.out)
     check_board(parser, board, "level")
     out_folder(parser, args.out)
     executor = ProcessExecutor(2)
     t0 = time.perf_counter()
-    walks = walk_results(None, range(10), 40.0, args.out / "walks", executor, None, None, board)
+    walks = walk_results(None, range(10), 40.0, args.out / "walks", executor, None, calibration,
+                         board)
     logs = [Path(r["log"]) for r in walks]
     result: dict[str, Any] = {
-        "options": dict(board), "walks_fell": sum(r["fell"] for r in walks),
+        "options": dict(args.options), "walks_fell": sum(r["fell"] for r in walks),
         "speed_mps": float(np.mean([r["mean_speed_mps"] for r in walks])),
         "cadence_hz": float(np.mean([r["steps"] / r["time_s"] for r in walks]))}
     trained = train(load_dataset(logs), inputs="both", method="incremental", epochs=60,
@@ -103,11 +125,13 @@ def main() -> None:
     write_yaml(im, weights_yaml(trained, "candidate", logs, "incremental", 60),
                f"IM of the candidate {dict(board)}, by the shipped recipe")
     result["im_train_mse"] = trained.train_mse
-    table = exp1(None, ["1", "2"], W_GRID, args.runs, executor, im=str(im), board=board)
+    table = exp1(None, ["1", "2"], W_GRID, args.runs, executor, im=str(im),
+                 calibration=calibration, board=board)
     result["exp1"] = {f"{c['track']}/{c['w']:g}": c["success"] for c in table["cells"]}
     result["w0_sections"] = {c["track"]: {k: n for k, n in c["counts"].items() if n}
                              for c in table["cells"] if c["w"] == 0.0}
-    for curve in exp2(None, list(EXP2_SETTINGS), 10, executor, im=str(im), board=board)["curves"]:
+    for curve in exp2(None, list(EXP2_SETTINGS), 10, executor, im=str(im),
+                      calibration=calibration, board=board)["curves"]:
         result[f"exp2_{curve['track']}_deg"] = curve["equilibrium_part_iv_deg"]
         result[f"exp2_{curve['track']}_reached"] = curve["n"]
     result["seconds"] = time.perf_counter() - t0

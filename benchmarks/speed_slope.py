@@ -1,15 +1,17 @@
-"""The gait's speed against the slope, the UBC held: ramps of one constant slope (part I level,
-then the ramp), w = 0, the UBC at its zero or held at ``--leans`` from the start. For each slope
-and lean: the runs that reached the end, the steady speed on the ramp (from 0.4 m to 1.2 m up
-it, runs that got that far) and where the others fell. Beside it, what the paper's robot did
-with the UBC at its zero (Exp. 1, w = 0): it walked part III of track #1 (1.9°) and fell in
-part III of track #2 (2.6°, section B in 80 % of runs).
+"""The gait's speed, and what the body controller senses, against the slope with the UBC held:
+ramps of one constant slope (part I level, then the ramp), w = 0, the UBC at its zero or held
+at ``--leans`` from the start. For each slope and lean: the runs that reached the end, and
+over 0.4–1.2 m up the ramp (runs that got that far) the steady speed and the mean prediction
+error a_AS − a_IM, the signal eq. (2) integrates (its zero is where the UBC would settle);
+where the others fell. Beside it, what the paper's robot did with the UBC at its zero (Exp. 1,
+w = 0): it walked part III of track #1 (1.9°) and fell in part III of track #2 (2.6°, section
+B in 80 % of runs), and where its UBC settled (Fig. 10: 63° at 1.3°, 122° at 2.6°).
 
     .venv/bin/python benchmarks/speed_slope.py OUT [NAME=VALUE ...] [--runs 8]
-        [--slopes 0,1,1.5,2,2.5,3,3.5,4] [--leans 90,122]
+        [--slopes 0,1,1.5,2,2.5,3,3.5,4] [--leans 90,122] [--im YAML]
 
-NAME=VALUE are ``sim://`` options, as for ``sim_candidate.py``. Writes OUT/speed-slope.json and
-OUT/speed-slope.png; about 40 s on 2 cores at the defaults.
+NAME=VALUE are ``sim://`` options or the chain's calibration, as for ``sim_candidate.py``.
+Writes OUT/speed-slope.json and OUT/speed-slope.png; about 40 s on 2 cores at the defaults.
 """
 
 from __future__ import annotations
@@ -25,39 +27,72 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sim_candidate import candidate_parser, check_board, numbers, out_folder  # noqa: E402
+from sim_candidate import (  # noqa: E402
+    candidate_parser,
+    check_board,
+    numbers,
+    out_folder,
+    split_options,
+)
 
 from firmware_io.robot import UBC_RANGE_DEG  # noqa: E402
 from firmware_io.sim.board import UBC_ZERO_DEG  # noqa: E402
 from firmware_io.sim.tracks import RAMP, track  # noqa: E402
-from runbot_hw.experiments import ProcessExecutor, TrialSpec, run_all  # noqa: E402
+from runbot_hw.experiments import ProcessExecutor, run_all  # noqa: E402
 
 STEADY_M = (0.4, 1.2)
 """Where on the ramp the steady speed is measured (m up it): past the first steps' slowing."""
-SAMPLE_S = 0.02
-"""``run_spec`` keeps every 5th tick of the track position: 20 ms at 250 Hz."""
 PAPER_W0 = {"walked": 1.9, "fell": 2.6}
 """The paper's robot at w = 0 (Exp. 1): walked 0.8 m of 1.9° (#1, part III), fell in 2.6°."""
+PAPER_LEAN = {1.3: 63.0, 2.6: 122.0}
+"""Fig. 10: where the paper's UBC settled, i.e. where its error was zero, per slope."""
 
 
-def steady_speed(pos_m: list[float], ramp_start_m: float) -> float | None:
-    """Mean speed between the two STEADY_M marks up the ramp, or None if not reached."""
-    p = np.asarray(pos_m)
-    i, j = np.searchsorted(p, [ramp_start_m + STEADY_M[0], ramp_start_m + STEADY_M[1]])
-    if j >= len(p) or j <= i:
-        return None
-    return float((p[j] - p[i]) / ((j - i) * SAMPLE_S))
+Job = tuple[float, float | None, tuple[tuple[str, float], ...], str | None, str | None, int]
+"""One ramp trial: slope, lean (None: the zero), ``sim://`` options, calibration, IM, seed."""
+
+
+def ramp_trial(job: Job) -> dict[str, Any]:
+    """One ramp trial at w = 0: its outcome, and speed and prediction error over STEADY_M."""
+    from runbot_hw.config import load_config
+    from runbot_hw.session import build_pipeline
+    from runbot_hw.trial import run_trial
+
+    slope, lean, board, calibration, im, seed = job
+    config = load_config()
+    if calibration is not None:
+        config = config.replace(calibration=Path(calibration))
+    if im is not None:
+        config = config.replace(im=Path(im))
+    options: dict[str, Any] = {"slope": slope, **dict(board)}
+    if lean is not None:
+        options.update(lean_deg=lean, lean_from_m=0.0)
+    result = run_trial(config, track=RAMP, seed=seed, duration_s=40.0, log=False,
+                       pipeline=build_pipeline(config).with_w(0.0), board_options=options)
+    s, o = result.series, result.outcome
+    start = track(RAMP, slope).parts[0][1]
+    pos = np.asarray(s.track_pos_m)
+    inside = np.flatnonzero((pos >= start + STEADY_M[0]) & (pos <= start + STEADY_M[1]))
+    steady: dict[str, float] | None = None
+    if len(inside) > 1 and pos[-1] > start + STEADY_M[1]:
+        i, j = inside[0], inside[-1]
+        error = np.asarray(s.a_as[i:j + 1]) - np.asarray(s.a_im[i:j + 1])
+        steady = {"speed_mps": float((pos[j] - pos[i]) / (s.t_s[j] - s.t_s[i])),
+                  "error": float(error.mean())}
+    return {"reached_end": o.reached_end, "fell": o.fell,
+            "fall_m_up_ramp": round(o.distance_m - start, 2) if o.fell else None,
+            "steady": steady}
 
 
 def row(results: list[dict[str, Any]], slope: float, lean: float | None) -> dict[str, Any]:
-    start = track(RAMP, slope).parts[0][1]
-    speeds = [v for v in (steady_speed(r["pos_m"], start) for r in results) if v is not None]
+    steady = [r["steady"] for r in results if r["steady"] is not None]
     return {"slope_deg": slope, "lean_deg": lean, "runs": len(results),
             "reached": sum(r["reached_end"] for r in results),
-            "steady_speed_mps": float(np.mean(speeds)) if speeds else None,
-            "steady_runs": len(speeds),
-            "falls_m_up_ramp": sorted(round(r["distance_m"] - start, 2)
-                                      for r in results if r["fell"])}
+            "steady_speed_mps": float(np.mean([x["speed_mps"] for x in steady]))
+            if steady else None,
+            "steady_error": float(np.mean([x["error"] for x in steady])) if steady else None,
+            "steady_runs": len(steady),
+            "falls_m_up_ramp": sorted(r["fall_m_up_ramp"] for r in results if r["fell"])}
 
 
 def main() -> None:
@@ -67,27 +102,44 @@ def main() -> None:
     parser.add_argument("--leans", type=numbers, default=[90.0, 122.0],
                         help="UBC angles held from the start, besides its zero (deg)")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--im", type=Path, metavar="YAML",
+                        help="the forward model for the error (default: the config's, trained "
+                        "on the default simulator; a candidate's own is sim_candidate.py's "
+                        "OUT/im.yaml)")
     args = parser.parse_args()
     if args.runs < 1 or args.jobs < 1:
         parser.error("--runs and --jobs must be at least 1")
     lo, hi = UBC_RANGE_DEG
     if not all(lo <= lean <= hi for lean in args.leans):
         parser.error(f"--leans: every angle must be within {lo:g}…{hi:g}°")
-    board = tuple(args.options)
+    board, calibration = split_options(parser, args.options, args.out)
     for slope in args.slopes:
         check_board(parser, board, RAMP, slope=slope)
+    if args.im is not None:
+        from runbot_hw.config import load_im
+        from runbot_hw.errors import RunbotError
+
+        try:
+            load_im(args.im)
+        except RunbotError as exc:
+            parser.error(str(exc))
+    elif args.options:
+        print("speed_slope.py: note: the error is the config's IM's, trained on the default "
+              "simulator; give --im for this candidate's", file=sys.stderr)
     out_folder(parser, args.out)
     executor = ProcessExecutor(args.jobs)
     t0 = time.perf_counter()
     rows = []
     for lean in [None, *args.leans]:
         for slope in args.slopes:
-            specs = [TrialSpec(None, RAMP, seed, 0.0, 40.0, slope_deg=slope, board=board,
-                               lean_deg=lean, lean_from_m=0.0) for seed in range(args.runs)]
-            rows.append(row(run_all(specs, executor, f"lean {lean} slope {slope:g}"), slope,
-                            lean))
+            im = None if args.im is None else str(args.im)
+            jobs: list[Job] = [(slope, lean, board, calibration, im, seed)
+                               for seed in range(args.runs)]
+            rows.append(row(run_all(jobs, executor, f"lean {lean} slope {slope:g}",
+                                    fn=ramp_trial), slope, lean))
             print(json.dumps(rows[-1]), flush=True)
-    result = {"options": dict(board), "rows": rows, "paper_w0": PAPER_W0,
+    result = {"options": dict(args.options), "rows": rows, "paper_w0": PAPER_W0,
+              "paper_lean": PAPER_LEAN, "im": None if args.im is None else str(args.im),
               "seconds": time.perf_counter() - t0}
     (args.out / "speed-slope.json").write_text(json.dumps(result, indent=1) + "\n")
     print(f"plot: {plot(result, args.out / 'speed-slope.png')}")
@@ -97,13 +149,15 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     from runbot_hw.plots import pyplot
 
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, (ax, ax_e) = plt.subplots(1, 2, figsize=(12, 4.5))
     for k, lean in enumerate(dict.fromkeys(r["lean_deg"] for r in result["rows"])):
         rows = [r for r in result["rows"] if r["lean_deg"] == lean]
+        walked = [r for r in rows if r["steady_speed_mps"] is not None]
         label = f"UBC {UBC_ZERO_DEG:g}° (zero)" if lean is None else f"UBC held at {lean:g}°"
-        line, = ax.plot([r["slope_deg"] for r in rows if r["steady_speed_mps"] is not None],
-                        [r["steady_speed_mps"] for r in rows if r["steady_speed_mps"] is not None],
+        line, = ax.plot([r["slope_deg"] for r in walked], [r["steady_speed_mps"] for r in walked],
                         marker="o", label=label)
+        ax_e.plot([r["slope_deg"] for r in walked], [r["steady_error"] for r in walked],
+                  marker="o", color=line.get_color(), label=label)
         for r in rows:
             if r["reached"] < r["runs"]:
                 ax.annotate(f"{r['reached']}/{r['runs']}", (r["slope_deg"], 0.02),
@@ -114,9 +168,19 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     ax.set_xlabel("slope of the ramp (deg)")
     ax.set_ylabel(f"steady speed {STEADY_M[0]:g}–{STEADY_M[1]:g} m up the ramp (m/s)")
     ax.set_ylim(0.0, None)
-    options = ", ".join(f"{k}={v:g}" for k, v in result["options"].items()) or "defaults"
-    ax.set_title(f"Speed against slope, w = 0 (sim: {options}); n/N: runs that reached the end")
+    ax.set_title("speed; n/N: runs that reached the end")
     ax.legend(fontsize=8)
+    ax_e.axhline(0.0, color="grey", lw=0.8)
+    for slope, lean in PAPER_LEAN.items():
+        ax_e.plot([slope], [0.0], "ks")
+        ax_e.annotate(f"paper: settled at {lean:g}°", (slope, 0.0), fontsize=7,
+                      xytext=(4, -12), textcoords="offset points")
+    ax_e.set_xlabel("slope of the ramp (deg)")
+    ax_e.set_ylabel("mean prediction error a_AS − a_IM")
+    ax_e.set_title("what eq. (2) integrates (zero: where the UBC settles)")
+    ax_e.legend(fontsize=8)
+    options = ", ".join(f"{k}={v:g}" for k, v in result["options"].items()) or "defaults"
+    fig.suptitle(f"Against the slope, w = 0, the UBC held (sim: {options})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -214,7 +214,7 @@ def _board_options(params: Mapping[str, float | None]) -> tuple[tuple[str, Any],
                  if PARAMETERS[n].where == "board" and v is not None)
 
 
-def _calibration_file(params: Mapping[str, float | None], folder: Path) -> Path:
+def calibration_file(params: Mapping[str, float | None], folder: Path) -> Path:
     from firmware_io.sim.hidden import HiddenRobot, calibration_data
     from runbot_hw.yamlfile import write_yaml
 
@@ -237,7 +237,7 @@ def score(params: Mapping[str, float | None], settings: FitSettings, folder: Pat
     t0 = time.perf_counter()
     folder.mkdir(parents=True, exist_ok=True)
     board = _board_options(params)
-    calibration = str(_calibration_file(params, folder))
+    calibration = str(calibration_file(params, folder))
     walks = walk_results(settings.config, range(settings.walks), settings.walk_s,
                          folder / "walks", executor, progress, calibration, board)
     fell = sum(r["fell"] for r in walks)
