@@ -91,6 +91,10 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
               "the boom's weight resting on the robot at the hip axis: half a uniform arm's "
               "without a counterweight (lpzrobots RunBot II's 0.2 kg arm on a free joint: "
               "0.1 kg); the real boom's balance is not published; 0 = fully balanced"),
+    Parameter("accel_height_m", "m", 0.0, 0.05, None, "board",
+              "the accelerometer's height above the hip axis on the trunk: 'on top of the "
+              "right hip joint' [paper], on the servo's case; the model's 1 cm ([6a]); the "
+              "real one is not published; none = the model's"),
     Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, V_AS_PER_MS2, "calibration",
               "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
               "(runbot-robot.md §6b), the real scale is not published"),

@@ -25,7 +25,7 @@ def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
     rest = {"pitch_damping": 0.0, "trunk_com_x_m": None, "hip_gear_nm": None,
             "hip_damping_nms": None, "boom_mass_kg": None, "boom_drag_nsm": 0.0,
             "ubc_lever_m": None, "foot_radius_m": None, "boom_load_kg": 0.0,
-            "v_as_at_rest": 0.25}
+            "accel_height_m": None, "v_as_at_rest": 0.25}
     assert rows[0] == {"accel_bw_hz": 1600.0, "v_as_per_ms2": 0.2, **rest}
     assert rows[-1] == {"accel_bw_hz": 10.0, "v_as_per_ms2": 0.05, **rest}
     assert len({fit.key_of(r) for r in rows}) == 6
@@ -165,7 +165,8 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
                       ("sim://?boom_drag_nsm=nan", "boom_drag_nsm"),
                       ("sim://?ubc_lever_m=0.5", "ubc_lever_m"),
                       ("sim://?foot_radius_m=0.2", "foot_radius_m"),
-                      ("sim://?boom_load_kg=-0.1", "boom_load_kg")):
+                      ("sim://?boom_load_kg=-0.1", "boom_load_kg"),
+                      ("sim://?accel_height_m=0.5", "accel_height_m")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)
 
@@ -243,6 +244,31 @@ def test_the_boom_load_presses_the_robot_down_at_its_hip_axis():
     assert q0[rootz] == 0.0 and q1[rootz] == pytest.approx(-0.981)
     assert q1[pitch] == 0.0 and np.count_nonzero(q1) == 1
     assert w1 - w0 == pytest.approx(0.981, rel=0.1)
+
+
+def test_a_higher_accelerometer_senses_the_trunk_s_pitching():
+    """accel_height_m moves the sensor's site up the trunk: the trunk level and at rest but
+    pitching up to speed, the site feels the tangential acceleration r·θ̈ on its forward axis
+    (gravity, vertical, adds nothing there), five times as much at 5 cm as at the default 1 cm."""
+    def forward_specific_force(url):
+        board = open_board(url, rate_hz=250.0).open()
+        m, d = board.model, board.data
+        site = m.site("accel").id
+        height = float(m.site_pos[site][2])
+        adr = m.sensor("accel").adr[0]
+        mujoco.mj_resetData(m, d)  # at rest, the trunk level
+        d.qacc[:] = 0.0
+        d.qacc[m.joint("pitch").dofadr[0]] = 10.0  # rad/s²
+        mujoco.mj_inverse(m, d)  # the sensors of that motion, gravity included
+        board.close()
+        return height, float(d.sensordata[adr])
+
+    low = forward_specific_force("sim://")
+    high = forward_specific_force("sim://?accel_height_m=0.05")
+    assert (low[0], high[0]) == (0.01, 0.05)
+    # pitch positive = front down: the site above the axis moves forward, r·θ̈ along x
+    assert high[1] == pytest.approx(0.05 * 10.0, rel=1e-6)
+    assert low[1] == pytest.approx(0.01 * 10.0, rel=1e-6)
 
 
 def test_the_grid_help_names_every_fit_parameter(capsys):

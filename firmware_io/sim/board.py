@@ -31,7 +31,8 @@ drag against the forward travel (its bearing and the cable, N·s/m; default 0);
 trunk's centre of mass moved so the robot balances at the UBC's zero as before;
 ``foot_radius_m`` is each foot's sphere (default runbot.xml's 0.04 m), its sole kept where
 it is on the shank, so the legs keep their length; ``boom_load_kg`` is the boom's weight
-resting on the robot at the hip axis (default 0: a balanced boom).
+resting on the robot at the hip axis (default 0: a balanced boom); ``accel_height_m`` is the
+accelerometer's height above the hip axis on the trunk (default runbot.xml's 0.01 m).
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -84,6 +85,7 @@ PHYSICS_RANGES = {
     "hip_damping_nms": (0.01, 0.3, "N·m·s"), "boom_mass_kg": (0.0, 1.0, "kg"),
     "boom_drag_nsm": (0.0, 2.0, "N·s/m"), "ubc_lever_m": (0.01, 0.1, "m"),
     "foot_radius_m": (0.005, 0.06, "m"), "boom_load_kg": (0.0, 1.0, "kg"),
+    "accel_height_m": (-0.02, 0.1, "m"),
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
 physically chosen ranges are narrower: runbot_hw/fit.py)."""
@@ -159,6 +161,7 @@ class SimBoard(Board):
         ubc_lever_m: float | None = None,
         foot_radius_m: float | None = None,
         boom_load_kg: float = 0.0,
+        accel_height_m: float | None = None,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -184,7 +187,8 @@ class SimBoard(Board):
                    "trunk_com_x_m": trunk_com_x_m, "hip_gear_nm": hip_gear_nm,
                    "hip_damping_nms": hip_damping_nms, "boom_mass_kg": boom_mass_kg,
                    "boom_drag_nsm": boom_drag_nsm, "ubc_lever_m": ubc_lever_m,
-                   "foot_radius_m": foot_radius_m, "boom_load_kg": boom_load_kg}
+                   "foot_radius_m": foot_radius_m, "boom_load_kg": boom_load_kg,
+                   "accel_height_m": accel_height_m}
         for name, value in physics.items():
             lo, hi, unit = PHYSICS_RANGES[name]
             if value is not None and not lo <= value <= hi:
@@ -199,6 +203,7 @@ class SimBoard(Board):
         self.ubc_lever_m = ubc_lever_m
         self.foot_radius_m = foot_radius_m
         self.boom_load_kg = boom_load_kg
+        self.accel_height_m = accel_height_m
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -255,6 +260,8 @@ class SimBoard(Board):
             self._set_ubc_lever(m, self.ubc_lever_m)
         if self.foot_radius_m is not None:
             self._set_foot_radius(m, self.foot_radius_m)
+        if self.accel_height_m is not None:
+            m.site_pos[m.site("accel").id][2] = self.accel_height_m
         for hip in ("lhip", "rhip"):
             if self.hip_gear_nm is not None:
                 m.actuator_gear[m.actuator(hip).id][0] = self.hip_gear_nm
@@ -352,6 +359,7 @@ class SimBoard(Board):
             "hip_damping_nms": self.hip_damping_nms, "boom_mass_kg": self.boom_mass_kg,
             "boom_drag_nsm": self.boom_drag_nsm, "ubc_lever_m": self.ubc_lever_m,
             "foot_radius_m": self.foot_radius_m, "boom_load_kg": self.boom_load_kg,
+            "accel_height_m": self.accel_height_m,
         }
 
     # -- board side -----------------------------------------------------------------------
