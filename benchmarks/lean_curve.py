@@ -21,13 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sim_candidate import (  # noqa: E402
-    candidate_parser,
-    check_board,
-    numbers,
-    out_folder,
-    split_options,
-)
+from sim_candidate import candidate_parser, check_ramps, numbers, ramp_arguments  # noqa: E402
 
 from firmware_io.sim.board import UBC_ZERO_DEG  # noqa: E402
 from firmware_io.sim.tracks import RAMP, track  # noqa: E402
@@ -41,29 +35,13 @@ BAND_DEG = 15.0
 
 def main() -> None:
     parser = candidate_parser(__doc__)
-    parser.add_argument("--runs", type=int, default=10, help="runs per slope and w")
-    parser.add_argument("--slopes", type=numbers, default=[0.6, 1.3, 2.0, 2.6, 3.2])
+    ramp_arguments(parser, 10, [0.6, 1.3, 2.0, 2.6, 3.2],
+                   "the forward model (default: the config's, the shipped sim-level)")
     parser.add_argument("--w", type=numbers, default=[0.05, 0.1])
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--im", type=Path, metavar="YAML",
-                        help="the forward model (default: the config's, the shipped sim-level)")
     args = parser.parse_args()
-    if args.runs < 1 or args.jobs < 1:
-        parser.error("--runs and --jobs must be at least 1")
     if not all(W_RANGE[0] <= w <= W_RANGE[1] for w in args.w):
         parser.error(f"--w: every w must be within {W_RANGE[0]:g}…{W_RANGE[1]:g}")
-    board, calibration = split_options(parser, args.options, args.out)
-    for slope in args.slopes:
-        check_board(parser, board, RAMP, slope=slope)
-    if args.im is not None:
-        from runbot_hw.config import load_im
-        from runbot_hw.errors import RunbotError
-
-        try:
-            load_im(args.im)
-        except RunbotError as exc:
-            parser.error(str(exc))
-    out_folder(parser, args.out)
+    board, calibration = check_ramps(parser, args)
     executor = ProcessExecutor(args.jobs)
     t0 = time.perf_counter()
     rows = []

@@ -66,10 +66,12 @@ def candidate_parser(doc: str) -> argparse.ArgumentParser:
     return parser
 
 
-def split_options(parser: argparse.ArgumentParser, options: list[tuple[str, float]],
-                  out: Path) -> tuple[tuple[tuple[str, float], ...], str | None]:
-    """The ``sim://`` options, and the chain's as OUT/calibration.yaml (robot 0's exact
-    calibration with that chain, as the fit writes it), or None when none was given."""
+def prepare(parser: argparse.ArgumentParser, options: list[tuple[str, float]], out: Path,
+            track: str, slopes: list[float] | None = None
+            ) -> tuple[tuple[tuple[str, float], ...], str | None]:
+    """The ``sim://`` options, checked by the board on ``track`` (at each of ``slopes``), and
+    the chain's as OUT/calibration.yaml (robot 0's exact calibration with that chain, as the
+    fit writes it; None when none was given). Everything is checked before OUT is made."""
     from runbot_hw.fit import PARAMETERS, calibration_file
 
     board = tuple((n, v) for n, v in options if n not in CHAIN)
@@ -78,10 +80,38 @@ def split_options(parser: argparse.ArgumentParser, options: list[tuple[str, floa
         lo, hi = PARAMETERS[name].lo, PARAMETERS[name].hi
         if not lo <= value <= hi:
             parser.error(f"{name}={value:g} is outside {lo:g}–{hi:g} {PARAMETERS[name].unit}")
-    if not chain:
-        return board, None
+    urls: list[dict[str, float]] = [{}] if slopes is None else [{"slope": x} for x in slopes]
+    for url in urls:
+        check_board(parser, board, track, **url)
     out_folder(parser, out)
-    return board, str(calibration_file(chain, out))
+    return board, str(calibration_file(chain, out)) if chain else None
+
+
+def ramp_arguments(parser: argparse.ArgumentParser, runs: int, slopes: list[float],
+                   im_help: str) -> None:
+    """The arguments of a script that runs ramps: --runs, --slopes, --jobs, --im."""
+    parser.add_argument("--runs", type=int, default=runs, help="runs per setting")
+    parser.add_argument("--slopes", type=numbers, default=slopes)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--im", type=Path, metavar="YAML", help=im_help)
+
+
+def check_ramps(parser: argparse.ArgumentParser, args: argparse.Namespace
+                ) -> tuple[tuple[tuple[str, float], ...], str | None]:
+    """``ramp_arguments``' values checked, then ``prepare`` on the ramps of --slopes."""
+    if args.runs < 1 or args.jobs < 1:
+        parser.error("--runs and --jobs must be at least 1")
+    if args.im is not None:
+        from runbot_hw.config import load_im
+        from runbot_hw.errors import RunbotError
+
+        try:
+            load_im(args.im)
+        except RunbotError as exc:
+            parser.error(str(exc))
+    from firmware_io.sim.tracks import RAMP
+
+    return prepare(parser, args.options, args.out, RAMP, args.slopes)
 
 
 def check_board(parser: argparse.ArgumentParser, board: tuple[tuple[str, float], ...],
@@ -107,9 +137,7 @@ def main() -> None:
     parser = candidate_parser(__doc__)
     parser.add_argument("--runs", type=int, default=20, help="Exp. 1 runs per cell")
     args = parser.parse_args()
-    board, calibration = split_options(parser, args.options, args.out)
-    check_board(parser, board, "level")
-    out_folder(parser, args.out)
+    board, calibration = prepare(parser, args.options, args.out, "level")
     executor = ProcessExecutor(2)
     t0 = time.perf_counter()
     walks = walk_results(None, range(10), 40.0, args.out / "walks", executor, None, calibration,

@@ -27,18 +27,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sim_candidate import (  # noqa: E402
-    candidate_parser,
-    check_board,
-    numbers,
-    out_folder,
-    split_options,
-)
+from sim_candidate import candidate_parser, check_ramps, numbers, ramp_arguments  # noqa: E402
 
 from firmware_io.robot import UBC_RANGE_DEG  # noqa: E402
 from firmware_io.sim.board import UBC_ZERO_DEG  # noqa: E402
 from firmware_io.sim.tracks import RAMP, track  # noqa: E402
-from runbot_hw.experiments import ProcessExecutor, run_all  # noqa: E402
+from runbot_hw.experiments import ProcessExecutor, TrialSpec, run_all, trial_of  # noqa: E402
 
 STEADY_M = (0.4, 1.2)
 """Where on the ramp the steady speed is measured (m up it): past the first steps' slowing."""
@@ -48,29 +42,12 @@ PAPER_LEAN = {1.3: 63.0, 2.6: 122.0}
 """Fig. 10: where the paper's UBC settled, i.e. where its error was zero, per slope."""
 
 
-Job = tuple[float, float | None, tuple[tuple[str, float], ...], str | None, str | None, int]
-"""One ramp trial: slope, lean (None: the zero), ``sim://`` options, calibration, IM, seed."""
-
-
-def ramp_trial(job: Job) -> dict[str, Any]:
-    """One ramp trial at w = 0: its outcome, and speed and prediction error over STEADY_M."""
-    from runbot_hw.config import load_config
-    from runbot_hw.session import build_pipeline
-    from runbot_hw.trial import run_trial
-
-    slope, lean, board, calibration, im, seed = job
-    config = load_config()
-    if calibration is not None:
-        config = config.replace(calibration=Path(calibration))
-    if im is not None:
-        config = config.replace(im=Path(im))
-    options: dict[str, Any] = {"slope": slope, **dict(board)}
-    if lean is not None:
-        options.update(lean_deg=lean, lean_from_m=0.0)
-    result = run_trial(config, track=RAMP, seed=seed, duration_s=40.0, log=False,
-                       pipeline=build_pipeline(config).with_w(0.0), board_options=options)
+def ramp_trial(spec: TrialSpec) -> dict[str, Any]:
+    """One ramp trial: its outcome, and speed and prediction error over STEADY_M."""
+    result = trial_of(spec)
     s, o = result.series, result.outcome
-    start = track(RAMP, slope).parts[0][1]
+    assert spec.slope_deg is not None
+    start = track(RAMP, spec.slope_deg).parts[0][1]
     pos = np.asarray(s.track_pos_m)
     inside = np.flatnonzero((pos >= start + STEADY_M[0]) & (pos <= start + STEADY_M[1]))
     steady: dict[str, float] | None = None
@@ -97,44 +74,28 @@ def row(results: list[dict[str, Any]], slope: float, lean: float | None) -> dict
 
 def main() -> None:
     parser = candidate_parser(__doc__)
-    parser.add_argument("--runs", type=int, default=8, help="runs per slope and lean")
-    parser.add_argument("--slopes", type=numbers, default=[0, 1, 1.5, 2, 2.5, 3, 3.5, 4])
+    ramp_arguments(parser, 8, [0, 1, 1.5, 2, 2.5, 3, 3.5, 4],
+                   "the forward model for the error (default: the config's, trained on the "
+                   "default simulator; a candidate's own is sim_candidate.py's OUT/im.yaml)")
     parser.add_argument("--leans", type=numbers, default=[90.0, 122.0],
                         help="UBC angles held from the start, besides its zero (deg)")
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--im", type=Path, metavar="YAML",
-                        help="the forward model for the error (default: the config's, trained "
-                        "on the default simulator; a candidate's own is sim_candidate.py's "
-                        "OUT/im.yaml)")
     args = parser.parse_args()
-    if args.runs < 1 or args.jobs < 1:
-        parser.error("--runs and --jobs must be at least 1")
     lo, hi = UBC_RANGE_DEG
     if not all(lo <= lean <= hi for lean in args.leans):
         parser.error(f"--leans: every angle must be within {lo:g}…{hi:g}°")
-    board, calibration = split_options(parser, args.options, args.out)
-    for slope in args.slopes:
-        check_board(parser, board, RAMP, slope=slope)
-    if args.im is not None:
-        from runbot_hw.config import load_im
-        from runbot_hw.errors import RunbotError
-
-        try:
-            load_im(args.im)
-        except RunbotError as exc:
-            parser.error(str(exc))
-    elif args.options:
+    board, calibration = check_ramps(parser, args)
+    if args.im is None and args.options:
         print("speed_slope.py: note: the error is the config's IM's, trained on the default "
               "simulator; give --im for this candidate's", file=sys.stderr)
-    out_folder(parser, args.out)
     executor = ProcessExecutor(args.jobs)
     t0 = time.perf_counter()
     rows = []
     for lean in [None, *args.leans]:
         for slope in args.slopes:
-            im = None if args.im is None else str(args.im)
-            jobs: list[Job] = [(slope, lean, board, calibration, im, seed)
-                               for seed in range(args.runs)]
+            jobs = [TrialSpec(None, RAMP, seed, 0.0, 40.0, slope_deg=slope, lean_deg=lean,
+                              board=board, calibration=calibration,
+                              im=None if args.im is None else str(args.im))
+                    for seed in range(args.runs)]
             rows.append(row(run_all(jobs, executor, f"lean {lean} slope {slope:g}",
                                     fn=ramp_trial), slope, lean))
             print(json.dumps(rows[-1]), flush=True)

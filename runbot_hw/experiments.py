@@ -153,11 +153,9 @@ class TrialSpec:
 _pipelines: dict[tuple[Any, ...], Any] = {}
 
 
-def run_spec(spec: TrialSpec) -> dict[str, Any]:
-    """Run one trial; returns the outcome plus the UBC angle over track position."""
-    from runbot_hw.session import build_pipeline
-    from runbot_hw.trial import run_trial
-
+def config_of(spec: TrialSpec) -> Any:
+    """The trial's config: the spec's file (or the shipped one) with its IM, log folder and
+    calibration."""
     config = load_config(Path(spec.config) if spec.config else None)
     if spec.im:
         config = config.replace(im=Path(spec.im))
@@ -165,6 +163,17 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
         config = config.replace(log_dir=Path(spec.log_dir))
     if spec.calibration:
         config = config.replace(calibration=Path(spec.calibration))
+    return config
+
+
+def trial_of(spec: TrialSpec, config: Any = None) -> Any:
+    """Run one trial (``config``: ``config_of(spec)`` when None); its whole
+    ``trial.TrialResult``, every series tick by tick."""
+    from runbot_hw.session import build_pipeline
+    from runbot_hw.trial import run_trial
+
+    if config is None:
+        config = config_of(spec)
     key = (spec.config, spec.im, spec.calibration)
     if key not in _pipelines:
         _pipelines[key] = build_pipeline(config)
@@ -180,8 +189,14 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
     if spec.slope_deg is not None:
         options["slope"] = spec.slope_deg
     options.update(spec.board)
-    result = run_trial(config, track=spec.track, seed=spec.seed, duration_s=spec.duration_s,
-                       log=spec.log_dir is not None, pipeline=pipeline, board_options=options)
+    return run_trial(config, track=spec.track, seed=spec.seed, duration_s=spec.duration_s,
+                     log=spec.log_dir is not None, pipeline=pipeline, board_options=options)
+
+
+def run_spec(spec: TrialSpec) -> dict[str, Any]:
+    """Run one trial; returns the outcome plus the UBC angle over track position."""
+    config = config_of(spec)
+    result = trial_of(spec, config)
     s = result.series
     step = 5  # every 20 ms is plenty for Fig. 10
     extra = {}

@@ -354,12 +354,7 @@ class SimBoard(Board):
             **super().describe(), "track": self.track.name, "seed": self.seed,
             "robot": self.robot_id, "noise": self.noise, "irregularity": self.irregularity,
             "lean_deg": self.lean_deg, "lean_from_m": self.lean_from_m,
-            "accel_bw_hz": self.accel_bw_hz, "pitch_damping": self.pitch_damping,
-            "trunk_com_x_m": self.trunk_com_x_m, "hip_gear_nm": self.hip_gear_nm,
-            "hip_damping_nms": self.hip_damping_nms, "boom_mass_kg": self.boom_mass_kg,
-            "boom_drag_nsm": self.boom_drag_nsm, "ubc_lever_m": self.ubc_lever_m,
-            "foot_radius_m": self.foot_radius_m, "boom_load_kg": self.boom_load_kg,
-            "accel_height_m": self.accel_height_m,
+            **{name: getattr(self, name) for name in PHYSICS_RANGES},
         }
 
     # -- board side -----------------------------------------------------------------------
