@@ -2,7 +2,8 @@
 ramps of one constant slope (part I level, then the ramp), w = 0, the UBC at its zero or held
 at ``--leans`` from the start. For each slope and lean: the runs that reached the end, and
 over 0.4–1.2 m up the ramp (runs that got that far) the steady speed and the mean prediction
-error a_AS − a_IM, the signal eq. (2) integrates (its zero is where the UBC would settle);
+error a_AS − a_IM, the signal eq. (2) integrates (its zero is where the UBC would settle),
+taken apart into its two means and the trunk's pitch (what moves a_AS);
 where the others fell. Beside it, what the paper's robot did with the UBC at its zero (Exp. 1,
 w = 0): it walked part III of track #1 (1.9°) and fell in part III of track #2 (2.6°, section
 B in 80 % of runs), and where its UBC settled (Fig. 10: 63° at 1.3°, 122° at 2.6°).
@@ -53,21 +54,26 @@ def ramp_trial(spec: TrialSpec) -> dict[str, Any]:
     steady: dict[str, float] | None = None
     if len(inside) > 1 and pos[-1] > start + STEADY_M[1]:
         i, j = inside[0], inside[-1]
-        error = np.asarray(s.a_as[i:j + 1]) - np.asarray(s.a_im[i:j + 1])
+        a_as, a_im = np.asarray(s.a_as[i:j + 1]), np.asarray(s.a_im[i:j + 1])
         steady = {"speed_mps": float((pos[j] - pos[i]) / (s.t_s[j] - s.t_s[i])),
-                  "error": float(error.mean())}
+                  "error": float((a_as - a_im).mean()), "a_as": float(a_as.mean()),
+                  "a_im": float(a_im.mean()), "pitch_deg": float(np.mean(s.pitch_deg[i:j + 1]))}
     return {"reached_end": o.reached_end, "fell": o.fell,
             "fall_m_up_ramp": round(o.distance_m - start, 2) if o.fell else None,
             "steady": steady}
 
 
+STEADY_MEANS = {"speed_mps": "steady_speed_mps", "error": "steady_error", "a_as": "steady_a_as",
+                "a_im": "steady_a_im", "pitch_deg": "steady_pitch_deg"}
+"""Each steady measure and its row's key: the mean over the runs that got that far."""
+
+
 def row(results: list[dict[str, Any]], slope: float, lean: float | None) -> dict[str, Any]:
     steady = [r["steady"] for r in results if r["steady"] is not None]
+    means = {key: float(np.mean([x[name] for x in steady])) if steady else None
+             for name, key in STEADY_MEANS.items()}
     return {"slope_deg": slope, "lean_deg": lean, "runs": len(results),
-            "reached": sum(r["reached_end"] for r in results),
-            "steady_speed_mps": float(np.mean([x["speed_mps"] for x in steady]))
-            if steady else None,
-            "steady_error": float(np.mean([x["error"] for x in steady])) if steady else None,
+            "reached": sum(r["reached_end"] for r in results), **means,
             "steady_runs": len(steady),
             "falls_m_up_ramp": sorted(r["fall_m_up_ramp"] for r in results if r["fell"])}
 
@@ -110,15 +116,20 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     from runbot_hw.plots import pyplot
 
     plt = pyplot()
-    fig, (ax, ax_e) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (ax, ax_e, ax_p) = plt.subplots(1, 3, figsize=(17, 4.5))
     for k, lean in enumerate(dict.fromkeys(r["lean_deg"] for r in result["rows"])):
         rows = [r for r in result["rows"] if r["lean_deg"] == lean]
         walked = [r for r in rows if r["steady_speed_mps"] is not None]
         label = f"UBC {UBC_ZERO_DEG:g}° (zero)" if lean is None else f"UBC held at {lean:g}°"
         line, = ax.plot([r["slope_deg"] for r in walked], [r["steady_speed_mps"] for r in walked],
                         marker="o", label=label)
-        ax_e.plot([r["slope_deg"] for r in walked], [r["steady_error"] for r in walked],
-                  marker="o", color=line.get_color(), label=label)
+        slopes = [r["slope_deg"] for r in walked]
+        ax_e.plot(slopes, [r["steady_error"] for r in walked], marker="o",
+                  color=line.get_color(), label=label)
+        ax_p.plot(slopes, [r["steady_a_as"] for r in walked], marker="o",
+                  color=line.get_color(), label=f"a_AS, {label}")
+        ax_p.plot(slopes, [r["steady_a_im"] for r in walked], marker="x", ls="--",
+                  color=line.get_color(), label="a_IM")
         for r in rows:
             if r["reached"] < r["runs"]:
                 ax.annotate(f"{r['reached']}/{r['runs']}", (r["slope_deg"], 0.02),
@@ -140,6 +151,10 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     ax_e.set_ylabel("mean prediction error a_AS − a_IM")
     ax_e.set_title("what eq. (2) integrates (zero: where the UBC settles)")
     ax_e.legend(fontsize=8)
+    ax_p.set_xlabel("slope of the ramp (deg)")
+    ax_p.set_ylabel("mean a_AS (solid), mean a_IM (dashed)")
+    ax_p.set_title("the error's two terms")
+    ax_p.legend(fontsize=7, ncol=2)
     options = ", ".join(f"{k}={v:g}" for k, v in result["options"].items()) or "defaults"
     fig.suptitle(f"Against the slope, w = 0, the UBC held (sim: {options})")
     fig.tight_layout()

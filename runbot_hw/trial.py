@@ -34,6 +34,8 @@ class Series:
     track_pos_m: list[float] = field(default_factory=list)
     section: list[str] = field(default_factory=list)
     stance: list[tuple[bool, bool]] = field(default_factory=list)
+    pitch_deg: list[float] = field(default_factory=list)
+    """The simulator's truth, for analysis only: the trunk's pitch (negative: leaning back)."""
 
 
 @dataclass
@@ -87,6 +89,7 @@ def run_trial(
         series.stance.append(rec.leg.stance)
         pos = board.position_m()
         series.track_pos_m.append(pos)
+        series.pitch_deg.append(board.pitch_deg())
         series.section.append(board.track.section_at(pos))
         if board.done:
             stop.set()

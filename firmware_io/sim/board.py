@@ -424,6 +424,11 @@ class SimBoard(Board):
         assert self.data is not None
         return self.ground.position(float(self.data.qpos[self._qadr["rootx"]]))
 
+    def pitch_deg(self) -> float:
+        """The trunk's pitch against the vertical (negative: leaning back)."""
+        assert self.data is not None
+        return math.degrees(float(self.data.qpos[self._qadr["pitch"]]))
+
     def _track_events(self) -> None:
         d, q = self.data, self._qadr
         assert d is not None
