@@ -5,9 +5,11 @@ One candidate is a set of :data:`PARAMETERS` values. Scoring it runs, on the pro
 
 1. level walks at w = 0 on ``sim://`` with the candidate's physics and a calibration with its
    accelerometer chain: the gait's speed and cadence;
-2. the IM trained on those walks for each input set by the paper's method (incremental
-   backprop, 12-3-1 tanh, output bias centred as the shipped IM's): the MSE of "both", and
-   Fig. 4's order;
+2. the IM trained on those walks for each input set by the shipped IM's recipe (the paper's
+   incremental backprop, 12-3-1 tanh; ten 40 s walks, 6000 patterns, two seeds, output bias
+   centred): the MSE of "both", and Fig. 4's order. A fit before 2026-12-18's ninth session
+   trained a cheaper IM (six 20 s walks, one seed), which leaned more than the recipe's and
+   misled the Exp. 2 term; its rows are not reused, the settings differ;
 3. Exp. 1 on tracks #1 and #2 at the paper's w grid with the IM just trained: success rates
    and where w = 0 falls;
 4. Exp. 2 on tracks #4 and #5 at the paper's w with the same IM: the UBC's equilibrium in
@@ -128,10 +130,13 @@ FAILED_LOSS = 1e6
 class FitSettings:
     runs: int = 4
     """Exp. 1 runs per track and w (the paper: 20)."""
-    walks: int = 6
-    walk_s: float = 20.0
+    walks: int = 10
+    walk_s: float = 40.0
     epochs: int = 60
     """Incremental backprop epochs of each IM: the paper's method, as the shipped IM."""
+    restarts: int = 2
+    max_patterns: int | None = 6000
+    """Walks, seeds and patterns of each IM: the shipped IM's recipe (``train-im --help``)."""
     trial_s: float = 60.0
     config: str | None = None
     exp2_runs: int = 4
@@ -258,7 +263,8 @@ def score(params: Mapping[str, float | None], settings: FitSettings, folder: Pat
     mse: dict[str, float] = {}
     for inputs in FIG4_ORDER:
         result = train(data, inputs=inputs, method="incremental", epochs=settings.epochs,
-                       restarts=1, center_bias=inputs == "both")
+                       restarts=settings.restarts, max_patterns=settings.max_patterns,
+                       center_bias=inputs == "both")
         mse[inputs] = result.train_mse
         if inputs == "both":
             im_path = folder / "im.yaml"

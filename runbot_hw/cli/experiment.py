@@ -88,8 +88,11 @@ def register(sub: Any) -> None:
     fitting.add_argument("--epochs-fit", type=integer(1, 10**6), default=60, metavar="N",
                          help="fit: incremental epochs of each IM (default 60, as the "
                          "shipped IM)")
-    fitting.add_argument("--walk-s", type=positive, default=20.0, metavar="S",
-                         help="fit: seconds of each of the 6 level walks (default 20)")
+    fitting.add_argument("--walks", type=integer(2, 1000), default=10, metavar="N",
+                         help="fit: level walks each IM is trained on (default 10, the "
+                         "shipped IM's recipe; the last is held out)")
+    fitting.add_argument("--walk-s", type=positive, default=40.0, metavar="S",
+                         help="fit: seconds of each level walk (default 40, the recipe's)")
     add_out(exp, "folder for PNG, CSV and JSON (default logs/experiments)", metavar="DIR")
     exp.set_defaults(func=experiment_command)
 
@@ -265,7 +268,7 @@ def _fit(args: argparse.Namespace) -> int:
     candidates = fit.parse_grid(args.grid)
     out = _out_folder(args.out, Path("logs/experiments/fit"))
     runs = args.runs or 4
-    settings = fit.FitSettings(runs=runs, exp2_runs=runs, walk_s=args.walk_s,
+    settings = fit.FitSettings(runs=runs, exp2_runs=runs, walks=args.walks, walk_s=args.walk_s,
                                epochs=args.epochs_fit,
                                config=str(args.config) if args.config else None)
 
