@@ -1,7 +1,7 @@
 """One simulator candidate measured as the report measures the default: the shipped recipe
 trains its IM, then Exp. 1 and Exp. 2 run with it (docs/experiments.md, "The boom's mass and
 drag" and "The UBC's lever"). Where ``runbot experiment fit`` scores many candidates coarsely
-(six 20 s walks, four runs a cell), this scores one as the report would.
+(four runs a cell, w up to 0.1), this scores one as the report would.
 
     .venv/bin/python benchmarks/sim_candidate.py OUT [NAME=VALUE ...] [--runs 20]
 
