@@ -64,6 +64,11 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
               "the trunk's centre of mass forward of the hip axis; runbot.xml's 0.0215 m "
               "(fitted with the 3.2 cm lever, firmware_io/sim/README.md), the real robot's is "
               "not published; none = the model's"),
+    Parameter("trunk_com_z_m", "m", -0.02, 0.05, None, "board",
+              "the trunk's centre of mass above the hip axis: runbot.xml's −0.0041 m ([6a]; "
+              "the hip servos sit on the axis, the electronics and the boom's clamp above it), "
+              "the real robot's is not published; higher, a trunk pitching back moves more of "
+              "its weight behind the hip; none = the model's"),
     Parameter("hip_gear_nm", "N·m", 0.2, 1.5, None, "board",
               "the hip motors' stall torque; [6a] 0.4, the model 1.3 (fitted, "
               "firmware_io/sim/README.md); the real servo's is not published; none = the "

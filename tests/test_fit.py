@@ -22,7 +22,8 @@ from runbot_hw.errors import ConfigError
 def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
     rows = fit.parse_grid("accel_bw_hz=1600,10; v_as_per_ms2=0.2,0.1,0.05")
     assert len(rows) == 6
-    rest = {"pitch_damping": 0.0, "trunk_com_x_m": None, "hip_gear_nm": None,
+    rest = {"pitch_damping": 0.0, "trunk_com_x_m": None, "trunk_com_z_m": None,
+            "hip_gear_nm": None,
             "hip_damping_nms": None, "boom_mass_kg": None, "boom_drag_nsm": 0.0,
             "ubc_lever_m": None, "foot_radius_m": None, "boom_load_kg": 0.0,
             "accel_height_m": None, "v_as_at_rest": 0.25}
@@ -127,7 +128,8 @@ def test_the_accelerometers_output_filter_smooths_what_the_board_reads():
 
 
 def test_the_physical_parameters_reach_the_model_and_are_range_checked():
-    board = open_board("sim://?pitch_damping=0.01&trunk_com_x_m=0.03&hip_gear_nm=0.5"
+    board = open_board("sim://?pitch_damping=0.01&trunk_com_x_m=0.03&trunk_com_z_m=0.02"
+                       "&hip_gear_nm=0.5"
                        "&hip_damping_nms=0.1&boom_mass_kg=0.2&boom_drag_nsm=0.3",
                        rate_hz=250.0).open()
     m = board.model
@@ -135,7 +137,7 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
         assert m.dof_armature[m.joint(slide).dofadr[0]] == 0.2
     assert m.dof_damping[m.joint("rootx").dofadr[0]] == 0.3
     assert m.dof_damping[m.joint("pitch").dofadr[0]] == 0.01
-    assert m.body_ipos[m.body("trunk").id][0] == 0.03
+    assert list(m.body_ipos[m.body("trunk").id]) == [0.03, 0.0, 0.02]
     for hip in ("lhip", "rhip"):
         assert m.actuator_gear[m.actuator(hip).id][0] == 0.5
         assert m.dof_damping[m.joint(hip).dofadr[0]] == 0.1
@@ -160,6 +162,7 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
     for url, name in (("sim://?accel_bw_hz=0", "accel_bw_hz"),
                       ("sim://?pitch_damping=-1", "pitch_damping"),
                       ("sim://?trunk_com_x_m=0.2", "trunk_com_x_m"),
+                      ("sim://?trunk_com_z_m=0.5", "trunk_com_z_m"),
                       ("sim://?hip_gear_nm=5", "hip_gear_nm"),
                       ("sim://?boom_mass_kg=-0.1", "boom_mass_kg"),
                       ("sim://?boom_drag_nsm=nan", "boom_drag_nsm"),

@@ -21,7 +21,9 @@ capacitor: 5 µF / C), a first-order low-pass applied at every physics step (def
 capacitor; ``None`` in code is the ideal sensor sampled at the tick); ``pitch_damping`` is the
 boom's friction against the trunk's pitch in N·m·s (default 0, a free bearing);
 ``trunk_com_x_m`` moves the trunk's centre of mass forward of the hip axis (default 0.0215 m,
-runbot.xml), which sets how far the walking trunk leans back; ``hip_gear_nm`` and
+runbot.xml), which sets how far the walking trunk leans back, and ``trunk_com_z_m`` its height
+above the hip axis (default runbot.xml's −0.0041 m), which sets how much of the trunk's
+weight pitching back moves behind the hip; ``hip_gear_nm`` and
 ``hip_damping_nms`` are the hip motors' stall torque and back-EMF damping (defaults 1.3 and
 0.15, runbot.xml: no-load speed = their ratio); ``boom_mass_kg`` is the boom's effective mass
 at the robot (its moment of inertia about the post / 1 m², on the forward and the vertical
@@ -85,7 +87,7 @@ PHYSICS_RANGES = {
     "hip_damping_nms": (0.01, 0.3, "N·m·s"), "boom_mass_kg": (0.0, 1.0, "kg"),
     "boom_drag_nsm": (0.0, 2.0, "N·s/m"), "ubc_lever_m": (0.01, 0.1, "m"),
     "foot_radius_m": (0.005, 0.06, "m"), "boom_load_kg": (0.0, 1.0, "kg"),
-    "accel_height_m": (-0.02, 0.1, "m"),
+    "accel_height_m": (-0.02, 0.1, "m"), "trunk_com_z_m": (-0.05, 0.1, "m"),
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
 physically chosen ranges are narrower: runbot_hw/fit.py)."""
@@ -162,6 +164,7 @@ class SimBoard(Board):
         foot_radius_m: float | None = None,
         boom_load_kg: float = 0.0,
         accel_height_m: float | None = None,
+        trunk_com_z_m: float | None = None,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -188,7 +191,7 @@ class SimBoard(Board):
                    "hip_damping_nms": hip_damping_nms, "boom_mass_kg": boom_mass_kg,
                    "boom_drag_nsm": boom_drag_nsm, "ubc_lever_m": ubc_lever_m,
                    "foot_radius_m": foot_radius_m, "boom_load_kg": boom_load_kg,
-                   "accel_height_m": accel_height_m}
+                   "accel_height_m": accel_height_m, "trunk_com_z_m": trunk_com_z_m}
         for name, value in physics.items():
             lo, hi, unit = PHYSICS_RANGES[name]
             if value is not None and not lo <= value <= hi:
@@ -204,6 +207,7 @@ class SimBoard(Board):
         self.foot_radius_m = foot_radius_m
         self.boom_load_kg = boom_load_kg
         self.accel_height_m = accel_height_m
+        self.trunk_com_z_m = trunk_com_z_m
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -256,6 +260,8 @@ class SimBoard(Board):
         m.dof_damping[self._vadr["pitch"]] = self.pitch_damping
         if self.trunk_com_x_m is not None:
             m.body_ipos[m.body("trunk").id][0] = self.trunk_com_x_m
+        if self.trunk_com_z_m is not None:
+            m.body_ipos[m.body("trunk").id][2] = self.trunk_com_z_m
         if self.ubc_lever_m is not None:
             self._set_ubc_lever(m, self.ubc_lever_m)
         if self.foot_radius_m is not None:

@@ -79,7 +79,7 @@ def register(sub: Any) -> None:
     fitting.add_argument("--grid", default="accel_bw_hz=1600,10,5;v_as_per_ms2=0.2,0.1,0.05",
                          metavar="NAME=V[,V...][;NAME=...]",
                          help="candidates: every combination; names: accel_bw_hz (1600 is "
-                         "nearly the ideal sensor), pitch_damping, trunk_com_x_m, "
+                         "nearly the ideal sensor), pitch_damping, trunk_com_x_m, trunk_com_z_m, "
                          "hip_gear_nm, hip_damping_nms, boom_mass_kg, ubc_lever_m, "
                          "foot_radius_m, accel_height_m (none = the model's), boom_drag_nsm, "
                          "boom_load_kg, v_as_per_ms2, v_as_at_rest; the rest stay at the shipped "
