@@ -11,8 +11,10 @@ ground's ``irregularity`` scale) or the accelerometer chain's calibration (``v_a
 at the UBC's zero (speed, cadence); the IM by ``train-im --method incremental --epochs 60
 --max-patterns 6000 --restarts 2 --center-bias``; Exp. 1 on tracks #1 and #2 at
 w = 0 … 0.15; the UBC's equilibrium in part IV of track #4 at w = 0.1 and #5 at w = 0.05
-(Exp. 2 as the paper ran it, ten runs each; ``experiments.exp2``'s measure, the report's).
-Writes OUT/result.json; about 2.5 minutes on 2 cores.
+(Exp. 2 as the paper ran it, ten runs each; ``experiments.exp2``'s measure, the report's);
+the UBC on the level over 60 s at Exp. 2's two w (four seeds each; from 10 s on against its
+zero, raw and as 1 s means: the must-show is ±10°). Writes OUT/result.json; about 2.5 minutes
+on 2 cores.
 """
 
 from __future__ import annotations
@@ -26,8 +28,17 @@ from typing import Any
 import numpy as np
 
 from firmware_io import BoardConfigError, open_board
-from firmware_io.sim.board import PHYSICS_RANGES
-from runbot_hw.experiments import EXP2_SETTINGS, ProcessExecutor, exp1, exp2, walk_results
+from firmware_io.sim.board import PHYSICS_RANGES, UBC_ZERO_DEG
+from runbot_hw.experiments import (
+    EXP2_SETTINGS,
+    ProcessExecutor,
+    TrialSpec,
+    exp1,
+    exp2,
+    run_all,
+    trial_of,
+    walk_results,
+)
 from runbot_hw.train import load_dataset, train, weights_yaml
 from runbot_hw.trial import sim_url
 from runbot_hw.yamlfile import write_yaml
@@ -36,6 +47,33 @@ W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15]
 CHAIN = ("v_as_per_ms2", "v_as_at_rest")
 """The accelerometer chain's calibration (runbot_hw/fit.py), not ``sim://`` options."""
 OPTIONS = (*PHYSICS_RANGES, "irregularity", "noise", *CHAIN)
+LEVEL_S, LEVEL_FROM_S, LEVEL_SEEDS, LEVEL_BAND_DEG = 60.0, 10.0, 4, 10.0
+"""The level must-show: the UBC within ±10° of its zero over a 60 s walk, once settled."""
+
+
+def level_trial(spec: TrialSpec) -> dict[str, Any]:
+    """A level walk: the UBC against its zero from LEVEL_FROM_S on, raw and as 1 s means."""
+    result = trial_of(spec)
+    t = np.asarray(result.series.t_s)
+    ubc = np.asarray(result.series.ubc_deg)[t >= LEVEL_FROM_S] - UBC_ZERO_DEG
+    per_s = round(1.0 / (t[1] - t[0]))
+    mean_1s = np.convolve(ubc, np.ones(per_s) / per_s, mode="valid") if len(ubc) >= per_s \
+        else ubc
+    return {"fell": result.outcome.fell,
+            "raw_deg": [float(ubc.min()), float(ubc.max())] if len(ubc) else None,
+            "mean_1s_deg": [float(mean_1s.min()), float(mean_1s.max())] if len(ubc) else None}
+
+
+def level_summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Over the runs: how many fell, the widest raw and 1 s mean range, and whether every run
+    stayed within the band."""
+    kept = [r for r in runs if r["raw_deg"] is not None]
+    widest = {key: [min(r[key][0] for r in kept), max(r[key][1] for r in kept)]
+              if kept else None for key in ("raw_deg", "mean_1s_deg")}
+    return {"runs": len(runs), "fell": sum(r["fell"] for r in runs), **widest,
+            "within_band": bool(kept) and not any(r["fell"] for r in runs) and all(
+                max(abs(r["raw_deg"][0]), abs(r["raw_deg"][1])) <= LEVEL_BAND_DEG
+                for r in kept)}
 
 
 def option(text: str) -> tuple[str, float]:
@@ -162,6 +200,12 @@ def main() -> None:
                       calibration=calibration, board=board)["curves"]:
         result[f"exp2_{curve['track']}_deg"] = curve["equilibrium_part_iv_deg"]
         result[f"exp2_{curve['track']}_reached"] = curve["n"]
+    result["level"] = {}
+    for _track, w in EXP2_SETTINGS:
+        specs = [TrialSpec(None, "level", seed, w, LEVEL_S, im=str(im), calibration=calibration,
+                           board=board) for seed in range(LEVEL_SEEDS)]
+        result["level"][f"{w:g}"] = level_summary(
+            run_all(specs, executor, f"level w={w:g}", fn=level_trial))
     result["seconds"] = time.perf_counter() - t0
     (args.out / "result.json").write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result, indent=1))
