@@ -7,14 +7,14 @@ drag" and "The UBC's lever"). Where ``runbot experiment fit`` scores many candid
 
 NAME=VALUE are ``sim://`` options (``boom_drag_nsm=0.15``, ``ubc_lever_m=0.04``, the
 ground's ``irregularity`` scale) or the accelerometer chain's calibration (``v_as_at_rest``,
-``v_as_per_ms2``); none is the default simulator. Steps: ten 40 s level walks
-at the UBC's zero (speed, cadence); the IM by ``train-im --method incremental --epochs 60
---max-patterns 6000 --restarts 2 --center-bias``; Exp. 1 on tracks #1 and #2 at
-w = 0 … 0.15; the UBC's equilibrium in part IV of track #4 at w = 0.1 and #5 at w = 0.05
+``v_as_per_ms2``); none is the default simulator. Steps: ten 40 s level walks at the UBC's
+zero (speed, cadence); the IM by ``train-im --method incremental --epochs 60 --max-patterns
+6000 --restarts 2 --center-bias`` (``--epochs``, ``--restarts``); Exp. 1 on tracks #1 and #2
+at w = 0 … 0.15; the UBC's equilibrium in part IV of track #4 at w = 0.1 and #5 at w = 0.05
 (Exp. 2 as the paper ran it, ten runs each; ``experiments.exp2``'s measure, the report's);
 the UBC on the level over 60 s at Exp. 2's two w (four seeds each; from 10 s on against its
 zero, raw and as 1 s means: the must-show is ±10°). Writes OUT/result.json; about 2.5 minutes
-on 2 cores.
+on 2 cores (the IM at 1500 epochs adds about 2.5 minutes per restart).
 """
 
 from __future__ import annotations
@@ -174,7 +174,13 @@ def out_folder(parser: argparse.ArgumentParser, out: Path) -> None:
 def main() -> None:
     parser = candidate_parser(__doc__)
     parser.add_argument("--runs", type=int, default=20, help="Exp. 1 runs per cell")
+    parser.add_argument("--epochs", type=int, default=60,
+                        help="the IM's incremental epochs (default 60, the shipped recipe; "
+                        "the paper trained about 2000)")
+    parser.add_argument("--restarts", type=int, default=2, help="the IM's seeds (default 2)")
     args = parser.parse_args()
+    if min(args.runs, args.epochs, args.restarts) < 1:
+        parser.error("--runs, --epochs and --restarts must be at least 1")
     board, calibration = prepare(parser, args.options, args.out, "level")
     executor = ProcessExecutor(2)
     t0 = time.perf_counter()
@@ -182,13 +188,15 @@ def main() -> None:
                          board)
     logs = [Path(r["log"]) for r in walks]
     result: dict[str, Any] = {
-        "options": dict(args.options), "walks_fell": sum(r["fell"] for r in walks),
+        "options": dict(args.options), "im_epochs": args.epochs,
+        "walks_fell": sum(r["fell"] for r in walks),
         "speed_mps": float(np.mean([r["mean_speed_mps"] for r in walks])),
         "cadence_hz": float(np.mean([r["steps"] / r["time_s"] for r in walks]))}
-    trained = train(load_dataset(logs), inputs="both", method="incremental", epochs=60,
-                    max_patterns=6000, restarts=2, center_bias=True)
+    trained = train(load_dataset(logs), inputs="both", method="incremental",
+                    epochs=args.epochs, max_patterns=6000, restarts=args.restarts,
+                    center_bias=True)
     im = args.out / "im.yaml"
-    write_yaml(im, weights_yaml(trained, "candidate", logs, "incremental", 60),
+    write_yaml(im, weights_yaml(trained, "candidate", logs, "incremental", args.epochs),
                f"IM of the candidate {dict(board)}, by the shipped recipe")
     result["im_train_mse"] = trained.train_mse
     table = exp1(None, ["1", "2"], W_GRID, args.runs, executor, im=str(im),
