@@ -13,6 +13,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -30,9 +31,13 @@ def ticks(log: Path) -> list[tuple[LegOutputs, tuple[float, ...]]]:
     out = []
     for t in read_log(log, {TICK_TOPIC}).topic(TICK_TOPIC):
         leg = t["leg"]
-        joints = tuple(tuple(float(leg[k][j]) for j in JOINTS) for k in
-                       ("u_em", "u_fm", "u_ei", "u_fi", "motor_v"))
-        out.append((LegOutputs(*joints,
+
+        def quad(key: str, leg: dict[str, Any] = leg) -> tuple[float, float, float, float]:
+            a, b, c, d = (float(leg[key][j]) for j in JOINTS)
+            return a, b, c, d
+
+        out.append((LegOutputs(quad("u_em"), quad("u_fm"), quad("u_ei"), quad("u_fi"),
+                               quad("motor_v"),
                                (bool(leg["stance"]["left"]), bool(leg["stance"]["right"]))),
                     tuple(float(t["sensors"]["angles_deg"][j]) for j in JOINTS)))
     return out

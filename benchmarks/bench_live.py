@@ -25,6 +25,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -40,11 +41,13 @@ def pct(values: list[float], q: float) -> float:
 
 async def client(port: int, seconds: float, read: bool) -> int:
     import websockets
+    from websockets.typing import Subprotocol
 
     got = 0
-    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
+    async with websockets.connect(f"ws://127.0.0.1:{port}",
+                                  subprotocols=[Subprotocol("foxglove.sdk.v1")],
                                   max_queue=None if read else 1) as ws:
-        channels = []
+        channels: list[dict[str, Any]] = []
         while not channels:
             message = json.loads(await ws.recv())
             if message["op"] == "advertise":

@@ -47,8 +47,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         config = replace(load_config(), log_dir=Path(tmp), w=0.0)
         pipeline = build_pipeline(config)
-        logs = [run_trial(config, track="level", seed=s, duration_s=60.0,
-                          pipeline=pipeline).log for s in range(3)]
+        logs: list[Path] = []
+        for seed in range(3):
+            log = run_trial(config, track="level", seed=seed, duration_s=60.0,
+                            pipeline=pipeline).log
+            assert log is not None  # run_trial logs by default
+            logs.append(log)
         ref = best_of(5, reference)
         for prefetch in (True, False):
             def run(prefetch: bool = prefetch) -> None:

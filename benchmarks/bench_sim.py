@@ -37,6 +37,7 @@ import mujoco
 import numpy as np
 
 from firmware_io.board import open_board
+from firmware_io.sim.board import SimBoard
 from runbot_hw.config import load_config
 from runbot_hw.loop import ControlLoop, LockstepPacer
 from runbot_hw.recording.sink import ProcessRecorder
@@ -58,6 +59,13 @@ def busy_neighbour() -> Iterator[None]:
         process.wait()
 
 
+def level_board(rate_hz: float) -> SimBoard:
+    """The benchmark's walk: the level track, seed 1, opened."""
+    board = open_board("sim://?track=level&seed=1", rate_hz=rate_hz).open()
+    assert isinstance(board, SimBoard)
+    return board
+
+
 BUSY = "import json\nrecord = {'x': [1.5] * 50}\nwhile True:\n    json.dumps(record)\n"
 
 
@@ -76,8 +84,10 @@ def main() -> None:
 
     def closed_loop(sink: type[Recorder] | type[ProcessRecorder] | None,
                     keep: list[np.ndarray] | None = None, name: str = "") -> float:
-        board = open_board("sim://?track=level&seed=1", rate_hz=config.rate_hz).open()
-        on_tick = (lambda i, r: keep.append(np.array(board.data.ctrl))) if keep is not None \
+        board = level_board(config.rate_hz)
+        data = board.data
+        assert data is not None
+        on_tick = (lambda i, r: keep.append(np.array(data.ctrl))) if keep is not None \
             else None
         with tempfile.TemporaryDirectory() as tmp:
             recorder = sink(Path(tmp) / "bench.mcap", {"config": config.as_dict()}) \
@@ -99,7 +109,7 @@ def main() -> None:
             cpu[name + " child"] = min(cpu.get(name + " child", math.inf), child / ticks)
         return seconds
 
-    board = open_board("sim://?track=level&seed=1", rate_hz=config.rate_hz).open()
+    board = level_board(config.rate_hz)
     start_data = copy.copy(board.data)
     controls: list[np.ndarray] = []
     closed_loop(None, controls)
@@ -112,6 +122,7 @@ def main() -> None:
     closed, logged, process = best["none"], best["thread"], best["process"]
 
     model, data = board.model, start_data
+    assert model is not None and data is not None
     substeps = round(1.0 / (config.rate_hz * model.opt.timestep))
     t0 = time.perf_counter()
     for ctrl in controls:
