@@ -1,4 +1,5 @@
 import pytest
+from processes import wait_for_log
 
 from runbot_hw.cli import EXIT_FAULT, EXIT_INPUT, main
 from runbot_hw.config import SHIPPED
@@ -56,7 +57,8 @@ def test_a_terminating_signal_safe_offs_and_finishes_the_log(tmp_path, signame):
          "--log-dir", str(tmp_path), "--socket", str(tmp_path / "control.sock")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    time.sleep(1.5)
+    wait_for_log(tmp_path, "*.mcap", proc)
+    time.sleep(1.5)  # the daemon ticks at 250 Hz meanwhile
     proc.send_signal(getattr(signal, signame))
     _out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
@@ -132,7 +134,8 @@ def test_sigterm_ends_a_sim_trial_with_a_finished_log(tmp_path):
          "--log-dir", str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    time.sleep(3.0)
+    wait_for_log(tmp_path, "sim-*.mcap", proc)
+    time.sleep(2.0)  # the trial runs in real time: about 500 ticks
     proc.send_signal(signal.SIGTERM)
     _out, err = proc.communicate(timeout=30)
     assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in err

@@ -16,6 +16,7 @@ import time
 from dataclasses import replace
 
 import pytest
+from processes import wait_for_log
 
 from firmware_io.mock import MockBoard, MockFault
 from firmware_io.samples import JOINTS
@@ -251,7 +252,8 @@ def test_sigkill_leaves_a_recoverable_log(tmp_path):
          "--log-dir", str(tmp_path), "--no-socket"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )
-    time.sleep(4.0)
+    wait_for_log(tmp_path, "run-*.mcap", proc)
+    time.sleep(3.0)  # the daemon ticks at 250 Hz meanwhile: several chunks written
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(10)
     (path,) = tmp_path.glob("run-*.mcap")

@@ -256,7 +256,11 @@ def test_reader_thread_hands_out_the_newest_scan_and_counts_missed_ones():
 
     board = board_with(EmulatedUsbDux(analog=analog, bus=BusTiming())).open()
     first = board.read().analog["lhip"]
-    time.sleep(0.05)  # the thread keeps draining the stream meanwhile
+    # the thread keeps draining the stream meanwhile; on a loaded machine it may take a while
+    # to be scheduled, so wait for it (a bounded wait) rather than a fixed time
+    deadline = time.monotonic() + 10.0
+    while board.missed < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
     later = board.read().analog["lhip"]
     assert later > first + 0.002 and board.missed > 0
     board.close()
