@@ -11,7 +11,7 @@ One candidate is a set of :data:`PARAMETERS` values. Scoring it runs, on the pro
    trained a cheaper IM (six 20 s walks, one seed), which leaned more than the recipe's and
    misled the Exp. 2 term; its rows are not reused, the settings differ;
 3. Exp. 1 on tracks #1 and #2 at the paper's w grid with the IM just trained: success rates
-   and where w = 0 falls;
+   and where w = 0 falls (``w0_runs`` runs at w = 0, ``runs`` at the others);
 4. Exp. 2 on tracks #4 and #5 at the paper's w with the same IM: the UBC's equilibrium in
    part IV (a fit before 2026-12-18 had no Exp. 2 term; its journal's rows are not reused,
    since the settings now include ``exp2_runs``).
@@ -146,6 +146,10 @@ class FitSettings:
     config: str | None = None
     exp2_runs: int = 4
     """Exp. 2 runs per track (the paper: 18 and 19 successful ones); ``--runs`` sets both."""
+    w0_runs: int = 12
+    """Exp. 1 runs at w = 0 per track: where w = 0 falls is a share of runs, and at four runs
+    every candidate of the fits of 2026-12-18 scored the same (no run in the paper's
+    section); w = 0 trials are short, since the robot falls on the slope."""
 
 
 def parse_grid(text: str) -> list[dict[str, float | None]]:
@@ -276,20 +280,22 @@ def score(params: Mapping[str, float | None], settings: FitSettings, folder: Pat
             write_yaml(im_path, weights_yaml(result, "fit", logs, "incremental", settings.epochs),
                        "Forward internal model trained by runbot experiment fit")
     graded = float(((data.y > 0.1) & (data.y < 0.9)).mean())
-    table = exp1(settings.config, ["1", "2"], list(W_GRID), settings.runs, executor,
-                 im=str(im_path), duration_s=settings.trial_s, progress=progress,
-                 calibration=calibration, board=board)
-    success = {f"{c['track']}/{c['w']:g}": c["success"] for c in table["cells"]}
-    w0_share = {}
-    for c in table["cells"]:
-        if c["w"] == 0.0:
-            w0_share[c["track"]] = c["counts"][PAPER_W0_SECTION[c["track"]]] / settings.runs
+    cells = []
+    for ws, runs in (([0.0], settings.w0_runs), ([w for w in W_GRID if w], settings.runs)):
+        cells += exp1(settings.config, ["1", "2"], ws, runs, executor, im=str(im_path),
+                      duration_s=settings.trial_s, progress=progress, calibration=calibration,
+                      board=board)["cells"]
+    success = {f"{c['track']}/{c['w']:g}": c["success"] for c in cells}
+    w0_sections = {c["track"]: {k: n for k, n in c["counts"].items() if n}
+                   for c in cells if c["w"] == 0.0}
+    w0_share = {t: counts.get(PAPER_W0_SECTION[t], 0) / settings.w0_runs
+                for t, counts in w0_sections.items()}
     equilibrium = exp2(settings.config, list(EXP2_SETTINGS), settings.exp2_runs, executor,
                        im=str(im_path), progress=progress, calibration=calibration, board=board,
                        duration_s=settings.trial_s)
     measures = {"im_mse": mse, "a_as_graded": graded, "a_as_std": float(data.y.std()),
-                "exp1": success, "w0_share": w0_share, "speed_mps": speed,
-                "cadence_hz": cadence, "walks_fell": fell,
+                "exp1": success, "w0_share": w0_share, "w0_sections": w0_sections,
+                "speed_mps": speed, "cadence_hz": cadence, "walks_fell": fell,
                 "exp2": {c["track"]: c["equilibrium_part_iv_deg"]
                          for c in equilibrium["curves"]}}
     terms = loss_terms(measures)

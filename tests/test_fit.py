@@ -72,7 +72,7 @@ def test_the_loss_is_zero_at_the_papers_numbers_and_one_per_term_at_each_bands_e
 
 
 def test_a_fit_journals_each_candidate_and_a_rerun_skips_it(tmp_path):
-    settings = fit.FitSettings(runs=1, walks=2, walk_s=3.0, epochs=5, trial_s=1.0)
+    settings = fit.FitSettings(runs=1, walks=2, walk_s=3.0, epochs=5, trial_s=1.0, w0_runs=2)
     candidates = fit.parse_grid("accel_bw_hz=10")
     rows = fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
     (row,) = rows
@@ -83,6 +83,10 @@ def test_a_fit_journals_each_candidate_and_a_rerun_skips_it(tmp_path):
     assert math.isfinite(row["loss"]) and set(row["measures"]["im_mse"]) == {
         "both", "sensors", "motor"}
     assert set(row["measures"]["exp2"]) == {"4", "5"} and "exp2" in row["terms"]
+    # w = 0's share is of its own runs (two here), the other cells of --runs (one)
+    assert row["settings"]["w0_runs"] == 2
+    assert [sum(n.values()) for n in row["measures"]["w0_sections"].values()] == [2, 2]
+    assert set(row["measures"]["exp1"]) == {f"{t}/{w:g}" for t in "12" for w in fit.W_GRID}
     calibration = (tmp_path / row["key"] / "calibration.yaml").read_text()
     assert "v_as_at_rest 0.25" in calibration and "scale" in calibration
     again = fit.fit(candidates, settings, tmp_path, ex.ProcessExecutor(1))
@@ -177,7 +181,7 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
 def test_a_candidate_that_cannot_be_scored_is_journalled_last_not_fatal(tmp_path):
     """Walks shorter than the IM's 2 s run-in leave nothing to train on: that candidate is
     recorded with its reason and the worst loss, and the fit goes on."""
-    settings = fit.FitSettings(runs=1, walks=2, walk_s=1.5, epochs=5, trial_s=1.0)
+    settings = fit.FitSettings(runs=1, walks=2, walk_s=1.5, epochs=5, trial_s=1.0, w0_runs=1)
     rows = fit.fit(fit.parse_grid("accel_bw_hz=10,5"), settings, tmp_path,
                    ex.ProcessExecutor(1))
     assert len(rows) == 2 and all(r["loss"] == fit.FAILED_LOSS for r in rows)

@@ -88,6 +88,9 @@ def register(sub: Any) -> None:
     fitting.add_argument("--epochs-fit", type=integer(1, 10**6), default=60, metavar="N",
                          help="fit: incremental epochs of each IM (default 60, as the "
                          "shipped IM)")
+    fitting.add_argument("--w0-runs", type=integer(1, 10**4), default=12, metavar="N",
+                         help="fit: Exp. 1 runs at w = 0 per track, where w = 0 falls "
+                         "(default 12; --runs sets the other cells)")
     fitting.add_argument("--walks", type=integer(2, 1000), default=10, metavar="N",
                          help="fit: level walks each IM is trained on (default 10, the "
                          "shipped IM's recipe; the last is held out)")
@@ -268,7 +271,8 @@ def _fit(args: argparse.Namespace) -> int:
     candidates = fit.parse_grid(args.grid)
     out = _out_folder(args.out, Path("logs/experiments/fit"))
     runs = args.runs or 4
-    settings = fit.FitSettings(runs=runs, exp2_runs=runs, walks=args.walks, walk_s=args.walk_s,
+    settings = fit.FitSettings(runs=runs, exp2_runs=runs, w0_runs=args.w0_runs,
+                               walks=args.walks, walk_s=args.walk_s,
                                epochs=args.epochs_fit,
                                config=str(args.config) if args.config else None)
 
