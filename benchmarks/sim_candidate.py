@@ -172,20 +172,24 @@ def out_folder(parser: argparse.ArgumentParser, out: Path) -> None:
 
 
 def main() -> None:
+    from runbot_hw.fit import FitSettings
+
+    recipe = FitSettings()  # the shipped IM's recipe, as the fit trains each candidate's
     parser = candidate_parser(__doc__)
     parser.add_argument("--runs", type=int, default=20, help="Exp. 1 runs per cell")
-    parser.add_argument("--epochs", type=int, default=60,
-                        help="the IM's incremental epochs (default 60, the shipped recipe; "
-                        "the paper trained about 2000)")
-    parser.add_argument("--restarts", type=int, default=2, help="the IM's seeds (default 2)")
+    parser.add_argument("--epochs", type=int, default=recipe.epochs,
+                        help=f"the IM's incremental epochs (default {recipe.epochs}, the "
+                        "shipped recipe; the paper trained about 2000)")
+    parser.add_argument("--restarts", type=int, default=recipe.restarts,
+                        help=f"the IM's seeds (default {recipe.restarts})")
     args = parser.parse_args()
     if min(args.runs, args.epochs, args.restarts) < 1:
         parser.error("--runs, --epochs and --restarts must be at least 1")
     board, calibration = prepare(parser, args.options, args.out, "level")
     executor = ProcessExecutor(2)
     t0 = time.perf_counter()
-    walks = walk_results(None, range(10), 40.0, args.out / "walks", executor, None, calibration,
-                         board)
+    walks = walk_results(None, range(recipe.walks), recipe.walk_s, args.out / "walks", executor,
+                         None, calibration, board)
     logs = [Path(r["log"]) for r in walks]
     result: dict[str, Any] = {
         "options": dict(args.options), "im_epochs": args.epochs,
@@ -193,7 +197,7 @@ def main() -> None:
         "speed_mps": float(np.mean([r["mean_speed_mps"] for r in walks])),
         "cadence_hz": float(np.mean([r["steps"] / r["time_s"] for r in walks]))}
     trained = train(load_dataset(logs), inputs="both", method="incremental",
-                    epochs=args.epochs, max_patterns=6000, restarts=args.restarts,
+                    epochs=args.epochs, max_patterns=recipe.max_patterns, restarts=args.restarts,
                     center_bias=True)
     im = args.out / "im.yaml"
     write_yaml(im, weights_yaml(trained, "candidate", logs, "incremental", args.epochs),

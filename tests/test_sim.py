@@ -186,8 +186,8 @@ def test_slope_without_body_control_falls_back(sim_pipeline):
     o = result.outcome
     assert o.fell and o.fall_direction == "backward" and o.section != "G"
     assert o.distance_m > 2.94  # it got onto the slope first
-    pitch, level = result.series.pitch_deg, result.series.track_pos_m.index(
-        next(p for p in result.series.track_pos_m if p > 2.0))
+    pitch = result.series.pitch_deg
+    level = next(i for i, p in enumerate(result.series.track_pos_m) if p > 2.0)
     assert len(pitch) == len(result.series.t_s)
     # the trunk's truth: leaning back on average while it walks (docs/experiments.md: about
     # 12° on the level), and further back at the fall than anywhere on the level
