@@ -3,7 +3,8 @@ ramps of one constant slope (part I level, then the ramp), w = 0, the UBC at its
 at ``--leans`` from the start. For each slope and lean: the runs that reached the end, and
 over 0.4–1.2 m up the ramp (runs that got that far) the steady speed and the mean prediction
 error a_AS − a_IM, the signal eq. (2) integrates (its zero is where the UBC would settle),
-taken apart into its two means and the trunk's pitch (what moves a_AS);
+taken apart into its two means and the trunk's pitch (what moves a_AS), and against the lean
+(a line per slope: its zero is where the UBC would settle there, its slope the loop's gain);
 where the others fell. Beside it, what the paper's robot did with the UBC at its zero (Exp. 1,
 w = 0): it walked part III of track #1 (1.9°) and fell in part III of track #2 (2.6°, section
 B in 80 % of runs), and where its UBC settled (Fig. 10: 63° at 1.3°, 122° at 2.6°).
@@ -112,11 +113,31 @@ def main() -> None:
     print(f"plot: {plot(result, args.out / 'speed-slope.png')}")
 
 
+def lean_map(ax: Any, rows: list[dict[str, Any]]) -> None:
+    """The error against the held lean, a line per slope: where each line crosses zero is
+    where the UBC would settle on that slope, and its slope there is the body-control loop's
+    restoring gain; a line that rises with the lean would run the UBC to its front end."""
+    for slope in dict.fromkeys(r["slope_deg"] for r in rows):
+        walked = sorted((UBC_ZERO_DEG if r["lean_deg"] is None else r["lean_deg"],
+                         r["steady_error"]) for r in rows
+                        if r["slope_deg"] == slope and r["steady_error"] is not None)
+        line, = ax.plot([x for x, _ in walked], [e for _, e in walked], marker="o",
+                        label=f"{slope:g}° ramp")
+        if slope in PAPER_LEAN:
+            ax.plot([PAPER_LEAN[slope]], [0.0], "s", color=line.get_color(), ms=8, mec="k")
+    ax.axhline(0.0, color="grey", lw=0.8)
+    ax.axvline(UBC_ZERO_DEG, color="grey", lw=0.8, ls=":")
+    ax.set_xlabel("UBC held at (deg); dotted: its zero")
+    ax.set_ylabel("mean prediction error a_AS − a_IM")
+    ax.set_title("against the lean (squares: the paper's UBC settled)")
+    ax.legend(fontsize=8)
+
+
 def plot(result: dict[str, Any], path: Path) -> Path:
     from runbot_hw.plots import pyplot
 
     plt = pyplot()
-    fig, (ax, ax_e, ax_p) = plt.subplots(1, 3, figsize=(17, 4.5))
+    fig, (ax, ax_e, ax_p, ax_l) = plt.subplots(1, 4, figsize=(22, 4.5))
     for k, lean in enumerate(dict.fromkeys(r["lean_deg"] for r in result["rows"])):
         rows = [r for r in result["rows"] if r["lean_deg"] == lean]
         walked = [r for r in rows if r["steady_speed_mps"] is not None]
@@ -155,6 +176,7 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     ax_p.set_ylabel("mean a_AS (solid), mean a_IM (dashed)")
     ax_p.set_title("the error's two terms")
     ax_p.legend(fontsize=7, ncol=2)
+    lean_map(ax_l, result["rows"])
     options = ", ".join(f"{k}={v:g}" for k, v in result["options"].items()) or "defaults"
     fig.suptitle(f"Against the slope, w = 0, the UBC held (sim: {options})")
     fig.tight_layout()

@@ -134,9 +134,13 @@ def test_the_accelerometers_output_filter_smooths_what_the_board_reads():
 def test_the_physical_parameters_reach_the_model_and_are_range_checked():
     board = open_board("sim://?pitch_damping=0.01&trunk_com_x_m=0.03&trunk_com_z_m=0.02"
                        "&hip_gear_nm=0.5"
-                       "&hip_damping_nms=0.1&boom_mass_kg=0.2&boom_drag_nsm=0.3",
+                       "&hip_damping_nms=0.1&boom_mass_kg=0.2&boom_drag_nsm=0.3&foot_friction=0.4",
                        rate_hz=250.0).open()
     m = board.model
+    for foot in ("lfoot", "rfoot"):  # the feet's friction wins over the floor's 1
+        assert m.geom_friction[m.geom(foot).id][0] == 0.4
+        assert m.geom_priority[m.geom(foot).id] > max(
+            m.geom_priority[g] for g in range(m.ngeom) if m.geom_bodyid[g] == 0)
     for slide in ("rootx", "rootz"):
         assert m.dof_armature[m.joint(slide).dofadr[0]] == 0.2
     assert m.dof_damping[m.joint("rootx").dofadr[0]] == 0.3
@@ -173,7 +177,8 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
                       ("sim://?ubc_lever_m=0.5", "ubc_lever_m"),
                       ("sim://?foot_radius_m=0.2", "foot_radius_m"),
                       ("sim://?boom_load_kg=-0.1", "boom_load_kg"),
-                      ("sim://?accel_height_m=0.5", "accel_height_m")):
+                      ("sim://?accel_height_m=0.5", "accel_height_m"),
+                      ("sim://?foot_friction=0", "foot_friction")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)
 

@@ -34,7 +34,9 @@ trunk's centre of mass moved so the robot balances at the UBC's zero as before;
 ``foot_radius_m`` is each foot's sphere (default runbot.xml's 0.04 m), its sole kept where
 it is on the shank, so the legs keep their length; ``boom_load_kg`` is the boom's weight
 resting on the robot at the hip axis (default 0: a balanced boom); ``accel_height_m`` is the
-accelerometer's height above the hip axis on the trunk (default runbot.xml's 0.01 m).
+accelerometer's height above the hip axis on the trunk (default runbot.xml's 0.01 m);
+``foot_friction`` is the sliding friction coefficient between sole and floor (default
+runbot.xml's 1; the feet's contact takes it over the floor's).
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -88,6 +90,7 @@ PHYSICS_RANGES = {
     "boom_drag_nsm": (0.0, 2.0, "N·s/m"), "ubc_lever_m": (0.01, 0.1, "m"),
     "foot_radius_m": (0.005, 0.06, "m"), "boom_load_kg": (0.0, 1.0, "kg"),
     "accel_height_m": (-0.02, 0.1, "m"), "trunk_com_z_m": (-0.05, 0.1, "m"),
+    "foot_friction": (0.05, 2.0, "–"),
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
 physically chosen ranges are narrower: runbot_hw/fit.py)."""
@@ -165,6 +168,7 @@ class SimBoard(Board):
         boom_load_kg: float = 0.0,
         accel_height_m: float | None = None,
         trunk_com_z_m: float | None = None,
+        foot_friction: float | None = None,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -191,7 +195,8 @@ class SimBoard(Board):
                    "hip_damping_nms": hip_damping_nms, "boom_mass_kg": boom_mass_kg,
                    "boom_drag_nsm": boom_drag_nsm, "ubc_lever_m": ubc_lever_m,
                    "foot_radius_m": foot_radius_m, "boom_load_kg": boom_load_kg,
-                   "accel_height_m": accel_height_m, "trunk_com_z_m": trunk_com_z_m}
+                   "accel_height_m": accel_height_m, "trunk_com_z_m": trunk_com_z_m,
+                   "foot_friction": foot_friction}
         for name, value in physics.items():
             lo, hi, unit = PHYSICS_RANGES[name]
             if value is not None and not lo <= value <= hi:
@@ -208,6 +213,7 @@ class SimBoard(Board):
         self.boom_load_kg = boom_load_kg
         self.accel_height_m = accel_height_m
         self.trunk_com_z_m = trunk_com_z_m
+        self.foot_friction = foot_friction
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -268,6 +274,10 @@ class SimBoard(Board):
             self._set_foot_radius(m, self.foot_radius_m)
         if self.accel_height_m is not None:
             m.site_pos[m.site("accel").id][2] = self.accel_height_m
+        if self.foot_friction is not None:
+            for g in self._foot_geoms:  # the foot's priority makes its friction the contact's
+                m.geom_friction[g][0] = self.foot_friction
+                m.geom_priority[g] = 1
         for hip in ("lhip", "rhip"):
             if self.hip_gear_nm is not None:
                 m.actuator_gear[m.actuator(hip).id][0] = self.hip_gear_nm
