@@ -134,7 +134,8 @@ def test_the_accelerometers_output_filter_smooths_what_the_board_reads():
 def test_the_physical_parameters_reach_the_model_and_are_range_checked():
     board = open_board("sim://?pitch_damping=0.01&trunk_com_x_m=0.03&trunk_com_z_m=0.02"
                        "&hip_gear_nm=0.5"
-                       "&hip_damping_nms=0.1&boom_mass_kg=0.2&boom_drag_nsm=0.3&foot_friction=0.4",
+                       "&hip_damping_nms=0.1&boom_mass_kg=0.2&boom_drag_nsm=0.3&foot_friction=0.4"
+                       "&trunk_inertia_kgm2=0.001",
                        rate_hz=250.0).open()
     m = board.model
     for foot in ("lfoot", "rfoot"):  # the feet's friction wins over the floor's 1
@@ -146,6 +147,10 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
     assert m.dof_damping[m.joint("rootx").dofadr[0]] == 0.3
     assert m.dof_damping[m.joint("pitch").dofadr[0]] == 0.01
     assert list(m.body_ipos[m.body("trunk").id]) == [0.03, 0.0, 0.02]
+    assert m.body_inertia[m.body("trunk").id][1] == 0.001
+    default = open_board("sim://", rate_hz=250.0).open().model
+    trunk = m.body("trunk").id  # the solver's scales follow the edited masses (mj_setConst)
+    assert m.body_invweight0[trunk][1] < default.body_invweight0[trunk][1]
     for hip in ("lhip", "rhip"):
         assert m.actuator_gear[m.actuator(hip).id][0] == 0.5
         assert m.dof_damping[m.joint(hip).dofadr[0]] == 0.1
@@ -178,7 +183,8 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
                       ("sim://?foot_radius_m=0.2", "foot_radius_m"),
                       ("sim://?boom_load_kg=-0.1", "boom_load_kg"),
                       ("sim://?accel_height_m=0.5", "accel_height_m"),
-                      ("sim://?foot_friction=0", "foot_friction")):
+                      ("sim://?foot_friction=0", "foot_friction"),
+                      ("sim://?trunk_inertia_kgm2=1", "trunk_inertia_kgm2")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)
 

@@ -36,7 +36,9 @@ it is on the shank, so the legs keep their length; ``boom_load_kg`` is the boom'
 resting on the robot at the hip axis (default 0: a balanced boom); ``accel_height_m`` is the
 accelerometer's height above the hip axis on the trunk (default runbot.xml's 0.01 m);
 ``foot_friction`` is the sliding friction coefficient between sole and floor (default
-runbot.xml's 1; the feet's contact takes it over the floor's).
+runbot.xml's 1; the feet's contact takes it over the floor's); ``trunk_inertia_kgm2`` is the
+trunk's moment of inertia in pitch about its centre of mass (default runbot.xml's 2.8e-4,
+a solid box of its size).
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -90,7 +92,7 @@ PHYSICS_RANGES = {
     "boom_drag_nsm": (0.0, 2.0, "N·s/m"), "ubc_lever_m": (0.01, 0.1, "m"),
     "foot_radius_m": (0.005, 0.06, "m"), "boom_load_kg": (0.0, 1.0, "kg"),
     "accel_height_m": (-0.02, 0.1, "m"), "trunk_com_z_m": (-0.05, 0.1, "m"),
-    "foot_friction": (0.05, 2.0, "–"),
+    "foot_friction": (0.05, 2.0, "–"), "trunk_inertia_kgm2": (1e-5, 5e-3, "kg·m²"),
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
 physically chosen ranges are narrower: runbot_hw/fit.py)."""
@@ -169,6 +171,7 @@ class SimBoard(Board):
         accel_height_m: float | None = None,
         trunk_com_z_m: float | None = None,
         foot_friction: float | None = None,
+        trunk_inertia_kgm2: float | None = None,
         **base: Any,
     ) -> None:
         super().__init__(**base)
@@ -196,7 +199,7 @@ class SimBoard(Board):
                    "boom_drag_nsm": boom_drag_nsm, "ubc_lever_m": ubc_lever_m,
                    "foot_radius_m": foot_radius_m, "boom_load_kg": boom_load_kg,
                    "accel_height_m": accel_height_m, "trunk_com_z_m": trunk_com_z_m,
-                   "foot_friction": foot_friction}
+                   "foot_friction": foot_friction, "trunk_inertia_kgm2": trunk_inertia_kgm2}
         for name, value in physics.items():
             lo, hi, unit = PHYSICS_RANGES[name]
             if value is not None and not lo <= value <= hi:
@@ -214,6 +217,7 @@ class SimBoard(Board):
         self.accel_height_m = accel_height_m
         self.trunk_com_z_m = trunk_com_z_m
         self.foot_friction = foot_friction
+        self.trunk_inertia_kgm2 = trunk_inertia_kgm2
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -268,6 +272,8 @@ class SimBoard(Board):
             m.body_ipos[m.body("trunk").id][0] = self.trunk_com_x_m
         if self.trunk_com_z_m is not None:
             m.body_ipos[m.body("trunk").id][2] = self.trunk_com_z_m
+        if self.trunk_inertia_kgm2 is not None:  # about its centre of mass, the pitch axis
+            m.body_inertia[m.body("trunk").id][1] = self.trunk_inertia_kgm2
         if self.ubc_lever_m is not None:
             self._set_ubc_lever(m, self.ubc_lever_m)
         if self.foot_radius_m is not None:
@@ -287,6 +293,7 @@ class SimBoard(Board):
             m.dof_armature[self._vadr["rootx"]] = m.dof_armature[self._vadr["rootz"]] = \
                 self.boom_mass_kg
         m.dof_damping[self._vadr["rootx"]] = self.boom_drag_nsm
+        mujoco.mj_setConst(m, d)  # the constraint solver's scales, from the edited masses
         start = {"lhip": 95.0, "lknee": 175.0, "rhip": 82.0, "rknee": 175.0}
         for j in JOINTS:
             start[j] += float(rng.normal(0.0, 1.5))
