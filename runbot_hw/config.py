@@ -80,6 +80,9 @@ class Config:
     gait: str
     w: float
     log_dir: Path
+    ubc_start_deg: float | None = None
+    """The UBC's angle at the start (and after a reset); None: its zero position. With w = 0
+    it stays there (the lab's fixed-lean trials)."""
     log_rotate_mb: float = 512.0
     log_rotate_min: float = 60.0
     learn_im: bool = False
@@ -134,6 +137,8 @@ def load_config(path: Path | None = None) -> Config:
         gait_file=_file(f, "gait_file"),
         gait=f.get("gait", str, "default"),
         w=f.number("w", 0.0, lo=W_RANGE[0], hi=W_RANGE[1]),
+        ubc_start_deg=f.number("ubc_start_deg", 0.0, lo=0.0, hi=180.0)
+        if f.has("ubc_start_deg") else None,
         log_dir=f.path("log_dir") if f.has("log_dir") else Path("logs").absolute(),
         log_rotate_mb=f.number("log_rotate_mb", 512.0, lo=1.0, hi=1e6),
         log_rotate_min=f.number("log_rotate_min", 60.0, lo=0.1, hi=1e6),

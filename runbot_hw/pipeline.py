@@ -10,7 +10,7 @@ bit for bit. That is what makes offline replay a check.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from firmware_io.samples import RawCommand, RawSample
@@ -71,16 +71,18 @@ class Pipeline:
     """Online IM learning (``--learn-im``); None: the IM's weights stay as loaded."""
     w_learning: IcoOnline | None = None
     """Learning w inside the trial (``--learn-w``); None: w stays as given."""
+    n_start: float = N_ZERO
+    """N_UBC at the start (and after a reset): the zero position unless the config's
+    ``ubc_start_deg`` says otherwise; with w = 0 the UBC stays there."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_im_inputs", InputBuilder(self.im))
 
-    def initial_state(self, n_ubc: float = 1.0) -> PipelineState:
-        return PipelineState(body=BodyState(n_ubc))
+    def initial_state(self) -> PipelineState:
+        return PipelineState(body=BodyState(self.n_start))
 
     def with_w(self, w: float) -> Pipeline:
-        return Pipeline(self.calibration, self.gait, self.im, w, self.im_learning,
-                        self.w_learning)
+        return replace(self, w=w)
 
     def step(self, raw: RawSample, state: PipelineState) -> tuple[TickRecord, PipelineState]:
         frame = self.calibration.to_sensors(raw)

@@ -39,6 +39,7 @@ from runbot_hw.recording.schemas import (
     tick_message,
     tick_struct,
 )
+from runbot_hw.stages.body_controller import N_MAX, N_MIN, N_ZERO
 from runbot_hw.stages.ico import IcoOnline
 from runbot_hw.stages.internal_model import IMLearning, IMWeights
 from runbot_hw.yamlfile import Fields
@@ -61,9 +62,19 @@ def pipeline_from_log(log: LogContents, source: str) -> Pipeline:
             w=check_w(md["controller"]["w"]),
             im_learning=_im_learning(md.get("im_learning"), source),
             w_learning=_w_learning(md.get("w_learning"), source),
+            n_start=_n_start(md["controller"].get("n_start", N_ZERO)),
         )
     except (ConfigError, CommandRefused, KeyError, TypeError, ValueError) as exc:
         raise LogError(f"{source}: the log's settings cannot be read back: {exc}") from None
+
+
+def _n_start(value: Any) -> float:
+    """The logged N_UBC at the start (logs before it was logged started at the zero)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not N_MIN <= value <= N_MAX:
+        raise ValueError(f"controller.n_start {value!r} is not a number in "
+                         f"[{N_MIN:g}, {N_MAX:g}]")
+    return float(value)
 
 
 def _im_learning(data: Any, source: str) -> IMLearning | None:

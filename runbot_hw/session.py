@@ -9,17 +9,20 @@ from pathlib import Path
 from typing import Any
 
 from firmware_io.board import Board
-from runbot_hw.calibration import load_calibration
+from runbot_hw.calibration import Calibration, load_calibration
 from runbot_hw.config import Config, load_gait, load_im
+from runbot_hw.errors import ConfigError
 from runbot_hw.pipeline import Pipeline
+from runbot_hw.stages.body_controller import N_ZERO, n_of_angle
 from runbot_hw.stages.ico import IcoOnline
 from runbot_hw.stages.internal_model import IMLearning
 
 
 def build_pipeline(config: Config) -> Pipeline:
     """Load calibration, gait and IM weights named by the config."""
+    calibration = load_calibration(config.calibration)
     return Pipeline(
-        calibration=load_calibration(config.calibration),
+        calibration=calibration,
         gait=load_gait(config.gait_file, config.gait),
         im=load_im(config.im),
         w=config.w,
@@ -27,7 +30,20 @@ def build_pipeline(config: Config) -> Pipeline:
                                config.im_r, config.im_q) if config.learn_im else None,
         w_learning=IcoOnline(**dict(config.w_learning), rate_hz=config.rate_hz)
         if config.learn_w else None,
+        n_start=start_n(config, calibration),
     )
+
+
+def start_n(config: Config, calibration: Calibration) -> float:
+    """N_UBC for the config's ``ubc_start_deg`` on this robot's UBC (its zero when unset)."""
+    deg = config.ubc_start_deg
+    if deg is None:
+        return N_ZERO
+    ubc = calibration.ubc
+    if not ubc.min_deg <= deg <= ubc.max_deg:
+        raise ConfigError(f"{config.source}: ubc_start_deg {deg:g} is outside the UBC's "
+                          f"{ubc.min_deg:g}–{ubc.max_deg:g}° ({config.calibration})")
+    return n_of_angle(deg, ubc.min_deg, ubc.max_deg)
 
 
 def log_metadata(config: Config, pipeline: Pipeline, board: Board) -> dict[str, Any]:
@@ -45,7 +61,7 @@ def pipeline_metadata(pipeline: Pipeline) -> dict[str, Any]:
         "calibration": pipeline.calibration.as_dict(),
         "gait": pipeline.gait.as_dict(),
         "im_weights": pipeline.im.as_dict(),
-        "controller": {"w": pipeline.w},
+        "controller": {"w": pipeline.w, "n_start": pipeline.n_start},
     }
     if pipeline.im_learning is not None:  # replay learns the same, from the same start
         data["im_learning"] = pipeline.im_learning.as_dict()

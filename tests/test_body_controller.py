@@ -1,6 +1,6 @@
 import pytest
 
-from runbot_hw.stages.body_controller import BodyState, body_controller, ubc_angle_deg
+from runbot_hw.stages.body_controller import BodyState, body_controller, n_of_angle, ubc_angle_deg
 
 
 def test_eq2_integrates_the_weighted_error():
@@ -29,3 +29,9 @@ def test_ubc_map_is_linear_over_the_paper_range():
     assert ubc_angle_deg(4.0, 19.0, 157.4) == pytest.approx(157.4)
     # (157.4 − 19)/4 = 34.6° per unit; N = 1 → 53.6° (the paper rounds its zero to 54.5°)
     assert ubc_angle_deg(1.0, 19.0, 157.4) == pytest.approx(53.6)
+
+
+def test_the_angle_map_and_its_inverse_agree():
+    for n in (0.0, 1.0, 1.9, 4.0):
+        assert n_of_angle(ubc_angle_deg(n, 19.0, 157.4), 19.0, 157.4) == pytest.approx(n)
+    assert n_of_angle(19.0, 19.0, 157.4) == 0.0 and n_of_angle(157.4, 19.0, 157.4) == 4.0

@@ -127,3 +127,16 @@ def test_console_script_prints_no_traceback(tmp_path):
     )
     assert proc.returncode == EXIT_INPUT
     assert "Traceback" not in proc.stderr and "missing.yaml" in proc.stderr
+
+
+def test_the_ubc_start_is_a_config_key_checked_by_name(capsys, tmp_path):
+    config = load_config(write_config(tmp_path, ubc_start_deg=80))
+    assert config.ubc_start_deg == 80.0 and load_config().ubc_start_deg is None
+    for bad, why in (("front", "expected a number"), (200, "expected a number in [0, 180]")):
+        code, err = run_cli(capsys, "run", "--config",
+                            str(write_config(tmp_path, ubc_start_deg=bad)), "--duration", "0.1")
+        assert code == EXIT_INPUT and "ubc_start_deg" in err and why in err, err
+    # within 0–180° but past the mock robot's UBC end: named with the robot's range
+    code, err = run_cli(capsys, "run", "--config", str(write_config(tmp_path, ubc_start_deg=170)),
+                        "--duration", "0.1", "--no-socket")
+    assert code == EXIT_INPUT and "ubc_start_deg 170 is outside the UBC's" in err, err

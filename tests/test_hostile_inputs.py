@@ -266,6 +266,8 @@ BAD_FLAGS = [
     ("experiment", "exp1", "--runs", "-1"), ("experiment", "exp1", "--jobs", "0"),
     ("experiment", "exp1", "--w", "0.1,nan"), ("experiment", "exp1", "--w", "0.1,,0.2"),
     ("replay", "x.mcap", "--w", "nan"), ("calibrate", "--drive", "inf"),
+    ("run", "--ubc-start-deg", "nan"), ("sim", "--ubc-start-deg", "200"),
+    ("sim", "--ubc-start-deg", "front"),
 ]
 
 

@@ -109,3 +109,36 @@ def test_a_reader_process_left_early_ends_by_itself(pipeline, tmp_path):
     (child,) = [p for p in multiprocessing.active_children() if p.name == "mcap-reader"]
     stream.close()  # the consumer stops reading: the child's next send fails, and it exits
     assert child.exitcode == 0  # not killed after the 5 s grace
+
+
+def test_a_start_lean_is_held_at_w0_logged_and_replayed(tmp_path):
+    """``ubc_start_deg``: with w = 0 the UBC is commanded there on every tick; the log says
+    where it started, and replay starts there too (bit for bit)."""
+    from runbot_hw.session import build_pipeline
+
+    config = replace(load_config(), log_dir=tmp_path, ubc_start_deg=90.0)
+    pipeline = build_pipeline(config).with_w(0.0)
+    assert pipeline.with_w(0.05).n_start == pipeline.n_start > 1.0
+    run = run_trial(config, track="level", seed=1, duration_s=1.0, pipeline=pipeline)
+    log = read_log(run.log)
+    ticks = log.topic(TICK_TOPIC)
+    assert len(ticks) == 250 and all(abs(t["ubc_deg"] - 90.0) < 1e-9 for t in ticks)
+    assert log.metadata["controller"]["n_start"] == pipeline.n_start
+    result, replayed, _ = replay(run.log)
+    assert result.identical and replayed.n_start == pipeline.n_start
+
+
+def test_the_start_lean_is_checked_against_the_robot_and_the_log(tmp_path):
+    from runbot_hw.errors import ConfigError
+    from runbot_hw.recording.reader import LogContents
+    from runbot_hw.replay import pipeline_from_log
+    from runbot_hw.session import build_pipeline
+
+    with pytest.raises(ConfigError, match=r"ubc_start_deg 170 is outside the UBC's 19–157.4°"):
+        build_pipeline(replace(load_config(), ubc_start_deg=170.0))
+    metadata = read_log(GOLDEN).metadata
+    assert pipeline_from_log(LogContents(metadata=metadata), "g.mcap").n_start == 1.0  # older
+    for bad in (float("nan"), 4.5, "1", True):
+        md = {**metadata, "controller": {**metadata["controller"], "n_start": bad}}
+        with pytest.raises(LogError, match=r"g\.mcap: .*controller\.n_start"):
+            pipeline_from_log(LogContents(metadata=md), "g.mcap")

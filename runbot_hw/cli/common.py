@@ -94,7 +94,7 @@ def w_list(text: str) -> list[float]:
 
 # -- argument groups -------------------------------------------------------------------------
 
-SETTINGS = ("config", "board", "calibration", "im", "gait", "w", "log_dir")
+SETTINGS = ("config", "board", "calibration", "im", "gait", "w", "ubc_start_deg", "log_dir")
 
 
 def add_settings(parser: argparse.ArgumentParser, *names: str, sweep_w: bool = False) -> None:
@@ -112,6 +112,9 @@ def add_settings(parser: argparse.ArgumentParser, *names: str, sweep_w: bool = F
         "w": ({"type": w_list if sweep_w else w_value, "metavar": "W[,W...]" if sweep_w
                else "W"}, "UBC control weight w of eq. (2)"
               + (", comma-separated to sweep" if sweep_w else "")),
+        "ubc_start_deg": ({"type": number(0.0, 180.0), "metavar": "DEG"},
+                          "the UBC's angle at the start (default its zero position); with "
+                          "--w 0 it stays there, a fixed lean"),
         "log_dir": ({"type": Path, "metavar": "DIR"}, "folder for the MCAP logs"),
     }
     for name in names:

@@ -32,7 +32,8 @@ def register(sub: Any) -> None:
         "ends or a terminating signal arrives; then put the board in safe-off and finish the "
         "log. A fault latches the board in safe-off until `runbot ctl reset`. Board URL "
         f"schemes: {', '.join(known_schemes())}.")
-    add_settings(run, "config", "board", "calibration", "im", "gait", "w", "log_dir")
+    add_settings(run, "config", "board", "calibration", "im", "gait", "w", "ubc_start_deg",
+                 "log_dir")
     run.add_argument("--rate", type=number(hi=1000.0, positive=True), dest="rate_hz",
                      metavar="HZ", help="control rate in Hz (up to 1000)")
     run.add_argument("--duration", type=positive, metavar="S",

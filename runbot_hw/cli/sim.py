@@ -55,7 +55,7 @@ def register(sub: Any) -> None:
     add_learn_im(sim)
     sim.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     sim.add_argument("--no-log", action="store_true", help="do not write an MCAP log")
-    add_settings(sim, "config", "calibration", "im", "gait", "w", "log_dir")
+    add_settings(sim, "config", "calibration", "im", "gait", "w", "ubc_start_deg", "log_dir")
     sim.set_defaults(func=sim_command)
 
 

@@ -31,3 +31,8 @@ def body_controller(a_as: float, a_im: float, w: float, state: BodyState) -> Bod
 def ubc_angle_deg(n_ubc: float, min_deg: float, max_deg: float) -> float:
     """Linear map of N_UBC ∈ [0, 4] to the UBC angle."""
     return min_deg + (max_deg - min_deg) * (n_ubc - N_MIN) / (N_MAX - N_MIN)
+
+
+def n_of_angle(ubc_deg: float, min_deg: float, max_deg: float) -> float:
+    """The N_UBC whose angle is ``ubc_deg`` (the inverse of :func:`ubc_angle_deg`)."""
+    return N_MIN + (N_MAX - N_MIN) * (ubc_deg - min_deg) / (max_deg - min_deg)

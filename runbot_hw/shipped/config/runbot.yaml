@@ -8,6 +8,7 @@ im: sim-level           # trained on the simulated robot; paper-table2 is the pa
 gait_file: gaits
 gait: default
 w: 0.0
+# ubc_start_deg: 54.5    # the UBC's angle at the start (default its zero); with w: 0 it stays
 # log_dir: /var/log/runbot   # default: ./logs in the working folder (the unit passes --log-dir)
 log_rotate_mb: 512      # the log continues in a new file past this size...
 log_rotate_min: 60      # ...or this age
