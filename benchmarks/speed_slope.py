@@ -24,8 +24,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -33,50 +31,13 @@ from sim_candidate import candidate_parser, check_ramps, numbers, ramp_arguments
 
 from firmware_io.robot import UBC_RANGE_DEG  # noqa: E402
 from firmware_io.sim.board import UBC_ZERO_DEG  # noqa: E402
-from firmware_io.sim.tracks import RAMP, track  # noqa: E402
-from runbot_hw.experiments import ProcessExecutor, TrialSpec, run_all, trial_of  # noqa: E402
+from firmware_io.sim.tracks import RAMP  # noqa: E402
+from runbot_hw.experiments import ProcessExecutor, TrialSpec, run_all  # noqa: E402
+from runbot_hw.lean_map import PAPER_SETTLED, STEADY_M, ramp_trial, steady_row  # noqa: E402
+from runbot_hw.lean_map import draw as lean_map  # noqa: E402
 
-STEADY_M = (0.4, 1.2)
-"""Where on the ramp the steady speed is measured (m up it): past the first steps' slowing."""
 PAPER_W0 = {"walked": 1.9, "fell": 2.6}
 """The paper's robot at w = 0 (Exp. 1): walked 0.8 m of 1.9° (#1, part III), fell in 2.6°."""
-PAPER_LEAN = {1.3: 63.0, 2.6: 122.0}
-"""Fig. 10: where the paper's UBC settled, i.e. where its error was zero, per slope."""
-
-
-def ramp_trial(spec: TrialSpec) -> dict[str, Any]:
-    """One ramp trial: its outcome, and speed and prediction error over STEADY_M."""
-    result = trial_of(spec)
-    s, o = result.series, result.outcome
-    assert spec.slope_deg is not None
-    start = track(RAMP, spec.slope_deg).parts[0][1]
-    pos = np.asarray(s.track_pos_m)
-    inside = np.flatnonzero((pos >= start + STEADY_M[0]) & (pos <= start + STEADY_M[1]))
-    steady: dict[str, float] | None = None
-    if len(inside) > 1 and pos[-1] > start + STEADY_M[1]:
-        i, j = inside[0], inside[-1]
-        a_as, a_im = np.asarray(s.a_as[i:j + 1]), np.asarray(s.a_im[i:j + 1])
-        steady = {"speed_mps": float((pos[j] - pos[i]) / (s.t_s[j] - s.t_s[i])),
-                  "error": float((a_as - a_im).mean()), "a_as": float(a_as.mean()),
-                  "a_im": float(a_im.mean()), "pitch_deg": float(np.mean(s.pitch_deg[i:j + 1]))}
-    return {"reached_end": o.reached_end, "fell": o.fell,
-            "fall_m_up_ramp": round(o.distance_m - start, 2) if o.fell else None,
-            "steady": steady}
-
-
-STEADY_MEANS = {"speed_mps": "steady_speed_mps", "error": "steady_error", "a_as": "steady_a_as",
-                "a_im": "steady_a_im", "pitch_deg": "steady_pitch_deg"}
-"""Each steady measure and its row's key: the mean over the runs that got that far."""
-
-
-def row(results: list[dict[str, Any]], slope: float, lean: float | None) -> dict[str, Any]:
-    steady = [r["steady"] for r in results if r["steady"] is not None]
-    means = {key: float(np.mean([x[name] for x in steady])) if steady else None
-             for name, key in STEADY_MEANS.items()}
-    return {"slope_deg": slope, "lean_deg": lean, "runs": len(results),
-            "reached": sum(r["reached_end"] for r in results), **means,
-            "steady_runs": len(steady),
-            "falls_m_up_ramp": sorted(r["fall_m_up_ramp"] for r in results if r["fell"])}
 
 
 def main() -> None:
@@ -103,34 +64,14 @@ def main() -> None:
                               board=board, calibration=calibration,
                               im=None if args.im is None else str(args.im))
                     for seed in range(args.runs)]
-            rows.append(row(run_all(jobs, executor, f"lean {lean} slope {slope:g}",
+            rows.append(steady_row(run_all(jobs, executor, f"lean {lean} slope {slope:g}",
                                     fn=ramp_trial), slope, lean))
             print(json.dumps(rows[-1]), flush=True)
     result = {"options": dict(args.options), "rows": rows, "paper_w0": PAPER_W0,
-              "paper_lean": PAPER_LEAN, "im": None if args.im is None else str(args.im),
+              "paper_lean": PAPER_SETTLED, "im": None if args.im is None else str(args.im),
               "seconds": time.perf_counter() - t0}
     (args.out / "speed-slope.json").write_text(json.dumps(result, indent=1) + "\n")
     print(f"plot: {plot(result, args.out / 'speed-slope.png')}")
-
-
-def lean_map(ax: Any, rows: list[dict[str, Any]]) -> None:
-    """The error against the held lean, a line per slope: where each line crosses zero is
-    where the UBC would settle on that slope, and its slope there is the body-control loop's
-    restoring gain; a line that rises with the lean would run the UBC to its front end."""
-    for slope in dict.fromkeys(r["slope_deg"] for r in rows):
-        walked = sorted((UBC_ZERO_DEG if r["lean_deg"] is None else r["lean_deg"],
-                         r["steady_error"]) for r in rows
-                        if r["slope_deg"] == slope and r["steady_error"] is not None)
-        line, = ax.plot([x for x, _ in walked], [e for _, e in walked], marker="o",
-                        label=f"{slope:g}° ramp")
-        if slope in PAPER_LEAN:
-            ax.plot([PAPER_LEAN[slope]], [0.0], "s", color=line.get_color(), ms=8, mec="k")
-    ax.axhline(0.0, color="grey", lw=0.8)
-    ax.axvline(UBC_ZERO_DEG, color="grey", lw=0.8, ls=":")
-    ax.set_xlabel("UBC held at (deg); dotted: its zero")
-    ax.set_ylabel("mean prediction error a_AS − a_IM")
-    ax.set_title("against the lean (squares: the paper's UBC settled)")
-    ax.legend(fontsize=8)
 
 
 def plot(result: dict[str, Any], path: Path) -> Path:
@@ -164,7 +105,7 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     ax.set_title("speed; n/N: runs that reached the end")
     ax.legend(fontsize=8)
     ax_e.axhline(0.0, color="grey", lw=0.8)
-    for slope, lean in PAPER_LEAN.items():
+    for slope, lean in PAPER_SETTLED.items():
         ax_e.plot([slope], [0.0], "ks")
         ax_e.annotate(f"paper: settled at {lean:g}°", (slope, 0.0), fontsize=7,
                       xytext=(4, -12), textcoords="offset points")

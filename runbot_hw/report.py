@@ -9,12 +9,15 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from runbot_hw import experiments as ex
+from runbot_hw import lean_map
 from runbot_hw.config import load_config
 from runbot_hw.plots import plot_curves
 
 DOCS = Path("docs")
 """The report's folder, in the working folder (the source tree's docs/ when run there)."""
 W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2]
+LEAN_MAP_RUNS = 6
+"""Runs per cell of the lean map (30 cells): its means move by a few thousandths at that."""
 
 
 def write_report(executor: ex.Executor, runs: int = 20, config: str | None = None,
@@ -38,13 +41,18 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
     ex.plot_exp2(eq, figures / "fig10.png")
     f9 = ex.fig9(config, figures / "fig9.png", walks_dir.parent / "report-fig9")
     t3 = time.perf_counter()
+    lm = lean_map.lean_map(config, lean_map.SLOPES, lean_map.LEANS, LEAN_MAP_RUNS, executor,
+                           progress=progress)
+    lean_map.plot(lm, figures / "lean-map.png")
+    t4 = time.perf_counter()
 
     lines = [
         "# The paper's experiments on the simulated RunBot",
         "",
         f"Written by `runbot experiment report` on {datetime.now(UTC):%Y-%m-%d %H:%M} UTC "
         f"({runs} runs per setting; walks and Fig. 4 {t1 - t0:.0f} s, Exp. 1 {t2 - t1:.0f} s, "
-        f"Exp. 2 {t3 - t2:.0f} s). Regenerate with `.venv/bin/runbot experiment report`.",
+        f"Exp. 2 and Fig. 9 {t3 - t2:.0f} s, the lean map {t4 - t3:.0f} s). Regenerate with "
+        "`.venv/bin/runbot experiment report`.",
         "The controller, the IM and the body controller are the daemon's own; the robot is",
         "`sim://` (firmware_io/sim/README.md) seen through its calibration. The IM used in Exp. 1",
         "and 2 is the config's (shipped `sim-level`), trained by `runbot train-im` on",
@@ -116,6 +124,25 @@ def write_report(executor: ex.Executor, runs: int = 20, config: str | None = Non
             f"{'–' if lv is None else f'{lv:.1f}°'} | "
             f"{paper10.get(c['track'], '')} |"
         )
+    lines += [
+        "",
+        "## Beyond the paper: the lean map",
+        "",
+        "![the prediction error against the held lean](figures/lean-map.png)",
+        "",
+        "The mean prediction error a_AS − a_IM (what eq. (2) integrates) with the UBC held at "
+        f"each angle, w = 0, {lean_map.STEADY_M[0]:g}–{lean_map.STEADY_M[1]:g} m up ramps of "
+        f"one slope, {LEAN_MAP_RUNS} runs a cell (`runbot experiment lean-map`). Where a "
+        "slope's line falls through zero the UBC would settle on it; a line that rises with "
+        "the lean would run the UBC to its front end.",
+        "",
+        "| slope | the UBC would settle at | paper (Fig. 10) |",
+        "|---|---|---|",
+    ]
+    for slope, lean in lm["settles_deg"].items():
+        paper = lm["paper_settled_deg"].get(slope)
+        lines.append(f"| {slope}° | {'–' if lean is None else f'{lean:.1f}°'} | "
+                     f"{'–' if paper is None else f'{paper:g}°'} |")
     path = DOCS / "experiments.md"
     notes = DOCS / "experiments-notes.md"
     if notes.exists():

@@ -268,6 +268,8 @@ BAD_FLAGS = [
     ("replay", "x.mcap", "--w", "nan"), ("calibrate", "--drive", "inf"),
     ("run", "--ubc-start-deg", "nan"), ("sim", "--ubc-start-deg", "200"),
     ("sim", "--ubc-start-deg", "front"),
+    ("experiment", "lean-map", "--leans", "200"), ("experiment", "lean-map", "--leans", "nan"),
+    ("experiment", "lean-map", "--slopes", "1,x"),
 ]
 
 

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from firmware_io.robot import UBC_RANGE_DEG
 from runbot_hw.cli.common import add_out, add_settings, integer, number, positive, seed
 from runbot_hw.errors import ConfigError
 from runbot_hw.stages.ico import DEFAULTS as ICO_DEFAULTS
@@ -27,16 +28,18 @@ def register(sub: Any) -> None:
         "as the paper's Fig. 9. fit: score the simulator's physical parameters (--grid) "
         "against the paper's numbers (runbot_hw.fit states the loss); each candidate's "
         "result goes to OUT/fit.jsonl as soon as it is scored, and a rerun skips what is "
-        "there.")
+        "there. lean-map (beyond the paper): the prediction error with the UBC held at "
+        "--leans on ramps of --slopes, w = 0; where each slope's line crosses zero the UBC "
+        "would settle (Fig. 10's 63° at 1.3° and 122° at 2.6°).")
     exp.add_argument("which", choices=("walks", "fig4", "exp1", "exp2", "report", "learn-w",
-                                       "steepest", "fit", "fig9"),
+                                       "steepest", "fit", "fig9", "lean-map"),
                      help="the experiment to run")
     exp.add_argument("--track", action="append", metavar="N",
                      help="track of Table 1 (repeatable; exp1 default 1 and 2, exp2 4 and 5)")
     add_settings(exp, "config", "im", "w", sweep_w=True)
     exp.add_argument("--runs", type=integer(1, 100_000),
                      help="runs per setting (default 20; fit: 4 per Exp. 1 cell and per "
-                          "Exp. 2 track)")
+                          "Exp. 2 track; lean-map: 6 per slope and lean)")
     exp.add_argument("--jobs", type=integer(1, 256), default=2,
                      help="worker processes (default 2)")
     exp.add_argument("--cluster", metavar="ADDRESS",
@@ -53,8 +56,11 @@ def register(sub: Any) -> None:
     exp.add_argument("--duration", type=positive, default=60.0, metavar="S",
                      help="walks: seconds each (default 60)")
     exp.add_argument("--slopes", type=_slopes, metavar="DEG[,DEG...]",
-                     default=[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0],
-                     help="steepest: ramp slopes (default 1,2,3,4,5,6,8,10)")
+                     help="ramp slopes: steepest (default 1,2,3,4,5,6,8,10), lean-map "
+                     "(default 0,1.3,2.6)")
+    exp.add_argument("--leans", type=_leans, metavar="DEG[,DEG...]",
+                     help="lean-map: UBC angles held besides its zero (default "
+                     "25,40,70,85,100,115,130,145,157)")
     learn = exp.add_argument_group("learn-w")
     learn.add_argument("--trials", type=integer(1, 10_000), default=23,
                        help="trials in a row (default 23: up to 3 falls, then 20)")
@@ -98,6 +104,14 @@ def register(sub: Any) -> None:
                          help="fit: seconds of each level walk (default 40, the recipe's)")
     add_out(exp, "folder for PNG, CSV and JSON (default logs/experiments)", metavar="DIR")
     exp.set_defaults(func=experiment_command)
+
+
+def _leans(text: str) -> list[float]:
+    convert = number(*UBC_RANGE_DEG)
+    try:
+        return [convert(item) for item in text.split(",")]
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"--leans {text!r}: {exc}") from None
 
 
 def _slopes(text: str) -> list[float]:
@@ -144,7 +158,7 @@ def experiment_command(args: argparse.Namespace) -> int:
                           f"{args.which} writes its results as JSON into --out")
     if args.which == "fit":
         return _fit(args)
-    args.runs = args.runs or 20
+    args.runs = args.runs or (6 if args.which == "lean-map" else 20)
     if args.which == "fig9":
         from runbot_hw import experiments as ex
 
@@ -187,9 +201,26 @@ def experiment_command(args: argparse.Namespace) -> int:
         (out / "fig4.json").write_text(json.dumps(rows, indent=1))
         print(f"plot: {out / 'fig4.png'}")
         return 0
+    if args.which == "lean-map":
+        from runbot_hw import lean_map
+
+        result = lean_map.lean_map(config, args.slopes or lean_map.SLOPES,
+                                   args.leans or lean_map.LEANS, args.runs, executor, im=im,
+                                   progress=progress_bar)
+        (out / "lean-map.json").write_text(json.dumps(result, indent=1))
+        lean_map.plot(result, out / "lean-map.png")
+        for slope, lean in result["settles_deg"].items():
+            paper = result["paper_settled_deg"].get(slope)
+            where = "no held angle (the error stays on one side)" if lean is None \
+                else f"{lean:.1f}°"
+            print(f"{slope}° ramp: the UBC would settle at {where}"
+                  + ("" if paper is None else f" (paper, Fig. 10: {paper:g}°)"))
+        print(f"plot: {out / 'lean-map.png'}; table: {out / 'lean-map.json'}")
+        return 0
     if args.which == "steepest":
         ws = sorted({0.0, *(args.w or [0.025, 0.05, 0.1])})
-        result = ex.steepest(config, args.slopes, ws, args.runs, executor, im=im,
+        slopes = args.slopes or [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0]
+        result = ex.steepest(config, slopes, ws, args.runs, executor, im=im,
                              progress=progress_bar)
         (out / "steepest.json").write_text(json.dumps(result, indent=1))
         ex.plot_steepest(result, out / "steepest.png")
