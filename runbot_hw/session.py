@@ -41,8 +41,9 @@ def start_n(config: Config, calibration: Calibration) -> float:
         return N_ZERO
     ubc = calibration.ubc
     if not ubc.min_deg <= deg <= ubc.max_deg:
-        raise ConfigError(f"{config.source}: ubc_start_deg {deg:g} is outside the UBC's "
-                          f"{ubc.min_deg:g}–{ubc.max_deg:g}° ({config.calibration})")
+        raise ConfigError(f"{config.source}: ubc_start_deg {deg:g} (the config's, or "
+                          f"--ubc-start-deg) is outside the UBC's {ubc.min_deg:g}–"
+                          f"{ubc.max_deg:g}° of {config.calibration}")
     return n_of_angle(deg, ubc.min_deg, ubc.max_deg)
 
 

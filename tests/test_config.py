@@ -139,4 +139,5 @@ def test_the_ubc_start_is_a_config_key_checked_by_name(capsys, tmp_path):
     # within 0–180° but past the mock robot's UBC end: named with the robot's range
     code, err = run_cli(capsys, "run", "--config", str(write_config(tmp_path, ubc_start_deg=170)),
                         "--duration", "0.1", "--no-socket")
-    assert code == EXIT_INPUT and "ubc_start_deg 170 is outside the UBC's" in err, err
+    assert code == EXIT_INPUT and "ubc_start_deg 170 (the config's, or --ubc-start-deg)" in err
+    assert "is outside the UBC's 19–157.4°" in err, err

@@ -134,7 +134,8 @@ def test_the_start_lean_is_checked_against_the_robot_and_the_log(tmp_path):
     from runbot_hw.replay import pipeline_from_log
     from runbot_hw.session import build_pipeline
 
-    with pytest.raises(ConfigError, match=r"ubc_start_deg 170 is outside the UBC's 19–157.4°"):
+    with pytest.raises(ConfigError, match=r"ubc_start_deg 170 \(the config's, or "
+                                          r"--ubc-start-deg\) is outside the UBC's 19–157\.4°"):
         build_pipeline(replace(load_config(), ubc_start_deg=170.0))
     metadata = read_log(GOLDEN).metadata
     assert pipeline_from_log(LogContents(metadata=metadata), "g.mcap").n_start == 1.0  # older
