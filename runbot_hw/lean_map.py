@@ -70,13 +70,15 @@ def steady_row(results: list[dict[str, Any]], slope: float, lean: float | None
 
 def lean_map(config: str | None, slopes: Sequence[float], leans: Sequence[float], runs: int,
              executor: Executor, im: str | None = None,
-             progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """Every slope with the UBC at its zero and at each lean, ``runs`` seeds each."""
+             progress: Callable[[str, int, int], None] | None = None, first_seed: int = 0
+             ) -> dict[str, Any]:
+    """Every slope with the UBC at its zero and at each lean, ``runs`` seeds each
+    (``first_seed``, ``first_seed`` + 1, …)."""
     rows = []
     for lean in [None, *leans]:
         for slope in slopes:
             specs = [TrialSpec(config, RAMP, seed, 0.0, 40.0, slope_deg=slope, lean_deg=lean,
-                               im=im) for seed in range(runs)]
+                               im=im) for seed in range(first_seed, first_seed + runs)]
             label = f"slope {slope:g}°, UBC {'zero' if lean is None else f'{lean:g}°'}"
             rows.append(steady_row(run_all(specs, executor, label, progress, fn=ramp_trial),
                                    slope, lean))

@@ -134,3 +134,22 @@ def test_the_lean_map_command_writes_its_map(tmp_path, capsys):
     assert settled is not None and 25.0 < settled < 85.0
     assert f"0° ramp: the UBC would settle at {settled:.1f}°" in out
     assert (tmp_path / "lean-map.png").stat().st_size > 10_000
+
+
+def test_the_lean_map_runs_each_cell_from_its_first_seed():
+    from runbot_hw import lean_map
+
+    seen = []
+
+    class Recording:
+        def map(self, fn, items):
+            for spec in items:
+                seen.append((spec.slope_deg, spec.lean_deg, spec.seed, spec.w))
+                yield {"reached_end": True, "fell": False, "fall_m_up_ramp": None,
+                       "steady": None}
+
+    result = lean_map.lean_map(None, [0.0, 2.6], [85.0], 2, Recording(), first_seed=7)
+    assert seen == [(slope, lean, seed, 0.0) for lean in (None, 85.0) for slope in (0.0, 2.6)
+                    for seed in (7, 8)]
+    assert [r["reached"] for r in result["rows"]] == [2, 2, 2, 2]
+    assert result["settles_deg"] == {"0": None, "2.6": None}  # no steady stretch, no line

@@ -65,7 +65,8 @@ def register(sub: Any) -> None:
     learn.add_argument("--trials", type=integer(1, 10_000), default=23,
                        help="trials in a row (default 23: up to 3 falls, then 20)")
     learn.add_argument("--seed", type=seed, default=0,
-                       help="trial k runs with seed S + k (default 0); fig9: its seed")
+                       help="trial k runs with seed S + k (default 0); fig9: its seed; "
+                       "lean-map: the first seed of each cell's runs")
     learn.add_argument("--mu", type=number(*ICO_RANGES["mu"]), default=ICO_DEFAULTS.mu,
                        help="ICO learning rate: Δw per unit of low-passed error at a fall "
                        f"(default {ICO_DEFAULTS.mu:g})")
@@ -206,7 +207,7 @@ def experiment_command(args: argparse.Namespace) -> int:
 
         result = lean_map.lean_map(config, args.slopes or lean_map.SLOPES,
                                    args.leans or lean_map.LEANS, args.runs, executor, im=im,
-                                   progress=progress_bar)
+                                   progress=progress_bar, first_seed=args.seed)
         (out / "lean-map.json").write_text(json.dumps(result, indent=1))
         lean_map.plot(result, out / "lean-map.png")
         for slope, lean in result["settles_deg"].items():
