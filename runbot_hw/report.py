@@ -17,7 +17,8 @@ DOCS = Path("docs")
 """The report's folder, in the working folder (the source tree's docs/ when run there)."""
 W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2]
 LEAN_MAP_RUNS = 6
-"""Runs per cell of the lean map (30 cells): its means move by a few thousandths at that."""
+"""Runs per cell of the lean map (30 cells, 33 s): its crossings moved by up to 2° between
+three sets of six seeds (docs/experiments.md)."""
 
 
 def write_report(executor: ex.Executor, runs: int = 20, config: str | None = None,
