@@ -31,10 +31,9 @@ from sim_candidate import candidate_parser, check_ramps, numbers, ramp_arguments
 
 from firmware_io.robot import UBC_RANGE_DEG  # noqa: E402
 from firmware_io.sim.board import UBC_ZERO_DEG  # noqa: E402
-from firmware_io.sim.tracks import RAMP  # noqa: E402
-from runbot_hw.experiments import ProcessExecutor, TrialSpec, run_all  # noqa: E402
-from runbot_hw.lean_map import PAPER_SETTLED, STEADY_M, ramp_trial, steady_row  # noqa: E402
-from runbot_hw.lean_map import draw as lean_map  # noqa: E402
+from runbot_hw import lean_map  # noqa: E402
+from runbot_hw.experiments import ProcessExecutor  # noqa: E402
+from runbot_hw.lean_map import PAPER_SETTLED, STEADY_M  # noqa: E402
 
 PAPER_W0 = {"walked": 1.9, "fell": 2.6}
 """The paper's robot at w = 0 (Exp. 1): walked 0.8 m of 1.9° (#1, part III), fell in 2.6°."""
@@ -57,16 +56,10 @@ def main() -> None:
               "simulator; give --im for this candidate's", file=sys.stderr)
     executor = ProcessExecutor(args.jobs)
     t0 = time.perf_counter()
-    rows = []
-    for lean in [None, *args.leans]:
-        for slope in args.slopes:
-            jobs = [TrialSpec(None, RAMP, seed, 0.0, 40.0, slope_deg=slope, lean_deg=lean,
-                              board=board, calibration=calibration,
-                              im=None if args.im is None else str(args.im))
-                    for seed in range(args.runs)]
-            rows.append(steady_row(run_all(jobs, executor, f"lean {lean} slope {slope:g}",
-                                    fn=ramp_trial), slope, lean))
-            print(json.dumps(rows[-1]), flush=True)
+    rows = lean_map.lean_map(None, args.slopes, args.leans, args.runs, executor,
+                             im=None if args.im is None else str(args.im), board=board,
+                             calibration=calibration,
+                             on_row=lambda row: print(json.dumps(row), flush=True))["rows"]
     result = {"options": dict(args.options), "rows": rows, "paper_w0": PAPER_W0,
               "paper_lean": PAPER_SETTLED, "im": None if args.im is None else str(args.im),
               "seconds": time.perf_counter() - t0}
@@ -117,7 +110,7 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     ax_p.set_ylabel("mean a_AS (solid), mean a_IM (dashed)")
     ax_p.set_title("the error's two terms")
     ax_p.legend(fontsize=7, ncol=2)
-    lean_map(ax_l, result["rows"])
+    lean_map.draw(ax_l, result["rows"])
     options = ", ".join(f"{k}={v:g}" for k, v in result["options"].items()) or "defaults"
     fig.suptitle(f"Against the slope, w = 0, the UBC held (sim: {options})")
     fig.tight_layout()

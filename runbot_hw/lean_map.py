@@ -70,18 +70,23 @@ def steady_row(results: list[dict[str, Any]], slope: float, lean: float | None
 
 def lean_map(config: str | None, slopes: Sequence[float], leans: Sequence[float], runs: int,
              executor: Executor, im: str | None = None,
-             progress: Callable[[str, int, int], None] | None = None, first_seed: int = 0
-             ) -> dict[str, Any]:
+             progress: Callable[[str, int, int], None] | None = None, first_seed: int = 0,
+             board: tuple[tuple[str, Any], ...] = (), calibration: str | None = None,
+             on_row: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Every slope with the UBC at its zero and at each lean, ``runs`` seeds each
-    (``first_seed``, ``first_seed`` + 1, …)."""
+    (``first_seed``, ``first_seed`` + 1, …); ``board`` and ``calibration`` as a
+    :class:`TrialSpec`'s; ``on_row`` sees each row as it is done."""
     rows = []
     for lean in [None, *leans]:
         for slope in slopes:
             specs = [TrialSpec(config, RAMP, seed, 0.0, 40.0, slope_deg=slope, lean_deg=lean,
-                               im=im) for seed in range(first_seed, first_seed + runs)]
+                               im=im, calibration=calibration, board=board)
+                     for seed in range(first_seed, first_seed + runs)]
             label = f"slope {slope:g}°, UBC {'zero' if lean is None else f'{lean:g}°'}"
             rows.append(steady_row(run_all(specs, executor, label, progress, fn=ramp_trial),
                                    slope, lean))
+            if on_row:
+                on_row(rows[-1])
     return {"runs": runs, "rows": rows,
             "settles_deg": {f"{slope:g}": settles(rows, slope) for slope in slopes},
             "paper_settled_deg": {f"{k:g}": v for k, v in PAPER_SETTLED.items()}}
