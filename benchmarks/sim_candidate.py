@@ -36,7 +36,9 @@ from runbot_hw.experiments import (
     exp1,
     exp2,
     run_all,
+    success_by_cell,
     trial_of,
+    w0_sections,
     walk_results,
 )
 from runbot_hw.train import load_dataset, train, weights_yaml
@@ -205,9 +207,8 @@ def main() -> None:
     result["im_train_mse"] = trained.train_mse
     table = exp1(None, ["1", "2"], W_GRID, args.runs, executor, im=str(im),
                  calibration=calibration, board=board)
-    result["exp1"] = {f"{c['track']}/{c['w']:g}": c["success"] for c in table["cells"]}
-    result["w0_sections"] = {c["track"]: {k: n for k, n in c["counts"].items() if n}
-                             for c in table["cells"] if c["w"] == 0.0}
+    result["exp1"] = success_by_cell(table["cells"])
+    result["w0_sections"] = w0_sections(table["cells"])
     for curve in exp2(None, list(EXP2_SETTINGS), 10, executor, im=str(im),
                       calibration=calibration, board=board)["curves"]:
         result[f"exp2_{curve['track']}_deg"] = curve["equilibrium_part_iv_deg"]

@@ -330,6 +330,18 @@ def exp1(config_path: str | None, tracks: list[str], ws: list[float], runs: int,
     return table
 
 
+def success_by_cell(cells: Iterable[dict[str, Any]]) -> dict[str, float]:
+    """Exp. 1's success rate per cell, keyed ``"track/w"`` (the fit's and the candidate
+    check's measure)."""
+    return {f"{c['track']}/{c['w']:g}": c["success"] for c in cells}
+
+
+def w0_sections(cells: Iterable[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Where w = 0 fell, per track: each outcome that occurred and how often."""
+    return {c["track"]: {k: n for k, n in c["counts"].items() if n}
+            for c in cells if c["w"] == 0.0}
+
+
 def success_interval(successes: int, runs: int, confidence: float = 0.95) -> tuple[float, float]:
     """Wilson's score interval for a success rate of ``successes`` in ``runs``: what the true
     rate may be, given 20 runs (60 % of 20 is 39–78 %). It stays inside 0–1 and is not empty

@@ -36,7 +36,15 @@ from typing import Any
 from firmware_io.robot import V_AS_AT_REST, V_AS_PER_MS2
 from firmware_io.sim.board import ACCEL_BW_HZ
 from runbot_hw.errors import ConfigError, RunbotError
-from runbot_hw.experiments import EXP2_SETTINGS, Executor, exp1, exp2, walk_results
+from runbot_hw.experiments import (
+    EXP2_SETTINGS,
+    Executor,
+    exp1,
+    exp2,
+    success_by_cell,
+    w0_sections,
+    walk_results,
+)
 
 
 @dataclass(frozen=True)
@@ -285,16 +293,15 @@ def score(params: Mapping[str, float | None], settings: FitSettings, folder: Pat
         cells += exp1(settings.config, ["1", "2"], ws, runs, executor, im=str(im_path),
                       duration_s=settings.trial_s, progress=progress, calibration=calibration,
                       board=board)["cells"]
-    success = {f"{c['track']}/{c['w']:g}": c["success"] for c in cells}
-    w0_sections = {c["track"]: {k: n for k, n in c["counts"].items() if n}
-                   for c in cells if c["w"] == 0.0}
+    success = success_by_cell(cells)
+    sections = w0_sections(cells)
     w0_share = {t: counts.get(PAPER_W0_SECTION[t], 0) / settings.w0_runs
-                for t, counts in w0_sections.items()}
+                for t, counts in sections.items()}
     equilibrium = exp2(settings.config, list(EXP2_SETTINGS), settings.exp2_runs, executor,
                        im=str(im_path), progress=progress, calibration=calibration, board=board,
                        duration_s=settings.trial_s)
     measures = {"im_mse": mse, "a_as_graded": graded, "a_as_std": float(data.y.std()),
-                "exp1": success, "w0_share": w0_share, "w0_sections": w0_sections,
+                "exp1": success, "w0_share": w0_share, "w0_sections": sections,
                 "speed_mps": speed, "cadence_hz": cadence, "walks_fell": fell,
                 "exp2": {c["track"]: c["equilibrium_part_iv_deg"]
                          for c in equilibrium["curves"]}}
