@@ -1,16 +1,34 @@
-# Everything here sets up its own virtual environment in .venv from PyPI.
+# Everything here sets up its own virtual environment in .venv, installed from the committed
+# lock (requirements.lock: every package at an exact version, checked against its hashes).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LOCK := requirements.lock
+PIP_TOOLS := pip-tools==7.7.0
 
-.PHONY: run test lint bench clean
+.PHONY: run test bench lock clean
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+# A new lock or pyproject rebuilds the environment from nothing, so no package survives from
+# an earlier lock. The project itself is installed without its dependencies (they came from
+# the lock) and without build isolation (the build backend, setuptools, is locked too).
+$(STAMP): $(LOCK) pyproject.toml
+	$(PYTHON) -m venv --clear $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check --require-hashes --no-deps -r $(LOCK)
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $(STAMP)
+
+## lock: resolve every dependency (pyproject's ranges, all extras, the build backend) and
+## write requirements.lock with hashes, keeping the locked versions that still fit; run it after
+## changing a dependency in pyproject.toml and commit both files. `make lock UPGRADE=1` takes
+## the newest releases inside the ranges instead.
+lock:
+	$(PYTHON) -m venv --clear .venv-lock
+	.venv-lock/bin/pip install --quiet --disable-pip-version-check $(PIP_TOOLS)
+	.venv-lock/bin/pip-compile --quiet --generate-hashes --allow-unsafe --all-extras \
+		--all-build-deps --strip-extras --no-emit-index-url --no-emit-find-links \
+		$(if $(UPGRADE),--upgrade) --output-file $(LOCK) pyproject.toml
+	rm -rf .venv-lock
 
 ## run: the simulated RunBot walks up track #1 with the efference-copy body controller
 ## (w = 0.05); prints the outcome, writes the MCAP log and a PNG
@@ -35,4 +53,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_usbdux.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) .venv-lock build *.egg-info

@@ -94,14 +94,14 @@ def main() -> int:
         print("\n### 3. Leaning helps (UBC held from the start of part III, track #1)\n")
         print("| UBC from part III | reached G | mean distance (m) |")
         print("|---|---|---|")
-        base = None
+        base: float | None = None  # the distance with the UBC at its zero, the first row
         for lean in (None, 75.0, 90.0, 120.0, 157.4):
             res = run(pool, [("1", s, 60.0, lean, 2.94) for s in seeds], f"lean {lean}")
             dist = sum(r["distance_m"] for r in res) / len(res)
             base = dist if lean is None else base
             print(f"| {'54.5° (zero)' if lean is None else f'{lean:g}°'} | "
                   f"{sum(r['reached_end'] for r in res)}/{len(res)} | {dist:.2f} |")
-            if lean is not None and lean >= 90 and not dist > base:
+            if base is not None and lean is not None and lean >= 90 and not dist > base:
                 failures.append(f"lean {lean} no further than zero")
 
         print("\n### 4. Fixed-UBC window on the level, 20 s\n")

@@ -555,7 +555,7 @@ def steepest(config_path: str | None, slopes: list[float], ws: list[float], runs
     fixed = [TrialSpec(config_path, "ramp", seed, w, 60.0, im=im, slope_deg=slope)
              for slope in slopes for w in ws for seed in range(runs)]
     results = run_all(fixed, executor, "steepest: fixed w", progress)
-    rows = [{"controller": f"w = {w:g}", "slope_deg": slope,
+    rows: list[dict[str, Any]] = [{"controller": f"w = {w:g}", "slope_deg": slope,
              "success": sum(r["reached_end"] for r in results
                             if r["w"] == w and r["slope"] == slope) / runs}
             for slope in slopes for w in ws]
