@@ -5,6 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements.lock
+RUN_LOCK := requirements-run.lock
 PIP_TOOLS := pip-tools==7.7.0
 
 .PHONY: run test bench lock clean
@@ -19,15 +20,19 @@ $(STAMP): $(LOCK) pyproject.toml
 	touch $(STAMP)
 
 ## lock: resolve every dependency (pyproject's ranges, all extras, the build backend) and
-## write requirements.lock with hashes, keeping the locked versions that still fit; run it after
-## changing a dependency in pyproject.toml and commit both files. `make lock UPGRADE=1` takes
-## the newest releases inside the ranges instead.
+## write requirements.lock with hashes, keeping the locked versions that still fit, then
+## requirements-run.lock: the same versions for the runtime dependencies alone (what a lab
+## installs beside the wheel). Run it after changing a dependency in pyproject.toml and commit
+## the three files. `make lock UPGRADE=1` takes the newest releases inside the ranges instead.
 lock:
 	$(PYTHON) -m venv --clear .venv-lock
 	.venv-lock/bin/pip install --quiet --disable-pip-version-check $(PIP_TOOLS)
 	.venv-lock/bin/pip-compile --quiet --generate-hashes --allow-unsafe --all-extras \
 		--all-build-deps --strip-extras --no-emit-index-url --no-emit-find-links \
 		$(if $(UPGRADE),--upgrade) --output-file $(LOCK) pyproject.toml
+	.venv-lock/bin/pip-compile --quiet --generate-hashes --allow-unsafe --build-deps-for wheel \
+		--strip-extras --no-emit-index-url --no-emit-find-links --constraint $(LOCK) \
+		--output-file $(RUN_LOCK) pyproject.toml
 	rm -rf .venv-lock
 
 ## run: the simulated RunBot walks up track #1 with the efference-copy body controller

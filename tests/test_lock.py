@@ -47,6 +47,7 @@ def declared() -> list[Requirement]:
 
 
 LOCK = locked((ROOT / "requirements.lock").read_text())
+RUN_LOCK = locked((ROOT / "requirements-run.lock").read_text())
 
 
 def test_the_lock_parser_reads_pins_and_hashes():
@@ -89,3 +90,16 @@ def test_the_test_environment_holds_exactly_the_locked_versions():
         if installed != version:
             wrong[name] = f"{installed} installed, {version} locked"
     assert wrong == {}
+
+
+def test_the_runtime_lock_is_the_full_locks_versions_for_the_runtime_alone():
+    assert RUN_LOCK, "requirements-run.lock holds no pins"
+    differ = {name: (version, LOCK.get(name, (None,))[0])
+              for name, (version, _) in RUN_LOCK.items()
+              if LOCK.get(name, (None,))[0] != version}
+    assert differ == {}
+    runtime = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    missing = [r for r in map(Requirement, runtime)
+               if canonicalize_name(r.name) not in RUN_LOCK]
+    assert missing == []
+    assert "pytest" not in RUN_LOCK and "mypy" not in RUN_LOCK

@@ -3,6 +3,7 @@ from an empty folder. Slow (it builds and installs; a minute or two with a warm 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -25,16 +26,22 @@ def run(*argv: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProc
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory) -> Path:
-    """The ``runbot`` command of a fresh venv that has only the wheel (and its dependencies)."""
+    """The ``runbot`` command of a fresh venv that has only the wheel and its runtime
+    dependencies, at the versions of requirements-run.lock (as a lab installs it)."""
     root = tmp_path_factory.mktemp("wheel")
     dist = root / "dist"
-    built = run(sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(dist),
-                str(PROJECT_ROOT), cwd=root)
+    built = run(sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+                "--quiet", "-w", str(dist), str(PROJECT_ROOT), cwd=root)
     assert built.returncode == 0, built.stderr[-2000:]
     (wheel,) = dist.glob("runbot_hw-*.whl")
+    digest = hashlib.sha256(wheel.read_bytes()).hexdigest()
+    requirements = root / "requirements.txt"
+    requirements.write_text((PROJECT_ROOT / "requirements-run.lock").read_text()
+                            + f"runbot_hw @ {wheel.as_uri()} --hash=sha256:{digest}\n")
     env_dir = root / "venv"
     venv.create(env_dir, with_pip=True)
-    pip = run(str(env_dir / "bin" / "python"), "-m", "pip", "install", "--quiet", str(wheel),
+    pip = run(str(env_dir / "bin" / "python"), "-m", "pip", "install", "--quiet",
+              "--disable-pip-version-check", "--require-hashes", "-r", str(requirements),
               cwd=root)
     assert pip.returncode == 0, pip.stderr[-2000:]
     return env_dir / "bin" / "runbot"
