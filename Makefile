@@ -13,10 +13,11 @@ PIP_TOOLS := pip-tools==7.7.0
 # A new lock or pyproject rebuilds the environment from nothing, so no package survives from
 # an earlier lock. The project itself is installed without its dependencies (they came from
 # the lock) and without build isolation (the build backend, setuptools, is locked too).
-$(STAMP): $(LOCK) pyproject.toml
+$(STAMP): $(LOCK) pyproject.toml research/pyproject.toml
 	$(PYTHON) -m venv --clear $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check --require-hashes --no-deps -r $(LOCK)
-	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
+		-e . -e research
 	touch $(STAMP)
 
 ## lock: resolve every dependency (pyproject's ranges, all extras, the build backend) and

@@ -28,11 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from runbot_hw.recording.reader import read_log  # noqa: E402
-from runbot_hw.recording.schemas import TICK_TOPIC  # noqa: E402
+from runbot_hw.recording.reader import read_log
+from runbot_hw.recording.schemas import TICK_TOPIC
 
 
 def pct(values: list[float], q: float) -> float:

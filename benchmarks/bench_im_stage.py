@@ -10,19 +10,16 @@ rate; the paper's 12-3-1 is the baseline, timed in the same run.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from runbot_hw.config import load_im  # noqa: E402
-from runbot_hw.recording.reader import read_log  # noqa: E402
-from runbot_hw.recording.schemas import TICK_TOPIC  # noqa: E402
-from runbot_hw.stages.internal_model import InputBuilder, forward  # noqa: E402
-from runbot_hw.stages.leg_controller import LegOutputs  # noqa: E402
+from runbot_hw.config.run_config import load_im
+from runbot_hw.config.shipped_files import shipped_file
+from runbot_hw.controller.stages.internal_model import InputBuilder, forward
+from runbot_hw.controller.stages.leg_controller import LegOutputs
+from runbot_hw.recording.reader import read_log
+from runbot_hw.recording.schemas import TICK_TOPIC
 
 JOINTS = ("lhip", "lknee", "rhip", "rknee")
 
@@ -69,7 +66,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
     data = ticks(args.log)
-    shipped = ROOT / "runbot_hw/shipped/calibration/im/sim-level.yaml"
+    shipped = shipped_file("im", "sim-level")
     per_tick_us(shipped, data, 1)  # warm up
     base = per_tick_us(shipped, data, args.rounds)
     print(f"{len(data)} ticks, best of {args.rounds}")

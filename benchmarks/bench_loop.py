@@ -5,7 +5,7 @@ recording.
 
 Per rate, four variants run interleaved in rounds of ``--round`` seconds (so slow drifts in
 the machine's noise hit all of them alike), ``--seconds`` each in total, all on one thread that
-takes the measures of runbot_hw.realtime as the daemon does (SCHED_FIFO, mlockall, 0.1 ms GIL
+takes the measures of runbot_hw.daemon.realtime as the daemon does (SCHED_FIFO, mlockall, 0.1 ms GIL
 switch interval, GC frozen and off with gen-0 collections in slack time):
 
 1. machine floor: a thread that only reads the clock (busy, 90 % duty so the kernel's RT
@@ -38,11 +38,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 from firmware_io.mock import MockBoard
-from runbot_hw.config import SHIPPED, load_config
-from runbot_hw.loop import ControlLoop, RealTimePacer
-from runbot_hw.realtime import enter_realtime
+from runbot_hw.config.run_config import load_config
+from runbot_hw.config.shipped_files import SHIPPED
+from runbot_hw.daemon.assembly import build_pipeline
+from runbot_hw.daemon.control_loop import ControlLoop, RealTimePacer
+from runbot_hw.daemon.realtime import enter_realtime
 from runbot_hw.recording.writer import Recorder
-from runbot_hw.session import build_pipeline
 
 
 def pct(values, q):

@@ -16,8 +16,9 @@ import statistics
 import time
 
 from firmware_io.mock import MockBoard
-from runbot_hw.config import SHIPPED, load_config
-from runbot_hw.session import build_pipeline
+from runbot_hw.config.run_config import load_config
+from runbot_hw.config.shipped_files import SHIPPED
+from runbot_hw.daemon.assembly import build_pipeline
 
 
 def reference_workload() -> float:

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from runbot_hw.config import load_config
-from runbot_hw.replay import replay
-from runbot_hw.session import build_pipeline
-from runbot_hw.train import Network, load_dataset, train_batch, train_incremental
-from runbot_hw.trial import run_trial
+from runbot_hw.config.run_config import load_config
+from runbot_hw.daemon.assembly import build_pipeline
+from runbot_hw.experiment.trial import run_trial
+from runbot_hw.offline.im_training import Network, load_dataset, train_batch, train_incremental
+from runbot_hw.offline.replay import replay
 
 
 def reference() -> None:

@@ -35,14 +35,14 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from runbot_hw.recording.sink import ProcessRecorder
 
 from firmware_io.board import open_board
 from firmware_io.sim.board import SimBoard
-from runbot_hw.config import load_config
-from runbot_hw.loop import ControlLoop, LockstepPacer
-from runbot_hw.recording.sink import ProcessRecorder
+from runbot_hw.config.run_config import load_config
+from runbot_hw.daemon.assembly import build_pipeline
+from runbot_hw.daemon.control_loop import ControlLoop, LockstepPacer
 from runbot_hw.recording.writer import Recorder
-from runbot_hw.session import build_pipeline
 
 
 @contextlib.contextmanager

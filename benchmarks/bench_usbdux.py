@@ -38,26 +38,22 @@ import statistics
 import sys
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from firmware_io.board import Board  # noqa: E402
-from firmware_io.errors import BoardError  # noqa: E402
-from firmware_io.samples import JOINTS, RawCommand, RawSample  # noqa: E402
-from firmware_io.usbdux import protocol as p  # noqa: E402
-from firmware_io.usbdux.bus import BusTiming  # noqa: E402
-from firmware_io.usbdux.driver import DEFAULT_AD, UsbDuxBoard  # noqa: E402
-from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend  # noqa: E402
-from firmware_io.usbdux.remote import (  # noqa: E402
+from firmware_io.board import Board
+from firmware_io.errors import BoardError
+from firmware_io.samples import JOINTS, RawCommand, RawSample
+from firmware_io.usbdux import protocol as p
+from firmware_io.usbdux.bus import BusTiming
+from firmware_io.usbdux.driver import DEFAULT_AD, UsbDuxBoard
+from firmware_io.usbdux.emulator import EmulatedUsbDux, UsbDuxBackend
+from firmware_io.usbdux.remote import (
     EmulatorProcess,
     time_code_age_ns,
     time_code_volts,
 )
-from runbot_hw.loop import RealTimePacer  # noqa: E402
-from runbot_hw.realtime import SWITCH_INTERVAL_S, enter_realtime  # noqa: E402
+from runbot_hw.daemon.control_loop import RealTimePacer
+from runbot_hw.daemon.realtime import SWITCH_INTERVAL_S, enter_realtime
 
 COMPUTE_NS = 70_000
 

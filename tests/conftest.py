@@ -5,9 +5,10 @@ from __future__ import annotations
 import pytest
 
 from firmware_io.mock import MockBoard
-from runbot_hw.config import SHIPPED, load_config
-from runbot_hw.pipeline import Pipeline
-from runbot_hw.session import build_pipeline
+from runbot_hw.config.run_config import load_config
+from runbot_hw.config.shipped_files import SHIPPED
+from runbot_hw.controller.pipeline import Pipeline
+from runbot_hw.daemon.assembly import build_pipeline
 
 
 @pytest.fixture(scope="session")

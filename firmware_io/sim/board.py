@@ -95,7 +95,7 @@ PHYSICS_RANGES = {
     "foot_friction": (0.05, 2.0, "–"), "trunk_inertia_kgm2": (1e-5, 5e-3, "kg·m²"),
 }
 """What the board accepts of each physical parameter, by URL or directly (the fit's own,
-physically chosen ranges are narrower: runbot_hw/fit.py)."""
+physically chosen ranges are narrower: runbot_research/fit.py)."""
 
 
 ACCEL_BW_HZ = 5.0

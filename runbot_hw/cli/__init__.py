@@ -25,7 +25,6 @@ from collections.abc import Sequence
 
 from firmware_io.errors import BoardConfigError, BoardError
 from runbot_hw import __version__
-from runbot_hw.calibrate import CalibrationRefused
 from runbot_hw.cli import calibrate, ctl, experiment, im, replay, run, sim, train_im
 from runbot_hw.cli import log as log_command
 from runbot_hw.cli.common import (
@@ -37,6 +36,7 @@ from runbot_hw.cli.common import (
     setup_logging,
 )
 from runbot_hw.errors import ConfigError, LogError, RunbotError
+from runbot_hw.offline.calibrate import CalibrationRefused
 
 __all__ = ["EXIT_BOARD", "EXIT_FAULT", "EXIT_INPUT", "EXIT_OK", "main", "parser"]
 

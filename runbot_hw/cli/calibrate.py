@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from runbot_hw.cli.common import EXIT_FAULT, add_out, add_settings, check_output, number
-from runbot_hw.config import load_config, resolve_file
+from runbot_hw.config.run_config import load_config
+from runbot_hw.config.shipped_files import resolve_file
 
 
 def register(sub: Any) -> None:
@@ -37,8 +38,8 @@ def register(sub: Any) -> None:
 
 def calibrate_command(args: argparse.Namespace) -> int:
     from firmware_io.board import open_board
-    from runbot_hw.calibrate import Procedure, drift, write_calibration
-    from runbot_hw.calibration import load_calibration
+    from runbot_hw.controller.calibration import load_calibration
+    from runbot_hw.offline.calibrate import Procedure, drift, write_calibration
 
     config = load_config(resolve_file("config", args.config) if args.config else None)
     out = args.out or Path(f"{args.robot}.yaml")

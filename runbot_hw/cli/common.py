@@ -18,16 +18,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 
-from runbot_hw.config import (
-    DEFAULT_CALIBRATIONS,
-    Config,
-    load_config,
-    resolve_file,
-    shipped_file,
-)
+from runbot_hw.config.run_config import Config, load_config
+from runbot_hw.config.shipped_files import DEFAULT_CALIBRATIONS, resolve_file, shipped_file
+from runbot_hw.controller.stages.body_controller import W_RANGE
+from runbot_hw.controller.stages.internal_model import LEARNING_METHODS
 from runbot_hw.errors import ConfigError
-from runbot_hw.stages.body_controller import W_RANGE
-from runbot_hw.stages.internal_model import LEARNING_METHODS
 
 EXIT_OK = 0
 EXIT_FAULT = 1
@@ -159,7 +154,7 @@ def matching_calibration(config: Config) -> Path:
     """The config's calibration if it fits the board's kind, else the shipped one for that
     kind (when there is one; else the config's, which the daemon then refuses by name)."""
     from firmware_io.board import open_board
-    from runbot_hw.calibration import load_calibration
+    from runbot_hw.controller.calibration import load_calibration
 
     kind = open_board(config.board, rate_hz=config.rate_hz).calibration_kind
     if load_calibration(config.calibration).board == kind or kind not in DEFAULT_CALIBRATIONS:
@@ -218,7 +213,7 @@ def write_learned_im(path: Path | None, weights: Any, config: Config, what: str)
     """The learned IM as an IM file (atomically), named after the file."""
     if path is None or weights is None:
         return
-    from runbot_hw.yamlfile import write_yaml
+    from runbot_hw.yaml_files import write_yaml
 
     learned = dataclasses.replace(weights, name=path.stem)
     write_yaml(path, {**learned.as_dict(), "source": "runbot --learn-im"},
@@ -228,7 +223,7 @@ def write_learned_im(path: Path | None, weights: Any, config: Config, what: str)
 
 
 def add_live(parser: argparse.ArgumentParser) -> None:
-    """``--live [HOST:]PORT``: serve the run to Foxglove (runbot_hw.live)."""
+    """``--live [HOST:]PORT``: serve the run to Foxglove (runbot_hw.live.view)."""
     parser.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="[HOST:]PORT",
                         help="serve the run's topics live to Foxglove over its WebSocket "
                         "protocol (default 127.0.0.1:8765; only loopback unless a host is "
@@ -239,7 +234,7 @@ def start_live(text: str | None) -> Any:
     """The live view for ``--live``, or None."""
     if text is None:
         return None
-    from runbot_hw.live import LiveView, parse_address
+    from runbot_hw.live.view import LiveView, parse_address
 
     view = LiveView(parse_address(text))
     log.info(f"live view: ws://{view.address.host}:{view.port} (Foxglove: Open connection)")
@@ -259,7 +254,7 @@ def check_output(path: Path | None, what: str, *inputs: Path | None) -> None:
     created as a side effect."""
     if path is None:
         return
-    from runbot_hw.outputs import output_problem, same_file
+    from runbot_hw.output_files import output_problem, same_file
 
     for source in inputs:
         if source is not None and same_file(source, path):

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from runbot_hw.cli.common import EXIT_BOARD, EXIT_FAULT, EXIT_INPUT, log
-from runbot_hw.commands import COMMANDS, CommandRefused, from_words
+from runbot_hw.daemon.command_table import COMMANDS, CommandRefused, from_words
 from runbot_hw.errors import ConfigError, LogError
 
 
@@ -29,7 +29,7 @@ def register(sub: Any) -> None:
 
 
 def ctl_command(args: argparse.Namespace) -> int:
-    from runbot_hw.service import default_socket_path, request, status_line
+    from runbot_hw.daemon.control_socket import default_socket_path, request, status_line
 
     try:
         line = from_words(args.words)

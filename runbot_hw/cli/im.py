@@ -24,9 +24,9 @@ def register(sub: Any) -> None:
 
 
 def im_command(args: argparse.Namespace) -> int:
-    from runbot_hw.config import load_im
-    from runbot_hw.fann import load_fann, to_fann
-    from runbot_hw.yamlfile import write_yaml
+    from runbot_hw.config.run_config import load_im
+    from runbot_hw.offline.fann_files import load_fann, to_fann
+    from runbot_hw.yaml_files import write_yaml
 
     check_output(args.out, f"im {args.action}", args.source)
     if args.action == "export":

@@ -34,8 +34,8 @@ def register(sub: Any) -> None:
 
 
 def replay_command(args: argparse.Namespace) -> int:
-    from runbot_hw.config import load_im
-    from runbot_hw.replay import replay, write_csv
+    from runbot_hw.config.run_config import load_im
+    from runbot_hw.offline.replay import replay, write_csv
 
     if args.end is not None and args.end <= args.start:
         raise ConfigError(f"--end {args.end:g} must be after --start {args.start:g}")
@@ -67,15 +67,15 @@ def replay_command(args: argparse.Namespace) -> int:
         write_csv(result, args.csv, rate, (lo, hi))
         print(f"csv: {args.csv}")
     if args.plot:
-        from runbot_hw.plots import plot_replay
+        from runbot_hw.offline.plots import plot_replay
 
         logged = log.topic("/runbot/tick") if not result.identical else None
         plot_replay(result, args.plot, rate, f"{args.log.name}, w = {pipeline.w:g}"
                     + (" (dashed: as logged)" if logged else ""), logged, (lo, hi))
         print(f"plot: {args.plot}")
     if args.out:
+        from runbot_hw.daemon.assembly import pipeline_metadata
         from runbot_hw.recording.writer import Recorder
-        from runbot_hw.session import pipeline_metadata
 
         with Recorder(args.out, {**log.metadata, **pipeline_metadata(pipeline),
                                  "replay_of": str(args.log)}) as rec:

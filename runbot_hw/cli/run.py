@@ -67,8 +67,8 @@ def register(sub: Any) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from runbot_hw.daemon import run_daemon
-    from runbot_hw.service import default_socket_path
+    from runbot_hw.daemon.control_socket import default_socket_path
+    from runbot_hw.daemon.process import run_daemon
 
     config = settings(args)
     check_learn_im(args, config, "run")
@@ -94,7 +94,7 @@ def run_command(args: argparse.Namespace) -> int:
 
 def safe_off_command(args: argparse.Namespace) -> int:
     from firmware_io.board import open_board
-    from runbot_hw.calibration import load_calibration
+    from runbot_hw.controller.calibration import load_calibration
 
     config = settings(args)
     calibration = load_calibration(config.calibration)

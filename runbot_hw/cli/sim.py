@@ -60,7 +60,7 @@ def register(sub: Any) -> None:
 
 
 def sim_command(args: argparse.Namespace) -> int:
-    from runbot_hw.trial import run_trial
+    from runbot_hw.experiment.trial import run_trial
 
     config = settings(args)
     check_output(args.plot, "sim --plot")
@@ -85,9 +85,9 @@ def sim_command(args: argparse.Namespace) -> int:
     write_learned_im(args.im_out, result.im_learned, config,
                      f"track {args.track}, seed {args.seed}, {o.time_s:.1f} s")
     if args.plot:
-        from runbot_hw.plots import plot_trial
+        from runbot_hw.offline.plots import plot_trial
 
-        plot_trial(result, args.plot,
+        plot_trial(result.series, args.plot,
                    f"track {args.track}, seed {args.seed}, w = {config.w:g}: {o.verdict()}")
     if args.json:
         print(json.dumps({**o.as_dict(), "log": str(result.log) if result.log else None,

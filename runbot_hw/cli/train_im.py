@@ -7,8 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from runbot_hw.cli.common import add_out, check_output, integer, log, number, positive, seed
+from runbot_hw.controller.stages.internal_model import delays_problem
 from runbot_hw.errors import ConfigError
-from runbot_hw.stages.internal_model import delays_problem
 
 
 def register(sub: Any) -> None:
@@ -78,9 +78,9 @@ def _delays(text: str) -> tuple[int, ...]:
 
 
 def train_command(args: argparse.Namespace) -> int:
+    from runbot_hw.offline.im_training import load_dataset, slope_error, train, weights_yaml
     from runbot_hw.progress import Progress
-    from runbot_hw.train import load_dataset, slope_error, train, weights_yaml
-    from runbot_hw.yamlfile import write_yaml
+    from runbot_hw.yaml_files import write_yaml
 
     if args.delays is not None and args.arch != "tdnn":
         raise ConfigError("train-im --delays belongs to --arch tdnn")
@@ -116,7 +116,7 @@ def train_command(args: argparse.Namespace) -> int:
         print(f"slope error over the last fifth of {args.slope_log}: {error:+.3f} "
               "(the mean a_AS − a_IM that eq. (2) leans on there)")
     if args.plot:
-        from runbot_hw.plots import plot_curves
+        from runbot_hw.offline.plots import plot_curves
 
         plot_curves({args.inputs: result.curve}, args.plot, f"train-im {name}",
                     {args.inputs: result.test_curve} if result.test_curve else None)

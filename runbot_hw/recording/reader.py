@@ -37,7 +37,7 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from runbot_hw.errors import LogError
-from runbot_hw.outputs import output_problem, replacing, same_file
+from runbot_hw.output_files import output_problem, replacing, same_file
 from runbot_hw.recording.schemas import TICK_TOPIC, unflatten_metadata
 
 MAGIC = b"\x89MCAP0\r\n"

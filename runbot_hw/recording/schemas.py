@@ -11,7 +11,7 @@ import json
 from typing import Any
 
 from firmware_io.samples import JOINTS
-from runbot_hw.pipeline import TickRecord
+from runbot_hw.controller.pipeline import TickRecord
 
 TICK_TOPIC = "/runbot/tick"
 EVENT_TOPIC = "/runbot/events"

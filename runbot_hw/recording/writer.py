@@ -30,8 +30,8 @@ import orjson
 from mcap.writer import CompressionType, Writer
 
 from runbot_hw import __version__
+from runbot_hw.controller.pipeline import TickRecord
 from runbot_hw.errors import LogError
-from runbot_hw.pipeline import TickRecord
 from runbot_hw.recording.schemas import (
     EVENT_TOPIC,
     IM_TOPIC,
@@ -69,8 +69,7 @@ def reserve_space(fd: int, offset: int, length: int) -> None:
 
 
 class LogSink(Protocol):
-    """What the control loop writes a log through: :class:`Recorder` (a writer thread) or
-    :class:`~runbot_hw.recording.sink.ProcessRecorder` (a writer process)."""
+    """What the control loop writes a log through (:class:`Recorder`, or a test's double)."""
 
     path: Path
     paths: list[Path]
@@ -137,27 +136,6 @@ class Records:
                    {"tick": tick, "hidden": hidden, "output": output}, None))
 
 
-Message = tuple[str, int, int, int, Any]
-"""A message as the log holds it: (topic, log ns, publish ns, seq, JSON-ready body)."""
-
-
-def _tick_item_message(item: tuple[Any, ...]) -> Message:
-    return TICK_TOPIC, item[1], item[2], item[3], tick_message(item[3], item[4], item[5])
-
-
-def _item_message(item: tuple[Any, ...]) -> Message:
-    return item[0], item[1], item[2], item[3], item[4]
-
-
-def topic_message(topic: str) -> Callable[[tuple[Any, ...]], Message]:
-    """What turns a queued (topic, log ns, publish ns, seq, body, timing) record of
-    ``topic`` into its :data:`Message`: a tick's body becomes its message
-    (:func:`~runbot_hw.recording.schemas.tick_message`), any other is one already. Neither
-    reads a value, so the writer process compiles it per layout
-    (:meth:`~runbot_hw.recording.packing.Layout.view`)."""
-    return _tick_item_message if topic == TICK_TOPIC else _item_message
-
-
 def create_log_file(path: Path) -> BinaryIO:
     """Create (or empty) a log file, and its folder but never the folder's parents."""
     try:
@@ -182,9 +160,6 @@ class Recorder(Records):
     With ``rotate_bytes`` or ``rotate_s`` the log continues in ``<stem>-001.mcap``, ``-002``…
     once a file is that big or old; each part is a finished, self-describing file.
 
-    With ``thread=False`` there is no thread and no queue: :meth:`put_waiting` writes on the
-    calling thread (the writer process, recording.sink, which has nothing else to do).
-
     ``metadata`` maps a record name (``config``, ``calibration``, ...) to a JSON-ready value,
     stored as MCAP metadata ``{"json": ...}``; ``attachments`` maps a file name to its bytes
     (the YAML files as they were), so a log explains itself.
@@ -199,7 +174,6 @@ class Recorder(Records):
         rotate_bytes: int | None = None,
         rotate_s: float | None = None,
         taps: list[Callable[[str, bytes, int], None]] | None = None,
-        thread: bool = True,
     ) -> None:
         super().__init__(path)
         self.taps = list(taps or [])
@@ -214,10 +188,8 @@ class Recorder(Records):
         self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
         self._open_file(path)
         self._error: BaseException | None = None
-        self._thread: threading.Thread | None = None
-        if thread:
-            self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
-            self._thread.start()
+        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+        self._thread.start()
 
     def _open_file(self, path: Path) -> None:
         """Start a file: header, schemas, channels, metadata and attachments."""
@@ -292,9 +264,6 @@ class Recorder(Records):
         if self._error is not None:
             self.dropped_queue += 1
             return
-        if self._thread is None:
-            self.put_waiting(item)
-            return
         try:
             self._queue.put_nowait(item)
         except queue.Full:
@@ -312,11 +281,11 @@ class Recorder(Records):
         self.problem = f"writing the log failed: {exc}"
 
     def _write(self, item: tuple[Any, ...]) -> None:
-        """Encode and write one record, on the writer's side."""
-        self._write_message(*topic_message(item[0])(item))
-
-    def _write_message(self, topic: str, log_ns: int, pub_ns: int, seq: int, body: Any) -> None:
-        """Write one message whose body is ready for JSON (:func:`topic_message`)."""
+        """Encode and write one queued (topic, log ns, publish ns, seq, body, timing) record,
+        on the writer thread; a tick's body becomes its message here."""
+        topic, log_ns, pub_ns, seq, body = item[:5]
+        if topic == TICK_TOPIC:
+            body = tick_message(seq, body, item[5])
         if self._full and topic != EVENT_TOPIC:
             self.dropped_disk += 1
             return
@@ -326,26 +295,8 @@ class Recorder(Records):
         if self.rotate_bytes is not None or self.rotate_s is not None:
             self._maybe_rotate()
 
-    def put_waiting(self, item: tuple[Any, ...]) -> None:
-        """Queue one (topic, log ns, publish ns, seq, body, timing) record, waiting for room:
-        for a feeder with no deadline. Without a writer thread, write it now."""
-        if self._thread is None:
-            self.put_message(topic_message(item[0])(item))
-            return
-        self._put_final(item)
-
-    def put_message(self, message: Message) -> None:
-        """Write one :data:`Message` now (``thread=False``: the writer process's call). A
-        failure is kept for close() to raise, as the writer thread's are."""
-        if self._error is None:
-            try:
-                self._write_message(*message)
-            except Exception as exc:
-                self._failed(exc)
-
     def _put_final(self, item: tuple[Any, ...] | None) -> None:
         """Queue past the drop policy, without hanging if the writer thread has died."""
-        assert self._thread is not None
         while self._thread.is_alive():
             try:
                 self._queue.put(item, timeout=0.1)
@@ -358,9 +309,8 @@ class Recorder(Records):
         if self._closed:  # not self._file.closed: that is briefly true while rotating
             return
         self._closed = True
-        if self._thread is not None:
-            self._put_final(None)
-            self._thread.join()
+        self._put_final(None)
+        self._thread.join()
         if self.dropped and self._error is None:
             why = ", ".join(f"{n} {cause}" for n, cause in (
                 (self.dropped_queue, "while the writer fell behind"),

@@ -1,0 +1,130 @@
+"""The run-time commands of the daemon, one table for the control loop, the control socket and
+``runbot ctl``.
+
+A command is typed as words (``runbot ctl set w 0.05``), travels as a JSON line
+(``{"cmd": "set", "key": "w", "value": 0.05}``) and reaches the loop as a name and an argument
+(``set_w``, ``0.05``). Each conversion lives here, once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from runbot_hw.controller.stages.body_controller import W_RANGE
+
+
+class CommandRefused(ValueError):
+    """A command the loop will not apply (unknown, bad argument); nothing changed."""
+
+
+class CommandNotNow(RuntimeError):
+    """A command that is valid but not in the loop's present state (start while latched)."""
+
+
+class LoopBusy(RuntimeError):
+    """The command queue is full: the loop is not keeping up with its clients."""
+
+
+@dataclass(frozen=True)
+class Command:
+    words: str
+    """As typed after ``runbot ctl``."""
+    name: str
+    """As the loop knows it."""
+    help: str
+    value: str | None = None
+    """What the command takes: ``"number"`` (w), ``"name"`` (a gait), or nothing."""
+
+    @property
+    def key(self) -> str | None:
+        """The ``key`` of a ``set`` request."""
+        return self.words.split()[1] if self.words.startswith("set ") else None
+
+
+COMMANDS: tuple[Command, ...] = (
+    Command("status", "status", "state, fault, tick, w, gait, timing, board and log"),
+    Command("set w", "set_w", "change the UBC weight w of eq. (2) (a number in [-1, 1])",
+            "number"),
+    Command("set gait", "set_gait", "switch to another profile of the gaits file", "name"),
+    Command("start", "start", "drive again after `stop` (not while latched: reset first)"),
+    Command("stop", "stop", "stop driving: safe-off, the loop keeps its rate"),
+    Command("estop", "estop", "latch a fault at once: safe-off until reset"),
+    Command("reset", "reset", "clear a latched fault; the controller starts from rest"),
+    Command("heartbeat", "heartbeat", "nothing but proof of life (see run --heartbeat)"),
+)
+BY_WORDS = {c.words: c for c in COMMANDS}
+BY_NAME = {c.name: c for c in COMMANDS}
+REQUESTS = {"set"} | {c.words for c in COMMANDS if c.key is None}
+"""The ``cmd`` values of a JSON request."""
+
+
+def check_w(value: Any) -> float:
+    """w as a float, or :class:`CommandRefused` naming what is wrong with it."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise CommandRefused(f"w must be a number, got {value!r}")
+    try:
+        w = float(value)
+    except OverflowError:
+        raise CommandRefused(f"w is too large: {value!r}") from None
+    lo, hi = W_RANGE
+    if not (math.isfinite(w) and lo <= w <= hi):
+        raise CommandRefused(f"w must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
+    return w
+
+
+def check_argument(command: Command, value: Any) -> Any:
+    """The argument the loop gets, checked; :class:`CommandRefused` when it is not one."""
+    if command.value == "number":
+        return check_w(value)
+    if command.value == "name":
+        if not isinstance(value, str) or not value:
+            raise CommandRefused(f"{command.words} needs a profile name, got {value!r}")
+        return value
+    return None
+
+
+def from_words(words: list[str]) -> dict[str, Any]:
+    """``runbot ctl`` words to a JSON request; :class:`CommandRefused` with the usage."""
+    for command in COMMANDS:
+        head = command.words.split()
+        if words[:len(head)] != head:
+            continue
+        rest = words[len(head):]
+        if command.value is None:
+            if rest:
+                break
+            return {"cmd": command.words}
+        if len(rest) != 1:
+            raise CommandRefused(f"usage: runbot ctl {command.words} "
+                                 f"{'VALUE' if command.value == 'number' else 'NAME'}")
+        value: Any = rest[0]
+        if command.value == "number":
+            try:
+                value = float(value)
+            except ValueError:
+                raise CommandRefused(f"{command.words}: {value!r} is not a number") from None
+        return {"cmd": "set", "key": command.key, "value": value}
+    raise CommandRefused(f"unknown control command {' '.join(words)!r}; commands: "
+                         + ", ".join(c.words for c in COMMANDS))
+
+
+def from_request(request: Any) -> tuple[str, Any]:
+    """A decoded JSON request to (loop name, checked argument); :class:`CommandRefused`."""
+    if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
+        raise CommandRefused('expected an object like {"cmd": "status"}')
+    cmd = request["cmd"]
+    if cmd not in REQUESTS:
+        raise CommandRefused(f"unknown command {cmd!r}; commands: {', '.join(sorted(REQUESTS))}")
+    if cmd != "set":
+        return BY_WORDS[cmd].name, None
+    key = request.get("key")
+    command = BY_WORDS.get(f"set {key}") if isinstance(key, str) else None
+    if command is None:
+        keys = ", ".join(c.key for c in COMMANDS if c.key)
+        raise CommandRefused(f"set: unknown key {key!r}; keys: {keys}")
+    try:
+        return command.name, check_argument(command, request.get("value"))
+    except CommandRefused as exc:
+        raise CommandRefused(f"{command.words}: {exc}") from None

@@ -1,0 +1,148 @@
+"""The live view's server process: serves the log's topics to Foxglove with ``foxglove-sdk``.
+
+It runs apart from the daemon (started by :class:`runbot_hw.live.view.LiveView`) so that the SDK's
+threads, its per-client queues and the Python logging its Rust core calls back into never
+take the daemon's interpreter lock. It reads one message per packet from a ``SOCK_SEQPACKET``
+socket (:data:`HEADER`, then the encoded bytes), and sends back small JSON status packets: the
+first says ``ready`` (with the port) or ``error``; later ones count subscriptions, messages
+published and each time a client's outbox overflowed. It ends when the daemon closes its end.
+
+    python -m runbot_hw.live.server FD HOST PORT NAME
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import signal
+import socket
+import struct
+import sys
+import threading
+from typing import Any
+
+from runbot_hw.recording.schemas import TOPIC_SCHEMAS
+
+HEADER = struct.Struct("<BQ")
+"""Topic index into :data:`TOPICS`, log time in integer nanoseconds."""
+TOPICS = tuple(TOPIC_SCHEMAS)
+MAX_PACKET = 1 << 20
+BACKLOG = 1024
+"""Messages the SDK keeps per client; past that a slow client loses messages."""
+STATUS_PERIOD_S = 0.25
+OVERFLOW_LOGGER = "foxglove.websocket.connected_client.send_lossy"
+"""The SDK logs here (at INFO) when a client's outbox is full and it starts dropping."""
+
+
+class _Counters(logging.Handler):
+    """What the status packets report: messages published, messages that failed, and the
+    SDK's outbox-full reports (counted from its log; it names no counts of its own)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.overflows = 0
+        self.published = 0
+        self.errors = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if "full" in record.getMessage():
+            self.overflows += 1
+
+
+def _listener(changed: threading.Event) -> Any:
+    from foxglove.websocket import ServerListener
+
+    class Clients(ServerListener):
+        def __init__(self) -> None:
+            self.lock = threading.Lock()
+            self.subscriptions = 0
+
+        def on_subscribe(self, client: Any, channel: Any) -> None:
+            with self.lock:
+                self.subscriptions += 1
+            changed.set()
+
+        def on_unsubscribe(self, client: Any, channel: Any) -> None:
+            with self.lock:
+                self.subscriptions = max(0, self.subscriptions - 1)
+            changed.set()
+
+    return Clients()
+
+
+def _send(sock: socket.socket, message: dict[str, Any]) -> None:
+    with contextlib.suppress(OSError):  # the daemon is not reading just now, or has gone
+        sock.send(json.dumps(message).encode(), socket.MSG_DONTWAIT)
+
+
+def serve(sock: socket.socket, host: str, port: int, name: str) -> int:
+    """Serve until the daemon closes its end of ``sock``."""
+    printed = logging.StreamHandler()
+    printed.setLevel(logging.WARNING)
+    printed.setFormatter(logging.Formatter("runbot live view: %(message)s"))
+    logging.getLogger().addHandler(printed)
+    counters = _Counters()
+    logging.getLogger(OVERFLOW_LOGGER).addHandler(counters)
+    logging.getLogger("foxglove").setLevel(logging.INFO)
+    try:
+        import foxglove
+
+        foxglove.set_log_level("INFO")
+        context = foxglove.Context()
+        changed = threading.Event()
+        clients = _listener(changed)
+        channels = [
+            foxglove.Channel(topic, message_encoding="json", context=context,
+                             schema=foxglove.Schema(name=TOPIC_SCHEMAS[topic]["title"],
+                                                    encoding="jsonschema",
+                                                    data=json.dumps(TOPIC_SCHEMAS[topic])
+                                                    .encode()))
+            for topic in TOPICS]
+        server = foxglove.start_server(name=name, host=host, port=port, context=context,
+                                       server_listener=clients, message_backlog_size=BACKLOG)
+    except Exception as exc:  # ImportError, or the SDK's own error for a taken address
+        _send(sock, {"error": str(exc) or type(exc).__name__})
+        return 1
+    _send(sock, {"ready": server.port})
+    done = threading.Event()
+
+    def report() -> None:
+        while not done.is_set():
+            changed.wait(STATUS_PERIOD_S)
+            changed.clear()
+            _send(sock, {"subscriptions": clients.subscriptions,
+                         "published": counters.published, "errors": counters.errors,
+                         "client_overflows": counters.overflows})
+
+    reporter = threading.Thread(target=report, name="live-status", daemon=True)
+    reporter.start()
+    try:
+        while packet := sock.recv(MAX_PACKET):
+            try:
+                index, log_ns = HEADER.unpack_from(packet)
+                channels[index].log(packet[HEADER.size:], log_time=log_ns)
+                counters.published += 1
+            except Exception:  # a bad packet or an SDK error loses that message only
+                counters.errors += 1
+    except OSError:
+        pass
+    finally:
+        done.set()
+        changed.set()
+        reporter.join(1)
+        server.stop()
+        for channel in channels:
+            channel.close()
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    for number in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(number, signal.SIG_IGN)  # the daemon ends us by closing the socket
+    fd, host, port, name = argv
+    return serve(socket.socket(fileno=int(fd)), host, int(port), name)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
