@@ -15,30 +15,8 @@ advances the physics by one control period as fast as the CPU allows (lockstep).
 angle from a track position on, overriding the controller, as a person holding it would (the
 paper's fixed-lean trials).
 
-Physical parameters the fit moves (``runbot experiment fit``; firmware_io/sim/README.md cites
-each): ``accel_bw_hz`` is the accelerometer's output filter (an ADXL335's bandwidth, set by its
-capacitor: 5 µF / C), a first-order low-pass applied at every physics step (default 5 Hz, a 1 µF
-capacitor; ``None`` in code is the ideal sensor sampled at the tick); ``pitch_damping`` is the
-boom's friction against the trunk's pitch in N·m·s (default 0, a free bearing);
-``trunk_com_x_m`` moves the trunk's centre of mass forward of the hip axis (default 0.0215 m,
-runbot.xml), which sets how far the walking trunk leans back, and ``trunk_com_z_m`` its height
-above the hip axis (default runbot.xml's −0.0041 m), which sets how much of the trunk's
-weight pitching back moves behind the hip; ``hip_gear_nm`` and
-``hip_damping_nms`` are the hip motors' stall torque and back-EMF damping (defaults 1.3 and
-0.15, runbot.xml: no-load speed = their ratio); ``boom_mass_kg`` is the boom's effective mass
-at the robot (its moment of inertia about the post / 1 m², on the forward and the vertical
-slide; default runbot.xml's 0.03 kg forward, none vertical) and ``boom_drag_nsm`` a viscous
-drag against the forward travel (its bearing and the cable, N·s/m; default 0);
-``ubc_lever_m`` is the UBC's lever, pivot to mass (default runbot.xml's 0.032 m), with the
-trunk's centre of mass moved so the robot balances at the UBC's zero as before;
-``foot_radius_m`` is each foot's sphere (default runbot.xml's 0.04 m), its sole kept where
-it is on the shank, so the legs keep their length; ``boom_load_kg`` is the boom's weight
-resting on the robot at the hip axis (default 0: a balanced boom); ``accel_height_m`` is the
-accelerometer's height above the hip axis on the trunk (default runbot.xml's 0.01 m);
-``foot_friction`` is the sliding friction coefficient between sole and floor (default
-runbot.xml's 1; the feet's contact takes it over the floor's); ``trunk_inertia_kgm2`` is the
-trunk's moment of inertia in pitch about its centre of mass (default runbot.xml's 2.8e-4,
-a solid box of its size).
+Physical parameters (:class:`~firmware_io.sim.physics.Physics`: each one's unit, range and
+source) are options by their names, e.g. ``hip_gear_nm=1.1``; unnamed ones are robot 0's.
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -60,6 +38,7 @@ from firmware_io.errors import BoardConfigError
 from firmware_io.samples import JOINTS, RawCommand, RawSample
 from firmware_io.sim import tracks
 from firmware_io.sim.hidden import AD_LSB_V, MID_DEG, HiddenRobot
+from firmware_io.sim.physics import NAMES, PARAMETERS, ROBOT0, Physics
 from firmware_io.sim.tracks import HERE, TRACK_NAMES, Ground, lay_ground, scene_mjcf
 
 MOTOR_V_MAX = 4.8
@@ -83,26 +62,6 @@ JIG_HEIGHT_M = 0.40
 Lowering ``jig_height_m`` to 0.23 puts both feet on the ground (for the foot switches);
 ``jig_pitch_deg`` tilts it (positive: front down), for the accelerometer's scale."""
 """The robot is let go with a small forward push, as the experimenter does."""
-
-
-PHYSICS_RANGES = {
-    "accel_bw_hz": (0.01, 1600.0, "Hz"), "pitch_damping": (0.0, 1.0, "N·m·s"),
-    "trunk_com_x_m": (-0.02, 0.06, "m"), "hip_gear_nm": (0.2, 1.5, "N·m"),
-    "hip_damping_nms": (0.01, 0.3, "N·m·s"), "boom_mass_kg": (0.0, 1.0, "kg"),
-    "boom_drag_nsm": (0.0, 2.0, "N·s/m"), "ubc_lever_m": (0.01, 0.1, "m"),
-    "foot_radius_m": (0.005, 0.06, "m"), "boom_load_kg": (0.0, 1.0, "kg"),
-    "accel_height_m": (-0.02, 0.1, "m"), "trunk_com_z_m": (-0.05, 0.1, "m"),
-    "foot_friction": (0.05, 2.0, "–"), "trunk_inertia_kgm2": (1e-5, 5e-3, "kg·m²"),
-}
-"""What the board accepts of each physical parameter, by URL or directly (the fit's own,
-physically chosen ranges are narrower: runbot_research/fit.py)."""
-
-
-ACCEL_BW_HZ = 5.0
-"""The accelerometer's output filter by default (fitted to the paper, firmware_io/sim/README.md)."""
-PHYSICS_DEFAULTS: dict[str, float] = {"accel_bw_hz": ACCEL_BW_HZ, "pitch_damping": 0.0,
-                                      "boom_drag_nsm": 0.0, "boom_load_kg": 0.0}
-"""The physical parameters whose default is not the model's own (None: runbot.xml's)."""
 
 
 CHANNELS = (*JOINTS, "lfoot", "rfoot", "accel")
@@ -158,23 +117,12 @@ class SimBoard(Board):
         lean_from_m: float = 0.0,
         jig: bool = False,
         slope: float | None = None,
-        accel_bw_hz: float | None = ACCEL_BW_HZ,
-        pitch_damping: float = 0.0,
-        trunk_com_x_m: float | None = None,
-        hip_gear_nm: float | None = None,
-        hip_damping_nms: float | None = None,
-        boom_mass_kg: float | None = None,
-        boom_drag_nsm: float = 0.0,
-        ubc_lever_m: float | None = None,
-        foot_radius_m: float | None = None,
-        boom_load_kg: float = 0.0,
-        accel_height_m: float | None = None,
-        trunk_com_z_m: float | None = None,
-        foot_friction: float | None = None,
-        trunk_inertia_kgm2: float | None = None,
+        physics: Physics = ROBOT0,
         **base: Any,
     ) -> None:
+        named = {k: base.pop(k) for k in list(base) if k in PARAMETERS}
         super().__init__(**base)
+        self.physics = physics.with_values(named) if named else physics
         if str(track) not in (*TRACK_NAMES, tracks.RAMP):
             raise BoardConfigError(
                 f"sim:// track {track!r} is unknown; tracks: {', '.join(TRACK_NAMES)}, "
@@ -193,31 +141,6 @@ class SimBoard(Board):
         self.lean_deg = lean_deg
         self.lean_from_m = lean_from_m
         self.hidden = HiddenRobot.draw(robot)
-        physics = {"accel_bw_hz": accel_bw_hz, "pitch_damping": pitch_damping,
-                   "trunk_com_x_m": trunk_com_x_m, "hip_gear_nm": hip_gear_nm,
-                   "hip_damping_nms": hip_damping_nms, "boom_mass_kg": boom_mass_kg,
-                   "boom_drag_nsm": boom_drag_nsm, "ubc_lever_m": ubc_lever_m,
-                   "foot_radius_m": foot_radius_m, "boom_load_kg": boom_load_kg,
-                   "accel_height_m": accel_height_m, "trunk_com_z_m": trunk_com_z_m,
-                   "foot_friction": foot_friction, "trunk_inertia_kgm2": trunk_inertia_kgm2}
-        for name, value in physics.items():
-            lo, hi, unit = PHYSICS_RANGES[name]
-            if value is not None and not lo <= value <= hi:
-                raise BoardConfigError(f"sim:// {name}={value} is outside {lo:g}–{hi:g} {unit}")
-        self.accel_bw_hz = accel_bw_hz
-        self.pitch_damping = pitch_damping
-        self.trunk_com_x_m = trunk_com_x_m
-        self.hip_gear_nm = hip_gear_nm
-        self.hip_damping_nms = hip_damping_nms
-        self.boom_mass_kg = boom_mass_kg
-        self.boom_drag_nsm = boom_drag_nsm
-        self.ubc_lever_m = ubc_lever_m
-        self.foot_radius_m = foot_radius_m
-        self.boom_load_kg = boom_load_kg
-        self.accel_height_m = accel_height_m
-        self.trunk_com_z_m = trunk_com_z_m
-        self.foot_friction = foot_friction
-        self.trunk_inertia_kgm2 = trunk_inertia_kgm2
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -229,7 +152,7 @@ class SimBoard(Board):
         cls, location: str, options: Mapping[str, str], overrides: Mapping[str, Any]
     ) -> Board:
         allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "jig",
-                   "lean_deg", "lean_from_m", "slope", *PHYSICS_RANGES}
+                   "lean_deg", "lean_from_m", "slope", *NAMES}
         check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
@@ -242,17 +165,17 @@ class SimBoard(Board):
             "lean_from_m": option(options, "lean_from_m", float, 0.0, 0.0, 1000.0),
             "jig": option(options, "jig", flag, False),
             "slope": option(options, "slope", float, None, *tracks.RAMP_SLOPE_DEG),
-            **{name: option(options, name, float, PHYSICS_DEFAULTS.get(name), lo, hi)
-               for name, (lo, hi, _unit) in PHYSICS_RANGES.items()},
         }
+        physics = {name: option(options, name, float, None, p.lo, p.hi)
+                   for name, p in PARAMETERS.items() if name in options}
+        kwargs["physics"] = ROBOT0.with_values(physics)
         kwargs.update(overrides)
         return cls(**kwargs)
 
     # -- set-up -------------------------------------------------------------------------
 
     def _open(self) -> None:
-        rng = np.random.default_rng([self.seed, 0x5349])
-        self._rng = rng
+        self._rng = np.random.default_rng([self.seed, 0x5349])
         self.ground: Ground = lay_ground(self.track, ROUGHNESS_M * self.irregularity,
                                          self.seed)
         xml = scene_mjcf(self.track, ROUGHNESS_M * self.irregularity, self.seed)
@@ -267,40 +190,54 @@ class SimBoard(Board):
         self._touch_adr = (int(m.sensor("lfoot").adr[0]), int(m.sensor("rfoot").adr[0]))
         self._foot_geoms = (m.geom("lfoot").id, m.geom("rfoot").id)
         self._act = {n: m.actuator(n).id for n in (*JOINTS, "ubc")}
-        m.dof_damping[self._vadr["pitch"]] = self.pitch_damping
-        if self.trunk_com_x_m is not None:
-            m.body_ipos[m.body("trunk").id][0] = self.trunk_com_x_m
-        if self.trunk_com_z_m is not None:
-            m.body_ipos[m.body("trunk").id][2] = self.trunk_com_z_m
-        if self.trunk_inertia_kgm2 is not None:  # about its centre of mass, the pitch axis
-            m.body_inertia[m.body("trunk").id][1] = self.trunk_inertia_kgm2
-        if self.ubc_lever_m is not None:
-            self._set_ubc_lever(m, self.ubc_lever_m)
-        if self.foot_radius_m is not None:
-            self._set_foot_radius(m, self.foot_radius_m)
-        if self.accel_height_m is not None:
-            m.site_pos[m.site("accel").id][2] = self.accel_height_m
-        if self.foot_friction is not None:
-            for g in self._foot_geoms:  # the foot's priority makes its friction the contact's
-                m.geom_friction[g][0] = self.foot_friction
-                m.geom_priority[g] = 1
-        for hip in ("lhip", "rhip"):
-            if self.hip_gear_nm is not None:
-                m.actuator_gear[m.actuator(hip).id][0] = self.hip_gear_nm
-            if self.hip_damping_nms is not None:
-                m.dof_damping[m.joint(hip).dofadr[0]] = self.hip_damping_nms
-        if self.boom_mass_kg is not None:  # the boom pivots at its post in yaw and elevation
-            m.dof_armature[self._vadr["rootx"]] = m.dof_armature[self._vadr["rootz"]] = \
-                self.boom_mass_kg
-        m.dof_damping[self._vadr["rootx"]] = self.boom_drag_nsm
+        self._apply_physics(m)
         mujoco.mj_setConst(m, d)  # the constraint solver's scales, from the edited masses
+        self._place_start(m, d)
+        mujoco.mj_forward(m, d)
+        self._start_state(m, d)
+
+    def _apply_physics(self, m: mujoco.MjModel) -> None:
+        """Edit the compiled model where this robot's physics differ from robot 0's (which is
+        runbot.xml's): robot 0 runs on the model exactly as compiled."""
+        changed = self.physics.changed()
+        trunk = m.body("trunk").id
+        edits = {
+            "pitch_damping": lambda v: m.dof_damping.__setitem__(self._vadr["pitch"], v),
+            "trunk_com_x_m": lambda v: m.body_ipos[trunk].__setitem__(0, v),
+            "trunk_com_z_m": lambda v: m.body_ipos[trunk].__setitem__(2, v),
+            "trunk_inertia_kgm2": lambda v: m.body_inertia[trunk].__setitem__(1, v),
+            "ubc_lever_m": lambda v: self._set_ubc_lever(m, v),
+            "foot_radius_m": lambda v: self._set_foot_radius(m, v),
+            "accel_height_m": lambda v: m.site_pos[m.site("accel").id].__setitem__(2, v),
+            "foot_friction": lambda v: self._set_foot_friction(m, v),
+            "boom_mass_kg": lambda v: m.dof_armature.__setitem__(self._vadr["rootx"], v),
+            "boom_lift_mass_kg": lambda v: m.dof_armature.__setitem__(self._vadr["rootz"], v),
+            "boom_drag_nsm": lambda v: m.dof_damping.__setitem__(self._vadr["rootx"], v),
+        }
+        for name, edit in edits.items():  # in this order: the lever moves the trunk's mass
+            if name in changed:
+                edit(changed[name])
+        for joint, kind in (("lhip", "hip"), ("rhip", "hip"), ("lknee", "knee"),
+                            ("rknee", "knee")):
+            if f"{kind}_gear_nm" in changed:
+                m.actuator_gear[m.actuator(joint).id][0] = changed[f"{kind}_gear_nm"]
+            if f"{kind}_damping_nms" in changed:
+                m.dof_damping[m.joint(joint).dofadr[0]] = changed[f"{kind}_damping_nms"]
+
+    def _set_foot_friction(self, m: mujoco.MjModel, friction: float) -> None:
+        for g in self._foot_geoms:  # the foot's priority makes its friction the contact's
+            m.geom_friction[g][0] = friction
+            m.geom_priority[g] = 1
+
+    def _place_start(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """The seeded start pose, feet on the ground (or the trunk held in the jig)."""
+        rng, q = self._rng, self._qadr
         start = {"lhip": 95.0, "lknee": 175.0, "rhip": 82.0, "rknee": 175.0}
         for j in JOINTS:
             start[j] += float(rng.normal(0.0, 1.5))
         start["lknee"] = min(start["lknee"], 179.0)
         start["rknee"] = min(start["rknee"], 179.0)
         ubc0 = UBC_ZERO_DEG + float(rng.normal(0.0, 3.0))
-        q = self._qadr
         d.qpos[q["rootx"]] = START_X_M
         for j in ("lhip", "rhip"):
             d.qpos[q[j]] = math.radians(start[j] - 90.0)
@@ -324,12 +261,14 @@ class SimBoard(Board):
             d.qvel[self._vadr["rootx"]] = START_SPEED_MPS * (1.0 + 0.2 * float(rng.normal()))
             # the boom's weight where it holds the trunk, the hip axis: on the vertical slide
             # alone (rootz is a world-z slide whose point is that axis), constant, so set once
-            d.qfrc_applied[self._vadr["rootz"]] = self.boom_load_kg * m.opt.gravity[2]
-        mujoco.mj_forward(m, d)
+            d.qfrc_applied[self._vadr["rootz"]] = self.physics.boom_load_kg * m.opt.gravity[2]
+
+    def _start_state(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """The board's own state at the start: sensor filter, hidden electronics, counters."""
         self._accel = float(d.sensordata[self._accel_adr])
-        self._accel_k = (0.0 if self.accel_bw_hz is None else
-                         1.0 - math.exp(-2.0 * math.pi * self.accel_bw_hz * m.opt.timestep))
-        self._joint_q = tuple(q[j] for j in JOINTS)
+        self._accel_k = 1.0 - math.exp(-2.0 * math.pi * self.physics.accel_bw_hz
+                                       * m.opt.timestep)
+        self._joint_q = tuple(self._qadr[j] for j in JOINTS)
         self._motors = [(j, self._act[j], self.hidden.motor_sign[j], self.hidden.motor_strength[j])
                         for j in JOINTS]
         self._pot_gain = [self.hidden.pot_gain_v_per_deg[j] for j in JOINTS]
@@ -377,7 +316,7 @@ class SimBoard(Board):
             **super().describe(), "track": self.track.name, "seed": self.seed,
             "robot": self.robot_id, "noise": self.noise, "irregularity": self.irregularity,
             "lean_deg": self.lean_deg, "lean_from_m": self.lean_from_m,
-            **{name: getattr(self, name) for name in PHYSICS_RANGES},
+            **self.physics.as_dict(),
         }
 
     # -- board side -----------------------------------------------------------------------

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_io.robot import V_AS_AT_REST, V_AS_PER_MS2
-from firmware_io.sim.board import ACCEL_BW_HZ
+from firmware_io.sim.physics import PARAMETERS as PHYSICS
 from runbot_hw.errors import ConfigError, RunbotError
 from runbot_hw.experiment.executors import Executor
 from runbot_hw.experiment.paper import EXP2_SETTINGS, exp1, exp2, walk_results
@@ -60,68 +60,37 @@ class Parameter:
     unit: str
     lo: float
     hi: float
-    default: float | None
+    default: float
     where: str
     """``board``: a ``sim://`` option; ``calibration``: the accelerometer chain's scale."""
     source: str
 
 
-PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
-    Parameter("accel_bw_hz", "Hz", 0.5, 1600.0, ACCEL_BW_HZ, "board",
-              "ADXL335 datasheet: output bandwidth 5 µF / C_X (0.5–1600 Hz); 1600 is "
-              "nearly the ideal sensor at the 1 kHz physics step"),
-    Parameter("pitch_damping", "N·m·s", 0.0, 0.05, 0.0, "board",
-              "boom bearing friction on the trunk's pitch; not found for the real boom "
-              "(runbot-robot.md §6b), lpzrobots models it free"),
-    Parameter("trunk_com_x_m", "m", -0.02, 0.06, None, "board",
-              "the trunk's centre of mass forward of the hip axis; runbot.xml's 0.0215 m "
-              "(fitted with the 3.2 cm lever, firmware_io/sim/README.md), the real robot's is "
-              "not published; none = the model's"),
-    Parameter("trunk_com_z_m", "m", -0.02, 0.05, None, "board",
-              "the trunk's centre of mass above the hip axis: runbot.xml's −0.0041 m ([6a]; "
-              "the hip servos sit on the axis, the electronics and the boom's clamp above it), "
-              "the real robot's is not published; higher, a trunk pitching back moves more of "
-              "its weight behind the hip; none = the model's"),
-    Parameter("hip_gear_nm", "N·m", 0.2, 1.5, None, "board",
-              "the hip motors' stall torque; [6a] 0.4, the model 1.3 (fitted, "
-              "firmware_io/sim/README.md); the real servo's is not published; none = the "
-              "model's"),
-    Parameter("hip_damping_nms", "N·m·s", 0.01, 0.3, None, "board",
-              "the hip motors' back-EMF damping: no-load speed = stall torque / damping, "
-              "RunBot II's model 5.8 rad/s (runbot-robot.md §1.4); none = the model's 0.15"),
-    Parameter("boom_mass_kg", "kg", 0.03, 0.4, None, "board",
-              "the boom's effective mass at the robot, I/(1 m)², in travel and height: a "
-              "uniform 1 m arm of mass m gives m/3 (lpzrobots' 0.2 kg arm: 0.067 kg), a "
-              "counterweight and cable add; the real boom's is not published; none = the "
-              "model's 0.03 kg in travel"),
-    Parameter("boom_drag_nsm", "N·s/m", 0.0, 0.5, 0.0, "board",
-              "viscous drag against the robot's travel: the boom's bearing and the cable "
-              "bundle it drags; not published, lpzrobots models it free"),
-    Parameter("ubc_lever_m", "m", 0.02, 0.08, None, "board",
-              "the UBC's lever, pivot to the 98 g mass, with the robot balanced as before at "
-              "the UBC's zero; [6a]'s 6 cm, the model's 3.2 cm (fitted), the real one is not "
-              "published; it sets how much "
-              "each degree of lean moves the trunk, so the lean a slope needs (Exp. 2); none "
-              "= the model's"),
-    Parameter("foot_radius_m", "m", 0.015, 0.05, None, "board",
-              "each foot's sphere, its sole kept where it is: [6a]'s 4 cm (5–6 cm fell "
-              "forward there), the paper's 'small curved feet' are not measured; smaller "
-              "feet walk slower and climb less; none = the model's"),
-    Parameter("boom_load_kg", "kg", 0.0, 0.2, 0.0, "board",
-              "the boom's weight resting on the robot at the hip axis: half a uniform arm's "
-              "without a counterweight (lpzrobots RunBot II's 0.2 kg arm on a free joint: "
-              "0.1 kg); the real boom's balance is not published; 0 = fully balanced"),
-    Parameter("accel_height_m", "m", 0.0, 0.05, None, "board",
-              "the accelerometer's height above the hip axis on the trunk: 'on top of the "
-              "right hip joint' [paper], on the servo's case; the model's 1 cm ([6a]); the "
-              "real one is not published; none = the model's"),
-    Parameter("v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, V_AS_PER_MS2, "calibration",
-              "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
-              "(runbot-robot.md §6b), the real scale is not published"),
-    Parameter("v_as_at_rest", "V", -0.5, 1.5, V_AS_AT_REST, "calibration",
-              "the chain's V_AS at 0 m/s² (its offset); the walking trunk leans back, so "
-              "the level walk's mean sits above it; the real offset is not published"),
-)}
+SEARCH_RANGES: dict[str, tuple[float, float]] = {
+    "accel_bw_hz": (0.5, 1600.0), "pitch_damping": (0.0, 0.05),
+    "trunk_com_x_m": (-0.02, 0.06), "trunk_com_z_m": (-0.02, 0.05),
+    "hip_gear_nm": (0.2, 1.5), "hip_damping_nms": (0.01, 0.3),
+    "boom_mass_kg": (0.03, 0.4), "boom_drag_nsm": (0.0, 0.5), "ubc_lever_m": (0.02, 0.08),
+    "foot_radius_m": (0.015, 0.05), "boom_load_kg": (0.0, 0.2), "accel_height_m": (0.0, 0.05),
+}
+"""The physical parameters the fit may move, within these physically chosen bounds (narrower
+than what the board accepts); unit, robot 0's value and source are the dataclass's."""
+BOTH_SLIDES = {"boom_mass_kg": "boom_lift_mass_kg"}
+"""A fitted boom mass acts on the robot's travel and its height alike."""
+
+PARAMETERS: dict[str, Parameter] = {
+    **{name: Parameter(name, PHYSICS[name].unit, lo, hi, PHYSICS[name].default, "board",
+                       PHYSICS[name].source)
+       for name, (lo, hi) in SEARCH_RANGES.items()},
+    "v_as_per_ms2": Parameter(
+        "v_as_per_ms2", "V/(m/s²)", 0.02, 0.4, V_AS_PER_MS2, "calibration",
+        "the chain's scale into eq. (3); eq. (3) is graded for V_AS 0.28–1.05 V "
+        "(docs/robot.md §6b), the real scale is not published"),
+    "v_as_at_rest": Parameter(
+        "v_as_at_rest", "V", -0.5, 1.5, V_AS_AT_REST, "calibration",
+        "the chain's V_AS at 0 m/s² (its offset); the walking trunk leans back, so "
+        "the level walk's mean sits above it; the real offset is not published"),
+}
 
 PAPER_EXP1: dict[tuple[str, float], float] = {
     ("1", 0.0): 0.0, ("1", 0.025): 0.20, ("1", 0.05): 0.90, ("1", 0.075): 0.625,
@@ -165,10 +134,9 @@ class FitSettings:
     section); w = 0 trials are short, since the robot falls on the slope."""
 
 
-def parse_grid(text: str) -> list[dict[str, float | None]]:
-    """``name=v1,v2;name=v3`` → every combination; ``none`` where a parameter allows it
-    (``hip_gear_nm=none``: the model's own). Unnamed parameters keep their defaults."""
-    axes: dict[str, list[float | None]] = {}
+def parse_grid(text: str) -> list[dict[str, float]]:
+    """``name=v1,v2;name=v3`` → every combination. Unnamed parameters keep robot 0's."""
+    axes: dict[str, list[float]] = {}
     for part in filter(None, (p.strip() for p in text.split(";"))):
         name, sep, values = part.partition("=")
         name = name.strip()
@@ -181,9 +149,6 @@ def parse_grid(text: str) -> list[dict[str, float | None]]:
         axes[name] = []
         for item in values.split(","):
             item = item.strip()
-            if item.lower() == "none" and p.default is None:
-                axes[name].append(None)
-                continue
             try:
                 value = float(item)
             except ValueError:
@@ -197,10 +162,9 @@ def parse_grid(text: str) -> list[dict[str, float | None]]:
             for combo in itertools.product(*(axes[n] for n in names))]
 
 
-def key_of(params: Mapping[str, float | None]) -> str:
+def key_of(params: Mapping[str, float]) -> str:
     """A candidate's identity in fit.jsonl and its folder name."""
-    return "_".join(f"{n}-{'none' if params.get(n) is None else f'{params[n]:g}'}"
-                    for n in PARAMETERS)
+    return "_".join(f"{n}-{params[n]:g}" for n in PARAMETERS)
 
 
 def loss_terms(m: Mapping[str, Any]) -> dict[str, float]:
@@ -240,12 +204,14 @@ def loss_terms(m: Mapping[str, Any]) -> dict[str, float]:
     }
 
 
-def _board_options(params: Mapping[str, float | None]) -> tuple[tuple[str, Any], ...]:
-    return tuple((n, v) for n, v in params.items()
-                 if PARAMETERS[n].where == "board" and v is not None)
+def _board_options(params: Mapping[str, float]) -> tuple[tuple[str, Any], ...]:
+    """The ``sim://`` options of a candidate: the physical parameters it moves from robot 0."""
+    moved = [(n, v) for n, v in params.items()
+             if PARAMETERS[n].where == "board" and v != PARAMETERS[n].default]
+    return tuple(moved + [(BOTH_SLIDES[n], v) for n, v in moved if n in BOTH_SLIDES])
 
 
-def calibration_file(params: Mapping[str, float | None], folder: Path) -> Path:
+def calibration_file(params: Mapping[str, float], folder: Path) -> Path:
     from firmware_io.sim.hidden import HiddenRobot, calibration_data
     from runbot_hw.yaml_files import write_yaml
 
@@ -258,7 +224,7 @@ def calibration_file(params: Mapping[str, float | None], folder: Path) -> Path:
     return path
 
 
-def score(params: Mapping[str, float | None], settings: FitSettings, folder: Path,
+def score(params: Mapping[str, float], settings: FitSettings, folder: Path,
           executor: Executor,
           progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Measure one candidate (walks, Fig. 4, Exp. 1, Exp. 2) and score it."""
@@ -344,7 +310,7 @@ def read_journal(journal: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def fit(candidates: Sequence[Mapping[str, float | None]], settings: FitSettings, out: Path,
+def fit(candidates: Sequence[Mapping[str, float]], settings: FitSettings, out: Path,
         executor: Executor, progress: Callable[[str, int, int], None] | None = None,
         on_result: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Score every candidate not yet in ``out/fit.jsonl`` (same settings); all rows, best

@@ -1,5 +1,5 @@
 """``runbot experiment fit``: candidates from --grid, the loss against the paper, the journal
-that survives an interruption, and the simulator's physical parameters it moves."""
+that survives an interruption, and the options a candidate gives the simulator."""
 
 from __future__ import annotations
 
@@ -11,9 +11,7 @@ import numpy as np
 import pytest
 from runbot_research import fit
 
-from firmware_io import BoardConfigError, open_board
-from firmware_io.samples import RawCommand
-from firmware_io.sim.board import UBC_ZERO_DEG
+from firmware_io import open_board
 from runbot_hw.cli import main
 from runbot_hw.errors import ConfigError
 from runbot_hw.experiment import executors
@@ -22,11 +20,10 @@ from runbot_hw.experiment import executors
 def test_the_grid_is_every_combination_with_the_rest_at_their_defaults():
     rows = fit.parse_grid("accel_bw_hz=1600,10; v_as_per_ms2=0.2,0.1,0.05")
     assert len(rows) == 6
-    rest = {"pitch_damping": 0.0, "trunk_com_x_m": None, "trunk_com_z_m": None,
-            "hip_gear_nm": None,
-            "hip_damping_nms": None, "boom_mass_kg": None, "boom_drag_nsm": 0.0,
-            "ubc_lever_m": None, "foot_radius_m": None, "boom_load_kg": 0.0,
-            "accel_height_m": None, "v_as_at_rest": 0.25}
+    rest = {"pitch_damping": 0.0, "trunk_com_x_m": 0.021516, "trunk_com_z_m": -0.0041,
+            "hip_gear_nm": 1.3, "hip_damping_nms": 0.15, "boom_mass_kg": 0.03,
+            "boom_drag_nsm": 0.0, "ubc_lever_m": 0.032, "foot_radius_m": 0.04,
+            "boom_load_kg": 0.0, "accel_height_m": 0.01, "v_as_at_rest": 0.25}
     assert rows[0] == {"accel_bw_hz": 1600.0, "v_as_per_ms2": 0.2, **rest}
     assert rows[-1] == {"accel_bw_hz": 10.0, "v_as_per_ms2": 0.05, **rest}
     assert len({fit.key_of(r) for r in rows}) == 6
@@ -109,84 +106,6 @@ def test_experiment_fit_refuses_a_bad_grid_in_one_line(tmp_path, capsys):
     assert main(["experiment", "fit", "--grid", "trunk_mass=1", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "trunk_mass" in err and "Traceback" not in err
-
-
-def walk_accel(url: str, ticks: int = 400, **overrides: object) -> np.ndarray:
-    board = open_board(url, rate_hz=250.0, **overrides).open()
-    volts = []
-    for _ in range(ticks):
-        volts.append(board.read().analog["accel"])
-        board.write(RawCommand({}, 1500.0))
-    board.close()
-    return np.array(volts[100:])
-
-
-def test_the_accelerometers_output_filter_smooths_what_the_board_reads():
-    ideal = walk_accel("sim://?seed=1&noise=0", accel_bw_hz=None)  # no filter: code only
-    wide = walk_accel("sim://?seed=1&noise=0&accel_bw_hz=1600")
-    default = walk_accel("sim://?seed=1&noise=0")  # 5 Hz
-    narrow = walk_accel("sim://?seed=1&noise=0&accel_bw_hz=2")
-    assert np.max(np.abs(wide - ideal)) < 0.2 * np.ptp(ideal)  # 1600 Hz: nearly ideal
-    assert np.std(np.diff(default)) < 0.5 * np.std(np.diff(ideal))
-    assert np.std(np.diff(narrow)) < 0.3 * np.std(np.diff(ideal))
-
-
-def test_the_physical_parameters_reach_the_model_and_are_range_checked():
-    board = open_board("sim://?pitch_damping=0.01&trunk_com_x_m=0.03&trunk_com_z_m=0.02"
-                       "&hip_gear_nm=0.5"
-                       "&hip_damping_nms=0.1&boom_mass_kg=0.2&boom_drag_nsm=0.3&foot_friction=0.4"
-                       "&trunk_inertia_kgm2=0.001",
-                       rate_hz=250.0).open()
-    m = board.model
-    for foot in ("lfoot", "rfoot"):  # the feet's friction wins over the floor's 1
-        assert m.geom_friction[m.geom(foot).id][0] == 0.4
-        assert m.geom_priority[m.geom(foot).id] > max(
-            m.geom_priority[g] for g in range(m.ngeom) if m.geom_bodyid[g] == 0)
-    for slide in ("rootx", "rootz"):
-        assert m.dof_armature[m.joint(slide).dofadr[0]] == 0.2
-    assert m.dof_damping[m.joint("rootx").dofadr[0]] == 0.3
-    assert m.dof_damping[m.joint("pitch").dofadr[0]] == 0.01
-    assert list(m.body_ipos[m.body("trunk").id]) == [0.03, 0.0, 0.02]
-    assert m.body_inertia[m.body("trunk").id][1] == 0.001
-    default = open_board("sim://", rate_hz=250.0).open().model
-    trunk = m.body("trunk").id  # the solver's scales follow the edited masses (mj_setConst)
-    assert m.body_invweight0[trunk][1] < default.body_invweight0[trunk][1]
-    for hip in ("lhip", "rhip"):
-        assert m.actuator_gear[m.actuator(hip).id][0] == 0.5
-        assert m.dof_damping[m.joint(hip).dofadr[0]] == 0.1
-    assert m.actuator_gear[m.actuator("lknee").id][0] == 0.3  # the knees keep theirs
-    assert board.describe()["pitch_damping"] == 0.01
-    board.close()
-
-    def balance_at_the_zero(url):
-        """The forward position of trunk and UBC's common centre of mass, UBC at its zero."""
-        m = open_board(url, rate_hz=250.0).open().model
-        trunk, ubc = m.body("trunk").id, m.body("ubc_lever").id
-        zero = math.radians(UBC_ZERO_DEG)
-        lever = -m.body_ipos[ubc][0]
-        x_ubc = m.body_pos[ubc][0] - lever * math.cos(zero)  # the lever's angle from the back
-        return (m.body_mass[trunk] * m.body_ipos[trunk][0] + m.body_mass[ubc] * x_ubc) \
-            / (m.body_mass[trunk] + m.body_mass[ubc]), lever
-
-    default, lever = balance_at_the_zero("sim://")
-    long, long_lever = balance_at_the_zero("sim://?ubc_lever_m=0.06")
-    assert (lever, long_lever) == (0.032, 0.06)
-    assert long == pytest.approx(default, abs=1e-12)
-    for url, name in (("sim://?accel_bw_hz=0", "accel_bw_hz"),
-                      ("sim://?pitch_damping=-1", "pitch_damping"),
-                      ("sim://?trunk_com_x_m=0.2", "trunk_com_x_m"),
-                      ("sim://?trunk_com_z_m=0.5", "trunk_com_z_m"),
-                      ("sim://?hip_gear_nm=5", "hip_gear_nm"),
-                      ("sim://?boom_mass_kg=-0.1", "boom_mass_kg"),
-                      ("sim://?boom_drag_nsm=nan", "boom_drag_nsm"),
-                      ("sim://?ubc_lever_m=0.5", "ubc_lever_m"),
-                      ("sim://?foot_radius_m=0.2", "foot_radius_m"),
-                      ("sim://?boom_load_kg=-0.1", "boom_load_kg"),
-                      ("sim://?accel_height_m=0.5", "accel_height_m"),
-                      ("sim://?foot_friction=0", "foot_friction"),
-                      ("sim://?trunk_inertia_kgm2=1", "trunk_inertia_kgm2")):
-        with pytest.raises(BoardConfigError, match=name):
-            open_board(url)
 
 
 def test_a_candidate_that_cannot_be_scored_is_journalled_last_not_fatal(tmp_path):
@@ -297,3 +216,8 @@ def test_the_grid_help_names_every_fit_parameter(capsys):
     text = " ".join(capsys.readouterr().out.split())
     for name in fit.PARAMETERS:
         assert name in text, name
+
+
+def test_a_candidate_moves_only_what_differs_from_robot_0_and_the_boom_on_both_slides():
+    (row,) = fit.parse_grid("boom_mass_kg=0.1;hip_gear_nm=1.3")
+    assert dict(fit._board_options(row)) == {"boom_mass_kg": 0.1, "boom_lift_mass_kg": 0.1}

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from firmware_io import BoardConfigError, open_board
-from firmware_io.sim.board import PHYSICS_RANGES, UBC_ZERO_DEG
+from firmware_io.sim.board import UBC_ZERO_DEG
+from firmware_io.sim.physics import NAMES as PHYSICS_NAMES
 from runbot_hw.experiment.executors import ProcessExecutor
 from runbot_hw.experiment.paper import (
     EXP2_SETTINGS,
@@ -47,7 +48,7 @@ from runbot_research.fit import success_by_cell, w0_sections
 W_GRID = [0.0, 0.025, 0.05, 0.075, 0.1, 0.15]
 CHAIN = ("v_as_per_ms2", "v_as_at_rest")
 """The accelerometer chain's calibration (runbot_research/fit.py), not ``sim://`` options."""
-OPTIONS = (*PHYSICS_RANGES, "irregularity", "noise", *CHAIN)
+OPTIONS = (*PHYSICS_NAMES, "irregularity", "noise", *CHAIN)
 LEVEL_S, LEVEL_FROM_S, LEVEL_SEEDS, LEVEL_BAND_DEG = 60.0, 10.0, 4, 10.0
 """The level must-show: the UBC within ±10° of its zero over a 60 s walk, once settled."""
 

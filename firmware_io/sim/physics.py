@@ -1,0 +1,125 @@
+"""The simulated RunBot's physical parameters: one frozen dataclass, each field with its unit,
+the range the board accepts and where its value comes from.
+
+``Physics()`` is robot 0, the model as ``runbot.xml`` ships it (with the accelerometer filter
+the board adds); ``sim://`` options (``?hip_gear_nm=1.1``), a physics file
+(``?physics=FILE.yaml``) and hidden robots (``?robot=N``) change fields by name. Sources:
+[model] is runbot.xml as fitted to the paper's walking (firmware_io/sim/README.md says how),
+[paper] the paper, [datasheet] the part's datasheet; "not published" marks a number the paper
+does not give for the real robot.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from firmware_io.errors import BoardConfigError
+
+
+def _param(default: float, unit: str, lo: float, hi: float, source: str) -> Any:
+    return field(default=default, metadata={"unit": unit, "range": (lo, hi), "source": source})
+
+
+@dataclass(frozen=True)
+class Physics:
+    """One simulated robot's mechanics and sensor bandwidth (SI units in the names)."""
+
+    accel_bw_hz: float = _param(
+        5.0, "Hz", 0.01, 1600.0,
+        "[datasheet] the ADXL335's output filter, bandwidth 5 µF / C; 5 Hz (1 µF) fitted to "
+        "the paper's a_AS; 1600 Hz is nearly the ideal sensor")
+    pitch_damping: float = _param(
+        0.0, "N·m·s", 0.0, 1.0, "the boom bearing's friction on the trunk's pitch; not "
+        "published: a free bearing")
+    trunk_com_x_m: float = _param(
+        0.021516, "m", -0.02, 0.06, "[model] the trunk's centre of mass forward of the hip "
+        "axis, balancing trunk and UBC at the UBC's zero; not published")
+    trunk_com_z_m: float = _param(
+        -0.0041, "m", -0.05, 0.1, "[model] the trunk's centre of mass above the hip axis; not "
+        "published")
+    trunk_inertia_kgm2: float = _param(
+        2.8e-4, "kg·m²", 1e-5, 5e-3, "[model] the trunk's pitch inertia about its centre of "
+        "mass, a solid box of its size")
+    hip_gear_nm: float = _param(
+        1.3, "N·m", 0.2, 1.5, "[model] the hip motors' stall torque at full drive, fitted to the "
+        "paper's speed and cadence; not published")
+    hip_damping_nms: float = _param(
+        0.15, "N·m·s", 0.01, 0.3, "[model] the hip motors' back-EMF damping: no-load speed = "
+        "stall torque / damping, 8.7 rad/s")
+    knee_gear_nm: float = _param(
+        0.3, "N·m", 0.05, 1.0, "[model] the knee motors' stall torque at full drive")
+    knee_damping_nms: float = _param(
+        0.03, "N·m·s", 0.005, 0.2, "[model] the knee motors' back-EMF damping: no-load 10 rad/s")
+    boom_mass_kg: float = _param(
+        0.03, "kg", 0.0, 1.0, "[model] the boom's effective mass in the robot's travel, its "
+        "moment of inertia about the post / (1 m)²; not published")
+    boom_lift_mass_kg: float = _param(
+        0.0, "kg", 0.0, 1.0, "the boom's effective mass in the robot's height (its elevation "
+        "bearing); none in the model")
+    boom_drag_nsm: float = _param(
+        0.0, "N·s/m", 0.0, 2.0, "viscous drag against the robot's travel (the boom's bearing, "
+        "the cable it drags); not published: none")
+    boom_load_kg: float = _param(
+        0.0, "kg", 0.0, 1.0, "the boom's weight resting on the robot at the hip axis; 0: a "
+        "balanced boom")
+    ubc_lever_m: float = _param(
+        0.032, "m", 0.01, 0.1, "[model] the UBC's lever, pivot to its 98 g mass [paper], fitted "
+        "to the paper's Exp. 2; the trunk's centre of mass moves with it so the robot balances "
+        "as before at the UBC's zero")
+    foot_radius_m: float = _param(
+        0.04, "m", 0.005, 0.06, "[model] each foot's sphere, its sole kept where it is on the "
+        "shank; [paper] 'small curved feet'")
+    foot_friction: float = _param(
+        1.0, "–", 0.05, 2.0, "[model] sliding friction between sole and floor")
+    accel_height_m: float = _param(
+        0.01, "m", -0.02, 0.1, "[model] the accelerometer's height above the hip axis, 'on top "
+        "of the right hip joint' [paper]")
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            lo, hi = f.metadata["range"]
+            if not isinstance(value, int | float) or isinstance(value, bool) \
+                    or not math.isfinite(value) or not lo <= value <= hi:
+                raise BoardConfigError(f"sim:// {f.name}={value!r} is outside {lo:g}–{hi:g} "
+                                       f"{f.metadata['unit']}")
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    def changed(self) -> dict[str, float]:
+        """The fields that differ from robot 0's, by name."""
+        return {k: v for k, v in self.as_dict().items() if v != getattr(ROBOT0, k)}
+
+    def with_values(self, values: Mapping[str, Any], where: str = "sim://") -> Physics:
+        """A copy with ``values`` set by name; an unknown name is refused, naming ``where``."""
+        unknown = sorted(set(values) - set(NAMES))
+        if unknown:
+            raise BoardConfigError(f"{where}: unknown physical parameter(s) "
+                                   f"{', '.join(unknown)}; known: {', '.join(NAMES)}")
+        return replace(self, **{k: float(v) for k, v in values.items()})
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """What the dataclass says of one field: its unit, accepted range, robot 0's value and
+    where that comes from."""
+
+    name: str
+    unit: str
+    lo: float
+    hi: float
+    default: float
+    source: str
+
+
+ROBOT0 = Physics()
+PARAMETERS: dict[str, Parameter] = {
+    f.name: Parameter(f.name, f.metadata["unit"], f.metadata["range"][0],
+                      f.metadata["range"][1], getattr(ROBOT0, f.name), f.metadata["source"])
+    for f in fields(Physics)
+}
+NAMES = tuple(PARAMETERS)
