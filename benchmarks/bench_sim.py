@@ -1,21 +1,18 @@
 """Closed-loop speed of the simulated RunBot against the raw physics of the same trajectory.
 
 1. A closed-loop level walk (SimBoard + pipeline + loop, lockstep, no log; then with the MCAP
-   log written by a thread, as the daemon does; then by a writer process, as ``runbot sim``
-   does) gives the real-time factor RTF = simulated seconds / wall seconds.
+   log written by the writer thread, as the daemon and ``runbot sim`` do) gives the real-time
+   factor RTF = simulated seconds / wall seconds.
 2. The same model is reset to the same start and driven with the recorded controls by bare
    ``mj_step`` calls: the raw physics RTF of that very trajectory.
 
     .venv/bin/python benchmarks/bench_sim.py [--seconds 60]
 
-Targets (issue "RunBot in MuJoCo"): closed-loop RTF >= 25 at 250 Hz on one core, and at least
-half of the raw mj_step RTF measured in the same run. Issue 15: a logged trial (writer
-process) at >= 80 % of the unlogged RTF, both measured here. ``--rounds`` repeats the
-closed-loop runs, interleaved, and reports each one's best. A fourth, unlogged run beside a
-process that only keeps a CPU busy shows what a second busy process costs on this machine
-by itself: the writer process's share cannot beat it. The CPU time per tick of this process
-(all its threads) and of the writer child separate what the log costs the simulating process
-from what sharing the machine costs it.
+Targets: closed-loop RTF >= 25 at 250 Hz on one core, and at least half of the raw mj_step
+RTF measured in the same run; a logged trial at >= 80 % of the unlogged RTF. ``--rounds``
+repeats the closed-loop runs, interleaved, and reports each one's best. A third, unlogged run
+beside a process that only keeps a CPU busy shows what a second busy process costs on this
+machine by itself.
 """
 
 from __future__ import annotations
@@ -25,7 +22,6 @@ import contextlib
 import copy
 import math
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -35,11 +31,11 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from runbot_hw.recording.sink import ProcessRecorder
 
 from firmware_io.board import open_board
 from firmware_io.sim.board import SimBoard
-from runbot_hw.config.run_config import load_config
+from runbot_hw.config.run_config import Config, load_config
+from runbot_hw.controller.pipeline import Pipeline
 from runbot_hw.daemon.assembly import build_pipeline
 from runbot_hw.daemon.control_loop import ControlLoop, LockstepPacer
 from runbot_hw.recording.writer import Recorder
@@ -69,6 +65,42 @@ def level_board(rate_hz: float) -> SimBoard:
 BUSY = "import json\nrecord = {'x': [1.5] * 50}\nwhile True:\n    json.dumps(record)\n"
 
 
+def closed_loop(config: Config, pipeline: Pipeline, ticks: int, logged: bool,
+                keep: list[np.ndarray] | None = None) -> float:
+    """Wall seconds of one lockstep level walk, optionally logged; ``keep`` collects each
+    tick's controls for the raw replay."""
+    board = level_board(config.rate_hz)
+    data = board.data
+    assert data is not None
+    on_tick = (lambda i, r: keep.append(np.array(data.ctrl))) if keep is not None else None
+    with tempfile.TemporaryDirectory() as tmp:
+        recorder = Recorder(Path(tmp) / "bench.mcap", {"config": config.as_dict()}) \
+            if logged else None
+        loop = ControlLoop(board, pipeline, recorder, LockstepPacer(), max_ticks=ticks,
+                           on_tick=on_tick)
+        t0 = time.perf_counter()
+        loop.run()
+        seconds = time.perf_counter() - t0
+        if recorder:
+            recorder.close()
+            assert recorder.dropped == 0, "the benchmark's log dropped records"
+    assert not board.fallen, "the benchmark walk fell"
+    return seconds
+
+
+def raw_physics(board: SimBoard, start: mujoco.MjData, controls: list[np.ndarray],
+                rate_hz: float) -> float:
+    """Wall seconds of bare mj_step calls replaying ``controls`` from ``start``."""
+    model = board.model
+    assert model is not None
+    substeps = round(1.0 / (rate_hz * model.opt.timestep))
+    t0 = time.perf_counter()
+    for ctrl in controls:
+        start.ctrl[:] = ctrl
+        mujoco.mj_step(model, start, nstep=substeps)
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seconds", type=float, default=60.0)
@@ -77,79 +109,31 @@ def main() -> None:
     config = load_config()
     pipeline = build_pipeline(config)
     ticks = round(args.seconds * config.rate_hz)
-
-    cpu: dict[str, float] = {}
-    """Per closed loop, the least CPU time per tick seen: this process's (all its threads),
-    and the writer child's (``child``)."""
-
-    def closed_loop(sink: type[Recorder] | type[ProcessRecorder] | None,
-                    keep: list[np.ndarray] | None = None, name: str = "") -> float:
-        board = level_board(config.rate_hz)
-        data = board.data
-        assert data is not None
-        on_tick = (lambda i, r: keep.append(np.array(data.ctrl))) if keep is not None \
-            else None
-        with tempfile.TemporaryDirectory() as tmp:
-            recorder = sink(Path(tmp) / "bench.mcap", {"config": config.as_dict()}) \
-                if sink else None
-            loop = ControlLoop(board, pipeline, recorder, LockstepPacer(), max_ticks=ticks,
-                               on_tick=on_tick)
-            children = resource.getrusage(resource.RUSAGE_CHILDREN)
-            t0, c0 = time.perf_counter(), time.process_time()
-            loop.run()
-            seconds, parent = time.perf_counter() - t0, time.process_time() - c0
-            if recorder:
-                recorder.close()
-                assert recorder.dropped == 0, "the benchmark's log dropped records"
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        assert not board.fallen, "the benchmark walk fell"
-        if name:
-            child = (after.ru_utime + after.ru_stime) - (children.ru_utime + children.ru_stime)
-            cpu[name] = min(cpu.get(name, math.inf), parent / ticks)
-            cpu[name + " child"] = min(cpu.get(name + " child", math.inf), child / ticks)
-        return seconds
-
     board = level_board(config.rate_hz)
-    start_data = copy.copy(board.data)
+    start = copy.copy(board.data)
     controls: list[np.ndarray] = []
-    closed_loop(None, controls)
-    best = {"none": math.inf, "thread": math.inf, "process": math.inf, "busy": math.inf}
+    closed_loop(config, pipeline, ticks, False, controls)
+    best = {"none": math.inf, "thread": math.inf, "busy": math.inf}
     for _ in range(args.rounds):
-        for name, sink in (("none", None), ("thread", Recorder), ("process", ProcessRecorder)):
-            best[name] = min(best[name], closed_loop(sink, name=name))
+        best["none"] = min(best["none"], closed_loop(config, pipeline, ticks, False))
+        best["thread"] = min(best["thread"], closed_loop(config, pipeline, ticks, True))
         with busy_neighbour():
-            best["busy"] = min(best["busy"], closed_loop(None))
-    closed, logged, process = best["none"], best["thread"], best["process"]
-
-    model, data = board.model, start_data
-    assert model is not None and data is not None
-    substeps = round(1.0 / (config.rate_hz * model.opt.timestep))
-    t0 = time.perf_counter()
-    for ctrl in controls:
-        data.ctrl[:] = ctrl
-        mujoco.mj_step(model, data, nstep=substeps)
-    raw = time.perf_counter() - t0
-
+            best["busy"] = min(best["busy"], closed_loop(config, pipeline, ticks, False))
+    assert start is not None
+    raw = raw_physics(board, start, controls, config.rate_hz)
+    rtf = {name: args.seconds / s for name, s in {**best, "raw": raw}.items()}
     print(f"machine: {platform.machine()}, python {platform.python_version()}, "
           f"mujoco {mujoco.__version__}, {args.seconds:g} s simulated at {config.rate_hz:g} Hz")
-    rtf_closed, rtf_logged = args.seconds / closed, args.seconds / logged
-    rtf_process, rtf_raw = args.seconds / process, args.seconds / raw
     print(f"best of {args.rounds} interleaved rounds each")
-    print(f"closed loop, no log:   RTF {rtf_closed:6.1f}  ({closed / ticks * 1e6:.0f} µs/tick)")
-    print(f"closed loop, MCAP log (writer thread):  RTF {rtf_logged:6.1f}  "
-          f"({logged / ticks * 1e6:.0f} µs/tick), {rtf_logged / rtf_closed:.0%} of unlogged")
-    print(f"closed loop, MCAP log (writer process): RTF {rtf_process:6.1f}  "
-          f"({process / ticks * 1e6:.0f} µs/tick), {rtf_process / rtf_closed:.0%} of unlogged "
-          "(target >= 80 %)")
-    us = {name: value * 1e6 for name, value in cpu.items()}
-    print(f"CPU per tick (least of the rounds): this process {us['none']:.0f} µs unlogged, "
-          f"{us['process']:.0f} µs with the writer process ({us['none'] / us['process']:.0%}: "
-          f"the rate with a second core to itself), its child {us['process child']:.0f} µs")
-    rtf_busy = args.seconds / best["busy"]
-    print(f"closed loop, no log, a busy process beside it: RTF {rtf_busy:6.1f}, "
-          f"{rtf_busy / rtf_closed:.0%} of unlogged (what sharing the machine costs here)")
-    print(f"raw mj_step:           RTF {rtf_raw:6.1f}  ({raw / ticks * 1e6:.0f} µs/tick)")
-    print(f"closed / raw = {rtf_closed / rtf_raw:.2f} (no log), {rtf_logged / rtf_raw:.2f} (log)")
+    print(f"closed loop, no log:   RTF {rtf['none']:6.1f}  ({best['none'] / ticks * 1e6:.0f} "
+          "µs/tick)")
+    print(f"closed loop, MCAP log: RTF {rtf['thread']:6.1f}  ({best['thread'] / ticks * 1e6:.0f}"
+          f" µs/tick), {rtf['thread'] / rtf['none']:.0%} of unlogged (target >= 80 %)")
+    print(f"closed loop, no log, a busy process beside it: RTF {rtf['busy']:6.1f}, "
+          f"{rtf['busy'] / rtf['none']:.0%} of unlogged (what sharing the machine costs here)")
+    print(f"raw mj_step:           RTF {rtf['raw']:6.1f}  ({raw / ticks * 1e6:.0f} µs/tick)")
+    print(f"closed / raw = {rtf['none'] / rtf['raw']:.2f} (no log), "
+          f"{rtf['thread'] / rtf['raw']:.2f} (log)")
 
 
 if __name__ == "__main__":

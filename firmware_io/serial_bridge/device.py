@@ -15,8 +15,8 @@ import struct
 try:
     from firmware_io.serial_bridge import framing, protocol
 except ImportError:  # on the board the three files sit side by side
-    import framing  # type: ignore[no-redef]
-    import protocol  # type: ignore[no-redef]
+    import framing  # type: ignore[no-redef,import-not-found]
+    import protocol  # type: ignore[no-redef,import-not-found]
 
 
 class Device:

@@ -9,10 +9,10 @@ UBC pulse width is linear in its angle between the two ends.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from firmware_io.robot import UBC_PULSE_US, UBC_RANGE_DEG
 from firmware_io.samples import (
@@ -24,9 +24,9 @@ from firmware_io.samples import (
     RawSample,
 )
 from runbot_hw.controller.frames import Command, SensorFrame
-from runbot_hw.errors import ConfigError
 from runbot_hw.yaml_files import Fields, load_yaml
 
+T = TypeVar("T")
 FORMAT_VERSION = 1
 VOLTS = MOTOR_RANGE_V
 """Bound of every voltage in a calibration (thresholds, zero, motor limits)."""
@@ -145,61 +145,64 @@ def parse_calibration(data: Mapping[str, Any], path: Path | str) -> Calibration:
         raise f.error("version", f"expected {FORMAT_VERSION}, got {version}")
     robot = f.get("robot", str)
     board = f.get("board", str)
-    f.raw("created", None)
-    f.raw("software", None)
-    f.raw("board_id", None)
-    f.raw("notes", None)
+    for optional in ("created", "software", "board_id", "notes"):
+        f.raw(optional, None)
+    joints = _each(f.section("joints"), JOINTS, _joint)
+    feet = _each(f.section("feet"), FEET, lambda s: FootCal(
+        s.number("threshold_v", lo=-VOLTS, hi=VOLTS), s.get("contact_below", bool, True)))
+    accel = _accel(f.section("accel"))
+    motors = _each(f.section("motors"), JOINTS, _motor)
+    ubc = _ubc(f.section("ubc"))
+    f.done()
+    return Calibration(
+        robot, board, joints, feet, accel, motors, ubc,  # type: ignore[arg-type]
+        source=str(path),
+    )
 
-    js = f.section("joints")
-    joints = []
-    for name in JOINTS:
-        s = js.section(name)
-        cal = JointCal(
-            offset_deg=s.number("offset_deg", lo=-1e4, hi=1e4),
-            gain_deg_per_v=s.number("gain_deg_per_v", lo=-1e4, hi=1e4),
-            min_deg=s.number("min_deg", lo=-360.0, hi=360.0),
-            max_deg=s.number("max_deg", lo=-360.0, hi=360.0),
-        )
-        if cal.gain_deg_per_v == 0:
-            raise s.error(
-                "gain_deg_per_v", f"expected a finite non-zero gain, got {cal.gain_deg_per_v}"
-            )
-        if not cal.min_deg < cal.max_deg:
-            raise s.error("max_deg", f"must be above min_deg ({cal.min_deg}), got {cal.max_deg}")
+
+def _each(fields: Fields, names: tuple[str, ...], parse: Callable[[Fields], T]) -> tuple[T, ...]:
+    """One parsed value per name, in order, each section checked for unknown keys."""
+    out = []
+    for name in names:
+        s = fields.section(name)
+        out.append(parse(s))
         s.done()
-        joints.append(cal)
-    js.done()
+    fields.done()
+    return tuple(out)
 
-    fs = f.section("feet")
-    feet = []
-    for name in FEET:
-        s = fs.section(name)
-        feet.append(
-            FootCal(s.number("threshold_v", lo=-VOLTS, hi=VOLTS),
-                    s.get("contact_below", bool, True))
-        )
-        s.done()
-    fs.done()
 
-    s = f.section("accel")
+def _joint(s: Fields) -> JointCal:
+    cal = JointCal(
+        offset_deg=s.number("offset_deg", lo=-1e4, hi=1e4),
+        gain_deg_per_v=s.number("gain_deg_per_v", lo=-1e4, hi=1e4),
+        min_deg=s.number("min_deg", lo=-360.0, hi=360.0),
+        max_deg=s.number("max_deg", lo=-360.0, hi=360.0),
+    )
+    if cal.gain_deg_per_v == 0:
+        raise s.error("gain_deg_per_v",
+                      f"expected a finite non-zero gain, got {cal.gain_deg_per_v}")
+    if not cal.min_deg < cal.max_deg:
+        raise s.error("max_deg", f"must be above min_deg ({cal.min_deg}), got {cal.max_deg}")
+    return cal
+
+
+def _accel(s: Fields) -> AccelCal:
     accel = AccelCal(s.number("zero_v", lo=-VOLTS, hi=VOLTS),
                      s.number("scale", 1.0, lo=-1e3, hi=1e3))
     if accel.scale == 0:
         raise s.error("scale", "must not be 0")
     s.done()
+    return accel
 
-    ms = f.section("motors")
-    motors = []
-    for name in JOINTS:
-        s = ms.section(name)
-        sign = s.get("sign", int)
-        if sign not in (-1, 1):
-            raise s.error("sign", f"expected 1 or -1, got {sign}")
-        motors.append(MotorCal(sign, s.number("limit_v", positive=True, hi=VOLTS)))
-        s.done()
-    ms.done()
 
-    s = f.section("ubc")
+def _motor(s: Fields) -> MotorCal:
+    sign = s.get("sign", int)
+    if sign not in (-1, 1):
+        raise s.error("sign", f"expected 1 or -1, got {sign}")
+    return MotorCal(sign, s.number("limit_v", positive=True, hi=VOLTS))
+
+
+def _ubc(s: Fields) -> UbcCal:
     ubc = UbcCal(
         s.number("min_deg", UBC_RANGE_DEG[0], lo=0.0, hi=180.0),
         s.number("max_deg", UBC_RANGE_DEG[1], lo=0.0, hi=180.0),
@@ -211,10 +214,4 @@ def parse_calibration(data: Mapping[str, Any], path: Path | str) -> Calibration:
     if not ubc.min_deg < ubc.max_deg:
         raise s.error("max_deg", f"must be above min_deg ({ubc.min_deg})")
     s.done()
-    f.done()
-    if len(joints) != 4 or len(feet) != 2 or len(motors) != 4:
-        raise ConfigError(f"{path}: incomplete calibration")
-    return Calibration(
-        robot, board, tuple(joints), tuple(feet), accel, tuple(motors), ubc,  # type: ignore[arg-type]
-        source=str(path),
-    )
+    return ubc

@@ -41,6 +41,20 @@ class Series:
     pitch_deg: list[float] = field(default_factory=list)
     """The simulator's truth, for analysis only: the trunk's pitch (negative: leaning back)."""
 
+    def add(self, t_s: float, rec: TickRecord, board: SimBoard) -> None:
+        """One tick's values: the controller's record and where the simulated robot is."""
+        self.t_s.append(t_s)
+        self.angles_deg.append(rec.frame.angles_deg)
+        self.a_as.append(rec.a_as)
+        self.a_im.append(rec.a_im)
+        self.n_ubc.append(rec.n_ubc)
+        self.ubc_deg.append(rec.ubc_deg)
+        self.stance.append(rec.leg.stance)
+        pos = board.position_m()
+        self.track_pos_m.append(pos)
+        self.pitch_deg.append(board.pitch_deg())
+        self.section.append(board.track.section_at(pos))
+
 
 @dataclass
 class TrialResult:
@@ -84,29 +98,14 @@ def run_trial(
     dt = 1.0 / config.rate_hz
 
     def on_tick(tick: int, rec: TickRecord) -> None:
-        series.t_s.append(tick * dt)
-        series.angles_deg.append(rec.frame.angles_deg)
-        series.a_as.append(rec.a_as)
-        series.a_im.append(rec.a_im)
-        series.n_ubc.append(rec.n_ubc)
-        series.ubc_deg.append(rec.ubc_deg)
-        series.stance.append(rec.leg.stance)
-        pos = board.position_m()
-        series.track_pos_m.append(pos)
-        series.pitch_deg.append(board.pitch_deg())
-        series.section.append(board.track.section_at(pos))
+        series.add(tick * dt, rec, board)
         if board.done:
             stop.set()
 
     recorder: LogSink | None = None
     with board:
         if log:
-            path = log_path(config.log_dir, f"sim-track{track}-seed{seed}")
-            metadata = {**log_metadata(config, pipeline, board), "trial": {
-                "track": track, "seed": seed, "w": pipeline.w, "duration_s": duration_s}}
-            recorder = Recorder(path, metadata, source_files(config),
-                                taps=[live.tap] if live else [])
-            recorder.event("start", f"{url} w={pipeline.w}")
+            recorder = _recorder(config, pipeline, board, track, seed, duration_s, url, live)
         try:
             pacer = RealTimePacer(config.rate_hz) if realtime else LockstepPacer()
             loop = ControlLoop(board, pipeline, recorder, pacer, stop=stop,
@@ -125,3 +124,14 @@ def run_trial(
         described = board.describe()
     return TrialResult(outcome, recorder.path if recorder else None, series, described, learned,
                        w_learned)
+
+
+def _recorder(config: Config, pipeline: Pipeline, board: SimBoard, track: str, seed: int,
+              duration_s: float, url: str, live: LiveView | None) -> Recorder:
+    """The trial's log, its metadata saying which trial it is; the live view taps it."""
+    path = log_path(config.log_dir, f"sim-track{track}-seed{seed}")
+    metadata = {**log_metadata(config, pipeline, board), "trial": {
+        "track": track, "seed": seed, "w": pipeline.w, "duration_s": duration_s}}
+    recorder = Recorder(path, metadata, source_files(config), taps=[live.tap] if live else [])
+    recorder.event("start", f"{url} w={pipeline.w}")
+    return recorder
