@@ -10,7 +10,7 @@ The daemon's log then says what the loop did: ticks recorded, ticks missed and t
 every tick (p50/p99/max), side by side with N = 0 in the same command. The flooding process
 reports how many requests were answered.
 
-Target (issue "Hardening"): with 50 clients no more missed ticks than without, and p99
+Target: with 50 clients no more missed ticks than without, and p99
 lateness within the machine's own noise (the N = 0 run).
 """
 

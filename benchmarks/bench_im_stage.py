@@ -3,7 +3,7 @@ delayed input needs) and the forward pass, on one logged level walk's leg output
 
     .venv/bin/python benchmarks/bench_im_stage.py LOG.mcap IM.yaml [IM.yaml ...]
 
-The target of the forward model with memory (issue 16) is <= 20 µs per tick at the daemon's
+The target of the forward model with memory is <= 20 µs per tick at the daemon's
 rate; the paper's 12-3-1 is the baseline, timed in the same run.
 """
 

@@ -6,10 +6,10 @@ subscribes and then never reads: a stuck client).
 
 The daemon's own log says what each tick cost the control thread (`compute_us` + `write_us`
 + `record_us`: everything the tick did after reading), its lateness and missed ticks; the
-client reports how many messages reached it. Targets (issue "Installable anywhere, live in
-Foxglove"): ≤ 2 µs per tick more than --live off with no client, ≤ 10 µs with one, no missed
-tick with a stuck client. By design the control thread does nothing for the view (the log's
-writer thread hands it the encoded bytes), so the expected difference is noise.
+client reports how many messages reached it. Targets: ≤ 2 µs per tick more than --live off
+with no client, ≤ 10 µs with one, no missed tick with a stuck client. By design the control
+thread does nothing for the view (the log's writer thread hands it the encoded bytes), so the
+expected difference is noise.
 """
 
 from __future__ import annotations

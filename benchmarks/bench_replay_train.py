@@ -1,4 +1,4 @@
-"""Replay speed and IM training speed (issue "The paper in simulation").
+"""Replay speed and IM training speed.
 
     .venv/bin/python benchmarks/bench_replay_train.py
 

@@ -1,7 +1,7 @@
 """RunBot's mechanical facts, in one place for the mock, the simulator and the controller.
 
 Joint ranges are the mechanical stops (degrees: hips 90° = leg vertical, knees 180° = straight;
-shared/reference/runbot-robot.md); the UBC swings between its two ends and its RC servo takes
+docs/robot.md); the UBC swings between its two ends and its RC servo takes
 the nominal pulse widths at them (the paper's robot: 19.0°–157.4°).
 """
 
@@ -25,5 +25,5 @@ V_AS_AT_REST = 0.25
 V_AS_PER_MS2 = 0.1
 """… and changes by this many volts per m/s² of forward specific force. The walking trunk
 leans back (≈ 17° on the simulated robot), so the level walk's mean sits near 0.53 V, inside
-eq. (3)'s graded window (0.28–1.05 V, runbot-robot.md §6b); fitted to the paper
+X
 (docs/experiments.md, issue 15), the real robot's chain is not published."""

@@ -2,7 +2,7 @@
   RunBot: a 23 cm planar biped on a boom, as MuJoCo sees it. Every number is explained in
   firmware_io/sim/README.md. Units: metres, kilograms, seconds, radians.
 
-  Sign conventions (the controller's, see shared/reference/runbot-robot.md §2.1, §6a):
+  Sign conventions (the controller's, see docs/robot.md §2.1, §6a):
     hip joint q: hip_deg = 90 + q, larger = leg forward (axis -y);
     knee joint q: knee_deg = 180 + q, q <= 0, 0 = straight, a hard stop (axis -y);
     ubc joint q: the lever's angle from the backward horizontal, 19.0°..157.4° (axis +y);

@@ -1,4 +1,4 @@
-"""The USB-DUX's high-speed bus in time, for the emulator (shared/reference/usbdux-protocol.md).
+"""The USB-DUX's high-speed bus in time, for the emulator (docs/usbdux-protocol.md).
 
 :class:`BusTiming` is what the emulated board does between the host's calls, clocked in real
 time (the calls that wait on the bus sleep until the moment the real bus would answer):

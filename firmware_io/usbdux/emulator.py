@@ -1,5 +1,5 @@
 """An emulated USB-DUX D as a pyusb backend: pyusb's own calls and the real driver run against
-a board that behaves like the 2009 firmware (shared/reference/usbdux-protocol.md):
+a board that behaves like the 2009 firmware (docs/usbdux-protocol.md):
 
 - FX2 default descriptors, one configuration, interface 0 with alternate settings 0–3 (the
   endpoints of alt 3: EP1 OUT bulk, EP2 OUT iso, EP4 OUT bulk, EP6 IN iso = 0x86, EP8 IN bulk

@@ -1,6 +1,6 @@
 """USB-DUX D commands, encodings and constants (2009 firmware), as the comedi driver uses them.
 
-Section numbers refer to shared/reference/usbdux-protocol.md.
+Section numbers refer to docs/usbdux-protocol.md.
 """
 
 from __future__ import annotations

@@ -7,19 +7,18 @@ One candidate is a set of :data:`PARAMETERS` values. Scoring it runs, on the pro
    accelerometer chain: the gait's speed and cadence;
 2. the IM trained on those walks for each input set by the shipped IM's recipe (the paper's
    incremental backprop, 12-3-1 tanh; ten 40 s walks, 6000 patterns, two seeds, output bias
-   centred): the MSE of "both", and Fig. 4's order. A fit before 2026-12-18's ninth session
-   trained a cheaper IM (six 20 s walks, one seed), which leaned more than the recipe's and
-   misled the Exp. 2 term; its rows are not reused, the settings differ;
+   centred): the MSE of "both", and Fig. 4's order (a cheaper IM, six 20 s walks and one seed,
+   leans more than the recipe's and misleads the Exp. 2 term);
 3. Exp. 1 on tracks #1 and #2 at the paper's w grid with the IM just trained: success rates
    and where w = 0 falls (``w0_runs`` runs at w = 0, ``runs`` at the others);
 4. Exp. 2 on tracks #4 and #5 at the paper's w with the same IM: the UBC's equilibrium in
-   part IV (a fit before 2026-12-18 had no Exp. 2 term; its journal's rows are not reused,
-   since the settings now include ``exp2_runs``).
+   part IV.
 
-The loss is the sum of the :func:`loss_terms`, each scaled so that 1 is the edge of the issue's
-acceptance band. Every candidate's parameters, measures, terms and loss are appended as one
-JSON line to ``fit.jsonl`` as soon as it is scored: an interrupted fit loses at most the
-candidate in progress, and a rerun with the same folder skips what is already there.
+The loss is the sum of the :func:`loss_terms`, each scaled so that 1 is the edge of its
+acceptance band (the paper's number with the tolerance a reproduction is allowed). Every
+candidate's parameters, measures, terms and loss are appended as one JSON line to ``fit.jsonl``
+as soon as it is scored: an interrupted fit loses at most the candidate in progress, and a
+rerun with the same folder skips what is already there.
 """
 
 from __future__ import annotations
@@ -130,8 +129,8 @@ class FitSettings:
     """Exp. 2 runs per track (the paper: 18 and 19 successful ones); ``--runs`` sets both."""
     w0_runs: int = 12
     """Exp. 1 runs at w = 0 per track: where w = 0 falls is a share of runs, and at four runs
-    every candidate of the fits of 2026-12-18 scored the same (no run in the paper's
-    section); w = 0 trials are short, since the robot falls on the slope."""
+    every candidate scored the same (no run in the paper's section); w = 0 trials are short,
+    since the robot falls on the slope."""
 
 
 def parse_grid(text: str) -> list[dict[str, float]]:
@@ -168,7 +167,7 @@ def key_of(params: Mapping[str, float]) -> str:
 
 
 def loss_terms(m: Mapping[str, Any]) -> dict[str, float]:
-    """Each term is 1 at the edge of the issue's acceptance band, 0 on the paper's value.
+    """Each term is 1 at the edge of its acceptance band, 0 on the paper's value.
 
     - ``im``: (ln(MSE_both / 0.00127) / ln 3)², the 3× band;
     - ``fig4_order``: pairs of Fig. 4's order (both < sensors < motor) the wrong way round,

@@ -205,7 +205,7 @@ def test_wrong_calibration_breaks_walking(sim_pipeline, breakage):
         bad = replace(cal, motors=tuple(motors))
     else:
         joints = list(cal.joints)
-        # 15° only slowed the walk by a quarter with the stronger hip of 2026-12-17
+        # 15° only slows the walk by a quarter with the model's strong hip
         joints[0] = replace(joints[0], offset_deg=joints[0].offset_deg + 25.0)
         bad = replace(cal, joints=tuple(joints))
     good = run_trial(CONFIG, track="level", seed=2, duration_s=8.0, log=False,

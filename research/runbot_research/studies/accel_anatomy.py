@@ -1,5 +1,5 @@
 """Why the simulated a_AS is near-binary: the accelerometer's signal on a level walk, taken
-apart at every physics step (issue 15's "find the real cause, by measurement").
+apart at every physics step: what makes it near-binary, measured.
 
     .venv/bin/python -m runbot_research.studies.accel_anatomy [--seed 1] [--seconds 20] \
         [--accel-bw-hz F]

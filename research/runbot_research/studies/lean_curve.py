@@ -1,7 +1,7 @@
 """The UBC's equilibrium against the slope: ramps of one constant slope (part I level, then
 parts II–IV at the slope), Exp. 2's measure (the mean from 0.3 m into part IV on, runs that
 reached the end), for each w; beside the paper's two points (Fig. 10: 1.3° → ≈ 63°,
-2.6° → ≈ 122°) and their ±15° bands (issue 15).
+2.6° → ≈ 122°) and their ±15° bands.
 
     .venv/bin/python -m runbot_research.studies.lean_curve OUT [NAME=VALUE ...] [--runs 10]
         [--slopes 0.6,1.3,2,2.6,3.2] [--w 0.05,0.1] [--im YAML]
@@ -77,7 +77,7 @@ def plot(result: dict, path: Path) -> Path:
                     label=f"sim, w = {w:g} (±1 std over runs)")
     slopes = sorted(result["paper"])
     ax.errorbar(slopes, [result["paper"][s] for s in slopes], yerr=BAND_DEG, fmt="s",
-                color="black", capsize=4, label="paper, Fig. 10 (±15°: the issue's band)")
+                color="black", capsize=4, label="paper, Fig. 10 (±15° band)")
     ax.axhline(UBC_ZERO_DEG, color="grey", lw=0.6, ls=":", label=f"UBC zero ({UBC_ZERO_DEG}°)")
     ax.set_xlabel("slope of parts II–IV (deg)")
     ax.set_ylabel("UBC equilibrium in part IV (deg)")

@@ -4,7 +4,7 @@ three seeds each, over the process pool: the table of docs/experiments.md, "Lear
     .venv/bin/python -m runbot_research.studies.learn_w_table [--trials 23] \
         [--seeds 0,100,200] [--jobs 2]
 
-Per sequence: the falls before the first G (the issue: at most 3), how many of the 20
+Per sequence: the falls before the first G (the target: at most 3), how many of the 20
 trials after the first G reached G (at least 18), the falls among them, the learned w, and
 60 s on the level at it (the UBC's range and its mean over the last 10 s; its zero is 53.6°,
 its back end 19.0°).

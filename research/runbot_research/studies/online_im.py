@@ -6,7 +6,7 @@
 
 1. From a fresh random 12-3-1 (weights uniform in [0.01, 0.05], as the paper), 60 s of level
    walking at w = 0 with learning; the prediction MSE over the last 10 s against the shipped
-   IM's on a walk of the same seed (issue: ≤ 1.2×).
+   IM's on a walk of the same seed (target: ≤ 1.2×).
 2. That learned IM, frozen, on track #1 at w = 0.05 (the shipped IM's best w, Exp. 1), 20
    seeds, against the shipped IM.
 3. The gate: the shipped IM learning while it climbs track #1 at w = 0.05, gated (only while

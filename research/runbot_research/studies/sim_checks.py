@@ -1,4 +1,4 @@
-"""The simulated RunBot's acceptance checks, over 20 seeds each (issue "RunBot in MuJoCo").
+"""The simulated RunBot's acceptance checks, over 20 seeds each.
 
     .venv/bin/python -m runbot_research.studies.sim_checks [--seeds 20] [--jobs 2]
 

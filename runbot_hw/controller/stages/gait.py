@@ -2,7 +2,7 @@
 
 A profile holds the hip and knee stretch-receptor thresholds (degrees) and the push-pull gains
 (volts). θ_ES = max, θ_FS = min per joint; the AEA threshold follows from the hip range
-(shared/reference/runbot-robot.md §2.4 item 3, §2.6).
+(docs/robot.md §2.4 item 3, §2.6).
 """
 
 from __future__ import annotations

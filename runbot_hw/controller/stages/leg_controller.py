@@ -1,7 +1,7 @@
 """The reflexive leg network: ground-contact flip-flop, leaky-integrator interneurons and motor
 neurons, push-pull to four motor voltages.
 
-Wiring and weights: shared/reference/runbot-robot.md §2.2–2.4 (Widenka's cnnet.cpp). Per
+Wiring and weights: docs/robot.md §2.2–2.4 (Widenka's cnnet.cpp). Per
 joint, "extensor" increases the joint angle (hip forward, knee straight). Everything is in
 JOINTS order (lhip, lknee, rhip, rknee).
 """

@@ -1,4 +1,4 @@
-"""The neuron forms the reflexive network uses (shared/reference/runbot-robot.md §2.2)."""
+"""The neuron forms the reflexive network uses (docs/robot.md §2.2)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Sensor neurons: ground contact, AEA stretch receptors with their latch, hip and knee
 extensor/flexor stretch receptors, and the accelerometer neuron of eq. (3).
 
-Reference: shared/reference/runbot-robot.md §2.2, §2.4 and §0.3.
+Reference: docs/robot.md §2.2, §2.4 and §0.3.
 """
 
 from __future__ import annotations

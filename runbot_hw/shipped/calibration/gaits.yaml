@@ -1,4 +1,4 @@
-# Gait profiles of the reflexive leg network (shared/reference/runbot-robot.md §2.6).
+# Gait profiles of the reflexive leg network (docs/robot.md §2.6).
 # Thresholds in degrees, gains in volts; omitted fields take the GaitProfile defaults.
 default:      # cGaitProfile() constructor; the profile §6a measured walking in MuJoCo
   min_hip: 78.0
