@@ -18,6 +18,8 @@ from runbot_hw.errors import ConfigError
 
 ENTRY_POINT_GROUP = "runbot_hw.experiments"
 DEFAULT_OUT = Path("logs/experiments")
+PLUGINS: dict[str, str] = {}
+"""The experiments that entry points added, by name: where each came from."""
 
 
 def register(sub: Any) -> None:
@@ -31,6 +33,7 @@ def register(sub: Any) -> None:
     for point in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda p: p.name):
         try:
             point.load()(kinds)
+            PLUGINS[point.name] = point.value
         except Exception as exc:  # a broken plug-in must not take the product's commands down
             log.warning(f"experiment {point.name} ({point.value}) not loaded: {exc}")
 
