@@ -17,7 +17,8 @@ def register(sub: Any) -> None:
         "import IN.net -o F.yaml: read a FANN 2.x 12-h-1 network (tanh hidden, linear output; "
         "inputs taken in calibration/im order).")
     im.add_argument("action", choices=("export", "import"), help="which way to convert")
-    im.add_argument("source", type=Path, help="the YAML weights (export) or .net file (import)")
+    im.add_argument("source", type=Path, help="the YAML weights (export; or a shipped IM by its "
+                    "bare name, e.g. paper-table2) or .net file (import)")
     add_out(im, "the file to write: OUT.net (export) or F.yaml (import)", required=True)
     im.add_argument("--name", help="import: model name (default: the file's stem)")
     im.set_defaults(func=im_command)
@@ -25,9 +26,12 @@ def register(sub: Any) -> None:
 
 def im_command(args: argparse.Namespace) -> int:
     from runbot_hw.config.run_config import load_im
+    from runbot_hw.config.shipped_files import resolve_file
     from runbot_hw.offline.fann_files import load_fann, to_fann
     from runbot_hw.yaml_files import write_yaml
 
+    if args.action == "export":
+        args.source = resolve_file("im", args.source)
     check_output(args.out, f"im {args.action}", args.source)
     if args.action == "export":
         text = to_fann(load_im(args.source))

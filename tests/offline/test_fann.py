@@ -99,3 +99,12 @@ def test_we_load_what_real_fann_saves(fann_check, tmp_path):
     weights = from_fann(net.read_text(), str(net), "fann")
     # FANN computes in single precision
     assert forward(weights, tuple(X)) == pytest.approx(expected, abs=1e-5)
+
+
+def test_export_takes_a_shipped_im_by_its_bare_name(tmp_path, capsys):
+    out = tmp_path / "table2.net"
+    assert main(["im", "export", "paper-table2", "-o", str(out)]) == 0
+    shipped = load_im(SHIPPED / "calibration" / "im" / "paper-table2.yaml")
+    assert from_fann(out.read_text(), str(out), "x").hidden == shipped.hidden
+    assert main(["im", "export", "no-such-im", "-o", str(out)]) == 2
+    assert "shipped: paper-table2" in capsys.readouterr().err
