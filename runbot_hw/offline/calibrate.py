@@ -1,57 +1,76 @@
-"""``runbot calibrate``: measure a robot's pots, motor directions, foot switches and
-accelerometer and write ``calibration/<robot>.yaml``.
+"""``runbot calibrate``: measure a robot's pots, motor directions, foot switches, accelerometer
+and UBC ends, step by step, and write ``calibration/<robot>.yaml``.
 
-The robot hangs in a jig, trunk level, feet free. ``--auto`` does what the robot can do alone:
+The robot hangs in a jig, trunk level, feet free. The steps, in order:
 
 1. motors off: every joint rests where gravity leaves it (knees straight, hips near 90°);
-2. each knee is driven at the calibration voltage to both mechanical stops; the stop nearer
-   the resting reading is the straight knee (180°), the other the flexion stop (90°); the
-   direction that reached 180° gives the motor's sign;
-3. with the knees held bent, the free hips swing forward of vertical; then each hip is driven
-   to both stops (54° and 126°): the one nearer the swung-forward reading is 126°;
+2. each knee in turn is driven at the calibration voltage to both mechanical stops; the stop
+   nearer the resting reading is the straight knee (180°), the other the bent stop (90°); the
+   voltage that reached 180° gives the motor's direction;
+3. each hip in turn, with both knees held bent so that the free legs swing forward of
+   vertical, is driven to both stops (54° and 126°): the one nearer the swung-forward reading
+   is 126°;
 4. foot switches read open in the jig, and closed once the robot stands (the jig is lowered,
    or a person puts RunBot down); the threshold sits halfway;
-5. the accelerometer's zero is read at rest with the trunk level; its scale follows from the
-   sensor's data-sheet sensitivity so that V_AS changes ``v_as_per_ms2`` per m/s²;
-6. the UBC servo's pulse widths at its two ends are entered by the person (no sensor);
-   ``--auto`` keeps the nominal ones.
+5. the accelerometer's zero is read at rest with the trunk level; its sensitivity comes from
+   tilting the jig ±20° (the data sheet's where the jig cannot tilt), scaled so that V_AS
+   changes ``v_as_per_ms2`` per m/s²;
+6. the UBC servo's pulse widths at its two ends are typed by a person, who sees the servo go
+   there (no sensor); unattended, the nominal ones are kept.
 
-Without ``--auto`` a person is asked to confirm each step (and can redo it). Every step checks
-what it measured and refuses with the reason: a flat signal (pot unplugged), a reversed or
-inconsistent pot, a saturated channel. Motors never get more than the calibration voltage,
-and the board is put in safe-off when the procedure ends, fails, or is interrupted.
+One step engine runs these steps for a person at a terminal and for a scripted
+:class:`Responder` (``--auto`` on a jig the board can move, and the tests): each step says what
+to do, waits while the responder watches the live reading, measures, shows the values against
+the robot model (:mod:`runbot_hw.offline.calibrate_checks`) with a warning for each implausible
+one, and lets the responder go on, redo the step or quit. Nothing is saved before the summary
+is confirmed. A step that cannot give a value (a flat or saturated signal) can only be redone.
+Motors never get more than the calibration voltage, and the board is put in safe-off when the
+procedure ends, fails, or is interrupted.
 """
 
 from __future__ import annotations
 
 import math
 import statistics
-from collections.abc import Callable, Mapping
+import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-from firmware_io.board import Board
-from firmware_io.robot import (
-    JOINT_RANGE_DEG,
-    UBC_PULSE_US,
-    UBC_RANGE_DEG,
-    V_AS_AT_REST,
-    V_AS_PER_MS2,
-)
+from firmware_io.board import Board, Jig
+from firmware_io.robot import JOINT_RANGE_DEG, UBC_RANGE_DEG, V_AS_AT_REST, V_AS_PER_MS2
 from firmware_io.samples import FEET, JOINTS, PULSE_RANGE_US, RawCommand
 from runbot_hw import __version__
 from runbot_hw.errors import RunbotError
+from runbot_hw.offline.calibrate_checks import (
+    NAMES,
+    UBC_ENDS,
+    Measured,
+    Model,
+    Row,
+    rows,
+    stop_name,
+    table,
+)
 from runbot_hw.yaml_files import write_yaml
 
 SATURATED_V = 4.05
 MIN_SPREAD_V = 0.2
 MIN_FOOT_SPREAD_V = 0.5
+MIN_UBC_SPREAD_US = 500.0
+
+GO, REDO, QUIT, SAVE = "", "r", "q", "y"
+"""The answers: Enter (go on, start, keep the value shown), r, q, y."""
 
 
 class CalibrationRefused(RunbotError):
     """A step measured something implausible; the message says what to check."""
+
+
+class CalibrationQuit(RunbotError):
+    """The person quit; nothing was written."""
 
 
 # -- the arithmetic, pure ----------------------------------------------------------------------
@@ -99,11 +118,127 @@ def accel_map(v_rest: float, sensitivity: float, v_as_per_ms2: float,
     return {"zero_v": round(v_rest - v_as_at_rest / scale, 6), "scale": round(scale, 6)}
 
 
+
+
+def pulse_width(text: str) -> tuple[float | None, str | None]:
+    """A typed pulse width in µs, or why it is not one."""
+    try:
+        value = float(text)
+    except ValueError:
+        return None, f"{text.strip()[:40]!r} is not a number of µs"
+    lo, hi = PULSE_RANGE_US
+    if not (math.isfinite(value) and lo <= value <= hi):
+        return None, f"{text.strip()[:40]} µs is outside what an RC servo takes ({lo:g}–{hi:g})"
+    return value, None
+
+
+# -- the step engine ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Question:
+    """What the procedure asks. ``keys`` are the answers it takes (GO is Enter); a ``value``
+    question takes a typed line instead ('' keeps the value shown)."""
+
+    kind: str
+    """'ready' (before a step measures), 'review' (after it), 'value' (a number), 'save'."""
+    step: str
+    text: str
+    keys: tuple[str, ...] = ()
+
+
+def _nothing() -> None:
+    pass
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step: what to do, the channels the live reading shows, the motor volts held while
+    waiting (``pose``), what the jig does in the person's place (``prepare``), and the
+    measurement: lines saying what it measured, or CalibrationRefused when it cannot give a
+    value. ``ready``: ask before measuring (the UBC steps ask for values instead)."""
+
+    key: str
+    title: str
+    instruction: str
+    watch: tuple[str, ...]
+    measure: Callable[[], list[str]]
+    pose: Callable[[], dict[str, float]] = dict
+    prepare: Callable[[], None] = _nothing
+    ready: bool = True
+
+
+class Responder(Protocol):
+    """Who answers the steps: a person at a terminal, or a script."""
+
+    person: bool
+    """A person at the robot: can put it on its feet, type the UBC's pulse widths and accept a
+    warning; a script can do none of these."""
+
+    def announce(self, step: Step, number: int, total: int) -> None:
+        """A step begins: say what to do."""
+
+    def say(self, text: str) -> None:
+        """A line of results, a warning, the summary."""
+
+    def live(self, text: str) -> None:
+        """The live reading while a step measures (redrawn in place on a terminal)."""
+
+    def ask(self, question: Question, poll: Callable[[], str]) -> str:
+        """The answer to ``question``; ``poll`` runs the board for one tick and returns the
+        live reading, to be called while waiting."""
+
+
+def _quiet(_text: str) -> None:
+    pass
+
+
+Script = Callable[[Question], "str | None"] | Mapping[str, Sequence[str]]
+
+
+@dataclass
+class Scripted:
+    """Answers from a script, for ``--auto`` and the tests: ``answers`` maps
+    ``'<step>/<kind>'`` (``'lknee/review'``, ``'summary/save'``) to the answers given there in
+    turn, or is a function of the question (None: the default). The default is Enter at every
+    question and y at the summary."""
+
+    answers: Script = field(default_factory=dict)
+    person: bool = False
+    out: Callable[[str], None] = _quiet
+    asked: list[Question] = field(default_factory=list)
+    """Every question, in order."""
+    last_live: str = ""
+    _queues: dict[str, list[str]] = field(default_factory=dict, repr=False)
+
+    def announce(self, step: Step, number: int, total: int) -> None:
+        self.out(f"- {step.title}")
+
+    def say(self, text: str) -> None:
+        self.out(text)
+
+    def live(self, text: str) -> None:
+        self.last_live = text
+
+    def ask(self, question: Question, poll: Callable[[], str]) -> str:
+        self.last_live = poll()
+        self.asked.append(question)
+        if callable(self.answers):
+            answer = self.answers(question)
+        else:
+            where = f"{question.step}/{question.kind}"
+            queue = self._queues.setdefault(where, list(self.answers.get(where, ())))
+            answer = queue.pop(0) if queue else None
+        if answer is None:
+            return SAVE if question.kind == "save" else GO
+        return answer
+
+
 @dataclass
 class Procedure:
-    """Settings of one calibration run."""
+    """One calibration run on ``board``, its steps answered by ``responder``."""
 
     board: Board
+    responder: Responder = field(default_factory=Scripted)
     rate_hz: float = 250.0
     drive_v: float = 0.6
     """The calibration voltage: the most any motor gets during calibration."""
@@ -112,52 +247,73 @@ class Procedure:
     accel_sensitivity_v_per_ms2: float = 0.0306
     v_as_per_ms2: float = V_AS_PER_MS2
     v_as_at_rest: float = V_AS_AT_REST
-    ubc: Mapping[str, float] = field(default_factory=lambda: {
-        "min_deg": UBC_RANGE_DEG[0], "max_deg": UBC_RANGE_DEG[1],
-        "pulse_us_at_min": UBC_PULSE_US[0], "pulse_us_at_max": UBC_PULSE_US[1]})
-    ask: Callable[[str], str] | None = None
-    """Interactive mode: shows a prompt, returns the answer ('' = go on, 'r' = redo)."""
-    say: Callable[[str], None] = print
+    model: Model | None = None
+    """What plausible values are; default: the board kind's (:meth:`Model.for_kind`)."""
 
-    # -- board helpers ----------------------------------------------------------------------
+    TILT_DEG = 20.0
+
+    def __post_init__(self) -> None:
+        self.expect: Model = self.model or Model.for_kind(
+            self.board.calibration_kind, self.accel_sensitivity_v_per_ms2, self.v_as_at_rest)
+        self.m = Measured()
+        self._pose: dict[str, float] = {}
+        self._pulse = self.board.ubc_zero_pulse_us
+        self._watch: tuple[str, ...] = ()
+
+    # -- the board --------------------------------------------------------------------------
+
+    def _drive(self, volts: Mapping[str, float]) -> dict[str, float]:
+        """Motor volts clamped to the calibration voltage."""
+        limit = self.drive_v
+        return {j: max(-limit, min(limit, volts.get(j, 0.0))) for j in JOINTS}
+
+    def _tick(self, motor: Mapping[str, float]) -> Mapping[str, float]:
+        sample = self.board.read()
+        self.board.write(RawCommand(dict(motor), self._pulse))
+        return sample.analog
+
+    def _poll(self) -> str:
+        """One tick holding the step's pose, while the responder waits: the live reading."""
+        return self._live_text(self._tick(self._drive(self._pose)))
 
     def _hold(self, volts: Mapping[str, float], seconds: float) -> dict[str, float]:
-        """Drive the motors (clamped to the calibration voltage), return the mean volts of
-        the last fifth of the time."""
-        limit = self.drive_v
-        motor = {j: max(-limit, min(limit, volts.get(j, 0.0))) for j in JOINTS}
+        """Drive the motors (clamped), return the mean volts of the last fifth of the time;
+        the live reading goes to the responder ten times a second of board time."""
+        motor = self._drive(volts)
         ticks = max(5, round(seconds * self.rate_hz))
+        every = max(1, round(self.rate_hz / 10))
+        due = time.monotonic()
         tail: dict[str, list[float]] = {}
         for i in range(ticks):
-            sample = self.board.read()
-            self.board.write(RawCommand(motor, self.board.ubc_zero_pulse_us))
+            if not self.board.clocked:  # the board keeps no time of its own: keep the period
+                due += 1.0 / self.rate_hz
+                time.sleep(max(0.0, due - time.monotonic()))
+            analog = self._tick(motor)
+            if i % every == 0:
+                self.responder.live(self._live_text(analog))
             if i >= ticks * 4 // 5:
-                for name, v in sample.analog.items():
+                for name, v in analog.items():
                     tail.setdefault(name, []).append(v)
         return {name: statistics.fmean(vs) for name, vs in tail.items()}
 
-    def _step(self, title: str, run: Callable[[], Any]) -> Any:
-        while True:
-            if self.ask:
-                self.ask(f"{title}: press Enter to start")
-            self.say(f"- {title}")
-            try:
-                result = run()
-            except CalibrationRefused as exc:
-                if not self.ask:
-                    raise
-                self.say(f"  refused: {exc}")
-                answer = self.ask("  fix it, then Enter to redo the step, or q to quit")
-                if answer.strip().lower() == "q":
-                    raise
+    def _live_text(self, analog: Mapping[str, float]) -> str:
+        """The watched channels in volts, with what they mean once calibrated."""
+        parts = []
+        for name in self._watch:
+            if name == "ubc":
+                parts.append(f"UBC at {self._pulse:.0f} µs")
                 continue
-            if not self.ask:
-                return result
-            answer = self.ask("  Enter to accept, r to redo")
-            if answer.strip().lower() != "r":
-                return result
-
-    # -- steps ------------------------------------------------------------------------------
+            v = analog[name]
+            text = f"{name} {v:+.3f} V"
+            if name in self.m.joints:
+                cal = self.m.joints[name]
+                text += f" = {cal['offset_deg'] + cal['gain_deg_per_v'] * v:.1f}°"
+            if name in self.m.feet:
+                foot = self.m.feet[name]
+                closed = (v < foot["threshold_v"]) == foot["contact_below"]
+                text += " closed" if closed else " open"
+            parts.append(text)
+        return "   ".join(parts)
 
     @staticmethod
     def _check_channel(name: str, *readings: float) -> None:
@@ -167,139 +323,264 @@ class Procedure:
                     f"{name} reads {v:+.3f} V, at the converter's limit: the channel is "
                     "saturated (check the pot's supply and the input range)")
 
-    def _joint_cal(self, joint: str, v_a: float, v_b: float, v_hint: float,
-                   hint_deg: float) -> tuple[dict[str, float], bool]:
-        self._check_channel(joint, v_a, v_b, v_hint)
-        return joint_map(joint, v_a, v_b, v_hint, hint_deg)
+    # -- the engine -------------------------------------------------------------------------
 
-    def joints(self) -> tuple[dict[str, Any], dict[str, Any]]:
-        """Steps 1–3: pots and motor signs; each step checks what it measured."""
-        rest = self._step("motors off, joints at rest", lambda: self._hold({}, self.settle_s))
-        joints: dict[str, Any] = {}
-        motors: dict[str, Any] = {}
-        self._step("knees to both stops", lambda: self._knees(rest, joints, motors))
-        self._step("hips to both stops, knees bent", lambda: self._hips(rest, joints, motors))
-        return ({j: joints[j] for j in JOINTS}, {j: motors[j] for j in JOINTS})
+    def _answer(self, question: Question) -> str:
+        answer = self.responder.ask(question, self._poll)
+        if answer == QUIT:
+            raise CalibrationQuit(f"calibration quit at step '{question.step}'")
+        return answer
 
-    def _knees(self, rest: Mapping[str, float], joints: dict[str, Any],
-               motors: dict[str, Any]) -> None:
-        c, knees = self.drive_v, ("lknee", "rknee")
-        plus = self._hold(dict.fromkeys(knees, c), self.drive_s)
-        minus = self._hold(dict.fromkeys(knees, -c), self.drive_s)
-        for k in knees:
-            cal, plus_is_straight = self._joint_cal(k, plus[k], minus[k], rest[k], 180.0)
-            joints[k] = cal
-            motors[k] = {"sign": 1 if plus_is_straight else -1, "limit_v": 4.0}
+    def _do(self, step: Step, number: int, total: int) -> None:
+        """One step, redone until the responder goes on."""
+        while True:
+            self.responder.announce(step, number, total)
+            self._watch = step.watch
+            step.prepare()
+            self._pose = step.pose()
+            if step.ready:
+                self._answer(Question("ready", step.key, "Enter: start   q: quit", (GO, QUIT)))
+            blocked = None
+            try:
+                lines = step.measure()
+            except CalibrationRefused as exc:
+                lines, blocked = [], str(exc)
+            if self._review(step, lines, blocked) != REDO:
+                return
 
-    def _hips(self, rest: Mapping[str, float], joints: dict[str, Any],
-              motors: dict[str, Any]) -> None:
-        c, hips = self.drive_v, ("lhip", "rhip")
-        bend = {k: -c * motors[k]["sign"] for k in ("lknee", "rknee")}
-        swung = self._hold(bend, self.settle_s)  # bent legs swing forward of vertical
-        plus = self._hold({**bend, **dict.fromkeys(hips, c)}, self.drive_s)
-        minus = self._hold({**bend, **dict.fromkeys(hips, -c)}, self.drive_s)
-        for h in hips:
-            cal, plus_is_forward = self._joint_cal(h, plus[h], minus[h], swung[h], 126.0)
-            rest_deg = cal["offset_deg"] + cal["gain_deg_per_v"] * rest[h]
-            if not 70.0 <= rest_deg <= 110.0:
-                raise CalibrationRefused(
-                    f"{h}: at rest the hip reads {rest_deg:.0f}° on this calibration, not "
-                    "near 90°: is the pot reversed or slipping on its shaft?")
-            joints[h] = cal
-            motors[h] = {"sign": 1 if plus_is_forward else -1, "limit_v": 4.0}
+    def _review(self, step: Step, lines: list[str], blocked: str | None) -> str:
+        """Show what the step measured against the model; ask to go on, redo or quit. A step
+        that gave no value can only be redone: unattended, that is a refusal."""
+        say = self.responder.say
+        for line in lines:
+            say(f"  {line}")
+        found = [] if blocked else [row for row in self.rows() if row.step == step.key]
+        for row in found:
+            say(f"  {row.name}: {row.value}"
+                + ("" if row.expected == "–" else f"   (expected {row.expected})"))
+        for warning in [row.warning for row in found if row.warning] + [blocked]:
+            if warning:
+                say(f"  ! {warning}")
+        if blocked is None:
+            return self._answer(Question("review", step.key,
+                                         "Enter: go on   r: redo the step   q: quit",
+                                         (GO, REDO, QUIT)))
+        answer = self._answer(Question("review", step.key, "r: redo the step   q: quit",
+                                       (REDO, QUIT)))
+        if answer != REDO:
+            raise CalibrationRefused(blocked)
+        return answer
 
-    def feet_and_accel(self, motors: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
-        """Steps 4–5; the knees are held straight so that both feet reach the ground."""
-        straight = {k: self.drive_v * motors[k]["sign"] for k in ("lknee", "rknee")}
-        lifted = self._step("feet free, trunk level, at rest",
-                            lambda: self._hold(straight, self.settle_s))
-        self._stand()
-        standing = self._step("RunBot standing", lambda: self._hold(straight, self.settle_s))
-        self._lift()
-        feet = {foot: foot_switch(foot, lifted[foot], standing[foot]) for foot in FEET}
-        self._check_channel("accel", lifted["accel"])
-        sensitivity = self._step("accelerometer at known tilts", self._tilt_sensitivity)
-        return feet, accel_map(lifted["accel"], sensitivity, self.v_as_per_ms2,
-                               self.v_as_at_rest)
+    def rows(self) -> list[Row]:
+        """Every value measured so far against the model."""
+        return rows(self.m, self.expect)
 
-    TILT_DEG = 20.0
-
-    def _tilt_sensitivity(self) -> float:
-        """Volts per m/s² along the sensor's axis, from tilting the jig ±20° (gravity is the
-        known input), averaged long enough to beat the 2 mV converter steps; the data-sheet
-        value where the jig cannot tilt."""
+    def run(self, robot: str, board_kind: str) -> dict[str, Any]:
+        """All the steps, then the summary; the board ends in safe-off whatever happens.
+        Returns the calibration (nothing is written here: see :meth:`confirm`)."""
         jig = self.board.jig_control()
-        if jig is None:
-            self.say(f"  no tilting jig: data-sheet sensitivity "
-                     f"{self.accel_sensitivity_v_per_ms2:g} V/(m/s²) used")
-            return self.accel_sensitivity_v_per_ms2
+        if jig is None and not self.responder.person:
+            raise CalibrationRefused(
+                "unattended, nobody can put RunBot on its feet for the foot switches: this "
+                "board has no jig it can move (sim://?jig=1 has); calibrate from a terminal "
+                "(without --auto)")
+        steps = self.steps(jig)
+        try:
+            for number, step in enumerate(steps, 1):
+                self._do(step, number, len(steps))
+        finally:
+            self._pose, self._pulse, self._watch = {}, self.board.ubc_zero_pulse_us, ()
+            self.board.safe_off()
+        self._summary()
+        return self._data(robot, board_kind)
+
+    def _summary(self) -> None:
+        say, found = self.responder.say, self.rows()
+        warnings = [row.warning for row in found if row.warning]
+        say("")
+        say(f"Summary (expected: the robot facts and {self.expect.name})"
+            if self.expect.reference else "Summary (expected: the robot facts)")
+        for line in table(found):
+            say(f"  {line}")
+        say(f"  {len(warnings)} warning{'' if len(warnings) == 1 else 's'}"
+            + (" (marked !)" if warnings else ""))
+
+    def confirm(self, target: str) -> None:
+        """Ask whether to write ``target``; returns on yes, CalibrationQuit otherwise.
+        Unattended, a calibration with warnings is refused: nobody accepted them."""
+        warnings = [row for row in self.rows() if row.warning]
+        if warnings and not self.responder.person:
+            raise CalibrationRefused(
+                f"{len(warnings)} implausible value(s) (marked ! in the summary), so {target} "
+                "was not written: unattended, only a calibration without warnings is written; "
+                "calibrate from a terminal to check and accept them")
+        question = Question("save", "summary", f"y: write {target}   q: quit without writing",
+                            (SAVE, QUIT))
+        if self._answer(question) != SAVE:
+            raise CalibrationQuit("calibration not confirmed")
+
+    # -- the steps --------------------------------------------------------------------------
+
+    def steps(self, jig: Jig | None) -> list[Step]:
+        """The steps in order; the tilt step only where the jig can tilt the trunk."""
+        out = [self._rest_step()]
+        out += [self._joint_step(joint) for joint in ("lknee", "rknee", "lhip", "rhip")]
+        out += [self._lifted_step(jig), self._standing_step(jig)]
+        self.m.tilt = jig is not None
+        if jig is not None:
+            out.append(self._tilt_step(jig))
+        out += [self._ubc_step(key) for key in UBC_ENDS]
+        return out
+
+    def _rest_step(self) -> Step:
+        return Step("rest", "Hanging at rest, motors off",
+                    "Hang RunBot in the jig: trunk level, both feet free of the ground, nothing "
+                    "touching the legs. The motors are off: the legs hang where gravity leaves "
+                    "them, knees straight, hips near vertical.", JOINTS, self._measure_rest)
+
+    def _measure_rest(self) -> list[str]:
+        rest = self._hold({}, self.settle_s)
+        for j in JOINTS:
+            self._check_channel(j, rest[j])
+        self.m.rest = {j: rest[j] for j in JOINTS}
+        return ["at rest: " + ", ".join(f"{j} {rest[j]:+.3f} V" for j in JOINTS)]
+
+    def _knees(self, direction: float) -> dict[str, float]:
+        """Both knees held toward the straight (+1) or the bent (-1) stop."""
+        return {k: direction * self.drive_v * self.m.motors[k]["sign"] for k in ("lknee", "rknee")}
+
+    def _joint_step(self, joint: str) -> Step:
+        name, sign = NAMES[joint], self.expect.sign(joint)
+        volts = (sign or 1) * self.drive_v
+        if sign is None:
+            order = (f"at {volts:+.2f} V to one of its stops, then at {-volts:+.2f} V to the other "
+                     f"({stop_name(joint, True)} is the one nearer where it hung)")
+        else:
+            order = (f"at {volts:+.2f} V to {stop_name(joint, True)}, then at {-volts:+.2f} V "
+                     f"to {stop_name(joint, False)}")
+        if joint.endswith("knee"):
+            text = (f"The {name}'s motor drives it {order}; the other joints are off. Keep "
+                    f"hands clear of the {name.split()[0]} leg.")
+            pose: Callable[[], dict[str, float]] = dict
+        else:
+            text = (f"Both knees are held bent, so the free legs swing forward of vertical; "
+                    f"then the {name}'s motor drives it {order}. Keep hands clear of the legs.")
+            pose = lambda: self._knees(-1.0)  # noqa: E731
+        return Step(joint, f"{name.capitalize()}: both stops", text, (joint,),
+                    lambda: self._measure_joint(joint, volts), pose=pose)
+
+    def _measure_joint(self, joint: str, volts: float) -> list[str]:
+        """Both stops of one joint, which is which from where it hangs, its motor's sign."""
+        knee, pose = joint.endswith("knee"), dict(self._pose)
+        lines = []
+        if knee:
+            hint = self.m.rest[joint]
+        else:  # knees bent: the free leg swings forward, nearer the 126° stop
+            hint = self._hold(pose, self.settle_s)[joint]
+            lines.append(f"knees bent, the {NAMES[joint]} hangs at {hint:+.3f} V")
+        first = self._hold({**pose, joint: volts}, self.drive_s)[joint]
+        second = self._hold({**pose, joint: -volts}, self.drive_s)[joint]
+        self._check_channel(joint, first, second, hint)
+        cal, first_upper = joint_map(joint, first, second, hint, 180.0 if knee else 126.0)
+        self.m.joints[joint] = cal
+        self.m.motors[joint] = {"sign": (1 if volts > 0 else -1) * (1 if first_upper else -1),
+                                "limit_v": 4.0}
+        return [*lines, f"at {volts:+.2f} V: {first:+.3f} V, {stop_name(joint, first_upper)}",
+                f"at {-volts:+.2f} V: {second:+.3f} V, {stop_name(joint, not first_upper)}"]
+
+    def _lifted_step(self, jig: Jig | None) -> Step:
+        return Step("lifted", "Feet free, trunk level",
+                    "RunBot hangs in the jig, trunk level, both feet free of the ground; the "
+                    "knees are held straight. The foot switches read open, the accelerometer "
+                    "its zero.", (*FEET, "accel"), self._measure_lifted,
+                    pose=lambda: self._knees(1.0), prepare=jig.lift if jig else _nothing)
+
+    def _measure_lifted(self) -> list[str]:
+        lifted = self._hold(self._pose, self.settle_s)
+        self._check_channel("accel", lifted["accel"])
+        self.m.lifted = lifted
+        return [f"feet free: lfoot {lifted['lfoot']:.2f} V, rfoot {lifted['rfoot']:.2f} V; "
+                f"accel {lifted['accel']:+.3f} V"]
+
+    def _standing_step(self, jig: Jig | None) -> Step:
+        text = ("The jig lowers RunBot until both feet rest on the ground; the knees are held "
+                "straight." if jig else "Lower RunBot in the jig until both feet rest flat on "
+                "the ground, trunk still level; the knees are held straight.")
+        return Step("standing", "Standing on both feet", text, FEET, self._measure_standing,
+                    pose=lambda: self._knees(1.0), prepare=jig.stand if jig else _nothing)
+
+    def _measure_standing(self) -> list[str]:
+        standing = self._hold(self._pose, self.settle_s)
+        feet = {foot: foot_switch(foot, self.m.lifted[foot], standing[foot]) for foot in FEET}
+        self.m.standing, self.m.feet = standing, feet
+        return [f"standing: {foot} {standing[foot]:.2f} V (free {self.m.lifted[foot]:.2f} V)"
+                for foot in FEET]
+
+    def _tilt_step(self, jig: Jig) -> Step:
+        return Step("tilt", "Accelerometer at known tilts",
+                    f"The jig lifts RunBot, tilts the trunk {self.TILT_DEG:g}° back, then "
+                    f"{self.TILT_DEG:g}° forward, and levels it again: gravity along the "
+                    "sensor's axis gives its sensitivity.", ("accel",),
+                    lambda: self._measure_tilt(jig), prepare=jig.lift)
+
+    def _measure_tilt(self, jig: Jig) -> list[str]:
+        """Volts per m/s² along the sensor's axis, from tilting the jig ±20° (gravity is the
+        known input), averaged long enough to beat the 2 mV converter steps."""
         readings = {}
         for pitch in (-self.TILT_DEG, self.TILT_DEG):
             jig.tilt(pitch)
             readings[pitch] = self._hold({}, 2 * self.settle_s)["accel"]
         jig.tilt(0.0)
         self._hold({}, 0.5)
-        sensitivity = tilt_sensitivity(readings[-self.TILT_DEG], readings[self.TILT_DEG],
-                                       self.TILT_DEG)
+        back, forward = readings[-self.TILT_DEG], readings[self.TILT_DEG]
+        sensitivity = tilt_sensitivity(back, forward, self.TILT_DEG)
         if abs(sensitivity) < 0.2 * self.accel_sensitivity_v_per_ms2:
             raise CalibrationRefused(
                 f"accel: tilting ±{self.TILT_DEG:g}° changed it by only "
-                f"{abs(readings[-self.TILT_DEG] - readings[self.TILT_DEG]) * 1000:.0f} mV: is "
-                "the accelerometer connected, and mounted along the walking direction?")
-        return sensitivity
+                f"{abs(back - forward) * 1000:.0f} mV: is the accelerometer connected, and "
+                "mounted along the walking direction?")
+        self.m.sensitivity = sensitivity
+        return [f"leaning back {back:+.4f} V, forward {forward:+.4f} V"]
 
-    def _stand(self) -> None:
-        jig = self.board.jig_control()
-        if jig is not None:
-            jig.stand()
-        elif self.ask:
-            self.ask("put RunBot down on its feet, then Enter")
-        else:
-            raise CalibrationRefused("--auto cannot put the robot on its feet on this board; "
-                                     "calibrate the foot switches interactively")
+    def _ubc_step(self, key: str) -> Step:
+        angle, _nominal = UBC_ENDS[key]
+        text = (f"Type the pulse width (µs) that puts the UBC at its {angle:g}° end and press "
+                "Enter: the servo goes there. Adjust until the lever sits at that end; Enter on "
+                "an empty line takes the value shown." if self.responder.person else
+                f"The UBC has no sensor: unattended, the servo's nominal pulse width at its "
+                f"{angle:g}° end is kept.")
+        step = "ubc-min" if key == "pulse_us_at_min" else "ubc-max"
+        return Step(step, f"UBC at its {angle:g}° end", text, ("ubc",),
+                    lambda: self._measure_ubc(step, key), ready=False)
 
-    def _lift(self) -> None:
-        jig = self.board.jig_control()
-        if jig is not None:
-            jig.lift()
-        elif self.ask:
-            self.ask("lift RunBot back into the jig, then Enter")
-
-    def ubc_mapping(self) -> dict[str, float]:
-        """Step 6. The UBC has no angle sensor: a person finds the pulse widths that put it at
-        its two ends (--auto keeps the servo's nominal 600/2400 µs and says so)."""
-        if not self.ask:
-            self.say("- UBC: no sensor to measure it; nominal pulse widths kept")
-            return dict(self.ubc)
-        out = dict(self.ubc)
-        for key, angle in (("pulse_us_at_min", out["min_deg"]), ("pulse_us_at_max",
-                                                                  out["max_deg"])):
-            while True:
-                answer = self.ask(f"UBC pulse width (µs) that puts it at {angle:g}° "
-                                  f"[{out[key]:g}]").strip()
-                try:
-                    value = float(answer) if answer else out[key]
-                except ValueError:
-                    self.say(f"  {answer!r} is not a number")
-                    continue
-                if not PULSE_RANGE_US[0] <= value <= PULSE_RANGE_US[1]:
-                    self.say(f"  {value:g} µs is outside what an RC servo takes (400–2600)")
-                    continue
-                out[key] = value
+    def _measure_ubc(self, step: str, key: str) -> list[str]:
+        """Pulse widths typed until one is taken; the servo goes to each one typed."""
+        nominal = UBC_ENDS[key][1]
+        value = self.m.ubc.get(key, nominal)
+        while True:
+            self._pulse = value
+            answer = self._answer(Question(
+                "value", step, f"pulse width in µs (Enter keeps {value:.0f})"))
+            if not answer.strip():
                 break
-        if abs(out["pulse_us_at_max"] - out["pulse_us_at_min"]) < 500:
-            raise CalibrationRefused("the UBC's two ends are less than 500 µs apart: "
-                                     "check the servo and the pulse widths entered")
-        return out
+            typed, problem = pulse_width(answer)
+            if typed is None:
+                self.responder.say(f"  {problem}")
+            else:
+                value = typed
+        self.m.ubc[key] = value
+        other = self.m.ubc.get("pulse_us_at_min")
+        if key == "pulse_us_at_max" and other is not None \
+                and abs(value - other) < MIN_UBC_SPREAD_US:
+            raise CalibrationRefused(f"the UBC's two ends are less than {MIN_UBC_SPREAD_US:g} µs "
+                                     "apart: check the servo and the pulse widths entered")
+        return []
 
-    def run(self, robot: str, board_kind: str) -> dict[str, Any]:
-        """The whole procedure; the board ends in safe-off whatever happens."""
-        try:
-            joints, motors = self.joints()
-            feet, accel = self.feet_and_accel(motors)
-            ubc = self.ubc_mapping()
-        finally:
-            self.board.safe_off()
+    def _data(self, robot: str, board_kind: str) -> dict[str, Any]:
+        """The calibration in its YAML layout."""
+        m = self.m
+        sensitivity = (m.sensitivity if m.sensitivity is not None
+                       else self.accel_sensitivity_v_per_ms2)
         return {
             "version": 1,
             "robot": robot,
@@ -308,12 +589,15 @@ class Procedure:
             "software": f"runbot_hw {__version__}",
             "board_id": str(self.board.describe().get("board_id")
                             or f"{self.board.scheme}:{type(self.board).__name__}"),
-            "notes": "runbot calibrate" + (" --auto" if self.ask is None else ""),
-            "joints": joints,
-            "feet": feet,
-            "accel": accel,
-            "motors": motors,
-            "ubc": ubc,
+            "notes": "runbot calibrate" + ("" if self.responder.person else " --auto"),
+            "joints": {j: m.joints[j] for j in JOINTS},
+            "feet": {foot: m.feet[foot] for foot in FEET},
+            "accel": accel_map(m.lifted["accel"], sensitivity, self.v_as_per_ms2,
+                               self.v_as_at_rest),
+            "motors": {j: m.motors[j] for j in JOINTS},
+            "ubc": {"min_deg": UBC_RANGE_DEG[0], "max_deg": UBC_RANGE_DEG[1],
+                    "pulse_us_at_min": m.ubc["pulse_us_at_min"],
+                    "pulse_us_at_max": m.ubc["pulse_us_at_max"]},
         }
 
 
