@@ -34,6 +34,8 @@ class PtyProgram:
 
     def _read(self, timeout_s: float) -> bool:
         """What the child wrote within the timeout; False once it closed the terminal."""
+        if self.fd < 0:
+            return False
         ready, _, _ = select.select([self.fd], [], [], timeout_s)
         if not ready:
             return True
@@ -57,8 +59,14 @@ class PtyProgram:
             if time.monotonic() > deadline or not self._read(0.2):
                 raise AssertionError(f"no {pattern!r} on the screen:\n{render(self.raw)[-3000:]}")
 
-    def send(self, keys: str) -> None:
-        os.write(self.fd, keys.encode())
+    def send(self, keys: str | bytes) -> None:
+        """Type ``keys`` (a str is typed as UTF-8)."""
+        os.write(self.fd, keys.encode() if isinstance(keys, str) else keys)
+
+    def hang_up(self) -> None:
+        """Close the terminal, as when its window is closed: the child gets SIGHUP."""
+        os.close(self.fd)
+        self.fd = -1
 
     def wait(self, timeout_s: float = 120.0) -> int:
         """The exit status, once the child has ended (what it still wrote is kept)."""
@@ -74,7 +82,9 @@ class PtyProgram:
                 raise AssertionError(f"still running:\n{render(self.raw)[-3000:]}")
             else:
                 time.sleep(0.05)
-        os.close(self.fd)
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
         return self.status
 
     def kill(self) -> None:

@@ -55,7 +55,8 @@ def register(sub: Any) -> None:
     cal.add_argument("--board", metavar="URL",
                      help="board URL (default: the config's board in its jig, e.g. "
                      "sim://?jig=1)")
-    cal.add_argument("--robot", default="robot", help="robot name written into the file")
+    cal.add_argument("--robot", default="robot", type=robot_name,
+                     help="robot name written into the file (and its default name)")
     cal.add_argument("--auto", action="store_true",
                      help="no person: Enter at every step, the nominal UBC pulse widths; needs "
                      "a board whose jig it moves")
@@ -66,6 +67,15 @@ def register(sub: Any) -> None:
     cal.add_argument("--drive", type=number(hi=4.0, positive=True), default=0.6, metavar="V",
                      help="calibration voltage limit (default 0.6 V)")
     cal.set_defaults(func=calibrate_command)
+
+
+def robot_name(text: str) -> str:
+    """An argparse type: a robot's name, which also names the default output file."""
+    if not text.strip() or len(text) > 64 or not text.isprintable() or any(
+            c in text for c in "/\\"):
+        raise argparse.ArgumentTypeError(
+            f"expected a name of 1–64 printable characters without / or \\, got {text!r}")
+    return text
 
 
 class Terminal:
@@ -141,7 +151,10 @@ class Terminal:
         ready, _, _ = select.select([self.fd], [], [], timeout_s)
         if not ready:
             return None
-        data = os.read(self.fd, 1)
+        try:
+            data = os.read(self.fd, 1)
+        except OSError:  # the terminal went away
+            data = b""
         return data.decode("latin-1") if data else "\x04"
 
     def _wait(self, poll: Callable[[], str], suffix: str = "") -> tuple[str, str]:

@@ -60,6 +60,8 @@ SATURATED_V = 4.05
 MIN_SPREAD_V = 0.2
 MIN_FOOT_SPREAD_V = 0.5
 MIN_UBC_SPREAD_US = 500.0
+STILL_V = 0.02
+"""A pot that moves less than this in half a second holds still (about 1°)."""
 
 GO, REDO, QUIT, SAVE = "", "r", "q", "y"
 """The answers: Enter (go on, start, keep the value shown), r, q, y."""
@@ -205,8 +207,8 @@ class Scripted:
     answers: Script = field(default_factory=dict)
     person: bool = False
     out: Callable[[str], None] = _quiet
-    asked: list[Question] = field(default_factory=list)
-    """Every question, in order."""
+    asked: list[tuple[Question, str]] = field(default_factory=list)
+    """Every question in order, with the live reading shown while it waited."""
     last_live: str = ""
     _queues: dict[str, list[str]] = field(default_factory=dict, repr=False)
 
@@ -221,7 +223,7 @@ class Scripted:
 
     def ask(self, question: Question, poll: Callable[[], str]) -> str:
         self.last_live = poll()
-        self.asked.append(question)
+        self.asked.append((question, self.last_live))
         if callable(self.answers):
             answer = self.answers(question)
         else:
@@ -450,15 +452,18 @@ class Procedure:
         return {k: direction * self.drive_v * self.m.motors[k]["sign"] for k in ("lknee", "rknee")}
 
     def _joint_step(self, joint: str) -> Step:
-        name, sign = NAMES[joint], self.expect.sign(joint)
-        volts = (sign or 1) * self.drive_v
+        """A knee goes to its straight stop first, a hip to its back stop: each ends where a
+        redo finds its joint hanging on the side its hint expects (a knee's is its rest, a
+        hip's the forward swing)."""
+        name, sign, knee = NAMES[joint], self.expect.sign(joint), joint.endswith("knee")
+        volts = (sign or 1) * self.drive_v * (1 if knee else -1)
         if sign is None:
-            order = (f"at {volts:+.2f} V to one of its stops, then at {-volts:+.2f} V to the other "
-                     f"({stop_name(joint, True)} is the one nearer where it hung)")
+            order = (f"at {volts:+.2f} V to one of its stops, then at {-volts:+.2f} V to the "
+                     f"other ({stop_name(joint, True)} is the one nearer where it hung)")
         else:
-            order = (f"at {volts:+.2f} V to {stop_name(joint, True)}, then at {-volts:+.2f} V "
-                     f"to {stop_name(joint, False)}")
-        if joint.endswith("knee"):
+            order = (f"at {volts:+.2f} V to {stop_name(joint, knee)}, then at {-volts:+.2f} V "
+                     f"to {stop_name(joint, not knee)}")
+        if knee:
             text = (f"The {name}'s motor drives it {order}; the other joints are off. Keep "
                     f"hands clear of the {name.split()[0]} leg.")
             pose: Callable[[], dict[str, float]] = dict
@@ -470,13 +475,14 @@ class Procedure:
                     lambda: self._measure_joint(joint, volts), pose=pose)
 
     def _measure_joint(self, joint: str, volts: float) -> list[str]:
-        """Both stops of one joint, which is which from where it hangs, its motor's sign."""
+        """Both stops of one joint (``volts`` first, then the opposite), which is which from
+        where it hangs, and its motor's sign."""
         knee, pose = joint.endswith("knee"), dict(self._pose)
         lines = []
         if knee:
             hint = self.m.rest[joint]
         else:  # knees bent: the free leg swings forward, nearer the 126° stop
-            hint = self._hold(pose, self.settle_s)[joint]
+            hint = self._settle(pose, joint)[joint]
             lines.append(f"knees bent, the {NAMES[joint]} hangs at {hint:+.3f} V")
         first = self._hold({**pose, joint: volts}, self.drive_s)[joint]
         second = self._hold({**pose, joint: -volts}, self.drive_s)[joint]
@@ -487,6 +493,18 @@ class Procedure:
                                 "limit_v": 4.0}
         return [*lines, f"at {volts:+.2f} V: {first:+.3f} V, {stop_name(joint, first_upper)}",
                 f"at {-volts:+.2f} V: {second:+.3f} V, {stop_name(joint, not first_upper)}"]
+
+    def _settle(self, volts: Mapping[str, float], channel: str) -> dict[str, float]:
+        """Hold ``volts`` for settle_s and on until ``channel`` is still (it moved less than
+        STILL_V in half a second), at most four times as long: a leg let go from a stop
+        swings for a few seconds before it hangs still."""
+        reading = self._hold(volts, self.settle_s)
+        for _ in range(round(6 * self.settle_s)):
+            later = self._hold(volts, 0.5)
+            if abs(later[channel] - reading[channel]) < STILL_V:
+                return later
+            reading = later
+        return reading
 
     def _lifted_step(self, jig: Jig | None) -> Step:
         return Step("lifted", "Feet free, trunk level",
