@@ -208,7 +208,7 @@ def accel_rows(m: Measured, model: Model) -> list[Row]:
         f"accel: tilting the jig gives {s:+.4f} V per m/s², the data sheet {sheet:.4f}: another "
         "sensor or supply, or not mounted along the walking direction?")
     return [rest, Row("tilt", "accel sensitivity", f"{s:+.4f} V/(m/s²)",
-                      f"{lo:.4f}–{hi:.4f}", warning)]
+                      f"{lo:.4f}–{hi:.4f} V/(m/s²)", warning)]
 
 
 def ubc_row(key: str, m: Measured) -> Row:
