@@ -8,6 +8,7 @@ import sys
 from dataclasses import replace
 
 import pytest
+from project import PROJECT_ROOT
 from terminal import PtyProgram
 
 from firmware_io import open_board
@@ -415,3 +416,14 @@ def test_at_a_terminal_quitting_writes_nothing(tmp_path):
     assert session.wait() == EXIT_FAULT
     assert "calibration quit at step 'rest'" in session.screen()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["robot.yaml"]
+
+
+def test_the_procedure_documented_is_the_one_that_runs():
+    doc = (PROJECT_ROOT / "docs" / "calibration.md").read_text()
+    said: list[str] = []
+    Procedure(open_board("sim://?jig=1").open(), Scripted(person=True, out=said.append)).run(
+        "sim", "sim")
+    titles = [line[2:] for line in said if line.startswith("- ")]
+    assert len(titles) == 10
+    for number, title in enumerate(titles, 1):
+        assert f"Step {number}/10: {title}\n" in doc
