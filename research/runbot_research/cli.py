@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_io.robot import UBC_RANGE_DEG
-from runbot_hw.cli.common import integer, number, positive, seed
+from runbot_hw.cli.common import integer, number, positive
 from runbot_hw.cli.experiment import (
     add_trial_options,
     config_name,
@@ -17,6 +17,7 @@ from runbot_hw.cli.experiment import (
     im_name,
     out_folder,
     value_list,
+    write_json,
 )
 from runbot_hw.controller.stages.ico import DEFAULTS as ICO_DEFAULTS
 from runbot_hw.controller.stages.ico import RANGES as ICO_RANGES
@@ -42,7 +43,7 @@ def register_fit(kinds: Any) -> None:
                          "it is scored, and a rerun skips what is there.")
     add_trial_options(p, "runs per Exp. 1 cell and per Exp. 2 track (default 4)",
                       out_help="folder for fit.jsonl and fit.png (default "
-                      "logs/experiments/fit)")
+                      "logs/experiments/fit)", seeds=False)
     p.add_argument("--grid", default="accel_bw_hz=1600,10,5;v_as_per_ms2=0.2,0.1,0.05",
                    metavar="NAME=V[,V...][;NAME=...]",
                    help="candidates: every combination; names: accel_bw_hz (1600 is nearly "
@@ -104,7 +105,6 @@ def register_lean_map(kinds: Any) -> None:
     p.add_argument("--leans", type=value_list("--leans", *UBC_RANGE_DEG),
                    metavar="DEG[,DEG...]", help="UBC angles held besides its zero (default "
                    "25,40,70,85,100,115,130,145,157)")
-    p.add_argument("--seed", type=seed, default=0, help="the first seed of each cell's runs")
     p.set_defaults(func=_lean_map)
 
 
@@ -115,7 +115,7 @@ def _lean_map(args: argparse.Namespace) -> int:
     result = lean_map.lean_map(config_name(args), args.slopes or lean_map.SLOPES,
                                args.leans or lean_map.LEANS, args.runs or 6, _pool(args),
                                im=im_name(args), progress=progress_bar, first_seed=args.seed)
-    (out / "lean-map.json").write_text(json.dumps(result, indent=1))
+    write_json(out / "lean-map.json", result, args)
     lean_map.plot(result, out / "lean-map.png")
     for slope, lean in result["settles_deg"].items():
         paper = result["paper_settled_deg"].get(slope)
@@ -135,11 +135,9 @@ def register_learn_w(kinds: Any) -> None:
                          "w that ICO learning took from the falls before it; then 60 s on the "
                          "level at the learned w.")
     p.add_argument("--track", action="append", metavar="N", help="the track (exactly one)")
-    add_trial_options(p, "unused", sweep_w=False)
+    add_trial_options(p, None, sweep_w=False)
     p.add_argument("--trials", type=integer(1, 10_000), default=23,
                    help="trials in a row (default 23: up to 3 falls, then 20)")
-    p.add_argument("--seed", type=seed, default=0,
-                   help="trial k runs with seed S + k (default 0)")
     p.add_argument("--mu", type=number(*ICO_RANGES["mu"]), default=ICO_DEFAULTS.mu,
                    help="ICO learning rate: Δw per unit of low-passed error at a fall "
                    f"(default {ICO_DEFAULTS.mu:g})")
@@ -207,8 +205,8 @@ def _steepest(args: argparse.Namespace) -> int:
     ws = sorted({0.0, *(args.w or [0.025, 0.05, 0.1])})
     slopes = args.slopes or [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0]
     result = steepest(config_name(args), slopes, ws, args.runs or 20, _pool(args),
-                      im=im_name(args), progress=progress_bar)
-    (out / "steepest.json").write_text(json.dumps(result, indent=1))
+                      im=im_name(args), progress=progress_bar, first_seed=args.seed)
+    write_json(out / "steepest.json", result, args)
     plot_steepest(result, out / "steepest.png")
     for controller, slope in result["steepest"].items():
         learned = [r["w"] for r in result["rows"] if r["controller"] == controller
@@ -228,7 +226,7 @@ def register_report(kinds: Any) -> None:
                          "Exp. 2, Fig. 9 and the lean map with their defaults, written to "
                          "docs/experiments.md (in the working folder) with its figures in "
                          "docs/figures/, the paper's numbers beside the simulator's.")
-    add_trial_options(p, "runs per setting (default 20)")
+    add_trial_options(p, "runs per setting (default 20)", seeds=False)
     p.set_defaults(func=_report)
 
 

@@ -11,6 +11,7 @@ from typing import Any
 from runbot_hw.controller.stages.ico import DEFAULTS as ICO_DEFAULTS
 from runbot_hw.experiment.executors import Executor
 from runbot_hw.experiment.paper import TrialSpec, run_all, run_spec
+from runbot_hw.provenance import png_metadata
 
 
 @dataclass(frozen=True)
@@ -79,24 +80,27 @@ error (docs/experiments.md, the online IM)."""
 
 def steepest(config_path: str | None, slopes: list[float], ws: list[float], runs: int,
              executor: Executor, learn_trials: int = 8, im: str | None = None,
-             progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+             progress: Callable[[str, int, int], None] | None = None,
+             first_seed: int = 0) -> dict[str, Any]:
     """Success on a ramp per slope: each fixed w (0 included), and the w that ICO learned on
-    that ramp from w = 0 in ``learn_trials`` trials (seeds 1000+), and the IM learning online
-    at the best fixed w > 0, ``runs`` trials each (seeds 0..runs−1). ``steepest``: per
-    controller, the steepest slope climbed in ≥ 80 %."""
+    that ramp from w = 0 in ``learn_trials`` trials (seeds 1000 + first_seed on), and the IM
+    learning online at the best fixed w > 0, ``runs`` trials each (seeds first_seed on).
+    ``steepest``: per controller, the steepest slope climbed in ≥ 80 %."""
+    seeds = range(first_seed, first_seed + runs)
     fixed = [TrialSpec(config_path, "ramp", seed, w, 60.0, im=im, slope_deg=slope)
-             for slope in slopes for w in ws for seed in range(runs)]
+             for slope in slopes for w in ws for seed in seeds]
     results = run_all(fixed, executor, "steepest: fixed w", progress)
     rows: list[dict[str, Any]] = [{"controller": f"w = {w:g}", "slope_deg": slope,
              "success": sum(r["reached_end"] for r in results
                             if r["w"] == w and r["slope"] == slope) / runs}
             for slope in slopes for w in ws]
-    sequences = [LearnWSpec(config_path, "ramp", learn_trials, 1000, im=im, slope_deg=slope,
+    sequences = [LearnWSpec(config_path, "ramp", learn_trials, 1000 + first_seed, im=im,
+                            slope_deg=slope,
                             level_check=False) for slope in slopes]
     learned = list(executor.map(learn_w, sequences))
     checks = [TrialSpec(config_path, "ramp", seed, seq["w_learned"], 60.0, im=im,
                         slope_deg=slope)
-              for slope, seq in zip(slopes, learned, strict=True) for seed in range(runs)]
+              for slope, seq in zip(slopes, learned, strict=True) for seed in seeds]
     check_results = run_all(checks, executor, "steepest: learned w", progress)
     for i, (slope, seq) in enumerate(zip(slopes, learned, strict=True)):
         cell = check_results[i * runs:(i + 1) * runs]
@@ -109,7 +113,7 @@ def steepest(config_path: str | None, slopes: list[float], ws: list[float], runs
                                                  if r["controller"] == f"w = {w:g}"))
         online = [TrialSpec(config_path, "ramp", seed, w_best, 60.0, im=im, slope_deg=slope,
                             learn_im_rate=ONLINE_IM_RATE)
-                  for slope in slopes for seed in range(runs)]
+                  for slope in slopes for seed in seeds]
         online_results = run_all(online, executor, "steepest: online IM", progress)
         for i, slope in enumerate(slopes):
             cell = online_results[i * runs:(i + 1) * runs]
@@ -141,6 +145,6 @@ def plot_steepest(result: dict[str, Any], path: Path) -> Path:
     ax.set_title("The steepest ramp, per controller (simulated RunBot)")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata=png_metadata())
     plt.close(fig)
     return path

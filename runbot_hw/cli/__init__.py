@@ -84,6 +84,9 @@ def _stop_on_signals() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from runbot_hw.provenance import set_command
+
+    set_command(["runbot", *(sys.argv[1:] if argv is None else argv)])
     args = parser().parse_args(argv)
     setup_logging(args.verbose - args.quiet)
     if args.command != "run":

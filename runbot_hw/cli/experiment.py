@@ -40,12 +40,18 @@ def register(sub: Any) -> None:
 
 # -- what every experiment shares ------------------------------------------------------------
 
-def add_trial_options(parser: argparse.ArgumentParser, runs_help: str, *,
-                      sweep_w: bool = True, out_help: str | None = None) -> None:
-    """The options of an experiment that runs trials: the settings, --runs, where they run
-    (--jobs, --cluster) and the output folder."""
+def add_trial_options(parser: argparse.ArgumentParser, runs_help: str | None, *,
+                      sweep_w: bool = True, out_help: str | None = None,
+                      seeds: bool = True) -> None:
+    """The options of an experiment that runs trials: the settings, --runs and (``seeds``)
+    their first --seed, where they run (--jobs, --cluster) and the output folder; no --runs
+    where ``runs_help`` is None."""
     add_settings(parser, "config", "im", "w", sweep_w=sweep_w)
-    parser.add_argument("--runs", type=integer(1, 100_000), help=runs_help)
+    if runs_help is not None:
+        parser.add_argument("--runs", type=integer(1, 100_000), help=runs_help)
+    if seeds:
+        parser.add_argument("--seed", type=seed, default=0,
+                            help="the first run's seed; run k has seed S + k (default 0)")
     parser.add_argument("--jobs", type=integer(1, 256), default=2,
                         help="worker processes (default 2)")
     parser.add_argument("--cluster", metavar="ADDRESS",
@@ -96,6 +102,16 @@ def out_folder(out: Path | None, default: Path = DEFAULT_OUT) -> Path:
     return folder
 
 
+def write_json(path: Path, result: dict[str, Any], args: argparse.Namespace,
+               indent: int | None = 1) -> None:
+    """An experiment's result as JSON, with its provenance (the command, versions, seeds)."""
+    from runbot_hw.provenance import provenance
+
+    files = {"config": args.config} if getattr(args, "config", None) else {}
+    record = provenance(files, {"first_seed": getattr(args, "seed", None)})
+    path.write_text(json.dumps({**result, "provenance": record}, indent=indent))
+
+
 def config_name(args: argparse.Namespace) -> str | None:
     return str(args.config) if args.config else None
 
@@ -121,7 +137,8 @@ def _walks(args: argparse.Namespace) -> int:
     from runbot_hw.progress import progress_bar
 
     out = out_folder(args.out)
-    logs = training_walks(config_name(args), range(args.runs or 20), args.duration,
+    logs = training_walks(config_name(args), range(args.seed, args.seed + (args.runs or 20)),
+                          args.duration,
                           out / "walks", executor(args), progress_bar)
     print("\n".join(map(str, logs)))
     return 0
@@ -145,6 +162,8 @@ def _add_fig4(kinds: Any) -> None:
     p.add_argument("--jobs", type=integer(1, 256), default=2,
                    help="worker processes (default 2)")
     p.add_argument("--cluster", metavar="ADDRESS", help="run on this Ray cluster instead")
+    p.add_argument("--seed", type=seed, default=0,
+                   help="seed of the patterns drawn and the first restart (default 0)")
     add_out(p, f"folder for PNG and JSON (default {DEFAULT_OUT})", metavar="DIR")
     p.set_defaults(func=_fig4)
 
@@ -156,12 +175,13 @@ def _fig4(args: argparse.Namespace) -> int:
 
     out = out_folder(args.out)
     rows, curves, held_out = fig4(args.logs, epochs=args.epochs, method=args.method,
-                                  executor=executor(args), progress=progress_bar)
+                                  executor=executor(args), progress=progress_bar,
+                                  seed=args.seed)
     for row in rows:
         print(f"{row['inputs']:8s} train MSE {row['train_mse']:.5f}  "
               f"held-out MSE {row['test_mse']:.5f}")
     plot_curves(curves, out / "fig4.png", "Fig. 4: IM learning curves by input set", held_out)
-    (out / "fig4.json").write_text(json.dumps(rows, indent=1))
+    write_json(out / "fig4.json", {"rows": rows}, args)
     print(f"plot: {out / 'fig4.png'}")
     return 0
 
@@ -188,8 +208,8 @@ def _exp1(args: argparse.Namespace) -> int:
     out = out_folder(args.out)
     ws = args.w or [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2]
     table = exp1(config_name(args), args.track or ["1", "2"], ws, args.runs or 20,
-                 executor(args), im=im_name(args), progress=progress_bar)
-    (out / "exp1.json").write_text(json.dumps(table, indent=1))
+                 executor(args), im=im_name(args), progress=progress_bar, first_seed=args.seed)
+    write_json(out / "exp1.json", table, args)
     write_exp1_csv(table, out / "exp1.csv")
     plot_exp1(table, out / "exp1.png")
     for c in table["cells"]:
@@ -225,8 +245,8 @@ def _exp2(args: argparse.Namespace) -> int:
     if args.track:
         settings = [(t, w) for t in args.track for w in (args.w or [0.05])]
     result = exp2(config_name(args), settings, runs, executor(args), im=im_name(args),
-                  progress=progress_bar)
-    (out / "exp2.json").write_text(json.dumps(result))
+                  progress=progress_bar, first_seed=args.seed)
+    write_json(out / "exp2.json", result, args, indent=None)
     plot_exp2(result, out / "exp2.png")
     for c in result["curves"]:
         eq, lvl, sd = (c["equilibrium_part_iv_deg"], c["level_mean_deg"],

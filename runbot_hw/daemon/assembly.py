@@ -17,6 +17,7 @@ from runbot_hw.controller.stages.body_controller import N_ZERO, n_of_angle
 from runbot_hw.controller.stages.ico import IcoOnline
 from runbot_hw.controller.stages.internal_model import IMLearning
 from runbot_hw.errors import ConfigError
+from runbot_hw.provenance import provenance
 
 
 def build_pipeline(config: Config) -> Pipeline:
@@ -49,12 +50,21 @@ def start_n(config: Config, calibration: Calibration) -> float:
 
 
 def log_metadata(config: Config, pipeline: Pipeline, board: Board) -> dict[str, Any]:
-    """What a log needs to explain itself (and to be replayed)."""
+    """What a log needs to explain itself (and to be replayed), with its provenance."""
+    described = board.describe()
     return {
         "config": config.as_dict(),
         **pipeline_metadata(pipeline),
-        "board": board.describe(),
+        "board": described,
+        "provenance": provenance(config_files(config),
+                                 {k: described[k] for k in ("seed", "robot") if k in described}),
     }
+
+
+def config_files(config: Config) -> dict[str, Path]:
+    """The files a run reads, by role."""
+    files = {"calibration": config.calibration, "gait": config.gait_file, "im": config.im}
+    return {"config": Path(config.source), **files} if Path(config.source).is_file() else files
 
 
 def pipeline_metadata(pipeline: Pipeline) -> dict[str, Any]:

@@ -24,6 +24,7 @@ import numpy as np
 from firmware_io.sim.tracks import SECTIONS, Track, track
 from runbot_hw.config.run_config import load_config
 from runbot_hw.experiment.executors import Executor, ProcessExecutor
+from runbot_hw.provenance import csv_header, png_metadata, provenance
 
 if TYPE_CHECKING:
     from runbot_hw.offline.im_training import Dataset
@@ -174,20 +175,22 @@ class Fig4Spec:
     method: str
     restarts: int
     max_patterns: int | None
+    seed: int = 0
 
 
 def _fig4_one(spec: Fig4Spec) -> dict[str, Any]:
     from runbot_hw.offline.im_training import train
 
     r = train(spec.data, inputs=spec.inputs, method=spec.method, epochs=spec.epochs,
-              restarts=spec.restarts, max_patterns=spec.max_patterns, held_out_curve=True)
+              restarts=spec.restarts, max_patterns=spec.max_patterns, held_out_curve=True,
+              seed=spec.seed)
     return {"inputs": spec.inputs, "train_mse": r.train_mse, "test_mse": r.test_mse,
             "curve": r.curve, "test_curve": r.test_curve}
 
 
 def fig4(logs: list[Path], epochs: int = 1500, restarts: int = 1, method: str = "incremental",
          max_patterns: int | None = FIG4_PATTERNS, executor: Executor | None = None,
-         progress: Callable[[str, int, int], None] | None = None
+         progress: Callable[[str, int, int], None] | None = None, seed: int = 0
          ) -> tuple[list[dict[str, Any]], dict[str, list[float]], dict[str, list[float]]]:
     """Train the IM on each input set: (rows of train/held-out MSE, training curves,
     held-out curves).
@@ -201,7 +204,7 @@ def fig4(logs: list[Path], epochs: int = 1500, restarts: int = 1, method: str = 
 
     data = load_dataset(logs)
     specs = [Fig4Spec(data, inputs, epochs, method, restarts,
-                      max_patterns if method == "incremental" else None)
+                      max_patterns if method == "incremental" else None, seed)
              for inputs in FIG4_INPUTS]
     results = run_all(specs, executor or ProcessExecutor(1), "Fig. 4", progress, _fig4_one)
     rows = [{k: r[k] for k in ("inputs", "train_mse", "test_mse")} for r in results]
@@ -214,14 +217,16 @@ def fig4(logs: list[Path], epochs: int = 1500, restarts: int = 1, method: str = 
 def exp1(config_path: str | None, tracks: list[str], ws: list[float], runs: int,
          executor: Executor, im: str | None = None, duration_s: float = 60.0,
          progress: Callable[[str, int, int], None] | None = None,
-         calibration: str | None = None, board: tuple[tuple[str, Any], ...] = ()
-         ) -> dict[str, Any]:
-    """Fig. 8: the outcome section of ``runs`` trials per track and w."""
-    table: dict[str, Any] = {"tracks": tracks, "w": ws, "runs": runs, "cells": []}
+         calibration: str | None = None, board: tuple[tuple[str, Any], ...] = (),
+         first_seed: int = 0) -> dict[str, Any]:
+    """Fig. 8: the outcome section of ``runs`` trials per track and w (seeds ``first_seed``
+    on)."""
+    table: dict[str, Any] = {"tracks": tracks, "w": ws, "runs": runs, "first_seed": first_seed,
+                             "cells": []}
     for t in tracks:
         specs = [TrialSpec(config_path, t, seed, w, duration_s, im=im, calibration=calibration,
                            board=board)
-                 for w in ws for seed in range(runs)]
+                 for w in ws for seed in range(first_seed, first_seed + runs)]
         results = run_all(specs, executor, f"exp1 track {t}", progress)
         for w in ws:
             cell = [r for r in results if r["w"] == w]
@@ -255,6 +260,7 @@ def write_exp1_csv(table: dict[str, Any], path: Path) -> None:
     import csv
 
     with path.open("w", newline="", encoding="utf-8") as f:
+        f.write(csv_header(provenance(seeds={"first_seed": table.get("first_seed", 0)})))
         out = csv.writer(f)
         out.writerow(["track", "w", "success", "success_low_95", "success_high_95",
                       *OUTCOME_ORDER, "walking", "fell_forward"])
@@ -290,7 +296,7 @@ def plot_exp1(table: dict[str, Any], path: Path) -> Path:
                   borderaxespad=0)
     fig.suptitle("Experiment 1 (Fig. 8) on the simulated RunBot")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata=png_metadata())
     plt.close(fig)
     return path
 
@@ -305,13 +311,13 @@ def exp2(config_path: str | None, settings: list[tuple[str, float]], runs: int,
          executor: Executor, im: str | None = None,
          progress: Callable[[str, int, int], None] | None = None,
          calibration: str | None = None, board: tuple[tuple[str, Any], ...] = (),
-         duration_s: float = 60.0) -> dict[str, Any]:
+         duration_s: float = 60.0, first_seed: int = 0) -> dict[str, Any]:
     """Fig. 10: mean ± std (n − 1) of the UBC angle over track position, successful runs;
     each curve's ``equilibrium_part_iv_deg`` is the mean from 0.3 m into part IV on."""
-    out: dict[str, Any] = {"runs": runs, "curves": []}
+    out: dict[str, Any] = {"runs": runs, "first_seed": first_seed, "curves": []}
     for t, w in settings:
         specs = [TrialSpec(config_path, t, seed, w, duration_s, im=im, calibration=calibration,
-                           board=board) for seed in range(runs)]
+                           board=board) for seed in range(first_seed, first_seed + runs)]
         results = run_all(specs, executor, f"exp2 track {t} w={w:g}", progress)
         out["curves"].append({"track": t, "w": w, **ubc_curve(results, track(t))})
     return out
@@ -370,7 +376,7 @@ def plot_exp2(result: dict[str, Any], path: Path) -> Path:
     fig.text(0.01, 0.01, f"x: track position of the robot; bands ±1 std where n ≥ "
              f"{MIN_RUNS_FOR_BAND} runs reached G", fontsize=7, color="dimgrey")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata=png_metadata())
     plt.close(fig)
     return path
 

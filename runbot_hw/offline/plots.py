@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 from firmware_io.robot import UBC_RANGE_DEG
 from runbot_hw.controller.stages.body_controller import N_ZERO, ubc_angle_deg
 from runbot_hw.errors import RunbotError
+from runbot_hw.provenance import png_metadata
 
 if TYPE_CHECKING:
     from runbot_hw.offline.replay import ReplayResult
@@ -92,7 +93,7 @@ def _save(fig, path: Path, title: str) -> Path:  # type: ignore[no-untyped-def]
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata=png_metadata())
     fig.clf()
     pyplot().close(fig)
     return path

@@ -1,9 +1,12 @@
 """The experiment runners, on a handful of short trials."""
 
 import json
+from importlib import metadata
 
+import PIL.Image
 import pytest
 
+import runbot_hw
 from runbot_hw.cli import main
 from runbot_hw.experiment import executors
 from runbot_hw.experiment import paper as ex
@@ -52,16 +55,36 @@ def test_process_executor_keeps_order():
     assert all(r["time_s"] == 0.5 for r in results)
 
 
-def test_experiment_cli_writes_table_and_plot(tmp_path, capsys):
+def test_experiment_cli_writes_table_and_plot_with_their_provenance(tmp_path, capsys):
     code = main(["experiment", "exp1", "--track", "1", "--w", "0", "--runs", "1", "--jobs", "1",
-                 "--out", str(tmp_path)])
+                 "--seed", "7", "--out", str(tmp_path)])
     assert code == 0
     table = json.loads((tmp_path / "exp1.json").read_text())
-    assert table["cells"][0]["track"] == "1"
-    assert (tmp_path / "exp1.png").stat().st_size > 10_000
-    assert (tmp_path / "exp1.csv").read_text().startswith(
-        "track,w,success,success_low_95,success_high_95")
+    assert table["cells"][0]["track"] == "1" and table["first_seed"] == 7
+    record = table["provenance"]
+    assert record["package"]["version"] == runbot_hw.__version__
+    assert record["seeds"] == {"first_seed": 7} and "--seed 7" in record["command"]
+    assert record["dependencies"]["mujoco"] == metadata.version("mujoco")
+    png = PIL.Image.open(tmp_path / "exp1.png")
+    assert json.loads(png.text["Provenance"])["package"]["name"] == "runbot_hw"
+    header, columns = (tmp_path / "exp1.csv").read_text().splitlines()[:2]
+    assert json.loads(header.removeprefix("# provenance: "))["seeds"] == {"first_seed": 7}
+    assert columns.startswith("track,w,success,success_low_95,success_high_95")
     assert "track 1 w=0" in capsys.readouterr().out
+
+
+def test_the_first_seed_moves_every_run():
+    seen = []
+
+    class Recording:
+        def map(self, fn, specs):
+            for spec in specs:
+                seen.append(spec.seed)
+                yield {"w": spec.w, "section": "C", "fell": True, "reached_end": False,
+                       "fall_direction": "backward"}
+
+    ex.exp1(None, ["1"], [0.0, 0.05], 3, Recording(), first_seed=10)
+    assert seen == [10, 11, 12, 10, 11, 12]
 
 
 class FakeTrials:

@@ -1,0 +1,121 @@
+"""Provenance: what made a log or an experiment's output, in one record.
+
+Every log carries it as the MCAP metadata record ``provenance`` (flattened like every record:
+``package.version``, ``files.calibration.sha256``, ...), and every experiment output (JSON,
+CSV, PNG) carries the same fields. The record holds the package's version and, when the code
+runs from a git checkout, its commit; the versions of the dependencies a result depends on;
+the exact command line; the host; the SHA-256 of each file the run read (config, calibration,
+gait, IM); the seeds. Its only times are ``created_utc`` and ``created_ns``: two runs of the
+same command with the same seeds differ there and nowhere else.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import shlex
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from datetime import UTC, datetime
+from functools import cache
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from runbot_hw import __version__
+
+DEPENDENCIES = ("numpy", "mujoco", "mcap", "pyyaml", "orjson", "foxglove-sdk", "pyusb",
+                "pyserial")
+"""The installed packages whose versions a run's numbers can depend on."""
+TIMES = ("created_utc", "created_ns")
+"""The fields that differ between two otherwise identical runs."""
+_command: list[str] | None = None
+
+
+def set_command(argv: Sequence[str]) -> None:
+    """The command line this process runs (``runbot ...``), for every record made after."""
+    global _command
+    _command = list(argv)
+
+
+@cache
+def git_commit() -> str | None:
+    """The commit of the checkout this package runs from (``+dirty`` when it has changes),
+    or None for an installed package or where git is missing."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        return None
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], text=True,
+                              capture_output=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
+                                "--untracked-files=no"], text=True, capture_output=True,
+                               timeout=5, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
+def dependency_versions() -> dict[str, str | None]:
+    versions: dict[str, str | None] = {}
+    for name in DEPENDENCIES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def file_digest(path: Path) -> dict[str, Any]:
+    """Path and SHA-256 of a file the run read (None where it cannot be read)."""
+    try:
+        digest: str | None = hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        digest = None
+    return {"path": str(path), "sha256": digest}
+
+
+def provenance(files: Mapping[str, Path] | None = None, seeds: Mapping[str, Any] | None = None,
+               argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """The provenance record of a run that read ``files`` (by role: config, calibration, ...)
+    and drew from ``seeds``; ``argv`` is the command line (default: this process's)."""
+    argv = list(argv if argv is not None else _command if _command is not None else sys.argv)
+    now = time.time_ns()
+    return {
+        "package": {"name": "runbot_hw", "version": __version__, "git_commit": git_commit()},
+        "dependencies": dependency_versions(),
+        "python": platform.python_version(),
+        "command": shlex.join(argv),
+        "cwd": os.getcwd(),
+        "host": {"name": socket.gethostname(), "platform": platform.platform()},
+        "files": {role: file_digest(path) for role, path in (files or {}).items()},
+        "seeds": dict(seeds or {}),
+        "created_utc": datetime.fromtimestamp(now / 1e9, UTC).isoformat(),
+        "created_ns": now,
+    }
+
+
+def without_times(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The record with its times removed: what two identical runs share."""
+    return {k: v for k, v in record.items() if k not in TIMES}
+
+
+def png_metadata(record: Mapping[str, Any] | None = None) -> dict[str, str]:
+    """The record as PNG text chunks (``matplotlib``'s ``savefig(metadata=...)``): the
+    software, and the whole record as JSON under ``Provenance``."""
+    import json
+
+    record = provenance() if record is None else record
+    return {"Software": f"runbot_hw {__version__}", "Provenance": json.dumps(record)}
+
+
+def csv_header(record: Mapping[str, Any] | None = None) -> str:
+    """The record as one comment line for the top of a CSV file (pandas: ``comment="#"``)."""
+    import json
+
+    record = provenance() if record is None else record
+    return f"# provenance: {json.dumps(record)}\n"
