@@ -58,10 +58,14 @@ class Board(ABC):
 
     ``clocked`` is True for boards that keep their own time (a simulator stepping in lockstep,
     a board streaming on its own clock): the loop then does not sleep between ticks.
+    ``simulated_time`` is True for boards whose time advances only with the loop's calls (a
+    lockstep simulator): when the loop stops, their world stops with it, so a pause of the
+    process is no stall.
     """
 
     scheme: ClassVar[str] = ""
     clocked: bool = False
+    simulated_time: bool = False
 
     def __init__(
         self,

@@ -106,7 +106,7 @@ class MockBoard(Board):
         super().__init__(**base)
         self.seed = seed
         self.noise_v = noise_v
-        self.clocked = lockstep
+        self.clocked = self.simulated_time = lockstep
         self.kinematic = kinematic
         self.signals = dict(signals or {})
         unknown = set(self.signals) - set(ANALOG_CHANNELS)

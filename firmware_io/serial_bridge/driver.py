@@ -64,6 +64,9 @@ class SerialBridgeBoard(Board):
         self.emulate = emulate
         """The board a device emulator relays, started on open (serial://emulate)."""
         self.emulate_realtime = emulate_realtime
+        self.simulated_time = (emulator is not None and not emulator.realtime) or \
+            (emulate is not None and not emulate_realtime)
+        """A lockstep device emulator's clock advances one period per command."""
         self.decoder = framing.Decoder(crc=_crc)
         self.unsolicited = 0
         self.malformed = 0

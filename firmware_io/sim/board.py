@@ -137,7 +137,7 @@ class SimBoard(Board):
         self.robot_id = robot
         self.noise = noise
         self.irregularity = irregularity
-        self.clocked = not realtime
+        self.clocked = self.simulated_time = not realtime
         self.lean_deg = lean_deg
         self.lean_from_m = lean_from_m
         self.hidden = HiddenRobot.draw(robot)

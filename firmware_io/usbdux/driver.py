@@ -202,6 +202,7 @@ class UsbDuxBoard(Board):
         board = cls(**kwargs)
         if board.source is not None:
             board.clocked = board.source.clocked  # a lockstep simulator behind the emulator
+            board.simulated_time = board.source.simulated_time
         return board
 
     @property

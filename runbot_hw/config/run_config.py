@@ -48,6 +48,9 @@ class Config:
     it stays there (the lab's fixed-lean trials)."""
     log_rotate_mb: float = 512.0
     log_rotate_min: float = 60.0
+    stall_ticks: int = 25
+    """The daemon's tick budget: a tick that starts more than this many periods late is a
+    stall, a fault (runbot_hw.daemon.safety.SafetyLimits.stall_ticks)."""
     learn_im: bool = False
     """Online IM learning (the ``im_learning:`` section, ``--learn-im``)."""
     im_rate: float = 0.002
@@ -105,12 +108,20 @@ def load_config(path: Path | None = None) -> Config:
         log_dir=f.path("log_dir") if f.has("log_dir") else Path("logs").absolute(),
         log_rotate_mb=f.number("log_rotate_mb", 512.0, lo=1.0, hi=1e6),
         log_rotate_min=f.number("log_rotate_min", 60.0, lo=0.1, hi=1e6),
+        stall_ticks=_stall_ticks(f),
         **_im_learning(f),
         **_w_learning(f),
         source=str(path),
     )
     f.done()
     return config
+
+
+def _stall_ticks(f: Fields) -> int:
+    ticks = f.get("stall_ticks", int, 25)
+    if not 1 <= ticks <= 1_000_000:
+        raise f.error("stall_ticks", f"expected an integer in [1, 1000000], got {ticks!r}")
+    return ticks
 
 
 def _im_learning(f: Fields) -> dict[str, Any]:

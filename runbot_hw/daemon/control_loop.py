@@ -3,17 +3,19 @@
 Pacing is injected. :class:`RealTimePacer` sleeps to absolute deadlines (``next += period``,
 never re-based on "now"), ends each wait with a short spin, and skips overrun ticks instead
 of catching up. :class:`LockstepPacer` does not wait at all, for boards that keep their own
-time (the simulator steps one period per tick).
+time (the simulator steps one period per tick). A loop that does not drive (latched by a
+fault, or stopped) on such a board reads nothing, so nothing would pace it: it waits on an
+idle :class:`RealTimePacer` at the board's rate instead of spinning.
 
 Any fault (board error, non-finite, stale or stuck sample, sensor out of range, an output
-that is not finite or beyond its limits, overrun streak, fall, any exception on the tick) puts
-the board in safe-off at once; see :class:`ControlLoop` for what follows.
+that is not finite or beyond its limits, overrun streak, stall, fall, a log that can no
+longer be written, any exception on the tick) puts the board in safe-off at once; see
+:class:`ControlLoop` for what follows.
 """
 
 from __future__ import annotations
 
 import gc
-import math
 import os
 import queue
 import threading
@@ -22,6 +24,7 @@ from collections.abc import Callable, Mapping
 from concurrent.futures import Future
 from dataclasses import dataclass, replace
 from enum import Enum
+from pathlib import Path
 from typing import Any, NamedTuple, Protocol
 
 from firmware_io.board import Board
@@ -54,6 +57,9 @@ at 250 Hz (its bus threads); with 50 µs at 14-24 µs (docs/benchmarks.md)."""
 
 
 class Pacer(Protocol):
+    paced: bool
+    """Whether :meth:`wait` waits for the tick's time (False: the board sets the pace)."""
+
     def start(self) -> None: ...
 
     def wait(self) -> tuple[int, int]:
@@ -63,6 +69,8 @@ class Pacer(Protocol):
 
 class LockstepPacer:
     """No waiting: the board's read blocks or the board's time is simulated."""
+
+    paced = False
 
     def start(self) -> None:
         pass
@@ -76,6 +84,8 @@ class RealTimePacer:
 
     ``spin_ns`` None: :data:`SPIN_FIFO_NS` when the thread that starts the pacer runs
     SCHED_FIFO, else :data:`SPIN_NS`."""
+
+    paced = True
 
     def __init__(self, rate_hz: float, spin_ns: int | None = None) -> None:
         self.period_ns = round(1e9 / rate_hz)
@@ -148,6 +158,48 @@ COMMANDS_PER_TICK = 2
 """Commands applied per tick at most, so that no client can fill a tick with work."""
 BOARD_DESCRIBE_S = 1.0
 """How often the control thread republishes the board's description for status reports."""
+LOG_WATCH_S = 0.5
+"""How often :class:`LogWatch` looks for the log's file."""
+
+
+class LogWatch:
+    """Checks on its own thread, every :data:`LOG_WATCH_S`, that the log's current file is
+    still the one being written: a file (or folder) deleted during a run leaves the writer
+    writing into an inode nobody can open again, which no write error ever reports. The
+    control thread only reads :attr:`problem`."""
+
+    def __init__(self, paths: list[Path], period_s: float = LOG_WATCH_S) -> None:
+        self.paths = paths
+        self.period_s = period_s
+        self.problem: str | None = None
+        self._inodes: dict[Path, int] = {}
+        self._stop = threading.Event()
+        self._look()  # the first file's inode, before the run can lose it
+        self._thread = threading.Thread(target=self._run, name="log-watch", daemon=True)
+        self._thread.start()
+
+    def _look(self) -> None:
+        if not self.paths or self.problem is not None:
+            return
+        path = self.paths[-1]
+        try:
+            inode = os.stat(path).st_ino
+        except FileNotFoundError:
+            self.problem = f"{path}: the log file is gone (deleted, or its folder)"
+            return
+        except OSError as exc:
+            self.problem = f"{path}: the log file cannot be checked: {exc.strerror}"
+            return
+        if self._inodes.setdefault(path, inode) != inode:
+            self.problem = f"{path}: the log file was replaced by another file"
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self._look()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
 
 
 class Mode(Enum):
@@ -177,7 +229,13 @@ class ControlLoop:
 
     With ``latch=False`` (trials, tests) a fault ends :meth:`run`. With ``latch=True`` (the
     daemon) a fault puts the board in safe-off and the loop keeps its tick rate in a latched
-    state, doing nothing else, until a ``reset`` command; it never resumes by itself.
+    state, doing nothing else, until a ``reset`` command; it never resumes by itself. A loop
+    that does not drive waits on ``idle_pacer`` when ``pacer`` does not wait (default: a
+    :class:`RealTimePacer` at the board's rate, without a spin).
+
+    With a safety monitor, the loop also checks the time between two ticks (a stall, unless
+    the board's time is simulated: then the world stopped with the loop) and the log (the
+    recorder's ``problem``, and a :class:`LogWatch` for a deleted file).
 
     Any exception raised on a tick (not only board errors) is a fault: safe-off, an event
     naming it, then as above. Commands (:meth:`submit`) wait in a bounded queue and at most
@@ -201,6 +259,7 @@ class ControlLoop:
         gaits: Mapping[str, GaitProfile] | None = None,
         heartbeat_s: float | None = None,
         gc_every: int | None = None,
+        idle_pacer: Pacer | None = None,
     ) -> None:
         self.board = board
         self.pipeline = pipeline
@@ -224,6 +283,10 @@ class ControlLoop:
         self.client_seen_ns = time.monotonic_ns()
         """Set by whoever hears from a client (any thread): the heartbeat's dead-man switch."""
         self.gc_every = gc_every
+        self.idle_pacer = idle_pacer or RealTimePacer(board.rate_hz, spin_ns=0)
+        self._idling = False
+        self._last_wake_ns = time.monotonic_ns()
+        self._log_watch: LogWatch | None = None
         self.timing = TimingStats()
         self._commands: queue.Queue[Command] = queue.Queue(maxsize=COMMAND_QUEUE)
         self.live: Any = None
@@ -231,6 +294,7 @@ class ControlLoop:
         self._publish()
         self.board_description: dict[str, Any] = board.describe()
         self._described_ns = time.monotonic_ns()
+        self._overrun_reported_ns = -(1 << 62)
 
     # -- commands and status (any thread) -------------------------------------------------
 
@@ -353,10 +417,10 @@ class ControlLoop:
         except Exception as exc:  # a driver bug must not hide that safe-off failed
             self._event("safe_off_failed", f"{why}: {type(exc).__name__}: {exc}", "error")
 
-    def _latch(self, cause: str) -> None:
+    def _latch(self, cause: str, data: dict[str, Any] | None = None) -> None:
         if self.mode is not Mode.LATCHED:
             self._after_reset, self.mode, self.fault = self.mode, Mode.LATCHED, cause
-            self._event("fault", cause, "error")
+            self._event("fault", cause, "error", data)
             self.safe_off(f"after fault: {cause}")
 
     def _reset(self) -> dict[str, Any]:
@@ -374,43 +438,96 @@ class ControlLoop:
     def run(self) -> LoopResult:
         board, recorder, safety = self.board, self.recorder, self.safety
         clock = time.perf_counter_ns
-        last_overrun_report = -math.inf
         record_us = 0.0  # the previous tick's recording time: a tick cannot log its own
-        describe_ns = round(BOARD_DESCRIBE_S * 1e9)
         self.pacer.start()
-        while not self.stop.is_set() and (self.max_ticks is None or self.tick < self.max_ticks):
-            lateness, skipped = self.pacer.wait()
-            self.heartbeat_ns = now_ns = time.monotonic_ns()
-            if not self._commands.empty():
-                self._drain_commands()
-            if now_ns - self._described_ns > describe_ns:
-                self._described_ns = now_ns
-                self._describe()
-            if skipped:
-                self.missed += skipped
-                now = time.monotonic()
-                if now - last_overrun_report >= 1.0:
-                    last_overrun_report = now
-                    self._event("overrun", f"{skipped} tick(s) skipped, {self.missed} in all",
-                                "warning")
-            if self.mode is not Mode.RUNNING:
+        self._idling = False
+        self._last_wake_ns = time.monotonic_ns()
+        if safety is not None and recorder is not None:
+            self._log_watch = LogWatch(recorder.paths)
+        try:
+            while not self.stop.is_set() and (self.max_ticks is None or
+                                              self.tick < self.max_ticks):
+                lateness, skipped, gap = self._wait()
+                cause = self._between_ticks(skipped, gap)
+                if cause is None and self.mode is not Mode.RUNNING:
+                    self.tick += 1
+                    self._publish()
+                    continue
+                if cause is None:
+                    try:
+                        out = self._tick(board, recorder, safety, clock, lateness, skipped,
+                                         record_us)
+                    except Exception as exc:  # a bug or a driver's surprise: a fault
+                        out = f"internal error on tick {self.tick}: {type(exc).__name__}: {exc}"
+                    cause, record_us = (out, record_us) if isinstance(out, str) else (None, out)
+                if cause is not None:
+                    self._latch(cause)
+                    if not self.latch:
+                        self._publish()
+                        return LoopResult(self.tick, self.missed, cause)
                 self.tick += 1
                 self._publish()
-                continue
-            try:
-                cause = self._tick(board, recorder, safety, clock, lateness, skipped, record_us)
-            except Exception as exc:  # a bug or a driver's surprise: a fault like any other
-                cause = f"internal error on tick {self.tick}: {type(exc).__name__}: {exc}"
-            if isinstance(cause, str):
-                self._latch(cause)
-                if not self.latch:
-                    self._publish()
-                    return LoopResult(self.tick, self.missed, cause)
-            else:
-                record_us = cause
-            self.tick += 1
-            self._publish()
+        finally:
+            if self._log_watch is not None:
+                self._log_watch.close()
+                self._log_watch = None
         return LoopResult(self.tick, self.missed, self.fault)
+
+    def _wait(self) -> tuple[int, int, int]:
+        """Wait for the tick: (lateness ns, ticks skipped, ns since the previous tick began).
+        A loop that does not drive on a board that sets the pace waits on the idle pacer."""
+        idle = self.mode is not Mode.RUNNING and not self.pacer.paced
+        if idle and not self._idling:
+            self.idle_pacer.start()
+        self._idling = idle
+        lateness, skipped = (self.idle_pacer if idle else self.pacer).wait()
+        self.heartbeat_ns = now_ns = time.monotonic_ns()
+        gap, self._last_wake_ns = now_ns - self._last_wake_ns, now_ns
+        return lateness, skipped, gap
+
+    def _between_ticks(self, skipped: int, gap: int) -> str | None:
+        """Commands, the board's description, overrun reports and the stall check; the
+        stall's fault, latched here with its length, or None."""
+        if not self._commands.empty():
+            self._drain_commands()
+        now_ns = self.heartbeat_ns
+        if now_ns - self._described_ns > BOARD_DESCRIBE_S * 1e9:
+            self._described_ns = now_ns
+            self._describe()
+        if skipped:
+            self.missed += skipped
+            if now_ns - self._overrun_reported_ns >= 1e9:
+                self._overrun_reported_ns = now_ns
+                self._event("overrun", f"{skipped} tick(s) skipped, {self.missed} in all",
+                            "warning")
+        safety = self.safety
+        if safety is None or self.board.simulated_time:
+            return None
+        cause = safety.check_stall(gap)
+        if cause is None:
+            return None
+        data = {"stall_s": round((gap - safety.period_ns) / 1e9, 6),
+                "budget_ticks": safety.limits.stall_ticks}
+        if self.mode is not Mode.RUNNING:  # nothing is driven: only say it
+            self._event("stall", cause, "warning", data)
+            return None
+        self._latch(cause, data)
+        return cause
+
+    def _before_tick(self, safety: SafetyMonitor | None, recorder: LogSink | None,
+                     skipped: int) -> str | None:
+        """What stops a tick before the board is read: an overrun streak, a lost heartbeat,
+        a log that can no longer be written (with a safety monitor)."""
+        cause = safety.check_timing(skipped) if safety else None
+        if cause is None and self.heartbeat_s is not None and \
+                self.heartbeat_ns - self.client_seen_ns > self.heartbeat_s * 1e9:
+            cause = f"lost heartbeat: no control request for {self.heartbeat_s:g} s"
+        if cause is None and safety is not None and recorder is not None:
+            watch = self._log_watch
+            problem = recorder.problem or (watch.problem if watch is not None else None)
+            if problem is not None:
+                cause = f"the log cannot be written: {problem}"
+        return cause
 
     def _describe(self) -> None:
         try:
@@ -422,10 +539,7 @@ class ControlLoop:
               clock: Callable[[], int], lateness: int, skipped: int,
               record_us: float) -> str | float:
         """One running tick: the fault that stops it, or the time it took to record (µs)."""
-        cause = safety.check_timing(skipped) if safety else None
-        if cause is None and self.heartbeat_s is not None and \
-                self.heartbeat_ns - self.client_seen_ns > self.heartbeat_s * 1e9:
-            cause = f"lost heartbeat: no control request for {self.heartbeat_s:g} s"
+        cause = self._before_tick(safety, recorder, skipped)
         if cause is not None:
             return cause
         t0 = clock()

@@ -31,7 +31,7 @@ from runbot_hw.daemon.assembly import (
 from runbot_hw.daemon.control_loop import ControlLoop, LockstepPacer, LoopResult, RealTimePacer
 from runbot_hw.daemon.control_socket import ControlServer, Notifier, prepare_socket_path, supervise
 from runbot_hw.daemon.realtime import SWITCH_INTERVAL_S, enter_realtime, release_wakeup_latency
-from runbot_hw.daemon.safety import SafetyMonitor
+from runbot_hw.daemon.safety import SafetyLimits, SafetyMonitor
 from runbot_hw.errors import LogError
 from runbot_hw.live.view import LiveView
 from runbot_hw.recording.writer import Recorder, log_path
@@ -108,7 +108,9 @@ async def run_daemon(config: Config, duration_s: float | None = None,
             max_ticks = None if duration_s is None else round(duration_s * config.rate_hz)
             loop = ControlLoop(
                 board, pipeline, recorder, pacer, stop=stop, max_ticks=max_ticks, latch=latch,
-                safety=SafetyMonitor(pipeline.calibration, config.rate_hz), gaits=gaits,
+                safety=SafetyMonitor(pipeline.calibration, config.rate_hz,
+                                     SafetyLimits(stall_ticks=config.stall_ticks)),
+                gaits=gaits,
                 heartbeat_s=heartbeat_s, gc_every=round(config.rate_hz),
             )
             loop.live = live

@@ -2,9 +2,11 @@
 
 Board errors are caught by the loop itself; this module looks at what a sample says: a
 non-finite value, a sample that stopped changing (stale), a sensor that does not move while
-the motors drive (stuck), a joint outside its calibrated range, a run of overruns, and a fall
-(neither foot on the ground for too long); and at what a command would do: a non-finite or
-out-of-range motor voltage or UBC pulse is never written.
+the motors drive (stuck), a joint outside its calibrated range, a run of overruns, a stall
+(the loop did not run for longer than its tick budget: the process was stopped or starved),
+and a fall (neither foot on the ground for too long); at what a command would do: a
+non-finite or out-of-range motor voltage or UBC pulse is never written; and at the log: a
+run whose log can no longer be written is not left driving the robot.
 """
 
 from __future__ import annotations
@@ -20,7 +22,13 @@ from runbot_hw.controller.frames import SensorFrame
 @dataclass(frozen=True)
 class SafetyLimits:
     stale_ticks: int = 5
-    """This many reads in a row with the same board sequence number and time: stale."""
+    """This many reads in a row of the same sample (board sequence number and time), i.e.
+    ``stale_ticks - 1`` repeats: stale. The fault comes on the last of them."""
+    stall_ticks: int = 25
+    """The tick budget: a tick that starts more than this many periods after the one before
+    it was due (the process was stopped, e.g. SIGSTOP, or starved of CPU) is a stall. 25
+    periods is 100 ms at 250 Hz, the serial device's default watchdog; the config's
+    ``stall_ticks`` sets it."""
     range_margin_deg: float = 15.0
     """A joint further than this outside its calibrated range: a broken or slipped pot."""
     overrun_streak: int = 10
@@ -56,6 +64,7 @@ class SafetyMonitor:
         self.limits = limits or SafetyLimits()
         self.calibration = calibration
         self.airborne_ticks = max(1, round(self.limits.airborne_s * rate_hz))
+        self.period_ns = round(1e9 / rate_hz)
         self.reset()
 
         self.stuck_ticks = max(1, round(self.limits.stuck_s * rate_hz))
@@ -80,8 +89,9 @@ class SafetyMonitor:
         key = (raw.seq, raw.t_ns)
         self._same = self._same + 1 if key == self._last else 0
         self._last = key
-        if self._same >= self.limits.stale_ticks:
-            return f"stale sample: the board repeated sample {raw.seq} {self._same + 1} times"
+        if self._same + 1 >= self.limits.stale_ticks:
+            return (f"stale sample: the board gave sample {raw.seq} {self._same + 1} times in "
+                    "a row")
         return self._check_stuck(raw)
 
     def _check_stuck(self, raw: RawSample) -> str | None:
@@ -133,6 +143,17 @@ class SafetyMonitor:
         if self._airborne >= self.airborne_ticks:
             return f"fall: no foot contact for {self.limits.airborne_s:g} s"
         return None
+
+    def check_stall(self, gap_ns: int) -> str | None:
+        """``gap_ns``: the time since the previous tick started. More than one period plus
+        the tick budget is a stall, however many ticks it skipped."""
+        budget = self.limits.stall_ticks
+        late = gap_ns - self.period_ns
+        if late <= budget * self.period_ns:
+            return None
+        return (f"stall: the control loop did not run for {late / 1e9:.3f} s (the tick "
+                f"budget is {budget} periods, {budget * self.period_ns / 1e9:g} s): the "
+                "process was stopped or starved")
 
     def check_timing(self, skipped: int) -> str | None:
         self._overruns = self._overruns + 1 if skipped else 0

@@ -97,8 +97,9 @@ def test_a_board_brings_its_calibration_but_a_mismatch_is_refused(tmp_path, caps
 
 
 def test_a_log_that_cannot_be_written_ends_with_a_clear_error_and_a_recoverable_file(tmp_path):
-    """Writes fail for real (RLIMIT_FSIZE, EFBIG) where no disk reserve can help: the loop runs
-    its whole duration, the exit status is 3, the message names the file and the way out."""
+    """Writes fail for real (RLIMIT_FSIZE, EFBIG) where no disk reserve can help: a fault, so
+    the robot is put in safe-off and the loop stays latched to the end of its duration; the
+    exit status is 1 (a fault), the messages name the file, the fault and the way out."""
     import resource
     import signal
     import subprocess
@@ -112,9 +113,10 @@ def test_a_log_that_cannot_be_written_ends_with_a_clear_error_and_a_recoverable_
         [sys.executable, "-m", "runbot_hw.cli", "run", "--config", MOCK, "--board", "mock://",
          "--duration", "2", "--log-dir", str(tmp_path / "logs"), "--no-socket"],
         preexec_fn=small_files, capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 3, proc.stderr
+    assert proc.returncode == 1, proc.stderr
     assert "Traceback" not in proc.stderr
-    assert proc.stdout.startswith("500 ticks at 250 Hz")  # the loop did not stop for the log
+    assert proc.stdout.startswith("500 ticks at 250 Hz")  # latched, it kept its rate
+    assert "fault, board put in safe-off: the log cannot be written: " in proc.stderr
     log_file = only_log(tmp_path / "logs")
     assert f"{log_file}: writing the log failed" in proc.stderr and "recover" in proc.stderr
     recovered = tmp_path / "recovered.mcap"

@@ -76,7 +76,8 @@ def test_every_fault_latches_safe_off_until_reset(mock_pipeline, fault):
     board = MockBoard(lockstep=True, **options).open()
     pacer = SkippingPacer() if fault == "overrun streak" else LockstepPacer()
     loop = ControlLoop(board, mock_pipeline, None, pacer, max_ticks=400, latch=True,
-                       safety=SafetyMonitor(mock_pipeline.calibration, 250.0))
+                       safety=SafetyMonitor(mock_pipeline.calibration, 250.0),
+                       idle_pacer=LockstepPacer())  # latched ticks as fast as running ones
     result = loop.run()
     assert result.fault is not None and cause in result.fault, result.fault
     # safe-off went out in the tick of the fault: the last command is the zero command,
