@@ -5,14 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from runbot_hw.cli.common import (
+    EXIT_FAULT,
     add_learn_im,
     add_live,
     add_settings,
     check_learn_im,
     check_output,
+    log,
     number,
     positive,
     seed,
@@ -22,6 +24,9 @@ from runbot_hw.cli.common import (
 )
 from runbot_hw.errors import ConfigError
 
+if TYPE_CHECKING:
+    from firmware_io.sim.board import Outcome
+
 
 def register(sub: Any) -> None:
     sim = sub.add_parser(
@@ -29,7 +34,8 @@ def register(sub: Any) -> None:
         description="Run the controller against sim:// in lockstep (or --realtime) until the "
         "robot falls, reaches the end of the track (G), or --duration ends. Prints the outcome, "
         "mean speed and steps, and writes the MCAP log (with the simulator's ground truth on "
-        "/sim/truth).")
+        "/sim/truth). A fault (a non-finite sample, an output unfit to write, a board error) "
+        "ends the trial in safe-off with exit status 1.")
     sim.add_argument("--track", default="level",
                      choices=("1", "2", "3", "4", "5", "level", "ramp"),
                      help="track of Table 1, a long level floor (default), or a ramp of "
@@ -90,16 +96,29 @@ def sim_command(args: argparse.Namespace) -> int:
         plot_trial(result.series, args.plot,
                    f"track {args.track}, seed {args.seed}, w = {config.w:g}: {o.verdict()}")
     if args.json:
-        print(json.dumps({**o.as_dict(), "log": str(result.log) if result.log else None,
+        print(json.dumps({**o.as_dict(), "fault": result.fault,
+                          "log": str(result.log) if result.log else None,
                           "plot": str(args.plot) if args.plot else None,
                           **({"w_learned": result.w_learned}
                              if result.w_learned is not None else {})}))
     else:
-        print(o.summary())
+        print(outcome_line(o, result.fault))
         if result.w_learned is not None:
             print(f"w learned inside the run: {config.w:g} → {result.w_learned:.4f}")
         if result.log:
             print(f"log: {result.log}")
         if args.plot:
             print(f"plot: {args.plot}")
+    if result.fault is not None:
+        log.error(f"the trial ended on a fault after {o.time_s:.1f} s, board put in safe-off: "
+                  f"{result.fault}")
+        return EXIT_FAULT
     return 0
+
+
+def outcome_line(o: Outcome, fault: str | None) -> str:
+    """How the trial ended in one line; a fault, not the robot, ended a faulted one."""
+    if fault is None:
+        return o.summary()
+    return (f"stopped by a fault after {o.time_s:.1f} s (section {o.section}); "
+            f"{o.distance_m:.2f} m at {o.mean_speed_mps:.3f} m/s mean, {o.steps} steps")

@@ -66,6 +66,8 @@ class TrialResult:
     """With online IM learning: the weights at the end (IMWeights), else None."""
     w_learned: float | None = None
     """With ``--learn-w``: w at the end, else None."""
+    fault: str | None = None
+    """The fault that ended the trial (board put in safe-off), None when none did."""
 
 
 def sim_url(track: str, seed: int, **options: Any) -> str:
@@ -123,7 +125,7 @@ def run_trial(
                 recorder.close()
         described = board.describe()
     return TrialResult(outcome, recorder.path if recorder else None, series, described, learned,
-                       w_learned)
+                       w_learned, result.fault)
 
 
 def _recorder(config: Config, pipeline: Pipeline, board: SimBoard, track: str, seed: int,

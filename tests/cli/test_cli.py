@@ -144,3 +144,36 @@ def test_sigterm_ends_a_sim_trial_with_a_finished_log(tmp_path):
     (path,) = tmp_path.glob("sim-*.mcap")
     log = read_log(path)
     assert log.complete and len(log.topic(TICK_TOPIC)) > 100
+
+
+def test_a_sim_trial_that_ends_on_a_fault_says_so_and_exits_1(tmp_path, capsys, monkeypatch):
+    """A NaN from the simulated accelerometer at tick 100: the trial stops there, in safe-off;
+    the outcome line says a fault stopped it (not "walking"), stderr names the fault."""
+    import json
+    import math
+
+    from firmware_io import board as boards
+    from firmware_io.sim.board import SimBoard
+
+    class NanAt100(SimBoard):
+        def _read(self):
+            sample = super()._read()
+            if self._tick >= 100:
+                return type(sample)(sample.t_ns, {**sample.analog, "accel": math.nan},
+                                    sample.digital, sample.seq)
+            return sample
+
+    monkeypatch.setitem(boards._registry, "sim", NanAt100)
+    code = main(["sim", "--duration", "2", "--log-dir", str(tmp_path)])
+    captured = capsys.readouterr()
+    assert code == EXIT_FAULT, captured.err
+    assert captured.out.startswith("stopped by a fault after 0.4 s")
+    assert "walking" not in captured.out
+    assert "the trial ended on a fault after 0.4 s, board put in safe-off: analog channel " \
+        "'accel' reads nan" in captured.err
+    code = main(["sim", "--duration", "2", "--no-log", "--json"])
+    assert code == EXIT_FAULT
+    assert json.loads(capsys.readouterr().out)["fault"] == "analog channel 'accel' reads nan"
+    monkeypatch.undo()
+    assert main(["sim", "--duration", "0.5", "--no-log", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["fault"] is None
