@@ -5,7 +5,9 @@ returns bytes to send back; ``tick(now_us)`` is called from the board's timer an
 sample frame when one is due. The ``io`` object gives the hardware: ``read_analog()`` (7 volts
 in protocol order), ``read_digital()``, ``set_motors(volts4)``, ``set_ubc(pulse_us)``,
 ``set_digital(bits)``. A device watchdog zeroes the motors when no COMMAND arrives within the
-time the host asked for in HELLO.
+time the host asked for in HELLO. SAFE_OFF may carry the host's UBC zero pulse (its
+calibration's): the device goes there and keeps it as its zero, for its watchdog too, until the
+next HELLO.
 
 Plain Python, no host-only imports: MicroPython runs it with framing.py and protocol.py.
 """
@@ -27,6 +29,7 @@ class Device:
         self.commands = 0
         self.board_id = board_id
         self.ubc_zero_us = ubc_zero_us
+        self.own_zero_us = ubc_zero_us
         self.min_mv = min_mv
         self.max_mv = max_mv
         self.decoder = framing.Decoder()
@@ -70,6 +73,7 @@ class Device:
                                    f"this board speaks {self.version}")
             self.watchdog_us = watchdog_ms * 1000
             self.period_us = period_us
+            self.ubc_zero_us = self.own_zero_us
             self.ready = True
             self.last_command_us = now_us
             self.next_sample_us = now_us + period_us
@@ -91,9 +95,24 @@ class Device:
             self.commands += 1
             return b""
         if kind == protocol.SAFE_OFF:
-            self.safe_off()
-            return self._frame(protocol.SAFE_OFF_ACK)
+            return self._safe_off_frame(body)
         return self._error(protocol.ERR_BAD_FRAME, f"unknown message kind {kind}")
+
+    def _safe_off_frame(self, body):
+        if len(body) == struct.calcsize(protocol.PULSE_FMT):
+            (pulse,) = struct.unpack(protocol.PULSE_FMT, body)
+            lo, hi = protocol.PULSE_RANGE_US
+            if not lo <= pulse <= hi:
+                self.safe_off()  # still safe, at the zero it had
+                return self._error(protocol.ERR_BAD_FRAME,
+                                   f"UBC zero pulse {pulse} us outside {lo}-{hi} us")
+            self.ubc_zero_us = pulse
+        elif body:
+            self.safe_off()
+            return self._error(protocol.ERR_BAD_FRAME, "SAFE_OFF of the wrong size")
+        self.safe_off()
+        return self._frame(protocol.SAFE_OFF_ACK,
+                           struct.pack(protocol.PULSE_FMT, self.ubc_zero_us))
 
     def tick(self, now_us):
         """Call often; returns a SAMPLE frame when one is due (else b"")."""

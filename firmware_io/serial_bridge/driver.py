@@ -9,11 +9,19 @@ The device streams samples on its own clock at the control rate, so the board is
 sample and counts bad CRC, lost and out-of-order frames. A frame of the wrong size for its
 kind makes the next call fail with ``BoardProtocolError``; frames nobody asked for are kept
 only up to :data:`MAX_PENDING` (and counted). ``close()`` ends and joins the reader thread.
+
+A device path is locked while open: a lock file naming this process (firmware_io.locks) and
+``flock`` on the device itself, so a second process gets ``BoardBusyError`` ("in use by pid
+N"). Safe-off sends SAFE_OFF with the calibration's UBC zero pulse; the device goes there and
+keeps it as its zero for its own watchdog (one SAFE_OFF goes out on open, after HELLO). Its
+acknowledgement says which pulse it used (``describe()["safe_off_ubc_us"]``): a device whose
+firmware predates the pulse acknowledges without one, and uses its own zero.
 """
 
 from __future__ import annotations
 
 import binascii
+import os
 import struct
 import threading
 import time
@@ -25,11 +33,13 @@ import serial
 
 from firmware_io.board import Board, check_options, flag, open_source, option
 from firmware_io.errors import (
+    BoardBusyError,
     BoardConfigError,
     BoardDisconnectedError,
     BoardProtocolError,
     BoardTimeoutError,
 )
+from firmware_io.locks import BoardLock
 from firmware_io.samples import RawCommand, RawSample
 from firmware_io.serial_bridge import framing, protocol
 
@@ -84,6 +94,12 @@ class SerialBridgeBoard(Board):
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_counter: int | None = None
+        self._last_t_us = 0
+        self._t_wraps = 0
+        """The device's time is a u32 of µs (71.6 min): unwrapped, sample times never go back."""
+        self._lock: BoardLock | None = None
+        self.safe_off_ubc_us: int | None = None
+        """The UBC pulse the device acknowledged its last safe-off with (None: not yet)."""
 
     @classmethod
     def from_url(cls, location: str, options: Mapping[str, str],
@@ -142,7 +158,7 @@ class SerialBridgeBoard(Board):
             return
         if kind == protocol.SAMPLE:
             values = struct.unpack(protocol.SAMPLE_FMT, body)
-            t_us, counter = values[0], values[1]
+            t_us, counter = self._unwrap(values[0]), values[1]
             if self._last_counter is not None:
                 gap = (counter - self._last_counter) & 0xFFFFFFFF
                 if gap == 0 or gap > 0x7FFFFFFF:
@@ -155,6 +171,10 @@ class SerialBridgeBoard(Board):
             with self._cond:
                 self._sample, self._fresh = sample, True
                 self._cond.notify_all()
+        elif kind == protocol.SAFE_OFF_ACK:  # never awaited: safe-off cannot wait
+            self.safe_off_ubc_us = struct.unpack(protocol.PULSE_FMT, body)[0] \
+                if len(body) == struct.calcsize(protocol.PULSE_FMT) else self.info.get(
+                    "ubc_zero_us")
         else:
             with self._cond:
                 if len(self._replies) >= MAX_PENDING:
@@ -162,6 +182,12 @@ class SerialBridgeBoard(Board):
                     self.unsolicited += 1
                 self._replies.append((kind, bytes(body)))
                 self._cond.notify_all()
+
+    def _unwrap(self, t_us: int) -> int:
+        if t_us < self._last_t_us - 0x8000_0000:
+            self._t_wraps += 1
+        self._last_t_us = t_us
+        return t_us + (self._t_wraps << 32)
 
     def _await_reply(self, kinds: tuple[int, ...], what: str) -> tuple[int, bytes]:
         deadline = time.monotonic() + 2.0
@@ -185,11 +211,9 @@ class SerialBridgeBoard(Board):
 
             self.emulator = PtyEmulator(self.emulate, realtime=self.emulate_realtime).start()
             self.port_name = self.emulator.port
-        try:
-            self._port = serial.serial_for_url(self.port_name, baudrate=self.baud, timeout=0.05)
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise BoardConfigError(f"{self.port_name}: cannot open: {exc}") from None
+        self._open_port()
         self._stop.clear()
+        self._last_counter, self._last_t_us, self._t_wraps = None, 0, 0
         self._error = self._bad_frame = None
         self._replies.clear()
         self._thread = threading.Thread(target=self._reader, name="serial-bridge", daemon=True)
@@ -214,6 +238,24 @@ class SerialBridgeBoard(Board):
         self.info = {"version": version, "board_id": board_id.rstrip(b"\0").decode(),
                      "analog": n_analog, "digital": n_digital, "range_mv": [min_mv, max_mv],
                      "ubc_zero_us": zero_us}
+        self._send_safe_off()  # from a known state; the device learns the calibration's zero
+
+    def _open_port(self) -> None:
+        """The port, and for a device path its lock and ``flock``: another process that
+        drives it is named, not fought."""
+        device = self.emulator is None and "://" not in self.port_name
+        if device:
+            self._lock = BoardLock(os.path.realpath(self.port_name),
+                                   f"serial://{self.port_name}")
+            self._lock.acquire()
+        try:
+            self._port = serial.serial_for_url(self.port_name, baudrate=self.baud, timeout=0.05,
+                                               **({"exclusive": True} if device else {}))
+        except (serial.SerialException, OSError, ValueError) as exc:
+            if "exclusively lock" in str(exc):
+                raise BoardBusyError(f"board serial://{self.port_name} is in use by another "
+                                     "process (the device is locked; another user's?)") from None
+            raise BoardConfigError(f"{self.port_name}: cannot open: {exc}") from None
 
     def _close(self) -> None:
         self._stop.set()
@@ -226,6 +268,9 @@ class SerialBridgeBoard(Board):
         if self.emulator is not None:
             self.emulator.close()
             self.emulator = None
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     def _read(self) -> RawSample:
         with self._cond:
@@ -254,7 +299,13 @@ class SerialBridgeBoard(Board):
 
     def safe_off(self) -> None:
         self._require_open("safe_off")
-        self._send(protocol.SAFE_OFF)
+        self._send_safe_off()
+
+    def _send_safe_off(self) -> None:
+        """SAFE_OFF with the calibration's zero pulse (not awaited: the control thread does
+        not wait on the device)."""
+        self._send(protocol.SAFE_OFF, struct.pack(protocol.PULSE_FMT,
+                                                  round(self.ubc_zero_pulse_us)))
 
     @property
     def calibration_kind(self) -> str:
@@ -266,4 +317,5 @@ class SerialBridgeBoard(Board):
         return {**super().describe(), "port": self.port_name, **self.info,
                 "bad_crc": self.decoder.bad_crc, "bad_cobs": self.decoder.bad_cobs,
                 "lost": self.lost, "out_of_order": self.out_of_order,
-                "malformed": self.malformed, "unsolicited": self.unsolicited}
+                "malformed": self.malformed, "unsolicited": self.unsolicited,
+                "safe_off_ubc_us": self.safe_off_ubc_us}

@@ -59,7 +59,10 @@ class PtyEmulator:
                              version=version, **device)
         self.realtime = realtime
         self.master, self.slave = os.openpty()
+        os.set_blocking(self.master, False)  # a host that stops reading cannot stop the device
         self.port = os.ttyname(self.slave)
+        self.dropped = 0
+        """Bytes the device could not send (the host did not read: the pty was full)."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="bridge-emulator", daemon=True)
         self._t0 = time.monotonic_ns()
@@ -90,7 +93,7 @@ class PtyEmulator:
                         return
                     reply = dev.receive(data, self._now_us())
                     if reply:
-                        os.write(self.master, reply)
+                        self._send(reply)
                 if not self.realtime and dev.ready and (
                         dev.counter == 0 or dev.commands > seen_commands):
                     # lockstep: the first sample after HELLO, then one per command received
@@ -98,9 +101,17 @@ class PtyEmulator:
                     self._virtual_us = dev.next_sample_us
                 out = dev.tick(self._now_us())
                 if out:
-                    os.write(self.master, out)
+                    self._send(out)
         except OSError:
             return  # the pty went away: the device is unplugged
+
+    def _send(self, data: bytes) -> None:
+        """Write what fits; a real device's USB buffer drops the rest the same way."""
+        try:
+            sent = os.write(self.master, data)
+        except BlockingIOError:
+            sent = 0
+        self.dropped += len(data) - sent
 
     def unplug(self) -> None:
         """Close the device's end, as pulling the USB cable would."""

@@ -12,8 +12,10 @@ HELLO = 0x01          # host → device: version u8, watchdog_ms u16, period_us 
 HELLO_REPLY = 0x81    # device → host: see HELLO_REPLY_FMT
 COMMAND = 0x02        # host → device: 4 × motor mV i16, UBC pulse µs u16, digital out u8
 SAMPLE = 0x82         # device → host: time µs u32, counter u32, 7 × analog mV i16, digital u8
-SAFE_OFF = 0x03       # host → device: no body; motors 0 V, UBC to its zero pulse
-SAFE_OFF_ACK = 0x83   # device → host: no body
+SAFE_OFF = 0x03       # host → device: no body, or the UBC zero pulse µs u16; motors 0 V, UBC
+                      # to that zero pulse (kept as the device's zero until the next HELLO)
+SAFE_OFF_ACK = 0x83   # device → host: the UBC pulse µs u16 it went to (no body: an older
+                      # device, which used its own zero)
 ERROR = 0x8F          # device → host: code u8, then ASCII text
 
 ERR_VERSION = 1
@@ -24,6 +26,8 @@ HELLO_FMT = "<BHI"
 HELLO_REPLY_FMT = "<B16sBBhhH"   # version, board id, n analog, n digital, min mV, max mV,
                                  # UBC zero pulse µs
 COMMAND_FMT = "<hhhhHB"
+PULSE_FMT = "<H"
+PULSE_RANGE_US = (400, 2600)   # a zero pulse the device accepts
 SAMPLE_FMT = "<II7hB"
 N_ANALOG = 7
 ANALOG_ORDER = ("lhip", "lknee", "rhip", "rknee", "lfoot", "rfoot", "accel")

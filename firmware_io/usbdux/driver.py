@@ -4,9 +4,12 @@
     usbdux://?emulate=sim&track=1&seed=3        the real driver against an emulated board
     usbdux://?ad=lhip:0,lknee:1,rhip:2,rknee:3,lfoot:4,rfoot:5,accel:6&da=lhip:0,...
 
-Open: find 13d8:0001/0002, detach a kernel driver that holds the interface, set the
-configuration, claim interface 0, alternate setting 3, upload the firmware (0xA0: hold CPUCS,
-write the image, release), then a live check (a DIO read, whose reply must echo the command).
+Open: find 13d8:0001/0002, take its lock file (firmware_io.locks: a second process is told
+which pid has the board), detach a kernel driver that holds the interface, set the
+configuration, claim interface 0 (the kernel's exclusive claim: it holds across users),
+alternate setting 3, upload the firmware (0xA0: hold CPUCS, write the image, release), then a
+live check (a DIO read, whose reply must echo the command). A machine without libusb (pyusb
+finds no backend) is a :class:`BoardNotFoundError` naming the package to install.
 Reads take the newest AD scan from the iso stream on EP 0x86 (command 0 with the channel
 list); writes set all four motor channels in one command 1. The channel map says which AD
 channel is which sensor and which DA channel which motor.
@@ -67,6 +70,7 @@ from firmware_io.errors import (
     BoardProtocolError,
     BoardTimeoutError,
 )
+from firmware_io.locks import BoardLock
 from firmware_io.samples import ANALOG_CHANNELS, JOINTS, RawCommand, RawSample, zero_command
 from firmware_io.usbdux import protocol as p
 
@@ -74,6 +78,12 @@ DEFAULT_FIRMWARE = Path("/lib/firmware/usbdux_firmware.bin")
 DEFAULT_AD = {"lhip": 0, "lknee": 1, "rhip": 2, "rknee": 3, "lfoot": 4, "rfoot": 5,
               "accel": 6}
 DEFAULT_DA = {"lhip": 0, "lknee": 1, "rhip": 2, "rknee": 3}
+AD_CHANNELS = 8
+"""The USB-DUX D's analog inputs: 0–7."""
+DA_CHANNELS = 4
+NO_LIBUSB = ("usbdux://: libusb is not installed (pyusb finds no backend); install it "
+             "(Debian/Ubuntu: sudo apt install libusb-1.0-0), then `runbot doctor --board "
+             "usbdux://`")
 AD_RANGE = 0  # ±4.096 V
 UBC_PWM_BIT = 0
 PWM_FRAME_MS = 20.0
@@ -121,6 +131,11 @@ class UsbDuxBoard(Board):
         if missing or sorted(self.ad.values()) != sorted(set(self.ad.values())):
             raise BoardConfigError(f"usbdux channel map: every input needs its own AD "
                                    f"channel; missing {missing}, map {self.ad}")
+        missing = [m for m in JOINTS if m not in self.da]
+        if missing or len(set(self.da.values())) != len(self.da):
+            raise BoardConfigError(f"usbdux channel map: every motor needs its own DA "
+                                   f"channel (safe-off writes all four); missing {missing}, "
+                                   f"map {self.da}")
         self.source = source
         self.dev: Any = None
         self._order = sorted(self.ad, key=self.ad.__getitem__)
@@ -159,6 +174,7 @@ class UsbDuxBoard(Board):
         self._safe = True
         """Whether the last write was the safe command (nothing for the watchdog to do)."""
         self._detached = False
+        self._lock: BoardLock | None = None
 
     @classmethod
     def from_url(cls, location: str, options: Mapping[str, str],
@@ -268,17 +284,28 @@ class UsbDuxBoard(Board):
 
     # -- Board ------------------------------------------------------------------------------
 
-    def _open(self) -> None:
-        image = self._image()
-        dev = None
-        for product in p.PRODUCTS:
-            dev = usb.core.find(idVendor=p.VENDOR, idProduct=product, backend=self.backend)
-            if dev is not None:
-                break
-        if dev is None:
-            raise BoardNotFoundError("no USB-DUX (13d8:0001 or 13d8:0002) on the bus; "
-                                     "plugged in, and allowed by the udev rule?")
-        self.dev = dev
+    def _find(self) -> Any:
+        """The board on the bus, or the reason there is none."""
+        try:
+            for product in p.PRODUCTS:
+                dev = usb.core.find(idVendor=p.VENDOR, idProduct=product, backend=self.backend)
+                if dev is not None:
+                    return dev
+        except usb.core.NoBackendError:
+            raise BoardNotFoundError(NO_LIBUSB) from None
+        raise BoardNotFoundError("no USB-DUX (13d8:0001 or 13d8:0002) on the bus; "
+                                 "plugged in, and allowed by the udev rule? (`runbot doctor "
+                                 "--board usbdux://`)")
+
+    def _take(self, dev: Any) -> None:
+        """The lock file (a board of its own, not one emulated for this process alone),
+        then the interface, from a kernel driver if one holds it."""
+        ports = ".".join(map(str, getattr(dev, "port_numbers", None) or ())) or \
+            f"address {dev.address}"
+        where = f"bus {dev.bus} port {ports}"
+        if self.source is None:
+            self._lock = BoardLock(f"usb-{dev.bus}-{ports}", f"usbdux:// (USB-DUX on {where})")
+            self._lock.acquire()
         try:
             if dev.is_kernel_driver_active(p.INTERFACE):
                 dev.detach_kernel_driver(p.INTERFACE)
@@ -291,7 +318,17 @@ class UsbDuxBoard(Board):
         try:
             usb.util.claim_interface(dev, p.INTERFACE)
         except usb.core.USBError as exc:
-            raise BoardBusyError(f"USB-DUX interface 0 is busy: {exc}") from None
+            if exc.errno == errno.EBUSY:
+                raise BoardBusyError(f"board usbdux:// (USB-DUX on {where}) is in use: its "
+                                     "interface 0 is claimed by another process (another "
+                                     "user's, or a program other than runbot)") from None
+            raise BoardBusyError(f"USB-DUX interface 0 cannot be claimed: {exc}") from None
+
+    def _open(self) -> None:
+        image = self._image()
+        dev = self._find()
+        self.dev = dev
+        self._take(dev)
         self._usb("set_interface_altsetting", dev.set_interface_altsetting, p.INTERFACE,
                   p.ALT_SETTING)
         self._usb("firmware upload (hold CPUCS)", dev.ctrl_transfer, 0x40, p.FIRMWARE_REQUEST,
@@ -452,6 +489,9 @@ class UsbDuxBoard(Board):
                     dev.attach_kernel_driver(p.INTERFACE)
         if self.source is not None:
             self.source.close()
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     def _read(self) -> RawSample:
         if self.threaded:
@@ -519,7 +559,8 @@ class UsbDuxBoard(Board):
 
 def _channel_map(key: str, text: str) -> dict[str, int]:
     """``lhip:0,lknee:1,...`` from a URL option, naming the option when it does not parse."""
-    names, top = (ANALOG_CHANNELS, 15) if key == "ad" else (JOINTS, 3)
+    names, top = (ANALOG_CHANNELS, AD_CHANNELS - 1) if key == "ad" else \
+        (JOINTS, DA_CHANNELS - 1)
     out: dict[str, int] = {}
     try:
         for item in filter(None, text.split(",")):

@@ -263,7 +263,7 @@ class UsbDuxBackend(usb.backend.IBackend):
 
     def claim_interface(self, dev_handle: Any, intf: int) -> None:
         self._alive()
-        if self.board.kernel_driver:
+        if self.board.kernel_driver or self.board.claimed:  # the kernel's claim is exclusive
             raise usb.core.USBError("Resource busy", errno=errno.EBUSY)
         self.board.claimed = True
 
