@@ -2,6 +2,8 @@
 
     common.py       exit statuses, argument types, the settings group, output checks, logging
     run.py          run (the daemon), safe-off
+    doctor.py       doctor: what is ready for a board, and the fix for what is not
+    jog.py          jog: one joint or the UBC by hand, with a dead-man
     ctl.py          ctl: one request to a running daemon
     sim.py          sim: one trial on the simulated RunBot
     calibrate.py    calibrate
@@ -25,7 +27,7 @@ from collections.abc import Sequence
 
 from firmware_io.errors import BoardConfigError, BoardError
 from runbot_hw import __version__
-from runbot_hw.cli import calibrate, ctl, experiment, im, replay, run, sim, train_im
+from runbot_hw.cli import calibrate, ctl, doctor, experiment, im, jog, replay, run, sim, train_im
 from runbot_hw.cli import log as log_command
 from runbot_hw.cli.common import (
     EXIT_BOARD,
@@ -40,7 +42,7 @@ from runbot_hw.offline.calibrate import CalibrationRefused
 
 __all__ = ["EXIT_BOARD", "EXIT_FAULT", "EXIT_INPUT", "EXIT_OK", "main", "parser"]
 
-MODULES = (run, ctl, sim, calibrate, log_command, im, train_im, replay, experiment)
+MODULES = (run, ctl, sim, calibrate, jog, doctor, log_command, im, train_im, replay, experiment)
 
 
 def parser() -> argparse.ArgumentParser:

@@ -503,7 +503,8 @@ class ControlLoop:
         safety = self.safety
         if safety is None or self.board.simulated_time:
             return None
-        cause = safety.check_stall(gap)
+        cause = safety.check_stall(gap, board_paced=self.mode is Mode.RUNNING and
+                                   not self.pacer.paced)
         if cause is None:
             return None
         data = {"stall_s": round((gap - safety.period_ns) / 1e9, 6),

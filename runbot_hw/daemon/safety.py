@@ -144,16 +144,18 @@ class SafetyMonitor:
             return f"fall: no foot contact for {self.limits.airborne_s:g} s"
         return None
 
-    def check_stall(self, gap_ns: int) -> str | None:
+    def check_stall(self, gap_ns: int, board_paced: bool = False) -> str | None:
         """``gap_ns``: the time since the previous tick started. More than one period plus
-        the tick budget is a stall, however many ticks it skipped."""
+        the tick budget is a stall, however many ticks it skipped. ``board_paced``: the
+        loop waits on the board's samples, so a board that sent none stalls it too."""
         budget = self.limits.stall_ticks
         late = gap_ns - self.period_ns
         if late <= budget * self.period_ns:
             return None
         return (f"stall: the control loop did not run for {late / 1e9:.3f} s (the tick "
                 f"budget is {budget} periods, {budget * self.period_ns / 1e9:g} s): the "
-                "process was stopped or starved")
+                "process was stopped or starved" +
+                (", or the board sent no sample" if board_paced else ""))
 
     def check_timing(self, skipped: int) -> str | None:
         self._overruns = self._overruns + 1 if skipped else 0

@@ -225,3 +225,33 @@ def test_the_log_folder_deleted_during_a_run_ends_in_exit_1(tmp_path):
     assert "fault, board put in safe-off: the log cannot be written:" in err
     assert "the log file is gone (deleted, or its folder)" in err
     assert out.startswith("750 ticks")  # latched, the loop kept its rate to the end
+
+
+def test_the_tick_budget_is_the_configs_stall_ticks(tmp_path):
+    """stall_ticks: 250 (1 s at 250 Hz): the same 0.5 s stop is no fault."""
+    config = tmp_path / "patient.yaml"
+    config.write_text(MOCK.read_text() + "stall_ticks: 250\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "runbot_hw.cli", "run", "--config", str(config), "--no-socket",
+         "--log-dir", str(tmp_path / "logs"), "--duration", "3"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    path = wait_for_log(tmp_path / "logs", "run-*.mcap", proc)
+    time.sleep(1.0)
+    os.kill(proc.pid, signal.SIGSTOP)
+    time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGCONT)
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    kinds = [e["kind"] for e in read_log(path).topic(EVENT_TOPIC)]
+    assert "fault" not in kinds and "overrun" in kinds  # seen as skipped ticks only
+    assert read_log(path).metadata["config"]["stall_ticks"] == 250
+
+
+@pytest.mark.parametrize("value", ["0", "-3", "2.5", "true", "1e9", "'x'"])
+def test_a_stall_budget_that_is_not_a_tick_count_is_refused(tmp_path, value):
+    from runbot_hw.errors import ConfigError
+
+    config = tmp_path / "bad.yaml"
+    config.write_text(MOCK.read_text() + f"stall_ticks: {value}\n")
+    with pytest.raises(ConfigError, match="stall_ticks"):
+        load_config(config)

@@ -52,14 +52,17 @@ def no_backend(monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.mark.parametrize("command", [
     ["safe-off", "--board", "usbdux://?firmware=FW", "--calibration", SIM_CAL],
-    ["jog", "--board", "usbdux://?firmware=FW", "--calibration", SIM_CAL, "lknee", "0.5",
+    ["jog", "--board", "usbdux://?firmware=FW", "--calibration", "CAL", "lknee", "0.5",
      "--hold-s", "0.1"],
 ])
 def test_usbdux_without_libusb_is_one_line_and_exit_3(capsys, monkeypatch, tmp_path, command):
     firmware = tmp_path / "usbdux_firmware.bin"
     firmware.write_bytes(bytes(1770))
+    calibration = tmp_path / "robot.yaml"  # a USB-DUX robot's (the mock's numbers)
+    calibration.write_text((SHIPPED / "calibration" / "mock.yaml").read_text().replace(
+        "board: mock", "board: usbdux"))
     no_backend(monkeypatch)
-    argv = [a.replace("FW", str(firmware)) for a in command]
+    argv = [a.replace("FW", str(firmware)).replace("CAL", str(calibration)) for a in command]
     code, err = run_cli(capsys, *argv)
     assert code == 3, err
     line = one_error_line(err)
@@ -79,10 +82,12 @@ def test_a_second_daemon_on_one_serial_board_is_one_line_and_exit_3(tmp_path):
     calibration = tmp_path / "serial.yaml"  # the mock's robot behind a serial bridge
     calibration.write_text((SHIPPED / "calibration" / "mock.yaml").read_text().replace(
         "board: mock", "board: serial"))
+    config = tmp_path / "serial-run.yaml"  # the device runs in this (busy) test process:
+    config.write_text((SHIPPED / "config" / "mock.yaml").read_text() + "stall_ticks: 250\n")
     emulator = PtyEmulator(MockBoard(), realtime=True).start()
     url = f"serial://{emulator.port}"
     first = subprocess.Popen(
-        [sys.executable, "-m", "runbot_hw.cli", "run", "--config", MOCK, "--board", url,
+        [sys.executable, "-m", "runbot_hw.cli", "run", "--config", str(config), "--board", url,
          "--calibration", str(calibration), "--duration", "6", "--no-socket", "--log-dir",
          str(tmp_path / "a")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
