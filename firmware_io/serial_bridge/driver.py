@@ -275,6 +275,7 @@ class SerialBridgeBoard(Board):
     def _read(self) -> RawSample:
         with self._cond:
             deadline = time.monotonic() + self.timeout_s
+            extended = False
             while not self._fresh:
                 if self._error:
                     raise BoardDisconnectedError(self._error)
@@ -282,6 +283,11 @@ class SerialBridgeBoard(Board):
                     bad, self._bad_frame = self._bad_frame, None
                     raise BoardProtocolError(bad)
                 left = deadline - time.monotonic()
+                if left <= 0 and not extended and self._bytes_waiting():
+                    # the device did send: this process was stopped, not the device (the loop
+                    # reports the stall); wait once more for the reader to catch up
+                    extended, deadline = True, time.monotonic() + self.timeout_s
+                    continue
                 if left <= 0:
                     raise BoardTimeoutError(
                         f"{self.port_name}: no sample for {self.timeout_s:g} s")
@@ -289,6 +295,12 @@ class SerialBridgeBoard(Board):
             self._fresh = False
             assert self._sample is not None
             return self._sample
+
+    def _bytes_waiting(self) -> bool:
+        try:
+            return self._port is not None and self._port.in_waiting > 0
+        except (serial.SerialException, OSError):
+            return False
 
     def _write(self, command: RawCommand) -> None:
         if self._error:

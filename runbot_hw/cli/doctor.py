@@ -29,8 +29,10 @@ from typing import Any
 
 from runbot_hw.cli.common import EXIT_FAULT, add_settings
 
-PACKAGES = ("runbot_hw", "numpy", "mujoco", "pyusb", "pyserial", "mcap", "foxglove-sdk",
-            "PyYAML", "orjson", "msgspec", "matplotlib")
+PACKAGES = ("runbot_hw", "numpy", "mujoco", "pyusb", "pyserial", "mcap")
+"""Shown with their versions."""
+MORE_PACKAGES = ("foxglove-sdk", "PyYAML", "orjson", "msgspec", "matplotlib")
+"""Checked, counted."""
 USB_VENDOR, USB_PRODUCTS = "13d8", ("0001", "0002")
 UDEV_DIRS = (Path("/etc/udev/rules.d"), Path("/run/udev/rules.d"), Path("/lib/udev/rules.d"),
              Path("/usr/lib/udev/rules.d"))
@@ -94,7 +96,7 @@ def check_python() -> Check:
 
 def check_packages() -> Check:
     found, missing = [], []
-    for name in PACKAGES:
+    for name in (*PACKAGES, *MORE_PACKAGES):
         try:
             found.append(f"{name} {importlib.metadata.version(name)}")
         except importlib.metadata.PackageNotFoundError:
@@ -102,7 +104,8 @@ def check_packages() -> Check:
     if missing:
         return Check("packages", False, f"not installed: {', '.join(missing)}",
                      "pip install -r requirements-run.lock, then the runbot_hw wheel")
-    return Check("packages", True, ", ".join(found))
+    return Check("packages", True, ", ".join(found[:len(PACKAGES)]) +
+                 f" (and {len(MORE_PACKAGES)} more)")
 
 
 def check_realtime() -> Check:

@@ -228,3 +228,33 @@ def test_emulated_boards_of_a_process_take_no_lock(tmp_path, monkeypatch):
             open_board("serial://emulate?source=mock&lockstep=1"), open_board("mock://"):
         pass
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_read_that_timed_out_while_bytes_wait_was_this_process_stopped():
+    """The device sent (bytes wait in the tty) but nobody read them: this process was
+    stopped, not the device; the read waits once more before it calls the device silent."""
+    emulator = emulator_on_a_pty(realtime=True)
+    board = SerialBridgeBoard(port=emulator.port, emulator=emulator, rate_hz=250.0,
+                              timeout_s=0.2)
+    board.open()
+    try:
+        board.read()
+        board._stop.set()  # the reader thread stops, as in a stopped process
+        assert board._thread is not None
+        board._thread.join(2)
+        time.sleep(0.05)
+        board._fresh = False
+        t0 = time.monotonic()
+        with pytest.raises(BoardError, match=r"no sample for 0\.2 s"):
+            board.read()
+        assert time.monotonic() - t0 >= 0.39  # two waits: the bytes were there
+        emulator.device.period_us = 0  # now the device is silent: no bytes, one wait
+        time.sleep(0.05)
+        assert board._port is not None
+        board._port.reset_input_buffer()
+        t0 = time.monotonic()
+        with pytest.raises(BoardError):
+            board.read()
+        assert time.monotonic() - t0 < 0.39
+    finally:
+        board.close()

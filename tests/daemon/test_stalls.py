@@ -255,3 +255,38 @@ def test_a_stall_budget_that_is_not_a_tick_count_is_refused(tmp_path, value):
     config.write_text(MOCK.read_text() + f"stall_ticks: {value}\n")
     with pytest.raises(ConfigError, match="stall_ticks"):
         load_config(config)
+
+
+def test_a_stopped_daemon_on_a_serial_device_trips_its_watchdog_then_latches_a_stall(tmp_path):
+    """The bridge device (emulated on a pty, in this process) keeps its clock while the daemon
+    is stopped: its watchdog sets the outputs safe during the stop; once continued, the daemon
+    latches a stall (not a read timeout, although its read waited longer than 0.5 s)."""
+    from firmware_io.serial_bridge.emulator import PtyEmulator
+
+    calibration = tmp_path / "serial.yaml"
+    calibration.write_text((SHIPPED / "calibration" / "mock.yaml").read_text().replace(
+        "board: mock", "board: serial"))
+    config = tmp_path / "serial.yaml.run"
+    config.write_text(MOCK.read_text() + "stall_ticks: 100\n")  # the device shares our CPU
+    emulator = PtyEmulator(MockBoard(), realtime=True).start()
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "runbot_hw.cli", "run", "--config", str(config),
+             "--calibration", str(calibration), "--board", f"serial://{emulator.port}",
+             "--no-socket", "--log-dir", str(tmp_path / "logs"), "--duration", "4"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        path = wait_for_log(tmp_path / "logs", "run-*.mcap", proc)
+        time.sleep(1.0)
+        assert emulator.device.motors_on and emulator.device.watchdog_trips == 0
+        os.kill(proc.pid, signal.SIGSTOP)
+        time.sleep(0.8)
+        tripped = emulator.device.watchdog_trips
+        os.kill(proc.pid, signal.SIGCONT)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        emulator.close()
+    assert tripped == 1  # the device made itself safe while the host was stopped
+    assert proc.returncode == 1, err
+    (fault,) = [e for e in read_log(path).topic(EVENT_TOPIC) if e["kind"] == "fault"]
+    assert fault["message"].startswith("stall:"), fault["message"]
+    assert fault["data"]["stall_s"] >= 0.75
