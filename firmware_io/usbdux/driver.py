@@ -325,8 +325,8 @@ class UsbDuxBoard(Board):
             raise BoardBusyError(f"USB-DUX interface 0 cannot be claimed: {exc}") from None
 
     def _open(self) -> None:
+        dev = self._find()  # no libusb, no board: said before the firmware file
         image = self._image()
-        dev = self._find()
         self.dev = dev
         self._take(dev)
         self._usb("set_interface_altsetting", dev.set_interface_altsetting, p.INTERFACE,
