@@ -63,7 +63,8 @@ def register(sub: Any) -> None:
     add_out(cal, "output (default ./<robot>.yaml; an old file is kept as .bak)",
             metavar="YAML")
     cal.add_argument("--check", type=Path, metavar="YAML",
-                     help="compare against this calibration instead of writing one")
+                     help="compare against this calibration (a file, or a shipped one by its "
+                     "bare name, e.g. sim) instead of writing one")
     cal.add_argument("--drive", type=number(hi=4.0, positive=True), default=0.6, metavar="V",
                      help="calibration voltage limit (default 0.6 V)")
     cal.set_defaults(func=calibrate_command)
@@ -218,6 +219,7 @@ def calibrate_command(args: argparse.Namespace) -> int:
     if not args.check:
         check_output(out, "the calibration")
     else:
+        args.check = resolve_file("calibration", args.check)
         load_calibration(args.check)  # a bad file is refused before the robot moves
     if not args.auto and not _stdin_is_terminal():
         raise ConfigError(NOT_A_TERMINAL)

@@ -427,3 +427,10 @@ def test_the_procedure_documented_is_the_one_that_runs():
     assert len(titles) == 10
     for number, title in enumerate(titles, 1):
         assert f"Step {number}/10: {title}\n" in doc
+
+
+def test_check_takes_a_shipped_calibration_by_its_bare_name(tmp_path, capsys):
+    """The simulated robot 0 is what the shipped `sim` calibration describes: no drift."""
+    assert main(["calibrate", "--board", "sim://?jig=1", "--auto", "--check", "sim",
+                 "-o", str(tmp_path / "unused.yaml")]) == 0
+    assert not (tmp_path / "unused.yaml").exists()
