@@ -30,7 +30,8 @@ def register(sub: Any) -> None:
         "run", help="run the controller against a board and log to MCAP",
         description="Run read → pipeline → write → record at a fixed rate until --duration "
         "ends or a terminating signal arrives; then put the board in safe-off and finish the "
-        "log. A fault latches the board in safe-off until `runbot ctl reset`. Board URL "
+        "log (a second signal meanwhile is ignored); SIGUSR1 is an e-stop. A fault latches "
+        "the board in safe-off until `runbot ctl reset`. Board URL "
         f"schemes: {', '.join(known_schemes())}.")
     add_settings(run, "config", "board", "calibration", "im", "gait", "w", "ubc_start_deg",
                  "log_dir")
@@ -39,8 +40,9 @@ def register(sub: Any) -> None:
     run.add_argument("--duration", type=positive, metavar="S",
                      help="seconds of control ticks, then stop (default: until a signal)")
     run.add_argument("--socket", type=Path, metavar="PATH",
-                     help="control socket (default $RUNTIME_DIRECTORY/control.sock, "
-                     "else /tmp/runbot-UID/control.sock)")
+                     help="control socket (default $RUNTIME_DIRECTORY/control.sock, as the "
+                     "service has it, else /tmp/runbot-UID/control.sock); its folder must be "
+                     "this user's and closed to others (docs/safety.md)")
     run.add_argument("--no-socket", action="store_true", help="serve no control socket")
     run.add_argument("--no-rt", action="store_true",
                      help="no SCHED_FIFO/mlockall for the control thread (they are taken when "
@@ -67,6 +69,15 @@ def register(sub: Any) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
+    """The daemon, with the stop signals and SIGUSR1 caught from here to the last line of
+    output: a second signal during shut-down cannot cut safe-off, the log or the output."""
+    from runbot_hw.daemon.signals import RunSignals
+
+    with RunSignals() as signals:
+        return _run(args, signals)
+
+
+def _run(args: argparse.Namespace, signals: Any) -> int:
     from runbot_hw.daemon.control_socket import default_socket_path
     from runbot_hw.daemon.process import run_daemon
 
@@ -77,7 +88,8 @@ def run_command(args: argparse.Namespace) -> int:
     try:
         result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
                                         latch=not args.exit_on_fault, realtime=not args.no_rt,
-                                        heartbeat_s=args.heartbeat, cpu=args.cpu, live=live))
+                                        heartbeat_s=args.heartbeat, cpu=args.cpu, live=live,
+                                        signals=signals))
     finally:
         if live is not None:
             live.close()

@@ -10,6 +10,7 @@ expected.
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -29,6 +30,8 @@ from runbot_hw.errors import ConfigError
 from runbot_hw.yaml_files import Fields, load_yaml
 
 MAX_RATE_HZ = 1000.0
+GROUP_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]{0,31}\$?")
+"""A POSIX-portable group name, as useradd and systemd-sysusers accept them."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,9 @@ class Config:
     """Learning w inside the trial (the ``w_learning:`` section, ``--learn-w``)."""
     w_learning: tuple[tuple[str, float], ...] = ()
     """The ``w_learning:`` section's settings (stages.ico.IcoOnline), checked at load."""
+    control_group: str | None = None
+    """Members of this group may send every command on the control socket, beside the
+    daemon's user and root (runbot_hw.daemon.socket_access); checked when the daemon starts."""
     source: str = "<defaults>"
 
     def as_dict(self) -> dict[str, Any]:
@@ -109,6 +115,7 @@ def load_config(path: Path | None = None) -> Config:
         log_rotate_mb=f.number("log_rotate_mb", 512.0, lo=1.0, hi=1e6),
         log_rotate_min=f.number("log_rotate_min", 60.0, lo=0.1, hi=1e6),
         stall_ticks=_stall_ticks(f),
+        control_group=_group(f, "control_group") if f.has("control_group") else None,
         **_im_learning(f),
         **_w_learning(f),
         source=str(path),
@@ -122,6 +129,15 @@ def _stall_ticks(f: Fields) -> int:
     if not 1 <= ticks <= 1_000_000:
         raise f.error("stall_ticks", f"expected an integer in [1, 1000000], got {ticks!r}")
     return ticks
+
+
+def _group(f: Fields, key: str) -> str:
+    """A group name (whether the group exists is for the machine the daemon runs on)."""
+    value = f.get(key, str)
+    if not GROUP_NAME.fullmatch(value):
+        raise f.error(key, f"{value!r} is not a group name (letters, digits, '_', '-', '.', "
+                      "at most 32, not starting with a digit)")
+    return value
 
 
 def _im_learning(f: Fields) -> dict[str, Any]:

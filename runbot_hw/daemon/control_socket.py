@@ -21,24 +21,49 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
+import math
 import os
 import socket
+import stat
 import time
 from pathlib import Path
 from typing import Any
 
-from runbot_hw.daemon.command_table import CommandNotNow, CommandRefused, LoopBusy, from_request
+from runbot_hw.daemon.command_table import (
+    BY_NAME,
+    CommandNotNow,
+    CommandRefused,
+    LoopBusy,
+    from_request,
+)
 from runbot_hw.daemon.control_loop import ControlLoop
-from runbot_hw.errors import ConfigError
+from runbot_hw.daemon.socket_access import (
+    OPEN_COMMANDS,
+    Access,
+    Peer,
+    bind_socket,
+    peer_of,
+    prepare_socket_path,
+    user_folder,
+)
 
 MAX_LINE = 4096
 STATUS_MAX_AGE_S = 0.05
 """A status reply is rebuilt at most this often; clients asking faster get the same one."""
 REPLY_TIMEOUT_S = 2.0
 MAX_CLIENTS = 64
-"""Connections served at once; more are told the daemon is busy and closed."""
+"""Connections served at once. Past them, :data:`ESTOP_SLOTS` more are read for one request:
+an ``estop`` is served, anything else told the daemon is busy; past those, busy at once."""
+ESTOP_SLOTS = 16
+ESTOP_WAIT_S = 2.0
+"""How long a connection past :data:`MAX_CLIENTS` has to send its ``estop``."""
+IDLE_TIMEOUT_S = 30.0
+"""A connection that sends no request, or reads no reply, for this long is closed."""
+REFUSAL_LOG_S = 1.0
+"""Permission refusals are logged at most this often (with a count of those in between)."""
 
-
+log = logging.getLogger(__name__)
 
 class Notifier:
     """sd_notify over $NOTIFY_SOCKET; does nothing when not run by systemd."""
@@ -120,55 +145,98 @@ def parse_request(line: bytes) -> tuple[str, Any]:
 
 
 class ControlServer:
-    """The Unix control socket (mode 0660)."""
+    """The Unix control socket (mode 0660 in a folder only the daemon's user can change; see
+    runbot_hw.daemon.socket_access), serving at most :data:`MAX_CLIENTS` connections plus
+    :data:`ESTOP_SLOTS` that may only send ``estop``."""
 
-    def __init__(self, loop: ControlLoop, path: Path) -> None:
+    def __init__(self, loop: ControlLoop, path: Path, access: Access | None = None) -> None:
         self.loop = loop
         self.path = path
+        self.access = access or Access.for_daemon(None)
         self._server: asyncio.AbstractServer | None = None
         self._status: tuple[float, dict[str, Any], bytes] = (-1.0, {}, b"")
         self._clients = 0
+        self._estop_clients = 0
+        self._inode: int | None = None
+        self._refusals = Refusals(loop)
 
     async def start(self) -> None:
         prepare_socket_path(self.path)
-        self._server = await asyncio.start_unix_server(self._client, str(self.path),
-                                                       limit=MAX_LINE)
-        os.chmod(self.path, 0o660)
+        sock = bind_socket(self.path)
+        self._inode = os.lstat(self.path).st_ino
+        self._server = await asyncio.start_unix_server(self._client, sock=sock, limit=MAX_LINE)
 
     async def close(self) -> None:
         if self._server is not None:
             self._server.close()
             await self._server.wait_closed()
-        self.path.unlink(missing_ok=True)
+        self._refusals.flush()
+        with contextlib.suppress(FileNotFoundError):
+            if os.lstat(self.path).st_ino == self._inode:  # never another daemon's socket
+                self.path.unlink()
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        if self._clients >= MAX_CLIENTS:
-            with contextlib.suppress(ConnectionError):
-                await self._reply(writer, {"ok": False, "kind": "busy", "error":
-                                           f"{MAX_CLIENTS} clients connected already"})
+        try:
+            peer = peer_of(writer.get_extra_info("socket"))
+        except OSError:
             writer.close()
+            return
+        if self._clients >= MAX_CLIENTS:
+            await self._estop_only(reader, writer, peer)
             return
         self._clients += 1
         try:
-            while True:
-                try:
-                    line = await reader.readline()
-                except (ValueError, asyncio.LimitOverrunError):
-                    await self._reply(writer, {"ok": False, "kind": "input",
-                                               "error": "request line too long"})
-                    break
-                if not line:
-                    break
-                if line.strip() == b'{"cmd": "status"}':  # what `ctl status` and pollers send
-                    self.loop.client_seen_ns = time.monotonic_ns()
-                    writer.write(self.status_reply())
-                    await writer.drain()
-                    continue
-                await self._reply(writer, await self.handle(line))
-        except ConnectionError:
+            await self._serve(reader, writer, peer)
+        except (ConnectionError, TimeoutError):
             pass
         finally:
             self._clients -= 1
+            writer.close()
+
+    async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                     peer: Peer) -> None:
+        """Requests of one connection until it closes, idles :data:`IDLE_TIMEOUT_S` or sends
+        a line too long."""
+        commander = self.access.may_command(peer)
+        while True:
+            try:
+                line = await asyncio.wait_for(reader.readline(), IDLE_TIMEOUT_S)
+            except (ValueError, asyncio.LimitOverrunError):
+                await _send(writer, {"ok": False, "kind": "input",
+                                     "error": "request line too long"})
+                return
+            if not line:
+                return
+            if line.strip() == b'{"cmd": "status"}':  # what `ctl status` and pollers send
+                if commander:  # a heartbeat only from whoever may command
+                    self.loop.client_seen_ns = time.monotonic_ns()
+                await _send_bytes(writer, self.status_reply())
+                continue
+            await _send(writer, await self.handle(line, peer))
+
+    async def _estop_only(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                          peer: Peer) -> None:
+        """A connection past :data:`MAX_CLIENTS`: one request within :data:`ESTOP_WAIT_S`,
+        served if it is ``estop``; anything else is told the daemon is busy."""
+        busy = {"ok": False, "kind": "busy", "error": f"{MAX_CLIENTS} clients connected "
+                "already; only estop is served beyond that"}
+        try:
+            if self._estop_clients >= ESTOP_SLOTS:
+                await _send(writer, busy)
+                return
+            self._estop_clients += 1
+            try:
+                line = await asyncio.wait_for(reader.readline(), ESTOP_WAIT_S)
+                try:
+                    cmd, _ = parse_request(line)
+                except ValueError:
+                    cmd = None
+                await _send(writer, await self.handle(line, peer) if cmd == "estop" else busy)
+            finally:
+                self._estop_clients -= 1
+        except (ConnectionError, TimeoutError, ValueError, asyncio.LimitOverrunError):
+            pass
+        finally:
             writer.close()
 
     def status(self) -> dict[str, Any]:
@@ -189,17 +257,21 @@ class ControlServer:
             self._status = (self._status[0], status, line)
         return line
 
-    async def handle(self, line: bytes) -> dict[str, Any]:
-        self.loop.client_seen_ns = time.monotonic_ns()  # any request is a heartbeat
+    async def handle(self, line: bytes, peer: Peer | None = None) -> dict[str, Any]:
+        """The reply to one request line from ``peer`` (None: this process, trusted)."""
         try:
             cmd, arg = parse_request(line)
         except ValueError as exc:
             return {"ok": False, "error": str(exc), "kind": "input"}
+        if peer is not None and not self.access.may_command(peer):
+            if cmd not in OPEN_COMMANDS:
+                return self._refusals.refuse(peer, BY_NAME[cmd].words, self.access)
+        else:
+            self.loop.client_seen_ns = time.monotonic_ns()  # any request is a heartbeat
         if cmd == "status":
             return {"ok": True, "result": self.status()}
         try:
-            future = asyncio.wrap_future(self.loop.submit(cmd, arg))
-            result = await asyncio.wait_for(future, REPLY_TIMEOUT_S)
+            result = await submit(self.loop, cmd, arg)
         except TimeoutError:
             return {"ok": False, "kind": "busy",
                     "error": f"the control loop did not answer within {REPLY_TIMEOUT_S:g} s"}
@@ -212,41 +284,96 @@ class ControlServer:
         self._status = (-1.0, {}, b"")  # the next status shows what this command changed
         return {"ok": True, "result": result}
 
-    @staticmethod
-    async def _reply(writer: asyncio.StreamWriter, reply: dict[str, Any]) -> None:
-        writer.write(json.dumps(reply).encode() + b"\n")
-        await writer.drain()
+
+async def submit(loop: ControlLoop, cmd: str, arg: Any = None) -> Any:
+    """A command's result from the control loop, within :data:`REPLY_TIMEOUT_S`. An
+    ``estop`` that finds the command queue full is queued again every millisecond until it
+    is taken: no number of waiting commands keeps it out."""
+    deadline = time.monotonic() + REPLY_TIMEOUT_S
+    while True:
+        future = loop.submit(cmd, arg)
+        busy = future.done() and isinstance(future.exception(), LoopBusy)
+        if not busy or cmd != "estop" or time.monotonic() >= deadline:
+            break
+        await asyncio.sleep(0.001)
+    left = max(deadline - time.monotonic(), 0.0)
+    return await asyncio.wait_for(asyncio.wrap_future(future), left)
+
+
+class Refusals:
+    """Commands refused for lack of permission: each is answered; they are logged as
+    ``permission`` events at most once per :data:`REFUSAL_LOG_S`, with a count of the rest,
+    so that a client cannot flood the log."""
+
+    def __init__(self, loop: ControlLoop) -> None:
+        self.loop = loop
+        self.unlogged = 0
+        self.last: str | None = None
+        self.logged_at = -math.inf
+
+    def refuse(self, peer: Peer, words: str, access: Access) -> dict[str, Any]:
+        self.unlogged += 1
+        self.last = f"refused {words!r} from {peer}"
+        if time.monotonic() - self.logged_at >= REFUSAL_LOG_S:
+            self.flush()
+        return {"ok": False, "kind": "permission",
+                "error": f"{peer} may not send {words!r}: only {access.who()} may; anyone who "
+                         "can connect may send status and estop"}
+
+    def flush(self) -> None:
+        if not self.unlogged or self.last is None:
+            return
+        more = f" ({self.unlogged - 1} more refused since the last report)" \
+            if self.unlogged > 1 else ""
+        log.warning(f"control socket: {self.last}{more}")
+        if self.loop.recorder:
+            self.loop.recorder.event("permission", self.last + more, level="warning")
+        self.unlogged, self.logged_at = 0, time.monotonic()
+
+
+async def _send(writer: asyncio.StreamWriter, reply: dict[str, Any]) -> None:
+    await _send_bytes(writer, json.dumps(reply).encode() + b"\n")
+
+
+async def _send_bytes(writer: asyncio.StreamWriter, data: bytes) -> None:
+    """Write a reply; a client that stops reading for :data:`IDLE_TIMEOUT_S` is dropped."""
+    writer.write(data)
+    await asyncio.wait_for(writer.drain(), IDLE_TIMEOUT_S)
+
+
+SERVICE_SOCKET = Path("/run/runbot/control.sock")
+"""Where the service's daemon listens: ``RuntimeDirectory=runbot`` of runbot.service."""
 
 
 def default_socket_path() -> Path:
+    """The socket ``runbot run`` serves by default: in ``$RUNTIME_DIRECTORY`` (set by systemd
+    from the unit's ``RuntimeDirectory=``), else in the per-user folder."""
     runtime = os.environ.get("RUNTIME_DIRECTORY")
     if runtime:
         return Path(runtime.split(":")[0]) / "control.sock"
-    return Path(f"/tmp/runbot-{os.getuid()}") / "control.sock"
+    return user_folder() / "control.sock"
 
 
-def prepare_socket_path(path: Path) -> None:
-    """Make ``path`` free for a new control socket, or refuse (:class:`ConfigError`): a path
-    that exists and is not a socket is never removed, and a socket that a running daemon
-    answers on means another daemon is running. A dead socket is removed. Only the default
-    folder (/tmp/runbot-UID, mode 0700) is created; any other folder must exist."""
-    default_dir = Path(f"/tmp/runbot-{os.getuid()}")
-    if path.parent == default_dir and not os.environ.get("RUNTIME_DIRECTORY"):
-        default_dir.mkdir(mode=0o700, exist_ok=True)
-    if not path.parent.is_dir():
-        raise ConfigError(f"{path}: control socket folder {path.parent} does not exist")
-    if path.is_socket():
-        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
-            probe.settimeout(0.5)
-            try:
-                probe.connect(str(path))
-            except OSError:
-                path.unlink()  # nobody listens: left over from a daemon that was killed
-                return
-        raise ConfigError(f"{path}: another daemon is running (it answers on this socket); "
-                          "stop it or pass another --socket")
-    if path.exists() or path.is_symlink():
-        raise ConfigError(f"{path}: exists and is not a socket; refusing to replace it")
+def find_socket(service: Path = SERVICE_SOCKET, own: Path | None = None) -> Path:
+    """The socket ``runbot ctl`` talks to by default: the service's when it is there, else
+    this user's own daemon's; the service's again when its folder exists but this user may
+    not look inside (so that the error names the service's socket)."""
+    own = own or default_socket_path()
+    try:
+        if stat.S_ISSOCK(os.stat(service).st_mode):
+            return service
+    except PermissionError:
+        return own if _is_socket(own) else service
+    except OSError:
+        pass
+    return own
+
+
+def _is_socket(path: Path) -> bool:
+    try:
+        return stat.S_ISSOCK(os.stat(path).st_mode)
+    except OSError:
+        return False
 
 
 def request(path: Path, line: dict[str, Any], timeout: float = 5.0) -> dict[str, Any]:
