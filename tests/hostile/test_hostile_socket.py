@@ -1,0 +1,377 @@
+"""Hostile suite, the control socket as another user on the machine would attack it: a socket
+folder made first by someone else, opened wide or planted as a link; commands from a second
+uid; every client slot taken by idle connections. Each case ends in one clear line with the
+documented exit status, or in the documented refusal on the socket; the robot can always be
+stopped."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import grp
+import json
+import os
+import re
+import shutil
+import socket
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hostile import one_error_line, run_cli
+
+from runbot_hw.config.run_config import load_config
+from runbot_hw.config.shipped_files import SHIPPED
+from runbot_hw.daemon import control_socket, socket_access
+from runbot_hw.daemon.control_socket import request
+from runbot_hw.daemon.process import run_daemon
+from runbot_hw.daemon.socket_access import SocketRefused, bind_socket, check_socket_file
+from runbot_hw.errors import ConfigError
+from runbot_hw.recording.reader import read_log
+
+MOCK = SHIPPED / "config" / "mock.yaml"
+NOBODY = 65534
+
+
+def start_daemon(config: Any, sock: Path, duration: float = 3.0,
+                 **options: Any) -> tuple[threading.Thread, dict[str, Any]]:
+    """The daemon on a thread, once its socket is there."""
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["result"] = asyncio.run(run_daemon(config, duration, socket_path=sock,
+                                                   **options))
+        except BaseException as exc:
+            box["error"] = exc
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not sock.is_socket() and "error" not in box and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert "error" not in box, box
+    return thread, box
+
+
+@pytest.fixture
+def user_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The per-user default folder, moved into the test's own folder."""
+    folder = tmp_path / "runbot-u"
+    monkeypatch.setattr(socket_access, "user_folder", lambda: folder)
+    monkeypatch.setattr(control_socket, "user_folder", lambda: folder)
+    return folder
+
+
+def run_default(capsys: Any, tmp_path: Path) -> tuple[int, str]:
+    return run_cli(capsys, "run", "--config", str(MOCK), "--duration", "0.2",
+                   "--log-dir", str(tmp_path))
+
+
+def test_the_per_user_folder_is_made_private(capsys, tmp_path, user_folder):
+    code, err = run_default(capsys, tmp_path)
+    assert code == 0, err
+    assert user_folder.stat().st_mode & 0o7777 == 0o700
+    assert user_folder.stat().st_uid == os.geteuid()
+
+
+@pytest.mark.parametrize("case", ["other owner", "mode 0755", "mode 0750", "mode 0777",
+                                  "symlink", "symlink to other's"])
+def test_a_per_user_folder_someone_could_change_is_refused(capsys, tmp_path, user_folder,
+                                                           case):
+    target = tmp_path / "elsewhere"
+    target.mkdir(mode=0o700)
+    if case.startswith("symlink"):
+        user_folder.symlink_to(target)
+        if case == "symlink to other's":
+            os.chown(target, NOBODY, NOBODY)
+    else:
+        user_folder.mkdir(mode=0o700)
+        if case == "other owner":
+            os.chown(user_folder, NOBODY, NOBODY)
+        else:
+            os.chmod(user_folder, int(case.split()[1], 8))
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    code, err = run_default(capsys, tmp_path)
+    line = one_error_line(err)
+    assert code == 3, err
+    assert str(user_folder) in line
+    expected = {"other owner": "owned by nobody (uid 65534)", "symlink": "symbolic link",
+                "symlink to other's": "symbolic link"}.get(case, f"mode 0{case[-3:]}")
+    assert expected in line, line
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing made or logged
+
+
+@pytest.mark.parametrize(("mode", "ok"), [(0o700, True), (0o750, True), (0o710, True),
+                                          (0o770, False), (0o705, False), (0o755, False),
+                                          (0o1777, False)])
+def test_a_given_socket_folder_may_let_its_group_in_and_nobody_else(capsys, tmp_path, mode,
+                                                                   ok):
+    folder = tmp_path / "sockets"
+    folder.mkdir()
+    os.chmod(folder, mode)
+    code, err = run_cli(capsys, "run", "--config", str(MOCK), "--duration", "0.2",
+                        "--socket", str(folder / "c.sock"), "--log-dir", str(tmp_path))
+    if ok:
+        assert code == 0, err
+    else:
+        assert code == 3 and f"mode {mode:04o}" in one_error_line(err), err
+        assert not list(tmp_path.glob("*.mcap"))
+
+
+@pytest.mark.parametrize(("above", "ok"), [(0o777, False), (0o1777, True), (0o775, False)])
+def test_a_folder_above_that_others_can_write_is_refused_unless_sticky(capsys, tmp_path,
+                                                                       above, ok):
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chmod(shared, above)
+    folder = shared / "mine"
+    folder.mkdir(mode=0o700)
+    code, err = run_cli(capsys, "run", "--config", str(MOCK), "--duration", "0.2",
+                        "--socket", str(folder / "c.sock"), "--log-dir", str(tmp_path))
+    if ok:
+        assert code == 0, err
+    else:
+        assert code == 3 and f"{shared} (owner root (uid 0), mode {above:04o})" in \
+            one_error_line(err), err
+
+
+def test_the_socket_is_unreachable_until_checked_and_then_takes_its_folders_group(
+        tmp_path, monkeypatch):
+    folder = tmp_path / "s"
+    folder.mkdir(mode=0o750)
+    os.chown(folder, -1, NOBODY)
+    seen: list[int] = []
+    real = socket_access.check_socket_file
+
+    def spy(path: Path) -> None:
+        seen.append(os.lstat(path).st_mode & 0o7777)
+        real(path)
+
+    monkeypatch.setattr(socket_access, "check_socket_file", spy)
+    old_umask = os.umask(0)  # the widest umask: the socket's own mode must do the work
+    try:
+        sock = bind_socket(folder / "c.sock")
+    finally:
+        os.umask(old_umask)
+    sock.close()
+    assert seen == [0o600]  # as bound: nobody else could connect before the check
+    st = (folder / "c.sock").lstat()
+    assert st.st_mode & 0o7777 == 0o660 and st.st_gid == NOBODY
+
+
+@pytest.mark.parametrize("case", ["other owner", "mode 0666", "not a socket"])
+def test_a_socket_file_that_is_not_ours_after_bind_is_refused(tmp_path, case):
+    path = tmp_path / "c.sock"
+    if case == "not a socket":
+        path.write_text("x")
+    else:
+        with socket.socket(socket.AF_UNIX) as s:
+            s.bind(str(path))
+        os.chmod(path, 0o666 if case == "mode 0666" else 0o600)
+        if case == "other owner":
+            os.chown(path, NOBODY, NOBODY)
+    with pytest.raises(SocketRefused, match="not this daemon's socket"):
+        check_socket_file(path)
+
+
+# -- a second user -----------------------------------------------------------------------
+
+
+def as_user(uid: int, gid: int, groups: list[int], work: Callable[[], Any]) -> Any:
+    """``work()``'s result (JSON) in a child process that runs as ``uid``/``gid``/``groups``."""
+    if os.geteuid() != 0:
+        pytest.skip("needs root to start a client as a second user (setuid)")
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: drop to the other user, run, report, leave at once
+        status = 0
+        try:
+            os.close(read)
+            os.setgroups(groups)
+            os.setgid(gid)
+            os.setuid(uid)
+            data = json.dumps({"result": work()}).encode()
+        except BaseException as exc:
+            data, status = json.dumps({"error": repr(exc)}).encode(), 1
+        with contextlib.suppress(BaseException):
+            os.write(write, data)
+        os._exit(status)
+    os.close(write)
+    with os.fdopen(read, "rb") as pipe:
+        data = pipe.read()
+    os.waitpid(pid, 0)
+    reply = json.loads(data)
+    assert "error" not in reply, reply["error"]
+    return reply["result"]
+
+
+@pytest.fixture
+def shared_folder() -> Iterator[Path]:
+    """A socket folder nobody's group may enter (0750 root:nogroup), outside pytest's private
+    temporary folder so that the second user can reach it."""
+    folder = Path(tempfile.mkdtemp(prefix="runbot-test-"))
+    os.chmod(folder, 0o750)
+    os.chown(folder, 0, NOBODY)
+    yield folder
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def other_group() -> grp.struct_group:
+    for group in grp.getgrall():
+        if group.gr_gid not in (0, NOBODY):
+            return group
+    pytest.skip("no group beside root and nogroup to name as control_group")
+
+
+def ask(sock: Path, *requests: dict[str, Any]) -> Callable[[], list[dict[str, Any]]]:
+    return lambda: [request(sock, r) for r in requests]
+
+
+def test_another_user_may_only_ask_status_and_estop(tmp_path, shared_folder):
+    config = replace(load_config(MOCK), log_dir=tmp_path)
+    sock = shared_folder / "c.sock"
+    thread, box = start_daemon(config, sock, 3.0)
+    replies = as_user(NOBODY, NOBODY, [], ask(
+        sock, {"cmd": "status"}, {"cmd": "start"}, {"cmd": "set", "key": "w", "value": 0.3},
+        {"cmd": "heartbeat"}, {"cmd": "stop"}, {"cmd": "estop"}, {"cmd": "reset"}))
+    status, start, set_w, beat, stop, estop, reset = replies
+    assert status["ok"] and status["result"]["state"] == "running"
+    for refused, words in ((start, "start"), (set_w, "set w"), (beat, "heartbeat"),
+                           (stop, "stop"), (reset, "reset")):
+        assert refused == {"ok": False, "kind": "permission", "error": refused["error"]}
+        assert "nobody (uid 65534), pid" in refused["error"] and repr(words) in \
+            refused["error"] and "status and estop" in refused["error"], refused
+    assert estop["ok"] and estop["result"]["state"] == "latched"
+    after = request(sock, {"cmd": "status"})["result"]
+    assert after["state"] == "latched" and after["w"] == config.w  # set w never applied
+    thread.join(10)
+    events = read_log(box["result"].log).topic("/runbot/events")
+    refusals = [e["message"] for e in events if e["kind"] == "permission"]
+    assert refusals and refusals[0].startswith("refused 'start' from nobody (uid 65534)")
+
+
+def test_members_of_the_control_group_may_command(tmp_path, shared_folder):
+    group = other_group()
+    config = replace(load_config(MOCK), log_dir=tmp_path, control_group=group.gr_name)
+    sock = shared_folder / "c.sock"
+    thread, _ = start_daemon(config, sock, 2.0)
+    member = as_user(NOBODY, NOBODY, [group.gr_gid], ask(
+        sock, {"cmd": "set", "key": "w", "value": 0.3}, {"cmd": "stop"}))
+    outsider = as_user(NOBODY, NOBODY, [], ask(sock, {"cmd": "start"}))
+    thread.join(10)
+    assert member[0] == {"ok": True, "result": {"w": 0.3}} and member[1]["ok"], member
+    assert outsider[0]["kind"] == "permission"
+    assert f"members of group {group.gr_name}" in outsider[0]["error"]
+
+
+def test_a_flood_of_refused_commands_is_logged_as_a_count(tmp_path, shared_folder):
+    config = replace(load_config(MOCK), log_dir=tmp_path)
+    sock = shared_folder / "c.sock"
+    thread, box = start_daemon(config, sock, 2.0)
+
+    def flood() -> int:
+        with socket.socket(socket.AF_UNIX) as raw:
+            raw.connect(str(sock))
+            stream = raw.makefile("rb")
+            kinds = []
+            for _ in range(300):
+                raw.sendall(b'{"cmd": "start"}\n')
+                kinds.append(json.loads(stream.readline())["kind"])
+        return sum(k == "permission" for k in kinds)
+
+    assert as_user(NOBODY, NOBODY, [], flood) == 300
+    thread.join(10)
+    events = [e for e in read_log(box["result"].log).topic("/runbot/events")
+              if e["kind"] == "permission"]
+    assert 1 <= len(events) <= 5  # the log is not flooded...
+    more = [re.search(r"\((\d+) more refused", e["message"]) for e in events]
+    counted = sum(1 + (int(m.group(1)) if m else 0) for m in more)
+    assert counted == 300  # ...and every refusal is counted
+
+
+def test_another_users_status_polls_are_no_heartbeat(tmp_path, shared_folder):
+    config = replace(load_config(MOCK), log_dir=tmp_path)
+    sock = shared_folder / "c.sock"
+    thread, _ = start_daemon(config, sock, 4.0, heartbeat_s=0.5)
+
+    def poll() -> str | None:
+        for _ in range(20):
+            request(sock, {"cmd": "status"})
+            time.sleep(0.1)
+        return request(sock, {"cmd": "status"})["result"]["fault"]
+
+    fault = as_user(NOBODY, NOBODY, [], poll)
+    thread.join(10)
+    assert fault is not None and "lost heartbeat" in fault
+
+
+def test_an_unknown_control_group_is_refused_by_name(capsys, tmp_path):
+    config = tmp_path / "c.yaml"
+    config.write_text(MOCK.read_text() + "control_group: no-such-group-here\n")
+    code, err = run_cli(capsys, "run", "--config", str(config), "--duration", "0.2",
+                        "--socket", str(tmp_path / "c.sock"), "--log-dir", str(tmp_path))
+    assert code == 2 and "control_group: no group named 'no-such-group-here'" in \
+        one_error_line(err)
+    config.write_text(MOCK.read_text() + "control_group: 'a b'\n")
+    with pytest.raises(ConfigError, match=r"control_group.*not a group name"):
+        load_config(config)
+
+
+# -- every slot taken ----------------------------------------------------------------------
+
+
+def idle_clients(sock: Path, n: int) -> list[socket.socket]:
+    clients = []
+    for _ in range(n):
+        c = socket.socket(socket.AF_UNIX)
+        c.connect(str(sock))
+        clients.append(c)
+    return clients
+
+
+def test_estop_gets_through_when_every_slot_is_taken(tmp_path, monkeypatch):
+    monkeypatch.setattr(control_socket, "ESTOP_WAIT_S", 1.0)
+    config = replace(load_config(MOCK), log_dir=tmp_path)
+    sock = tmp_path / "c.sock"
+    thread, _ = start_daemon(config, sock, 6.0)
+    held = idle_clients(sock, control_socket.MAX_CLIENTS)
+    try:
+        time.sleep(0.2)  # the daemon has taken them all
+        busy = request(sock, {"cmd": "status"})
+        assert busy["kind"] == "busy" and "only estop is served" in busy["error"]
+        assert request(sock, {"cmd": "estop"}) == {"ok": True, "result": {"state": "latched"}}
+        overflow = idle_clients(sock, control_socket.ESTOP_SLOTS)
+        time.sleep(0.2)
+        assert request(sock, {"cmd": "estop"})["kind"] == "busy"  # past the reserve: at once
+        time.sleep(1.2)  # the reserve's idle connections have had their ESTOP_WAIT_S
+        assert all(c.recv(100) == b"" for c in overflow)
+        assert request(sock, {"cmd": "estop"})["ok"]
+    finally:
+        for c in held:
+            c.close()
+    time.sleep(0.2)
+    assert request(sock, {"cmd": "status"})["result"]["fault"] == "estop requested"
+    thread.join(10)
+
+
+def test_idle_connections_are_closed(tmp_path, monkeypatch):
+    monkeypatch.setattr(control_socket, "IDLE_TIMEOUT_S", 0.5)
+    config = replace(load_config(MOCK), log_dir=tmp_path)
+    sock = tmp_path / "c.sock"
+    thread, _ = start_daemon(config, sock, 4.0)
+    held = idle_clients(sock, control_socket.MAX_CLIENTS)
+    try:
+        for c in held:
+            c.settimeout(5.0)
+        assert all(c.recv(100) == b"" for c in held)  # closed by the daemon
+        assert request(sock, {"cmd": "status"})["ok"]  # the slots are free again
+    finally:
+        for c in held:
+            c.close()
+    thread.join(10)
