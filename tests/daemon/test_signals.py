@@ -1,0 +1,111 @@
+"""Signals to a running daemon: a storm of stop signals during shut-down, SIGUSR1 as an
+e-stop, and the signals that come before the loop exists."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from processes import wait_for_log
+
+from runbot_hw.daemon.control_socket import request
+from runbot_hw.daemon.signals import ESTOP_SIGNAL, RunSignals
+from runbot_hw.recording.reader import read_log
+
+
+def start_run(tmp_path: Path, *extra: str) -> subprocess.Popen[str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "runbot_hw.cli", "run", "--board", "mock://", "--log-dir",
+         str(tmp_path), "--socket", str(tmp_path / "c.sock"), *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for_log(tmp_path, "run-*.mcap", proc)
+    deadline = time.monotonic() + 30
+    while not (tmp_path / "c.sock").is_socket() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return proc
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_second_signal_during_shutdown_cuts_nothing(tmp_path, sig):
+    proc = start_run(tmp_path)
+    time.sleep(0.5)
+    os.kill(proc.pid, sig)
+    os.kill(proc.pid, sig)  # two at once, then more until the process has gone
+    sent = 2
+    while proc.poll() is None:
+        try:
+            os.kill(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        sent += 1
+        time.sleep(0.002)
+    out, err = proc.communicate()
+    assert proc.returncode == 0, (proc.returncode, sent, err)
+    assert " ticks at 250 Hz" in out  # the command got to its last line
+    (path,) = tmp_path.glob("run-*.mcap")
+    log = read_log(path)
+    assert log.complete
+    events = log.topic("/runbot/events")
+    kinds = [e["kind"] for e in events]
+    assert "safe_off" in kinds and kinds[-1] == "stop", kinds
+    safe_off = next(e for e in events if e["kind"] == "safe_off")
+    assert safe_off["message"] == "end of run"
+    assert events[-1]["message"] == f"signal {sig.name}"
+    assert sent > 2
+
+
+def test_sigusr1_is_an_estop_and_the_run_goes_on(tmp_path):
+    proc = start_run(tmp_path)
+    sock = tmp_path / "c.sock"
+    assert request(sock, {"cmd": "status"})["result"]["state"] == "running"
+    os.kill(proc.pid, ESTOP_SIGNAL)
+    deadline = time.monotonic() + 10
+    while request(sock, {"cmd": "status"})["result"]["state"] != "latched":
+        assert time.monotonic() < deadline, "SIGUSR1 did not latch the loop"
+        time.sleep(0.02)
+    status = request(sock, {"cmd": "status"})["result"]
+    assert status["fault"] == "estop requested"
+    time.sleep(0.3)
+    assert proc.poll() is None  # still running, latched in safe-off
+    assert request(sock, {"cmd": "reset"})["result"]["cleared"] == "estop requested"
+    os.kill(proc.pid, signal.SIGTERM)
+    _out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "SIGUSR1: e-stop" in err
+    (path,) = tmp_path.glob("run-*.mcap")
+    kinds = [(e["kind"], e["message"]) for e in read_log(path).topic("/runbot/events")]
+    assert ("signal", "SIGUSR1: e-stop") in kinds and ("fault", "estop requested") in kinds
+    assert kinds[-1] == ("stop", "signal SIGTERM")
+
+
+def test_signals_before_the_loop_are_passed_on_when_it_attaches():
+    seen: list[object] = []
+    with RunSignals() as signals:
+        assert signals.installed
+        os.kill(os.getpid(), ESTOP_SIGNAL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)  # handled on this (the main) thread between bytecodes
+        assert signals.stops == [signal.SIGTERM, signal.SIGTERM] and signals.estops == 1
+        signals.attach(seen.append, lambda: seen.append("estop"))
+        assert seen == [signal.SIGTERM, "estop"]  # the first stop only, and the e-stop
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        assert seen == [signal.SIGTERM, "estop"]  # already stopping: only counted
+        signals.detach()
+    # the process is on its way out after a stop: stop signals stay ignored, SIGUSR1 not
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+    assert signal.getsignal(ESTOP_SIGNAL) == signal.SIG_DFL
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def test_without_a_stop_signal_the_handlers_are_given_back():
+    before = signal.getsignal(signal.SIGINT)
+    with RunSignals():
+        assert signal.getsignal(signal.SIGINT) != before
+    assert signal.getsignal(signal.SIGINT) == before
