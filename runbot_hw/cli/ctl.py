@@ -17,27 +17,35 @@ def register(sub: Any) -> None:
     listing = "; ".join(f"{c.words}{arg[c.value]}: {c.help}" for c in COMMANDS)
     ctl = sub.add_parser(
         "ctl", help="talk to a running daemon over its control socket",
-        description=f"Commands — {listing}. Exit status: 0 done, 1 refused in the present "
-        "state (e.g. start while latched), 2 a bad request, 3 no daemon answers or it is busy.")
+        description=f"Commands — {listing}. Anyone who can connect may send status and estop; "
+        "the others need the daemon's user, root or its config's control_group. Exit status: "
+        "0 done, 1 refused in the present state (e.g. start while latched) or not permitted "
+        "to this user, 2 a bad request, 3 no daemon answers or it is busy.")
     ctl.add_argument("words", nargs="+", metavar="COMMAND",
                      help="the command and its argument, e.g. status, set w 0.05, reset")
     ctl.add_argument("--socket", type=Path, metavar="PATH",
-                     help="control socket of the daemon (default: as runbot run)")
+                     help="control socket of the daemon (default: the service's, "
+                     "/run/runbot/control.sock, when it is there, else this user's own, "
+                     "/tmp/runbot-UID/control.sock)")
     ctl.add_argument("--json", action="store_true",
                      help="print the reply's result as JSON only (for scripts)")
     ctl.set_defaults(func=ctl_command)
 
 
 def ctl_command(args: argparse.Namespace) -> int:
-    from runbot_hw.daemon.control_socket import default_socket_path, request, status_line
+    from runbot_hw.daemon.control_socket import SERVICE_SOCKET, find_socket, request, status_line
 
     try:
         line = from_words(args.words)
     except CommandRefused as exc:
         raise ConfigError(str(exc)) from None
-    path = args.socket or default_socket_path()
+    path = args.socket or find_socket()
     try:
         reply = request(path, line)
+    except PermissionError:
+        hint = (" (the service's socket admits the members of its group: `sudo usermod -aG "
+                "runbot USER`, then log in again)" if path == SERVICE_SOCKET else "")
+        raise LogError(f"{path}: not permitted to connect{hint}") from None
     except OSError as exc:
         raise LogError(f"{path}: no daemon answers on this socket ({exc.strerror or exc})") \
             from None
@@ -49,8 +57,8 @@ def ctl_command(args: argparse.Namespace) -> int:
         log.error(str(reply.get("error")))
         # a refused request is bad input; valid but not now (latched) a fault; busy a daemon
         # problem, like no answer at all
-        return {"input": EXIT_INPUT, "state": EXIT_FAULT}.get(reply.get("kind") or "",
-                                                               EXIT_BOARD)
+        return {"input": EXIT_INPUT, "state": EXIT_FAULT, "permission": EXIT_FAULT}.get(
+            reply.get("kind") or "", EXIT_BOARD)
     result = reply["result"]
     if args.json:
         print(json.dumps(result, indent=1, default=str))

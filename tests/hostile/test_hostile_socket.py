@@ -28,7 +28,7 @@ from hostile import one_error_line, run_cli
 from runbot_hw.config.run_config import load_config
 from runbot_hw.config.shipped_files import SHIPPED
 from runbot_hw.daemon import control_socket, socket_access
-from runbot_hw.daemon.control_socket import request
+from runbot_hw.daemon.control_socket import find_socket, request
 from runbot_hw.daemon.process import run_daemon
 from runbot_hw.daemon.socket_access import SocketRefused, bind_socket, check_socket_file
 from runbot_hw.errors import ConfigError
@@ -375,3 +375,44 @@ def test_idle_connections_are_closed(tmp_path, monkeypatch):
         for c in held:
             c.close()
     thread.join(10)
+
+
+# -- runbot ctl ------------------------------------------------------------------------------
+
+
+def test_ctl_takes_the_services_socket_when_there_else_its_own(tmp_path):
+    service, own = tmp_path / "run" / "control.sock", tmp_path / "own.sock"
+    service.parent.mkdir()
+    assert find_socket(service, own) == own  # neither is there: the error names its own
+    with socket.socket(socket.AF_UNIX) as mine:
+        mine.bind(str(own))
+        assert find_socket(service, own) == own
+        with socket.socket(socket.AF_UNIX) as theirs:
+            theirs.bind(str(service))
+            assert find_socket(service, own) == service
+    service.unlink()
+    service.write_text("not a socket")
+    assert find_socket(service, own) == own
+
+
+def test_ctl_names_the_services_socket_when_this_user_may_not_look_in(shared_folder):
+    closed = shared_folder / "closed"
+    closed.mkdir(mode=0o700)
+    service = closed / "control.sock"
+    with socket.socket(socket.AF_UNIX) as theirs:
+        theirs.bind(str(service))
+        found = as_user(NOBODY, NOBODY, [], lambda: str(find_socket(service, Path("/none"))))
+    assert found == str(service)
+
+
+def test_ctl_exit_status_for_a_command_not_permitted(tmp_path, shared_folder):
+    from runbot_hw.cli import main
+
+    config = replace(load_config(MOCK), log_dir=tmp_path)
+    sock = shared_folder / "c.sock"
+    thread, _ = start_daemon(config, sock, 2.0)
+    codes = as_user(NOBODY, NOBODY, [], lambda: [
+        main(["-qq", "ctl", "status", "--socket", str(sock)]),
+        main(["-qq", "ctl", "start", "--socket", str(sock)])])
+    thread.join(10)
+    assert codes == [0, 1]
