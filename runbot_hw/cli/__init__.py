@@ -5,6 +5,7 @@
     doctor.py       doctor: what is ready for a board, and the fix for what is not
     jog.py          jog: one joint or the UBC by hand, with a dead-man
     ctl.py          ctl: one request to a running daemon
+    service.py      service install: the systemd unit, udev rules, user, config, log folder
     sim.py          sim: one trial on the simulated RunBot
     calibrate.py    calibrate
     log.py          log info | cat | export | merge | recover
@@ -27,7 +28,19 @@ from collections.abc import Sequence
 
 from firmware_io.errors import BoardConfigError, BoardError
 from runbot_hw import __version__
-from runbot_hw.cli import calibrate, ctl, doctor, experiment, im, jog, replay, run, sim, train_im
+from runbot_hw.cli import (
+    calibrate,
+    ctl,
+    doctor,
+    experiment,
+    im,
+    jog,
+    replay,
+    run,
+    service,
+    sim,
+    train_im,
+)
 from runbot_hw.cli import log as log_command
 from runbot_hw.cli.common import (
     EXIT_BOARD,
@@ -42,7 +55,8 @@ from runbot_hw.offline.calibrate import CalibrationRefused
 
 __all__ = ["EXIT_BOARD", "EXIT_FAULT", "EXIT_INPUT", "EXIT_OK", "main", "parser"]
 
-MODULES = (run, ctl, sim, calibrate, jog, doctor, log_command, im, train_im, replay, experiment)
+MODULES = (run, ctl, service, sim, calibrate, jog, doctor, log_command, im, train_im, replay,
+           experiment)
 
 
 def parser() -> argparse.ArgumentParser:

@@ -74,6 +74,9 @@ class Notifier:
         self._sock: socket.socket | None = None
         if self.address:
             self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+            # a supervisor that stops reading must not stall the daemon: a message that
+            # does not fit its queue is dropped (a WATCHDOG=1 missed is what it would see)
+            self._sock.setblocking(False)
 
     @property
     def enabled(self) -> bool:

@@ -1,7 +1,8 @@
-"""The Foxglove layout a RunBot user opens beside a live run or a log
-(``docs/foxglove-layout.json``, written by ``python -m runbot_hw.live.layout``): joint
-angles, a_AS against a_IM, the prediction error, N_UBC and the UBC angle, foot contacts, loop
-lateness, and the events in a Log panel. Built with foxglove-sdk's layout types."""
+"""The Foxglove layout a RunBot user opens beside a live run or a log (shipped in the package
+as ``runbot_hw/shipped/foxglove-layout.json``, written by ``python -m runbot_hw.live.layout``):
+joint angles, a_AS against a_IM, the prediction error, N_UBC and the UBC angle, foot
+contacts, loop lateness, and the events in a Log panel. Built with foxglove-sdk's layout
+types."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ from pathlib import Path
 
 from firmware_io.samples import JOINTS
 
+LAYOUT_FILE = Path(__file__).parents[1] / "shipped" / "foxglove-layout.json"
+"""The layout as shipped in the package (kept equal to :func:`layout_json` by a test)."""
 TICK = "/runbot/tick"
 PLOTS: list[tuple[str, list[tuple[str, str]], str]] = [
     ("joint angles", [(f"{TICK}.sensors.angles_deg.{j}", j) for j in JOINTS], "deg"),
@@ -46,6 +49,6 @@ def layout_json() -> str:
 
 
 if __name__ == "__main__":
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("docs/foxglove-layout.json")
+    out = Path(sys.argv[1]) if len(sys.argv) > 1 else LAYOUT_FILE
     out.write_text(layout_json(), encoding="utf-8")
     print(out)

@@ -390,3 +390,22 @@ def test_the_pacer_spins_shorter_on_a_sched_fifo_thread():
     fixed = RealTimePacer(250.0, spin_ns=7)
     fixed.start()
     assert fixed.spin_ns == 7
+
+
+def test_a_notify_socket_nobody_reads_never_stalls_the_daemon(tmp_path, monkeypatch):
+    """A supervisor that stops reading its notify socket (its queue holds ~10 datagrams)
+    costs it messages, never the daemon's control socket."""
+    addr = tmp_path / "notify.sock"
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as deaf:
+        deaf.bind(str(addr))
+        monkeypatch.setenv("WATCHDOG_USEC", "10000")  # a ping every 5 ms: the queue fills
+        monkeypatch.delenv("WATCHDOG_PID", raising=False)
+        config = replace(load_config(MOCK), log_dir=tmp_path)
+        sock = tmp_path / "c.sock"
+        thread, _ = _daemon_thread(config, 3.0, sock, Notifier(str(addr)))
+        answered = []
+        for _ in range(10):
+            time.sleep(0.15)
+            answered.append(request(sock, {"cmd": "status"}, timeout=2.0)["ok"])
+        thread.join(10)
+    assert answered == [True] * 10

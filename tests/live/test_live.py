@@ -112,7 +112,7 @@ def test_the_foxglove_layout_is_current_and_plots_fields_of_the_schema():
 
     from runbot_hw.live.layout import PLOTS, layout_json
 
-    shipped = (PROJECT_ROOT / "docs" / "foxglove-layout.json").read_text()
+    shipped = (PROJECT_ROOT / "runbot_hw" / "shipped" / "foxglove-layout.json").read_text()
     assert shipped == layout_json()  # regenerate: python -m runbot_hw.live.layout
     for _title, series, _unit in PLOTS:
         for path, _label in series:
