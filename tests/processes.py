@@ -1,15 +1,25 @@
-"""Helpers for tests that start the program as a child process and signal it."""
+"""Helpers for tests that start the program as a child process, signal it, confine it as a
+unit would, or run a client as a second user."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import errno
+import json
+import os
 import socket
 import subprocess
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
+
+import pytest
+
+NOBODY = 65534
+"""An unprivileged uid (and gid) for a second user."""
 
 
 def wait_for_log(folder: Path, pattern: str, proc: subprocess.Popen[str] | subprocess.Popen[bytes],
@@ -78,3 +88,31 @@ class _SockFilter(ctypes.Structure):
 
 class _SockFprog(ctypes.Structure):
     _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.POINTER(_SockFilter))]
+
+
+def as_user(uid: int, gid: int, groups: list[int], work: Callable[[], Any]) -> Any:
+    """``work()``'s result (JSON) in a child process that runs as ``uid``/``gid``/``groups``."""
+    if os.geteuid() != 0:
+        pytest.skip("needs root to start a client as a second user (setuid)")
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: drop to the other user, run, report, leave at once
+        status = 0
+        try:
+            os.close(read)
+            os.setgroups(groups)
+            os.setgid(gid)
+            os.setuid(uid)
+            data = json.dumps({"result": work()}).encode()
+        except BaseException as exc:
+            data, status = json.dumps({"error": repr(exc)}).encode(), 1
+        with contextlib.suppress(BaseException):
+            os.write(write, data)
+        os._exit(status)
+    os.close(write)
+    with os.fdopen(read, "rb") as pipe:
+        data = pipe.read()
+    os.waitpid(pid, 0)
+    reply = json.loads(data)
+    assert "error" not in reply, reply["error"]
+    return reply["result"]

@@ -7,7 +7,6 @@ stopped."""
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import grp
 import json
 import os
@@ -24,6 +23,7 @@ from typing import Any
 
 import pytest
 from hostile import one_error_line, run_cli
+from processes import NOBODY, as_user
 
 from runbot_hw.config.run_config import load_config
 from runbot_hw.config.shipped_files import SHIPPED
@@ -35,7 +35,6 @@ from runbot_hw.errors import ConfigError
 from runbot_hw.recording.reader import read_log
 
 MOCK = SHIPPED / "config" / "mock.yaml"
-NOBODY = 65534
 
 
 def start_daemon(config: Any, sock: Path, duration: float = 3.0,
@@ -181,34 +180,6 @@ def test_a_socket_file_that_is_not_ours_after_bind_is_refused(tmp_path, case):
 
 
 # -- a second user -----------------------------------------------------------------------
-
-
-def as_user(uid: int, gid: int, groups: list[int], work: Callable[[], Any]) -> Any:
-    """``work()``'s result (JSON) in a child process that runs as ``uid``/``gid``/``groups``."""
-    if os.geteuid() != 0:
-        pytest.skip("needs root to start a client as a second user (setuid)")
-    read, write = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: drop to the other user, run, report, leave at once
-        status = 0
-        try:
-            os.close(read)
-            os.setgroups(groups)
-            os.setgid(gid)
-            os.setuid(uid)
-            data = json.dumps({"result": work()}).encode()
-        except BaseException as exc:
-            data, status = json.dumps({"error": repr(exc)}).encode(), 1
-        with contextlib.suppress(BaseException):
-            os.write(write, data)
-        os._exit(status)
-    os.close(write)
-    with os.fdopen(read, "rb") as pipe:
-        data = pipe.read()
-    os.waitpid(pid, 0)
-    reply = json.loads(data)
-    assert "error" not in reply, reply["error"]
-    return reply["result"]
 
 
 @pytest.fixture

@@ -1,21 +1,22 @@
-"""The systemd unit and the udev rule."""
+"""The systemd unit and the udev rules, as the package ships them."""
 
 import re
 import shutil
 import subprocess
 
 import pytest
-from project import PROJECT_ROOT
 
-UNIT = PROJECT_ROOT / "packaging" / "systemd" / "runbot.service"
-RULE = PROJECT_ROOT / "packaging" / "udev" / "60-runbot-usbdux.rules"
+from runbot_hw.config.shipped_files import SHIPPED
+
+UNIT = SHIPPED / "systemd" / "runbot.service"
+RULE = SHIPPED / "udev" / "60-runbot-usbdux.rules"
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze missing")
 def test_systemd_accepts_the_unit(tmp_path):
-    # the unit's binaries live under /opt once installed; point them at one that exists here
+    # the installer names the runbot command; point the unit at one that exists here
     unit = tmp_path / "runbot.service"
-    unit.write_text(UNIT.read_text().replace("/opt/runbot_hw/.venv/bin/runbot", "/bin/true"))
+    unit.write_text(UNIT.read_text().replace("@RUNBOT@", "/bin/true"))
     proc = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
@@ -40,7 +41,7 @@ def test_udev_rule_covers_both_usbdux_ids():
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze missing")
 def test_systemd_rates_the_unit_3_or_better(tmp_path):
     unit = tmp_path / "runbot.service"
-    unit.write_text(UNIT.read_text().replace("/opt/runbot_hw/.venv/bin/runbot", "/bin/true"))
+    unit.write_text(UNIT.read_text().replace("@RUNBOT@", "/bin/true"))
     proc = subprocess.run(["systemd-analyze", "security", "--offline=true", str(unit)],
                           capture_output=True, text=True, timeout=60)
     found = re.search(r"Overall exposure level for runbot\.service: ([\d.]+)", proc.stdout)
@@ -58,7 +59,7 @@ def test_unit_waits_for_no_network():
 
 
 def test_udev_rules_link_and_tag_the_boards():
-    serial = (PROJECT_ROOT / "packaging" / "udev" / "60-runbot-serial.rules").read_text()
+    serial = (SHIPPED / "udev" / "60-runbot-serial.rules").read_text()
     rules = [line for line in serial.splitlines() if line and not line.startswith("#")]
     assert rules and all('SYMLINK+="runbot-serial"' in r and 'TAG+="systemd"' in r
                          and 'GROUP="runbot"' in r for r in rules)

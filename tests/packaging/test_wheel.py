@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from project import PROJECT_ROOT
+from service_unit import ctl_json, foxglove_hello, start_unit
 
 pytestmark = pytest.mark.slow
 
@@ -62,7 +63,10 @@ def test_the_wheel_carries_the_shipped_files(installed):
     shipped = site / "runbot_hw" / "shipped"
     for name in ("config/runbot.yaml", "config/mock.yaml", "calibration/sim.yaml",
                  "calibration/mock.yaml", "calibration/gaits.yaml",
-                 "calibration/im/paper-table2.yaml", "calibration/im/sim-level.yaml"):
+                 "calibration/im/paper-table2.yaml", "calibration/im/sim-level.yaml",
+                 "systemd/runbot.service", "systemd/runbot.sysusers",
+                 "udev/60-runbot-usbdux.rules", "udev/60-runbot-serial.rules",
+                 "udev/60-runbot-cpu-latency.rules", "foxglove-layout.json"):
         assert (shipped / name).is_file(), name
     assert (site / "firmware_io" / "sim" / "runbot.xml").is_file()
 
@@ -125,3 +129,32 @@ def test_the_product_runs_without_the_research_package(installed, empty):
                "--jobs", "1", "-o", "out", cwd=empty)
     assert proc.returncode == 0, proc.stderr
     assert (empty / "out" / "exp1.csv").is_file()
+
+
+def test_the_service_from_the_wheel_serves_ctl_and_a_foxglove_client(installed, empty):
+    """What a lab does after pip install: service install (a dry run, then under a root
+    folder), then the installed unit's own command line as the unit runs it."""
+    dry = run(str(installed), "service", "install", "--dry-run", cwd=empty)
+    assert dry.returncode == 0, dry.stderr
+    assert f"ExecStart={installed} run --config /etc/runbot/runbot.yaml" in dry.stdout
+    assert "PrivateTmp=yes" in dry.stderr  # this venv is under /tmp: the unit would not see it
+    root = empty / "root"
+    root.mkdir()
+    done = run(str(installed), "service", "install", "--root", str(root), cwd=empty)
+    assert done.returncode == 0, done.stderr
+    unit = start_unit(root, empty, ["--live", "127.0.0.1:0"])
+    try:
+        unit.wait_ready()
+        status = ctl_json(installed, unit.socket, "status")
+        assert status["state"] == "running" and status["board"]["scheme"] == "sim"
+        plain = run(str(installed), "ctl", "status", "--socket", str(unit.socket), cwd=empty)
+        assert plain.returncode == 0 and plain.stdout.startswith("running tick ")
+        live = status["live"]
+        assert isinstance(live, dict)
+        subprotocol, (info, advertise) = foxglove_hello(live["address"])
+        assert subprotocol == "foxglove.sdk.v1" and info["op"] == "serverInfo"
+        assert "/runbot/tick" in {c["topic"] for c in advertise["channels"]}
+        code, _out, err = unit.stop()
+    finally:
+        unit.kill()
+    assert code == 0, err
