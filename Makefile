@@ -8,7 +8,7 @@ LOCK := requirements.lock
 RUN_LOCK := requirements-run.lock
 PIP_TOOLS := pip-tools==7.7.0
 
-.PHONY: run test bench lock clean
+.PHONY: run test bench lock wheel clean
 
 # A new lock or pyproject rebuilds the environment from nothing, so no package survives from
 # an earlier lock. The project itself is installed without its dependencies (they came from
@@ -58,5 +58,10 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_serial.py
 	$(BIN)/python benchmarks/bench_usbdux.py
 
+## wheel: dist/runbot_hw-VERSION-py3-none-any.whl, built with the locked setuptools; a lab PC
+## installs it beside requirements-run.lock and runs `runbot service install` (docs/service.md)
+wheel: $(STAMP)
+	$(BIN)/pip wheel --quiet --disable-pip-version-check --no-deps --no-build-isolation -w dist .
+
 clean:
-	rm -rf $(VENV) .venv-lock build *.egg-info
+	rm -rf $(VENV) .venv-lock build dist *.egg-info

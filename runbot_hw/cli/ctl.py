@@ -43,9 +43,10 @@ def ctl_command(args: argparse.Namespace) -> int:
     try:
         reply = request(path, line)
     except PermissionError:
-        hint = (" (the service's socket admits the members of its group: `sudo usermod -aG "
-                "runbot USER`, then log in again)" if path == SERVICE_SOCKET else "")
-        raise LogError(f"{path}: not permitted to connect{hint}") from None
+        hint = ("; the service's socket admits the members of the runbot group: `sudo usermod "
+                "-aG runbot USER`, then log in again" if path == SERVICE_SOCKET else "")
+        raise LogError(f"{path}: not permitted to connect (this user may not enter "
+                       f"{path.parent} or write to the socket){hint}") from None
     except OSError as exc:
         raise LogError(f"{path}: no daemon answers on this socket ({exc.strerror or exc})") \
             from None

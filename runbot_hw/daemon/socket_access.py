@@ -213,8 +213,9 @@ class Access:
 
     def who(self) -> str:
         """Who may send every command, for a refusal's message."""
-        group = f" and members of group {self.group}" if self.group else ""
-        return f"root, {user_name(self.uid)}{group}"
+        who = ["root"] + ([user_name(self.uid)] if self.uid != 0 else []) + (
+            [f"members of group {self.group}"] if self.group else [])
+        return ", ".join(who[:-1]) + f" and {who[-1]}" if len(who) > 1 else who[0]
 
 
 def prepare_socket_path(path: Path) -> None:

@@ -387,3 +387,18 @@ def test_ctl_exit_status_for_a_command_not_permitted(tmp_path, shared_folder):
         main(["-qq", "ctl", "start", "--socket", str(sock)])])
     thread.join(10)
     assert codes == [0, 1]
+
+
+def test_ctl_on_a_socket_this_user_may_not_reach_says_so(shared_folder, capfd):
+    from runbot_hw.cli import main
+
+    closed = shared_folder / "closed"
+    closed.mkdir(mode=0o700)
+    with socket.socket(socket.AF_UNIX) as theirs:
+        theirs.bind(str(closed / "c.sock"))
+        theirs.listen()
+        code = as_user(NOBODY, NOBODY, [], lambda: main(
+            ["ctl", "status", "--socket", str(closed / "c.sock")]))
+    assert code == 3
+    assert f"{closed / 'c.sock'}: not permitted to connect (this user may not enter {closed}" \
+        in capfd.readouterr().err

@@ -13,6 +13,9 @@ w: 0.0
 log_rotate_mb: 512      # the log continues in a new file past this size...
 log_rotate_min: 60      # ...or this age
 stall_ticks: 25         # a tick this many periods late is a stall: a fault (docs/safety.md)
+# control_group: runbot  # its members may send every command on the control socket (beside
+#                        # the daemon's user and root); anyone else who can reach it: status
+#                        # and estop only (docs/safety.md)
 # im_learning:           # online IM learning (runbot run|sim --learn-im), beyond the paper
 #   enabled: false
 #   rate: 0.002           # slow enough to leave a slope's error to the body controller
