@@ -7,13 +7,15 @@ heartbeat is fresh, so a hung loop lets systemd's watchdog fire.
 
 The control socket speaks JSON lines: ``{"cmd": "status"}``, ``{"cmd": "set", "key": "w",
 "value": 0.05}``, ``{"cmd": "set", "key": "gait", "value": "default"}``, and ``start``,
-``stop``, ``estop``, ``reset``, ``heartbeat`` (with ``runbot run --heartbeat S`` any request
-must arrive at least every S seconds or the loop latches). Each request gets one reply line,
-``{"ok": true, "result": …}`` or ``{"ok": false, "error": "…", "kind": K}`` where K says why:
-``input`` (a malformed or invalid request: it never reaches the loop), ``state`` (valid, but
-not now: start while latched), ``busy`` (the loop's command queue is full, or it did not
-answer in time). ``status`` is served from what the control thread publishes, never by the
-loop itself, so no number of clients can take ticks from it.
+``stop``, ``estop``, ``reset``, ``heartbeat`` (with ``runbot run --heartbeat S`` a request
+from a peer that may command must arrive at least every S seconds or the loop latches). Each
+request gets one reply line, ``{"ok": true, "result": …}`` or ``{"ok": false, "error": "…",
+"kind": K}`` where K says why: ``input`` (a malformed or invalid request: it never reaches the
+loop), ``state`` (valid, but not now: start while latched), ``busy`` (the loop's command
+queue is full, it did not answer in time, or every client slot is taken), ``permission``
+(this peer may only ask ``status`` and send ``estop``: runbot_hw.daemon.socket_access).
+``status`` is served from what the control thread publishes, never by the loop itself, so no
+number of clients can take ticks from it; an ``estop`` is served past the client limit.
 """
 
 from __future__ import annotations
