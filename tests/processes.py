@@ -91,28 +91,34 @@ class _SockFprog(ctypes.Structure):
 
 
 def as_user(uid: int, gid: int, groups: list[int], work: Callable[[], Any]) -> Any:
-    """``work()``'s result (JSON) in a child process that runs as ``uid``/``gid``/``groups``."""
+    """``work()``'s result (JSON) in a child process that runs as ``uid``/``gid``/``groups``;
+    the test is skipped where this process cannot change its user."""
     if os.geteuid() != 0:
         pytest.skip("needs root to start a client as a second user (setuid)")
     read, write = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: drop to the other user, run, report, leave at once
-        status = 0
+        os.close(read)
         try:
-            os.close(read)
             os.setgroups(groups)
             os.setgid(gid)
             os.setuid(uid)
-            data = json.dumps({"result": work()}).encode()
-        except BaseException as exc:
-            data, status = json.dumps({"error": repr(exc)}).encode(), 1
+        except OSError as exc:
+            data = json.dumps({"skip": f"cannot become uid {uid}: {exc}"}).encode()
+        else:
+            try:
+                data = json.dumps({"result": work()}).encode()
+            except BaseException as exc:
+                data = json.dumps({"error": repr(exc)}).encode()
         with contextlib.suppress(BaseException):
             os.write(write, data)
-        os._exit(status)
+        os._exit(0)
     os.close(write)
     with os.fdopen(read, "rb") as pipe:
         data = pipe.read()
     os.waitpid(pid, 0)
     reply = json.loads(data)
+    if "skip" in reply:
+        pytest.skip(reply["skip"])
     assert "error" not in reply, reply["error"]
     return reply["result"]
