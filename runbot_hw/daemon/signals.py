@@ -88,16 +88,21 @@ class RunSignals:
 
     def _handle(self, signum: int, _frame: FrameType | None) -> None:
         with contextlib.suppress(Exception):  # a handler must never raise into the daemon
-            if signum == ESTOP_SIGNAL:
-                self.estops += 1
-                if self._on_estop is not None:
-                    self._on_estop()
-                else:
-                    self._estop_pending = True
-                return
-            self.stops.append(signum)
-            if self._on_stop is not None and len(self.stops) == 1:
-                self._on_stop(signum)
+            self.deliver(signum)
+
+    def deliver(self, signum: int) -> None:
+        """What a caught ``signum`` does; also for a daemon run off the main thread, which
+        catches no signals itself."""
+        if signum == ESTOP_SIGNAL:
+            self.estops += 1
+            if self._on_estop is not None:
+                self._on_estop()
+            else:
+                self._estop_pending = True
+            return
+        self.stops.append(signum)
+        if self._on_stop is not None and len(self.stops) == 1:
+            self._on_stop(signum)
 
     def __enter__(self) -> RunSignals:
         return self.install()

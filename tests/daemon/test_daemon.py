@@ -395,17 +395,26 @@ def test_the_pacer_spins_shorter_on_a_sched_fifo_thread():
 def test_a_notify_socket_nobody_reads_never_stalls_the_daemon(tmp_path, monkeypatch):
     """A supervisor that stops reading its notify socket (its queue holds ~10 datagrams)
     costs it messages, never the daemon's control socket."""
+    from runbot_hw.daemon.signals import RunSignals
+
     addr = tmp_path / "notify.sock"
+    signals = RunSignals()  # the daemon runs off the main thread: ended by hand below
     with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as deaf:
         deaf.bind(str(addr))
         monkeypatch.setenv("WATCHDOG_USEC", "10000")  # a ping every 5 ms: the queue fills
         monkeypatch.delenv("WATCHDOG_PID", raising=False)
         config = replace(load_config(MOCK), log_dir=tmp_path)
         sock = tmp_path / "c.sock"
-        thread, _ = _daemon_thread(config, 3.0, sock, Notifier(str(addr)))
+        thread = threading.Thread(target=lambda: asyncio.run(run_daemon(
+            config, None, socket_path=sock, notify=Notifier(str(addr)), signals=signals)))
+        thread.start()
+        deadline = time.monotonic() + 60
+        while not sock.is_socket() and thread.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.02)
         answered = []
         for _ in range(10):
             time.sleep(0.15)
             answered.append(request(sock, {"cmd": "status"}, timeout=2.0)["ok"])
-        thread.join(10)
-    assert answered == [True] * 10
+        signals.deliver(signal.SIGTERM)
+        thread.join(30)
+    assert answered == [True] * 10 and not thread.is_alive()

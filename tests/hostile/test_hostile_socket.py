@@ -12,6 +12,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import socket
 import tempfile
 import threading
@@ -30,6 +31,7 @@ from runbot_hw.config.shipped_files import SHIPPED
 from runbot_hw.daemon import control_socket, socket_access
 from runbot_hw.daemon.control_socket import find_socket, request
 from runbot_hw.daemon.process import run_daemon
+from runbot_hw.daemon.signals import RunSignals
 from runbot_hw.daemon.socket_access import SocketRefused, bind_socket, check_socket_file
 from runbot_hw.errors import ConfigError
 from runbot_hw.recording.reader import read_log
@@ -37,25 +39,34 @@ from runbot_hw.recording.reader import read_log
 MOCK = SHIPPED / "config" / "mock.yaml"
 
 
-def start_daemon(config: Any, sock: Path, duration: float = 3.0,
-                 **options: Any) -> tuple[threading.Thread, dict[str, Any]]:
-    """The daemon on a thread, once its socket is there."""
-    box: dict[str, Any] = {}
+class Daemon:
+    """The daemon on a thread, serving ``sock`` until :meth:`stop` (as SIGTERM would end it):
+    its run lasts as long as the test needs, however loaded the machine."""
 
-    def target() -> None:
+    def __init__(self, config: Any, sock: Path, **options: Any) -> None:
+        self.signals = RunSignals()  # off the main thread: delivered by hand
+        self.box: dict[str, Any] = {}
+        self.thread = threading.Thread(target=self._run, args=(config, sock, options))
+        self.thread.start()
+        deadline = time.monotonic() + 60
+        while not sock.is_socket() and "error" not in self.box \
+                and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert "error" not in self.box, self.box
+
+    def _run(self, config: Any, sock: Path, options: dict[str, Any]) -> None:
         try:
-            box["result"] = asyncio.run(run_daemon(config, duration, socket_path=sock,
-                                                   **options))
+            self.box["result"] = asyncio.run(run_daemon(config, None, socket_path=sock,
+                                                        signals=self.signals, **options))
         except BaseException as exc:
-            box["error"] = exc
+            self.box["error"] = exc
 
-    thread = threading.Thread(target=target)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not sock.is_socket() and "error" not in box and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert "error" not in box, box
-    return thread, box
+    def stop(self) -> Any:
+        """End the run; its RunResult."""
+        self.signals.deliver(signal.SIGTERM)
+        self.thread.join(60)
+        assert "result" in self.box, self.box
+        return self.box["result"]
 
 
 @pytest.fixture
@@ -207,7 +218,7 @@ def ask(sock: Path, *requests: dict[str, Any]) -> Callable[[], list[dict[str, An
 def test_another_user_may_only_ask_status_and_estop(tmp_path, shared_folder):
     config = replace(load_config(MOCK), log_dir=tmp_path)
     sock = shared_folder / "c.sock"
-    thread, box = start_daemon(config, sock, 3.0)
+    daemon = Daemon(config, sock)
     replies = as_user(NOBODY, NOBODY, [], ask(
         sock, {"cmd": "status"}, {"cmd": "start"}, {"cmd": "set", "key": "w", "value": 0.3},
         {"cmd": "heartbeat"}, {"cmd": "stop"}, {"cmd": "estop"}, {"cmd": "reset"}))
@@ -221,8 +232,7 @@ def test_another_user_may_only_ask_status_and_estop(tmp_path, shared_folder):
     assert estop["ok"] and estop["result"]["state"] == "latched"
     after = request(sock, {"cmd": "status"})["result"]
     assert after["state"] == "latched" and after["w"] == config.w  # set w never applied
-    thread.join(10)
-    events = read_log(box["result"].log).topic("/runbot/events")
+    events = read_log(daemon.stop().log).topic("/runbot/events")
     refusals = [e["message"] for e in events if e["kind"] == "permission"]
     assert refusals and refusals[0].startswith("refused 'start' from nobody (uid 65534)")
 
@@ -231,11 +241,11 @@ def test_members_of_the_control_group_may_command(tmp_path, shared_folder):
     group = other_group()
     config = replace(load_config(MOCK), log_dir=tmp_path, control_group=group.gr_name)
     sock = shared_folder / "c.sock"
-    thread, _ = start_daemon(config, sock, 2.0)
+    daemon = Daemon(config, sock)
     member = as_user(NOBODY, NOBODY, [group.gr_gid], ask(
         sock, {"cmd": "set", "key": "w", "value": 0.3}, {"cmd": "stop"}))
     outsider = as_user(NOBODY, NOBODY, [], ask(sock, {"cmd": "start"}))
-    thread.join(10)
+    daemon.stop()
     assert member[0] == {"ok": True, "result": {"w": 0.3}} and member[1]["ok"], member
     assert outsider[0]["kind"] == "permission"
     assert f"members of group {group.gr_name}" in outsider[0]["error"]
@@ -244,7 +254,7 @@ def test_members_of_the_control_group_may_command(tmp_path, shared_folder):
 def test_a_flood_of_refused_commands_is_logged_as_a_count(tmp_path, shared_folder):
     config = replace(load_config(MOCK), log_dir=tmp_path)
     sock = shared_folder / "c.sock"
-    thread, box = start_daemon(config, sock, 2.0)
+    daemon = Daemon(config, sock)
 
     def flood() -> int:
         with socket.socket(socket.AF_UNIX) as raw:
@@ -257,8 +267,7 @@ def test_a_flood_of_refused_commands_is_logged_as_a_count(tmp_path, shared_folde
         return sum(k == "permission" for k in kinds)
 
     assert as_user(NOBODY, NOBODY, [], flood) == 300
-    thread.join(10)
-    events = [e for e in read_log(box["result"].log).topic("/runbot/events")
+    events = [e for e in read_log(daemon.stop().log).topic("/runbot/events")
               if e["kind"] == "permission"]
     assert 1 <= len(events) <= 5  # the log is not flooded...
     more = [re.search(r"\((\d+) more refused", e["message"]) for e in events]
@@ -269,7 +278,7 @@ def test_a_flood_of_refused_commands_is_logged_as_a_count(tmp_path, shared_folde
 def test_another_users_status_polls_are_no_heartbeat(tmp_path, shared_folder):
     config = replace(load_config(MOCK), log_dir=tmp_path)
     sock = shared_folder / "c.sock"
-    thread, _ = start_daemon(config, sock, 4.0, heartbeat_s=0.5)
+    daemon = Daemon(config, sock, heartbeat_s=0.5)
 
     def poll() -> str | None:
         for _ in range(20):
@@ -278,7 +287,7 @@ def test_another_users_status_polls_are_no_heartbeat(tmp_path, shared_folder):
         return request(sock, {"cmd": "status"})["result"]["fault"]
 
     fault = as_user(NOBODY, NOBODY, [], poll)
-    thread.join(10)
+    daemon.stop()
     assert fault is not None and "lost heartbeat" in fault
 
 
@@ -310,7 +319,7 @@ def test_estop_gets_through_when_every_slot_is_taken(tmp_path, monkeypatch):
     monkeypatch.setattr(control_socket, "ESTOP_WAIT_S", 1.0)
     config = replace(load_config(MOCK), log_dir=tmp_path)
     sock = tmp_path / "c.sock"
-    thread, _ = start_daemon(config, sock, 6.0)
+    daemon = Daemon(config, sock)
     held = idle_clients(sock, control_socket.MAX_CLIENTS)
     try:
         time.sleep(0.2)  # the daemon has taken them all
@@ -328,14 +337,14 @@ def test_estop_gets_through_when_every_slot_is_taken(tmp_path, monkeypatch):
             c.close()
     time.sleep(0.2)
     assert request(sock, {"cmd": "status"})["result"]["fault"] == "estop requested"
-    thread.join(10)
+    daemon.stop()
 
 
 def test_idle_connections_are_closed(tmp_path, monkeypatch):
     monkeypatch.setattr(control_socket, "IDLE_TIMEOUT_S", 0.5)
     config = replace(load_config(MOCK), log_dir=tmp_path)
     sock = tmp_path / "c.sock"
-    thread, _ = start_daemon(config, sock, 4.0)
+    daemon = Daemon(config, sock)
     held = idle_clients(sock, control_socket.MAX_CLIENTS)
     try:
         for c in held:
@@ -345,7 +354,7 @@ def test_idle_connections_are_closed(tmp_path, monkeypatch):
     finally:
         for c in held:
             c.close()
-    thread.join(10)
+    daemon.stop()
 
 
 # -- runbot ctl ------------------------------------------------------------------------------
@@ -381,11 +390,11 @@ def test_ctl_exit_status_for_a_command_not_permitted(tmp_path, shared_folder):
 
     config = replace(load_config(MOCK), log_dir=tmp_path)
     sock = shared_folder / "c.sock"
-    thread, _ = start_daemon(config, sock, 2.0)
+    daemon = Daemon(config, sock)
     codes = as_user(NOBODY, NOBODY, [], lambda: [
         main(["-qq", "ctl", "status", "--socket", str(sock)]),
         main(["-qq", "ctl", "start", "--socket", str(sock)])])
-    thread.join(10)
+    daemon.stop()
     assert codes == [0, 1]
 
 
