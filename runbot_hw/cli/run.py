@@ -73,7 +73,7 @@ def run_command(args: argparse.Namespace) -> int:
     output: a second signal during shut-down cannot cut safe-off, the log or the output."""
     from runbot_hw.daemon.signals import RunSignals
 
-    with RunSignals() as signals:
+    with RunSignals(final=True) as signals:
         return _run(args, signals)
 
 

@@ -11,7 +11,8 @@ estop`` does, and the run goes on (latched) until reset or stopped.
 :class:`RunSignals` catches them for the whole of ``runbot run``, from before the board is
 opened until the command has finished its output: a second (or hundredth) stop signal while
 the run shuts down is counted and ignored, so it can never kill the process before safe-off
-is written and the log is finished. A stop signal that comes before the loop exists stops it
+is written and the log is finished (and, the run over, they stay ignored until the process
+has exited). A stop signal that comes before the loop exists stops it
 at its first tick; an e-stop before then latches it at its first tick.
 """
 
@@ -44,7 +45,9 @@ class RunSignals:
     block: the daemon hands the call to its event loop). Nothing raises out of them.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, final: bool = False) -> None:
+        self.final = final
+        """The process ends after this run (``runbot run``): see :meth:`restore`."""
         self.stops: list[int] = []
         """Every stop signal received, in order."""
         self.estops = 0
@@ -65,13 +68,13 @@ class RunSignals:
         return self
 
     def restore(self) -> None:
-        """The handlers from before :meth:`install`; but once a stop signal has come, the
-        stop signals stay ignored: the process is on its way out, and one more must not turn
-        a clean exit into death by signal."""
+        """The handlers from before :meth:`install`; but when ``final`` and a stop signal has
+        come, the stop signals stay ignored: the process is on its way out, and one more must
+        not turn a clean exit into death by signal."""
         previous, self._previous = self._previous, {}
+        keep_out = self.final and bool(self.stops)
         for sig, handler in previous.items():
-            signal.signal(sig, signal.SIG_IGN if self.stops and sig != ESTOP_SIGNAL
-                          else handler)
+            signal.signal(sig, signal.SIG_IGN if keep_out and sig != ESTOP_SIGNAL else handler)
 
     def attach(self, on_stop: Callable[[int], None], on_estop: Callable[[], None]) -> None:
         """Route the signals to a running loop; those that came before are passed on now."""

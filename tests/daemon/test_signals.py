@@ -14,7 +14,7 @@ import pytest
 from processes import wait_for_log
 
 from runbot_hw.daemon.control_socket import request
-from runbot_hw.daemon.signals import ESTOP_SIGNAL, RunSignals
+from runbot_hw.daemon.signals import ESTOP_SIGNAL, STOP_SIGNALS, RunSignals
 from runbot_hw.recording.reader import read_log
 
 
@@ -83,9 +83,18 @@ def test_sigusr1_is_an_estop_and_the_run_goes_on(tmp_path):
     assert kinds[-1] == ("stop", "signal SIGTERM")
 
 
-def test_signals_before_the_loop_are_passed_on_when_it_attaches():
+@pytest.fixture
+def handlers():
+    """The test process's own handlers, given back whatever a test does to them."""
+    saved = {sig: signal.getsignal(sig) for sig in (*STOP_SIGNALS, ESTOP_SIGNAL)}
+    yield
+    for sig, handler in saved.items():
+        signal.signal(sig, handler)
+
+
+def test_signals_before_the_loop_are_passed_on_when_it_attaches(handlers):
     seen: list[object] = []
-    with RunSignals() as signals:
+    with RunSignals(final=True) as signals:
         assert signals.installed
         os.kill(os.getpid(), ESTOP_SIGNAL)
         os.kill(os.getpid(), signal.SIGTERM)
@@ -100,12 +109,18 @@ def test_signals_before_the_loop_are_passed_on_when_it_attaches():
         signals.detach()
     # the process is on its way out after a stop: stop signals stay ignored, SIGUSR1 not
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+    assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
     assert signal.getsignal(ESTOP_SIGNAL) == signal.SIG_DFL
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def test_without_a_stop_signal_the_handlers_are_given_back():
+def test_a_run_that_is_not_the_process_gives_the_handlers_back(handlers):
     before = signal.getsignal(signal.SIGINT)
-    with RunSignals():
+    with RunSignals() as signals:
         assert signal.getsignal(signal.SIGINT) != before
-    assert signal.getsignal(signal.SIGINT) == before
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        assert signals.stops == [signal.SIGINT]
+    assert signal.getsignal(signal.SIGINT) == before  # even after a stop signal
+    with RunSignals(final=True):
+        pass
+    assert signal.getsignal(signal.SIGINT) == before  # final, but no stop signal came
