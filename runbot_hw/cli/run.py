@@ -6,6 +6,7 @@ import argparse
 import asyncio
 from pathlib import Path
 from typing import Any
+from urllib.parse import parse_qs, urlsplit
 
 from firmware_io.board import known_schemes
 from runbot_hw.cli.common import (
@@ -23,6 +24,7 @@ from runbot_hw.cli.common import (
     start_live,
     write_learned_im,
 )
+from runbot_hw.errors import ConfigError
 
 
 def register(sub: Any) -> None:
@@ -53,6 +55,10 @@ def register(sub: Any) -> None:
     run.add_argument("--heartbeat", type=positive, metavar="S",
                      help="latch in safe-off when no control request (e.g. `runbot ctl "
                      "heartbeat`) arrives for S seconds: a supervisor's dead-man switch")
+    run.add_argument("--fast", action="store_true",
+                     help="sim:// only: step the simulator in lockstep, as fast as the CPU "
+                     "allows (default: in real time, as a real robot moves; a URL's "
+                     "realtime=0 does the same)")
     run.add_argument("--exit-on-fault", action="store_true",
                      help="end the run on a fault (exit 1) instead of latching in safe-off "
                      "until `runbot ctl reset`")
@@ -82,6 +88,7 @@ def _run(args: argparse.Namespace, signals: Any) -> int:
     from runbot_hw.daemon.process import run_daemon
 
     config = settings(args)
+    config = config.replace(board=paced_board(config.board, args.fast))
     check_learn_im(args, config, "run")
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
     live = start_live(args.live)
@@ -102,6 +109,20 @@ def _run(args: argparse.Namespace, signals: Any) -> int:
         log.error(f"fault, board put in safe-off: {loop.fault}")
         return EXIT_FAULT
     return EXIT_BOARD if result.log_error else 0
+
+
+def paced_board(url: str, fast: bool) -> str:
+    """The board URL a run drives: the simulator in real time unless ``fast`` or its URL says
+    otherwise (``realtime=`` given); every other board is paced by its hardware."""
+    parts = urlsplit(url)
+    if parts.scheme != "sim":
+        if fast:
+            raise ConfigError(f"--fast: only a sim:// board can run faster than real time; "
+                              f"{url} is paced by its own clock")
+        return url
+    if "realtime" in parse_qs(parts.query, keep_blank_values=True):
+        return url
+    return url + ("&" if "?" in url else "?") + f"realtime={0 if fast else 1}"
 
 
 def safe_off_command(args: argparse.Namespace) -> int:

@@ -177,3 +177,33 @@ def test_a_sim_trial_that_ends_on_a_fault_says_so_and_exits_1(tmp_path, capsys, 
     monkeypatch.undo()
     assert main(["sim", "--duration", "0.5", "--no-log", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["fault"] is None
+
+
+@pytest.mark.parametrize(("url", "fast", "paced"), [
+    ("sim://?track=level", False, "sim://?track=level&realtime=1"),
+    ("sim://?track=level", True, "sim://?track=level&realtime=0"),
+    ("sim://", False, "sim://?realtime=1"),
+    ("sim://?realtime=0&seed=2", False, "sim://?realtime=0&seed=2"),
+    ("mock://?lockstep=1", False, "mock://?lockstep=1"),
+])
+def test_a_run_drives_the_simulator_in_real_time_unless_told(url, fast, paced):
+    from runbot_hw.cli.run import paced_board
+
+    assert paced_board(url, fast) == paced
+
+
+def test_a_simulated_run_moves_in_real_time_and_fast_in_lockstep(tmp_path):
+    from runbot_hw.recording.reader import read_log
+
+    for fast, clocked in ((False, False), (True, True)):
+        folder = tmp_path / str(fast)
+        argv = ["-q", "run", "--duration", "0.2", "--no-socket", "--log-dir", str(folder)]
+        assert main(argv + (["--fast"] if fast else [])) == 0
+        (log,) = folder.glob("*.mcap")
+        assert read_log(log, set()).metadata["board"]["clocked"] is clocked
+
+
+def test_fast_on_a_board_with_its_own_clock_is_refused(capsys):
+    assert main(["run", "--board", "mock://", "--fast", "--duration", "0.1",
+                 "--no-socket"]) == 2
+    assert "--fast: only a sim:// board" in capsys.readouterr().err
