@@ -61,6 +61,7 @@ bench: $(STAMP)
 ## wheel: dist/runbot_hw-VERSION-py3-none-any.whl, built with the locked setuptools; a lab PC
 ## installs it beside requirements-run.lock and runs `runbot service install` (docs/service.md)
 wheel: $(STAMP)
+	rm -rf build  # setuptools would put a stale build/ (a removed module too) into the wheel
 	$(BIN)/pip wheel --quiet --disable-pip-version-check --no-deps --no-build-isolation -w dist .
 
 clean:

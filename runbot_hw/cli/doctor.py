@@ -304,9 +304,9 @@ def check_udev(scheme: str) -> Check:
     for folder in UDEV_DIRS:
         if (folder / rule).is_file():
             return Check("udev rule", True, f"{folder / rule}", needed=False)
-    return Check("udev rule", False, f"{rule} is not installed", f"copy packaging/udev/{rule} "
-                 "to /etc/udev/rules.d/, then `sudo udevadm control --reload && sudo udevadm "
-                 "trigger`", needed=False)
+    return Check("udev rule", False, f"{rule} is not installed",
+                 "`runbot service install` writes it (with the unit), or `runbot service install "
+                 "--dry-run` shows where", needed=False)
 
 
 def check_groups(groups: tuple[str, ...]) -> Check:

@@ -71,7 +71,7 @@ def test_usbdux_on_a_bare_machine_is_not_ready_with_each_fix(capsys, bare_machin
     assert "No such file or directory; fix: sudo apt install firmware-linux-free" in \
         line(lines, "USB-DUX firmware")
     assert line(lines, "udev rule").startswith("  warn  udev rule: 60-runbot-usbdux.rules is "
-                                               "not installed; fix: copy packaging/udev/")
+                                               "not installed; fix: `runbot service install`")
     assert lines[-1] == (f"not ready for usbdux://?firmware={bare_machine}/no.bin: libusb, "
                          "USB-DUX, USB-DUX firmware")
 
