@@ -13,6 +13,7 @@ import dataclasses
 import logging
 import math
 import os
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -220,6 +221,47 @@ def write_learned_im(path: Path | None, weights: Any, config: Config, what: str)
                f"IM weights learned online from {config.im.name}: {what}, "
                f"{learning_summary(config)}, gate {config.im_gate_n}")
     log.info(f"learned IM: {path}")
+
+
+TAG_KEY = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+
+
+def tag(text: str) -> tuple[str, str]:
+    """An argparse type: ``KEY=VALUE`` with a short plain key and a printable value."""
+    key, sep, value = text.partition("=")
+    if not sep or not TAG_KEY.fullmatch(key):
+        raise argparse.ArgumentTypeError(f"{text!r}: want KEY=VALUE, KEY of letters, digits "
+                                         "and _.- (at most 64)")
+    if len(value) > 200 or not value.isprintable():
+        raise argparse.ArgumentTypeError(f"{text!r}: the value must be printable, at most 200 "
+                                         "characters")
+    return key, value
+
+
+def note(text: str) -> str:
+    """An argparse type: a note of printable text."""
+    from runbot_hw.daemon.command_table import CommandRefused, check_note
+
+    try:
+        return check_note(text)
+    except CommandRefused as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_record(parser: argparse.ArgumentParser) -> None:
+    """``--note`` and ``--tag``: what the operator says of a run, kept in its log."""
+    parser.add_argument("--note", type=note, metavar="TEXT",
+                        help="a note on this run, kept in the log (`runbot log list` shows it)")
+    parser.add_argument("--tag", type=tag, action="append", default=[], metavar="KEY=VALUE",
+                        help="a tag of this run, kept in the log (repeatable; `runbot log list "
+                        "--tag KEY=VALUE` finds the runs that have it)")
+
+
+def record_settings(config: Config, args: argparse.Namespace) -> Config:
+    """The config with the run's note and tags (the last of a repeated key wins)."""
+    tags = dict(getattr(args, "tag", []) or [])
+    return dataclasses.replace(config, note=getattr(args, "note", None),
+                               tags=tuple(sorted(tags.items())))
 
 
 def add_live(parser: argparse.ArgumentParser) -> None:

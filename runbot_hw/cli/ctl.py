@@ -13,7 +13,7 @@ from runbot_hw.errors import ConfigError, LogError
 
 
 def register(sub: Any) -> None:
-    arg = {"number": " VALUE", "name": " NAME", None: ""}
+    arg = {"number": " VALUE", "name": " NAME", "text": " TEXT", None: ""}
     listing = "; ".join(f"{c.words}{arg[c.value]}: {c.help}" for c in COMMANDS)
     ctl = sub.add_parser(
         "ctl", help="talk to a running daemon over its control socket",

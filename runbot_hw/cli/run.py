@@ -14,12 +14,14 @@ from runbot_hw.cli.common import (
     EXIT_FAULT,
     add_learn_im,
     add_live,
+    add_record,
     add_settings,
     check_learn_im,
     integer,
     log,
     number,
     positive,
+    record_settings,
     settings,
     start_live,
     write_learned_im,
@@ -64,6 +66,7 @@ def register(sub: Any) -> None:
                      "until `runbot ctl reset`")
     add_live(run)
     add_learn_im(run)
+    add_record(run)
     run.set_defaults(func=run_command)
 
     off = sub.add_parser(
@@ -87,7 +90,7 @@ def _run(args: argparse.Namespace, signals: Any) -> int:
     from runbot_hw.daemon.control_socket import default_socket_path
     from runbot_hw.daemon.process import run_daemon
 
-    config = settings(args)
+    config = record_settings(settings(args), args)
     config = config.replace(board=paced_board(config.board, args.fast))
     check_learn_im(args, config, "run")
     socket_path = None if args.no_socket else (args.socket or default_socket_path())

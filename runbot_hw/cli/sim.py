@@ -11,12 +11,14 @@ from runbot_hw.cli.common import (
     EXIT_FAULT,
     add_learn_im,
     add_live,
+    add_record,
     add_settings,
     check_learn_im,
     check_output,
     log,
     number,
     positive,
+    record_settings,
     seed,
     settings,
     start_live,
@@ -62,13 +64,14 @@ def register(sub: Any) -> None:
     sim.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     sim.add_argument("--no-log", action="store_true", help="do not write an MCAP log")
     add_settings(sim, "config", "calibration", "im", "gait", "w", "ubc_start_deg", "log_dir")
+    add_record(sim)
     sim.set_defaults(func=sim_command)
 
 
 def sim_command(args: argparse.Namespace) -> int:
     from runbot_hw.experiment.trial import run_trial
 
-    config = settings(args)
+    config = record_settings(settings(args), args)
     check_output(args.plot, "sim --plot")
     check_learn_im(args, config, "sim")
     if args.live is not None and args.no_log:

@@ -69,6 +69,10 @@ class Config:
     control_group: str | None = None
     """Members of this group may send every command on the control socket, beside the
     daemon's user and root (runbot_hw.daemon.socket_access); checked when the daemon starts."""
+    note: str | None = None
+    """What the operator wrote about this run (``--note``), kept in the log's ``run`` record."""
+    tags: tuple[tuple[str, str], ...] = ()
+    """``--tag KEY=VALUE`` pairs, kept in the log's ``run`` record and listed by ``log list``."""
     source: str = "<defaults>"
 
     def as_dict(self) -> dict[str, Any]:

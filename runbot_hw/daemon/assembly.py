@@ -56,6 +56,7 @@ def log_metadata(config: Config, pipeline: Pipeline, board: Board) -> dict[str, 
         "config": config.as_dict(),
         **pipeline_metadata(pipeline),
         "board": described,
+        "run": {"note": config.note, "tags": dict(config.tags)},
         "provenance": provenance(config_files(config),
                                  {k: described[k] for k in ("seed", "robot") if k in described}),
     }

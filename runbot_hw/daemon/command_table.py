@@ -35,7 +35,8 @@ class Command:
     """As the loop knows it."""
     help: str
     value: str | None = None
-    """What the command takes: ``"number"`` (w), ``"name"`` (a gait), or nothing."""
+    """What the command takes: ``"number"`` (w), ``"name"`` (a gait), ``"text"`` (the rest of
+    the words: a note), or nothing."""
 
     @property
     def key(self) -> str | None:
@@ -53,7 +54,11 @@ COMMANDS: tuple[Command, ...] = (
     Command("estop", "estop", "latch a fault at once: safe-off until reset"),
     Command("reset", "reset", "clear a latched fault; the controller starts from rest"),
     Command("heartbeat", "heartbeat", "nothing but proof of life (see run --heartbeat)"),
+    Command("note", "note", "write a note into the log at this tick (an event Foxglove's log "
+            "panel shows)", "text"),
 )
+NOTE_MAX_CHARS = 2000
+"""The longest note: a few sentences; a log is not a notebook."""
 BY_WORDS = {c.words: c for c in COMMANDS}
 BY_NAME = {c.name: c for c in COMMANDS}
 REQUESTS = {"set"} | {c.words for c in COMMANDS if c.key is None}
@@ -82,7 +87,20 @@ def check_argument(command: Command, value: Any) -> Any:
         if not isinstance(value, str) or not value:
             raise CommandRefused(f"{command.words} needs a profile name, got {value!r}")
         return value
+    if command.value == "text":
+        return check_note(value)
     return None
+
+
+def check_note(value: Any) -> str:
+    """A note's text: a non-empty string of printable characters (line breaks allowed)."""
+    if not isinstance(value, str) or not value.strip():
+        raise CommandRefused(f"a note needs some text, got {value!r}")
+    if len(value) > NOTE_MAX_CHARS:
+        raise CommandRefused(f"a note is at most {NOTE_MAX_CHARS} characters, got {len(value)}")
+    if any(not (c.isprintable() or c in "\n\t") for c in value):
+        raise CommandRefused("a note may not hold control characters")
+    return value
 
 
 def from_words(words: list[str]) -> dict[str, Any]:
@@ -92,6 +110,10 @@ def from_words(words: list[str]) -> dict[str, Any]:
         if words[:len(head)] != head:
             continue
         rest = words[len(head):]
+        if command.value == "text":
+            if not rest:
+                raise CommandRefused(f"usage: runbot ctl {command.words} TEXT")
+            return {"cmd": command.words, "text": " ".join(rest)}
         if command.value is None:
             if rest:
                 break
@@ -118,7 +140,10 @@ def from_request(request: Any) -> tuple[str, Any]:
     if cmd not in REQUESTS:
         raise CommandRefused(f"unknown command {cmd!r}; commands: {', '.join(sorted(REQUESTS))}")
     if cmd != "set":
-        return BY_WORDS[cmd].name, None
+        plain = BY_WORDS[cmd]
+        if plain.value == "text":
+            return plain.name, check_argument(plain, request.get("text"))
+        return plain.name, None
     key = request.get("key")
     command = BY_WORDS.get(f"set {key}") if isinstance(key, str) else None
     if command is None:

@@ -343,6 +343,10 @@ class ControlLoop:
     def _cmd_heartbeat(self, _arg: None) -> dict[str, Any]:
         return {"tick": self.tick}
 
+    def _cmd_note(self, text: str) -> dict[str, Any]:
+        self._event("note", text, data={"note": text})
+        return {"tick": self.tick}
+
     def _cmd_status(self, _arg: None) -> dict[str, Any]:
         return self.status()
 

@@ -155,6 +155,9 @@ def test_lost_heartbeat_latches(mock_pipeline):
     b"not json\n", b"\xff\xfe\x00garbage\n", b"[1, 2]\n", b'{"cmd": "explode"}\n',
     b'{"cmd": "set", "key": "w", "value": "x"}\n', b'{"cmd": "set", "key": "rate"}\n',
     b'{"cmd": "set", "key": "w", "value": true}\n', b'{"nocmd": 1}\n',
+    b'{"cmd": "note"}\n', b'{"cmd": "note", "text": "  "}\n', b'{"cmd": "note", "text": 5}\n',
+    b'{"cmd": "note", "text": "\\u001b[2J wipe the screen"}\n',
+    b'{"cmd": "note", "text": "' + b"x" * 2001 + b'"}\n',
 ])
 def test_malformed_requests_are_refused(line):
     with pytest.raises(ValueError):
@@ -293,11 +296,16 @@ def test_runtime_changes_are_logged_and_replayed_bit_for_bit(tmp_path):
     assert request(sock, {"cmd": "stop"})["ok"]
     time.sleep(0.1)
     assert request(sock, {"cmd": "start"})["ok"]
+    noted = request(sock, {"cmd": "note", "text": "left knee squeaks\nfrom here on"})
+    assert noted["ok"]
     thread.join(10)
     log = read_log(box["result"].log)
     events = {e["kind"]: e for e in log.topic("/runbot/events")}
-    for kind in ("set_w", "set_gait", "fault", "reset", "stop_requested", "start_requested"):
+    for kind in ("set_w", "set_gait", "fault", "reset", "stop_requested", "start_requested",
+                 "note"):
         assert kind in events, kind
+    assert events["note"]["data"] == {"note": "left knee squeaks\nfrom here on"}
+    assert events["note"]["tick"] == noted["result"]["tick"]
     assert events["set_w"]["data"] == {"w": 0.15}
     assert events["set_gait"]["data"]["gait"]["name"] == "runbot2_sim"
     ticks = [t["tick"] for t in log.topic(TICK_TOPIC)]
@@ -418,3 +426,13 @@ def test_a_notify_socket_nobody_reads_never_stalls_the_daemon(tmp_path, monkeypa
         signals.deliver(signal.SIGTERM)
         thread.join(30)
     assert answered == [True] * 10 and not thread.is_alive()
+
+
+def test_ctl_note_takes_the_rest_of_the_words():
+    from runbot_hw.daemon.command_table import CommandRefused, from_request, from_words
+
+    request = from_words(["note", "new", "feet,", "run", "3"])
+    assert request == {"cmd": "note", "text": "new feet, run 3"}
+    assert from_request(request) == ("note", "new feet, run 3")
+    with pytest.raises(CommandRefused, match="usage: runbot ctl note TEXT"):
+        from_words(["note"])

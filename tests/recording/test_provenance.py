@@ -35,3 +35,23 @@ def test_two_records_of_one_run_differ_only_in_their_times(tmp_path):
     assert provenance({"config": config})["files"]["config"]["sha256"] != \
         first["files"]["config"]["sha256"]
     assert provenance({"gone": tmp_path / "nothing"})["files"]["gone"]["sha256"] is None
+
+
+def test_a_run_keeps_its_note_and_tags(tmp_path):
+    assert main(["-q", "sim", "--duration", "0.2", "--note", "new feet, first try",
+                 "--tag", "surface=wood", "--tag", "slope=1.3", "--tag", "surface=cork",
+                 "--log-dir", str(tmp_path)]) == 0
+    (log,) = tmp_path.glob("*.mcap")
+    assert read_log(log, set()).metadata["run"] == {
+        "note": "new feet, first try", "tags": {"slope": "1.3", "surface": "cork"}}
+
+
+def test_bad_notes_and_tags_are_one_line(capsys):
+    from hostile import run_cli
+
+    for argv in (["--tag", "no-equals"], ["--tag", "k y=v"], ["--tag", "k=\x1b[2J"],
+                 ["--note", ""], ["--note", "x" * 2001], ["--note", "bell\x07"]):
+        code, err = run_cli(capsys, "sim", "--duration", "0.1", "--no-log", *argv)
+        last = err.strip().splitlines()[-1]
+        assert code == 2 and last.startswith("runbot sim: error: argument --"), (argv, err)
+        assert "\x1b" not in err
