@@ -22,6 +22,7 @@ from runbot_hw.cli.common import (
     number,
     positive,
     record_settings,
+    seed,
     settings,
     start_live,
     write_learned_im,
@@ -61,6 +62,9 @@ def register(sub: Any) -> None:
                      help="sim:// only: step the simulator in lockstep, as fast as the CPU "
                      "allows (default: in real time, as a real robot moves; a URL's "
                      "realtime=0 does the same)")
+    run.add_argument("--seed", type=seed, metavar="S",
+                     help="sim:// and mock:// only: the seed their randomness is drawn from (the "
+                     "board URL's seed=; the same seed gives the same run)")
     run.add_argument("--exit-on-fault", action="store_true",
                      help="end the run on a fault (exit 1) instead of latching in safe-off "
                      "until `runbot ctl reset`")
@@ -91,7 +95,8 @@ def _run(args: argparse.Namespace, signals: Any) -> int:
     from runbot_hw.daemon.process import run_daemon
 
     config = record_settings(settings(args), args)
-    config = config.replace(board=paced_board(config.board, args.fast))
+    config = config.replace(board=seeded_board(paced_board(config.board, args.fast),
+                                               args.seed))
     check_learn_im(args, config, "run")
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
     live = start_live(args.live)
@@ -126,6 +131,23 @@ def paced_board(url: str, fast: bool) -> str:
     if "realtime" in parse_qs(parts.query, keep_blank_values=True):
         return url
     return url + ("&" if "?" in url else "?") + f"realtime={0 if fast else 1}"
+
+
+SEEDED = ("sim", "mock")
+"""The boards that draw random numbers, from their URL's ``seed``."""
+
+
+def seeded_board(url: str, seed: int | None) -> str:
+    """The board URL with ``seed=`` set from ``--seed`` (None: as it is)."""
+    if seed is None:
+        return url
+    parts = urlsplit(url)
+    if parts.scheme not in SEEDED:
+        raise ConfigError(f"--seed: {url} draws no random numbers; only "
+                          f"{' and '.join(s + '://' for s in SEEDED)} take a seed")
+    if "seed" in parse_qs(parts.query, keep_blank_values=True):
+        raise ConfigError(f"--seed {seed}: the board URL {url} has a seed of its own; give one")
+    return url + ("&" if "?" in url else "?") + f"seed={seed}"
 
 
 def safe_off_command(args: argparse.Namespace) -> int:

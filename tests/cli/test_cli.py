@@ -207,3 +207,19 @@ def test_fast_on_a_board_with_its_own_clock_is_refused(capsys):
     assert main(["run", "--board", "mock://", "--fast", "--duration", "0.1",
                  "--no-socket"]) == 2
     assert "--fast: only a sim:// board" in capsys.readouterr().err
+
+
+def test_run_seed_reaches_the_board_and_is_refused_where_nothing_is_drawn(tmp_path, capsys):
+    from runbot_hw.cli.run import seeded_board
+    from runbot_hw.recording.reader import read_log
+
+    assert seeded_board("sim://?track=1", 4) == "sim://?track=1&seed=4"
+    assert seeded_board("mock://", 4) == "mock://?seed=4"
+    assert main(["-q", "run", "--seed", "9", "--fast", "--duration", "0.1", "--no-socket",
+                 "--log-dir", str(tmp_path)]) == 0
+    (log,) = tmp_path.glob("*.mcap")
+    assert read_log(log, set()).metadata["board"]["seed"] == 9
+    assert main(["run", "--board", "usbdux://", "--seed", "1", "--no-socket"]) == 2
+    assert "--seed: usbdux:// draws no random numbers" in capsys.readouterr().err
+    assert main(["run", "--board", "sim://?seed=2", "--seed", "1", "--no-socket"]) == 2
+    assert "has a seed of its own" in capsys.readouterr().err
