@@ -37,7 +37,7 @@ from firmware_io.sim.physics import PARAMETERS as PHYSICS
 from runbot_hw.errors import ConfigError, RunbotError
 from runbot_hw.experiment.executors import Executor
 from runbot_hw.experiment.paper import EXP2_SETTINGS, exp1, exp2, walk_results
-from runbot_hw.provenance import png_metadata
+from runbot_hw.offline.plots import save_figure
 
 
 def success_by_cell(cells: Iterable[dict[str, Any]]) -> dict[str, float]:
@@ -355,7 +355,4 @@ def plot_fit(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     ax.set_title("experiment fit: loss by candidate, best first")
     if names:
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, bbox_inches="tight", metadata=png_metadata())
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, bbox_inches="tight")

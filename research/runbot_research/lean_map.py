@@ -23,7 +23,7 @@ from firmware_io.sim.board import UBC_ZERO_DEG
 from firmware_io.sim.tracks import RAMP, track
 from runbot_hw.experiment.executors import Executor
 from runbot_hw.experiment.paper import TrialSpec, run_all, trial_of
-from runbot_hw.provenance import png_metadata
+from runbot_hw.offline.plots import save_figure
 
 STEADY_M = (0.4, 1.2)
 """Where on the ramp the steady means are taken (m up it): past the first steps' slowing."""
@@ -134,7 +134,4 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     draw(ax, result["rows"])
     fig.suptitle(f"Lean map: w = 0, the UBC held, {STEADY_M[0]:g}–{STEADY_M[1]:g} m up each "
                  f"ramp, {result['runs']} runs each")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=png_metadata())
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -11,7 +11,7 @@ from typing import Any
 from runbot_hw.controller.stages.ico import DEFAULTS as ICO_DEFAULTS
 from runbot_hw.experiment.executors import Executor
 from runbot_hw.experiment.paper import TrialSpec, run_all, run_spec
-from runbot_hw.provenance import png_metadata
+from runbot_hw.offline.plots import save_figure
 
 
 @dataclass(frozen=True)
@@ -144,7 +144,4 @@ def plot_steepest(result: dict[str, Any], path: Path) -> Path:
     ax.set_ylabel(f"reached G (% of {result['runs']})")
     ax.set_title("The steepest ramp, per controller (simulated RunBot)")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=png_metadata())
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -24,7 +24,8 @@ import numpy as np
 from firmware_io.sim.tracks import SECTIONS, Track, track
 from runbot_hw.config.run_config import load_config
 from runbot_hw.experiment.executors import Executor, ProcessExecutor
-from runbot_hw.provenance import csv_header, png_metadata, provenance
+from runbot_hw.offline.plots import save_figure
+from runbot_hw.provenance import csv_header, provenance
 
 if TYPE_CHECKING:
     from runbot_hw.offline.im_training import Dataset
@@ -295,10 +296,7 @@ def plot_exp1(table: dict[str, Any], path: Path) -> Path:
         ax.legend(title="section", fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0),
                   borderaxespad=0)
     fig.suptitle("Experiment 1 (Fig. 8) on the simulated RunBot")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=png_metadata())
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 # -- experiment 2 ---------------------------------------------------------------------------
@@ -375,10 +373,7 @@ def plot_exp2(result: dict[str, Any], path: Path) -> Path:
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.text(0.01, 0.01, f"x: track position of the robot; bands ±1 std where n ≥ "
              f"{MIN_RUNS_FOR_BAND} runs reached G", fontsize=7, color="dimgrey")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=png_metadata())
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 # -- Fig. 9 ---------------------------------------------------------------------------------

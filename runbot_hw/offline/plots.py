@@ -91,9 +91,15 @@ def _mark_sections(axes, t: list[float], sections: list[str]) -> None:  # type: 
 
 def _save(fig, path: Path, title: str) -> Path:  # type: ignore[no-untyped-def]
     fig.suptitle(title)
-    fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, metadata=png_metadata())
+    return save_figure(fig, path)
+
+
+def save_figure(fig, path: Path, **savefig: Any) -> Path:  # type: ignore[no-untyped-def]
+    """Lay out, write (with the provenance as PNG text) and close a figure: every PNG the
+    tools write goes through here."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, metadata=png_metadata(), **savefig)
     fig.clf()
     pyplot().close(fig)
     return path

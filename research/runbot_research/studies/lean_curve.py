@@ -22,7 +22,7 @@ from firmware_io.sim.tracks import RAMP, track
 from runbot_hw.controller.stages.body_controller import W_RANGE
 from runbot_hw.experiment.executors import ProcessExecutor
 from runbot_hw.experiment.paper import TrialSpec, run_all, ubc_curve
-from runbot_hw.provenance import png_metadata
+from runbot_hw.offline.plots import save_figure
 from runbot_research.studies.sim_candidate import (
     candidate_parser,
     check_ramps,
@@ -87,10 +87,7 @@ def plot(result: dict, path: Path) -> Path:
         or "defaults"
     ax.set_title(f"UBC lean against slope (sim: {options})")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=png_metadata())
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ from typing import Any
 from firmware_io.robot import UBC_RANGE_DEG
 from firmware_io.sim.board import UBC_ZERO_DEG
 from runbot_hw.experiment.executors import ProcessExecutor
-from runbot_hw.provenance import png_metadata
+from runbot_hw.offline.plots import save_figure
 from runbot_research import lean_map
 from runbot_research.lean_map import PAPER_SETTLED, STEADY_M
 from runbot_research.studies.sim_candidate import (
@@ -115,10 +115,7 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     lean_map.draw(ax_l, result["rows"])
     options = ", ".join(f"{k}={v:g}" for k, v in result["options"].items()) or "defaults"
     fig.suptitle(f"Against the slope, w = 0, the UBC held (sim: {options})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=png_metadata())
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 if __name__ == "__main__":
