@@ -6,7 +6,9 @@
 one constant slope over parts II–IV, sections A–F as on the paper's tracks); ``seed`` draws
 the trial (start pose, UBC start, sensor noise, ground irregularity); ``robot`` draws the
 hidden robot (pot offsets and gains, switch levels, accelerometer zero; robot 0's calibration
-ships as calibration/sim.yaml);
+ships as calibration/sim.yaml) and, for N >= 1, its hidden physics (physics.HIDDEN_RANGES);
+``physics=FILE.yaml`` (or ``physics=robot0``) replaces the physics and keeps the robot's
+electronics;
 ``noise`` and ``irregularity`` scale the default sensor noise and ground roughness (0 turns them
 off); ``realtime=1`` lets the loop pace the board to wall-clock time, otherwise each tick
 advances the physics by one control period as fast as the CPU allows (lockstep).
@@ -16,7 +18,9 @@ angle from a track position on, overriding the controller, as a person holding i
 paper's fixed-lean trials).
 
 Physical parameters (:class:`~firmware_io.sim.physics.Physics`: each one's unit, range and
-source) are options by their names, e.g. ``hip_gear_nm=1.1``; unnamed ones are robot 0's.
+source) are options by their names, e.g. ``hip_gear_nm=1.1``, over the robot's own (robot 0's,
+a hidden robot's or the file's). :meth:`SimBoard.describe` (the log's metadata) names only the
+options given, never a hidden robot's drawn values.
 
 Ground truth (pose, true joint angles, track position, section, slope, fall) is available
 from :meth:`SimBoard.truth` for the log; the controller never sees it.
@@ -38,7 +42,7 @@ from firmware_io.errors import BoardConfigError
 from firmware_io.samples import JOINTS, RawCommand, RawSample
 from firmware_io.sim import tracks
 from firmware_io.sim.hidden import AD_LSB_V, MID_DEG, HiddenRobot
-from firmware_io.sim.physics import NAMES, PARAMETERS, ROBOT0, Physics
+from firmware_io.sim.physics import NAMES, PARAMETERS, Physics, hidden_physics, load_physics
 from firmware_io.sim.tracks import HERE, TRACK_NAMES, Ground, lay_ground, scene_mjcf
 
 MOTOR_V_MAX = 4.8
@@ -117,12 +121,21 @@ class SimBoard(Board):
         lean_from_m: float = 0.0,
         jig: bool = False,
         slope: float | None = None,
-        physics: Physics = ROBOT0,
+        physics: Physics | None = None,
+        physics_file: str | None = None,
+        hidden: HiddenRobot | None = None,
         **base: Any,
     ) -> None:
+        """``physics`` None: robot ``robot``'s own; ``hidden`` None: robot ``robot``'s
+        electronics (``HiddenRobot.from_calibration`` wires it as a calibration says);
+        ``physics_file`` only names where ``physics`` came from, for :meth:`describe`."""
         named = {k: base.pop(k) for k in list(base) if k in PARAMETERS}
         super().__init__(**base)
-        self.physics = physics.with_values(named) if named else physics
+        own = hidden_physics(robot) if physics is None else physics
+        self.physics = own.with_values(named) if named else own
+        self._given: dict[str, Any] = {
+            **({"physics": physics_file} if physics_file else {}),
+            **({} if physics is None else physics.changed()), **named}
         if str(track) not in (*TRACK_NAMES, tracks.RAMP):
             raise BoardConfigError(
                 f"sim:// track {track!r} is unknown; tracks: {', '.join(TRACK_NAMES)}, "
@@ -140,7 +153,7 @@ class SimBoard(Board):
         self.clocked = self.simulated_time = not realtime
         self.lean_deg = lean_deg
         self.lean_from_m = lean_from_m
-        self.hidden = HiddenRobot.draw(robot)
+        self.hidden = HiddenRobot.draw(robot) if hidden is None else hidden
         self.jig = jig
         self.jig_height_m = JIG_HEIGHT_M
         self.jig_pitch_deg = 0.0
@@ -152,7 +165,7 @@ class SimBoard(Board):
         cls, location: str, options: Mapping[str, str], overrides: Mapping[str, Any]
     ) -> Board:
         allowed = {"track", "seed", "robot", "noise", "irregularity", "realtime", "jig",
-                   "lean_deg", "lean_from_m", "slope", *NAMES}
+                   "lean_deg", "lean_from_m", "slope", "physics", *NAMES}
         check_options("sim", location, options, allowed)
         kwargs: dict[str, Any] = {
             "track": options.get("track", "level"),
@@ -166,9 +179,12 @@ class SimBoard(Board):
             "jig": option(options, "jig", flag, False),
             "slope": option(options, "slope", float, None, *tracks.RAMP_SLOPE_DEG),
         }
-        physics = {name: option(options, name, float, None, p.lo, p.hi)
-                   for name, p in PARAMETERS.items() if name in options}
-        kwargs["physics"] = ROBOT0.with_values(physics)
+        for name, p in PARAMETERS.items():
+            if name in options:
+                kwargs[name] = option(options, name, float, None, p.lo, p.hi)
+        if "physics" in options:
+            kwargs["physics"] = load_physics(options["physics"])
+            kwargs["physics_file"] = options["physics"]
         kwargs.update(overrides)
         return cls(**kwargs)
 
@@ -315,8 +331,7 @@ class SimBoard(Board):
         return {
             **super().describe(), "track": self.track.name, "seed": self.seed,
             "robot": self.robot_id, "noise": self.noise, "irregularity": self.irregularity,
-            "lean_deg": self.lean_deg, "lean_from_m": self.lean_from_m,
-            **self.physics.as_dict(),
+            "lean_deg": self.lean_deg, "lean_from_m": self.lean_from_m, **self._given,
         }
 
     # -- board side -----------------------------------------------------------------------

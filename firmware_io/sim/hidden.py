@@ -4,15 +4,20 @@ Like a real RunBot, each simulated robot has its own pot offsets and gains (the 
 servos are mounted mirrored, so their pots and motors run the other way), foot-switch levels,
 accelerometer zero, UBC servo pulse mapping and motor strength spread. ``HiddenRobot.draw(n)``
 gives robot number n; robot 0 is the default robot whose calibration ships as
-``calibration/sim.yaml`` (see :func:`calibration_data`).
+``calibration/sim.yaml`` (see :func:`calibration_data`). ``HiddenRobot.from_calibration`` is
+the inverse: the robot a calibration describes exactly, so that a simulator can be wired as any
+robot's calibration says (a real one's too).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from firmware_io.errors import BoardConfigError
 from firmware_io.robot import (
     JOINT_RANGE_DEG,
     UBC_PULSE_US,
@@ -70,6 +75,35 @@ class HiddenRobot:
             ubc_pulse_at_max_us=UBC_PULSE_AT_MAX_US + float(rng.uniform(-40, 40)),
         )
 
+    @classmethod
+    def from_calibration(cls, data: Mapping[str, Any],
+                         v_as_per_ms2: float = V_AS_PER_MS2,
+                         v_as_at_rest: float = V_AS_AT_REST) -> HiddenRobot:
+        """The robot that ``data`` (a checked calibration in the calibration/<robot>.yaml
+        layout) describes exactly: :func:`calibration_data` of it gives ``data``'s values back.
+        What a calibration does not hold is nominal: motors of strength 1, foot switches
+        ``FOOT_SWING_V`` either side of their threshold."""
+        joints, motors, ubc = data["joints"], data["motors"], data["ubc"]
+        gains = {j: 1.0 / float(joints[j]["gain_deg_per_v"]) for j in JOINTS}
+        levels = [_switch_levels(data["feet"][side], side) for side in ("lfoot", "rfoot")]
+        scale = float(data["accel"]["scale"])
+        lo_deg, hi_deg = float(ubc["min_deg"]), float(ubc["max_deg"])
+        lo_us, hi_us = float(ubc["pulse_us_at_min"]), float(ubc["pulse_us_at_max"])
+        per_deg = (hi_us - lo_us) / (hi_deg - lo_deg)
+        return cls(
+            pot_gain_v_per_deg=gains,
+            pot_mid_v={j: (MID_DEG[j] - float(joints[j]["offset_deg"])) * gains[j]
+                       for j in JOINTS},
+            motor_sign={j: int(motors[j]["sign"]) for j in JOINTS},
+            motor_strength=dict.fromkeys(JOINTS, 1.0),
+            foot_contact_v=(levels[0][0], levels[1][0]),
+            foot_open_v=(levels[0][1], levels[1][1]),
+            accel_zero_v=float(data["accel"]["zero_v"]) + v_as_at_rest / scale,
+            accel_v_per_ms2=v_as_per_ms2 / scale,
+            ubc_pulse_at_min_us=lo_us + per_deg * (UBC_MIN_DEG - lo_deg),
+            ubc_pulse_at_max_us=lo_us + per_deg * (UBC_MAX_DEG - lo_deg),
+        )
+
     def pot_v(self, joint: str, angle_deg: float) -> float:
         return self.pot_mid_v[joint] + self.pot_gain_v_per_deg[joint] * (angle_deg - MID_DEG[joint])
 
@@ -77,6 +111,24 @@ class HiddenRobot:
         lo, hi = self.ubc_pulse_at_min_us, self.ubc_pulse_at_max_us
         frac = (pulse_us - lo) / (hi - lo)
         return UBC_MIN_DEG + (UBC_MAX_DEG - UBC_MIN_DEG) * min(1.0, max(0.0, frac))
+
+
+FOOT_SWING_V = 1.5
+"""How far a foot switch built from a calibration reads from its threshold, closed and open."""
+
+
+def _switch_levels(foot: Mapping[str, Any], side: str) -> tuple[float, float]:
+    """(closed, open) volts of a foot switch whose calibration is ``foot``, each
+    :data:`FOOT_SWING_V` from the threshold on its side and inside the converter's range."""
+    threshold = float(foot["threshold_v"])
+    below = bool(foot.get("contact_below", True))
+    limit = AD_RANGE_V - 2 * AD_LSB_V
+    swing = min(FOOT_SWING_V, limit - abs(threshold))
+    if swing < 0.05:
+        raise BoardConfigError(f"calibration {side}.threshold_v {threshold:g} V leaves no room "
+                               f"for a switch level inside ±{AD_RANGE_V:g} V")
+    return (threshold - swing, threshold + swing) if below else (threshold + swing,
+                                                                 threshold - swing)
 
 
 def calibration_data(robot: HiddenRobot, name: str = "sim",
@@ -97,7 +149,7 @@ def calibration_data(robot: HiddenRobot, name: str = "sim",
         }
     feet = {
         side: {"threshold_v": round(float(robot.foot_contact_v[i] + robot.foot_open_v[i]) / 2, 4),
-               "contact_below": True}
+               "contact_below": bool(robot.foot_contact_v[i] < robot.foot_open_v[i])}
         for i, side in enumerate(("lfoot", "rfoot"))
     }
     scale = v_as_per_ms2 / robot.accel_v_per_ms2

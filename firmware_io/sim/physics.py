@@ -3,7 +3,9 @@ the range the board accepts and where its value comes from.
 
 ``Physics()`` is robot 0, the model as ``runbot.xml`` ships it (with the accelerometer filter
 the board adds); ``sim://`` options (``?hip_gear_nm=1.1``), a physics file
-(``?physics=FILE.yaml``) and hidden robots (``?robot=N``) change fields by name. Sources:
+(``?physics=FILE.yaml``, :func:`load_physics`) and hidden robots (``?robot=N``,
+:func:`hidden_physics`: each field of :data:`HIDDEN_RANGES` drawn within its range) change
+fields by name. Sources:
 [model] is runbot.xml as fitted to the paper's walking (firmware_io/sim/README.md says how),
 [paper] the paper, [datasheet] the part's datasheet; "not published" marks a number the paper
 does not give for the real robot.
@@ -14,7 +16,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any
+
+import numpy as np
+import yaml
 
 from firmware_io.errors import BoardConfigError
 
@@ -123,3 +129,98 @@ PARAMETERS: dict[str, Parameter] = {
     for f in fields(Physics)
 }
 NAMES = tuple(PARAMETERS)
+
+
+HIDDEN_RANGES: dict[str, tuple[float, float]] = {
+    "hip_gear_nm": (1.1, 1.5),
+    "hip_damping_nms": (0.11, 0.19),
+    "knee_gear_nm": (0.24, 0.36),
+    "knee_damping_nms": (0.022, 0.038),
+    "trunk_com_x_m": (0.0165, 0.0265),
+    "trunk_com_z_m": (-0.0091, 0.0009),
+    "boom_mass_kg": (0.015, 0.08),
+    "boom_drag_nsm": (0.0, 0.3),
+    "foot_friction": (0.6, 1.4),
+    "ubc_lever_m": (0.027, 0.037),
+    "accel_bw_hz": (3.0, 8.0),
+}
+"""Where a hidden robot's (``robot=N``, N >= 1) physical parameters lie: each drawn uniformly
+within its range around robot 0's value, the others robot 0's. Motors ±15 % in strength and
+±25 % in damping, the trunk's centre of mass within 5 mm, the boom between half and nearly
+three times robot 0's mass with up to 0.3 N·s/m of drag, a foot friction of 0.6–1.4, the UBC's
+lever ±5 mm and the accelerometer's bandwidth 3–8 Hz: robots built to one drawing, with
+other parts and other wear."""
+PHYSICS_SEED = 0x506879
+"""Keeps the physical draw apart from the electrical one (firmware_io.sim.hidden), so that a
+robot's electronics, and its calibration, are what they were before physics were drawn."""
+
+
+def hidden_physics(robot: int) -> Physics:
+    """Robot ``robot``'s hidden physical parameters; robot 0's are :data:`ROBOT0`."""
+    if robot == 0:
+        return ROBOT0
+    rng = np.random.default_rng([robot, PHYSICS_SEED])
+    return ROBOT0.with_values({name: float(rng.uniform(lo, hi))
+                               for name, (lo, hi) in HIDDEN_RANGES.items()})
+
+
+ROBOT0_KEYWORD = "robot0"
+"""``physics=robot0``: robot 0's physical parameters (with another robot's electronics)."""
+MAX_FILE_BYTES = 64 * 1024
+"""A physics file is one line per parameter; anything bigger is not one."""
+
+
+def load_physics(source: str) -> Physics:
+    """The physics a ``physics=`` option names: :data:`ROBOT0_KEYWORD`, or a YAML file of
+    ``name: value`` lines (the names of :class:`Physics`; unnamed ones are robot 0's). Errors
+    name the file and the key."""
+    if source == ROBOT0_KEYWORD:
+        return ROBOT0
+    path = Path(source)
+    try:
+        with path.open("rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except (OSError, ValueError) as exc:  # ValueError: a NUL in the name
+        raise BoardConfigError(f"{path}: cannot read physics file: "
+                               f"{getattr(exc, 'strerror', None) or exc}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise BoardConfigError(f"{path}: physics file is larger than {MAX_FILE_BYTES} bytes")
+    values = _physics_mapping(data, path)
+    for name, value in values.items():
+        if name not in PARAMETERS:
+            raise BoardConfigError(f"{path}: unknown physical parameter '{name}'; known: "
+                                   f"{', '.join(NAMES)}")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise BoardConfigError(f"{path}: {name}: expected a number, got {value!r}")
+    try:
+        return ROBOT0.with_values(values, str(path))
+    except BoardConfigError as exc:
+        raise BoardConfigError(f"{path}: {exc}".replace("sim:// ", "")) from None
+
+
+def _physics_mapping(data: bytes, path: Path) -> dict[str, Any]:
+    """The file's one flat mapping of names to scalars, parsed safely: the node tree is
+    checked (one mapping of scalar keys and values, no key twice) before anything is built."""
+    try:
+        node = yaml.compose(data.decode("utf-8"), Loader=yaml.SafeLoader)
+    except (UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise BoardConfigError(f"{path}: not a YAML physics file: "
+                               f"{str(exc).splitlines()[0]}") from None
+    if node is None:
+        return {}
+    if not isinstance(node, yaml.MappingNode):
+        raise BoardConfigError(f"{path}: physics file must be a mapping of name: value")
+    seen: set[str] = set()
+    for key, value in node.value:
+        line = key.start_mark.line + 1
+        if not isinstance(key, yaml.ScalarNode) or not isinstance(value, yaml.ScalarNode):
+            raise BoardConfigError(f"{path}: line {line}: expected name: number")
+        if key.value in seen:
+            raise BoardConfigError(f"{path}: line {line}: '{key.value}' appears twice")
+        seen.add(key.value)
+    try:
+        loaded = yaml.SafeLoader("").construct_document(node)
+    except yaml.YAMLError as exc:  # a tag no safe loader builds
+        raise BoardConfigError(f"{path}: not a YAML physics file: "
+                               f"{str(exc).splitlines()[0]}") from None
+    return {str(k): v for k, v in loaded.items()}

@@ -47,7 +47,12 @@ def register(sub: Any) -> None:
     sim.add_argument("--seed", type=seed, default=0,
                      help="trial seed: start pose, noise, ground (default 0)")
     sim.add_argument("--robot", type=seed, default=0,
-                     help="hidden robot number (0 matches calibration/sim.yaml)")
+                     help="hidden robot number (0 matches calibration/sim.yaml); N >= 1 also "
+                     "has hidden physics")
+    sim.add_argument("--physics", type=Path, metavar="YAML",
+                     help="the robot's physical parameters from this file (name: value, e.g. "
+                     "from `runbot sim identify`; unnamed ones are robot 0's) instead of the "
+                     "robot's own; the electronics stay --robot's")
     sim.add_argument("--duration", type=positive, default=60.0, metavar="S",
                      help="seconds (default 60)")
     sim.add_argument("--realtime", action="store_true", help="pace to wall-clock time")
@@ -81,6 +86,7 @@ def sim_command(args: argparse.Namespace) -> int:
     if (args.track == "ramp") != (args.slope is not None):
         raise ConfigError("sim: --track ramp needs --slope DEG, and only a ramp takes one")
     options = {"robot": args.robot, "lean_deg": args.lean,
+               "physics": str(args.physics) if args.physics else None,
                "lean_from_m": args.lean_from if args.lean is not None else None,
                "slope": args.slope}
     try:

@@ -4,6 +4,7 @@ as compiled, each parameter reaches the model by name and is range-checked."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -12,7 +13,19 @@ import pytest
 from firmware_io import BoardConfigError, open_board
 from firmware_io.samples import RawCommand
 from firmware_io.sim.board import UBC_ZERO_DEG
-from firmware_io.sim.physics import NAMES, PARAMETERS, ROBOT0, Physics
+from firmware_io.sim.hidden import HiddenRobot, calibration_data
+from firmware_io.sim.physics import (
+    HIDDEN_RANGES,
+    NAMES,
+    PARAMETERS,
+    ROBOT0,
+    Physics,
+    hidden_physics,
+)
+from runbot_hw.config.run_config import load_config
+from runbot_hw.controller.calibration import parse_calibration
+from runbot_hw.experiment.trial import run_trial
+from runbot_hw.recording.reader import read_log
 
 
 def test_robot_0_is_the_model_as_compiled():
@@ -134,3 +147,92 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
                       ("sim://?knee_gear_nm=9", "knee_gear_nm")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)
+
+
+def test_a_hidden_robot_draws_its_own_physics_within_the_documented_ranges():
+    assert hidden_physics(0) is ROBOT0
+    draws = [hidden_physics(n) for n in (1, 2, 7)]
+    for p in draws:
+        assert set(p.changed()) == set(HIDDEN_RANGES)
+        for name, (lo, hi) in HIDDEN_RANGES.items():
+            assert lo <= getattr(p, name) <= hi
+            assert PARAMETERS[name].lo <= lo < hi <= PARAMETERS[name].hi
+    assert len({p.hip_gear_nm for p in draws}) == 3  # robots differ from each other
+    board = open_board("sim://?robot=2", rate_hz=250.0).open()
+    assert board.physics == draws[1] == hidden_physics(2)  # the same robot every time
+    assert board.model.actuator_gear[board.model.actuator("lhip").id][0] == draws[1].hip_gear_nm
+    assert board.hidden == HiddenRobot.draw(2)
+    board.close()
+
+
+def test_a_hidden_robots_physics_are_in_no_description_and_no_log(tmp_path):
+    board = open_board("sim://?robot=3&hip_damping_nms=0.12")
+    described = board.describe()
+    assert described["hip_damping_nms"] == 0.12  # an option given is shown
+    assert not set(described) & (set(NAMES) - {"hip_damping_nms"})
+    config = load_config(None).replace(log_dir=tmp_path)
+    result = run_trial(config, duration_s=0.05, board_options={"robot": 3})
+    assert result.log is not None
+    metadata = json.dumps(read_log(result.log).metadata)
+    assert '"robot": 3' in metadata
+    for name, value in hidden_physics(3).changed().items():
+        assert name not in metadata and repr(value)[:8] not in metadata
+
+
+def test_a_physics_file_reaches_the_model_and_keeps_the_robots_electronics(tmp_path):
+    path = tmp_path / "robot-physics.yaml"
+    path.write_text("# fitted\nhip_gear_nm: 1.1\nfoot_friction: 0.8\nboom_drag_nsm: 0\n")
+    board = open_board(f"sim://?robot=3&physics={path}", rate_hz=250.0).open()
+    assert board.physics == ROBOT0.with_values({"hip_gear_nm": 1.1, "foot_friction": 0.8})
+    assert board.hidden == HiddenRobot.draw(3)
+    m = board.model
+    assert m.actuator_gear[m.actuator("rhip").id][0] == 1.1
+    assert m.geom_friction[m.geom("lfoot").id][0] == 0.8
+    described = board.describe()
+    assert described["physics"] == str(path) and described["hip_gear_nm"] == 1.1
+    board.close()
+    assert open_board("sim://?robot=3&physics=robot0").physics == ROBOT0
+    assert open_board(f"sim://?physics={path}&hip_gear_nm=1.2").physics == ROBOT0.with_values(
+        {"hip_gear_nm": 1.2, "foot_friction": 0.8})  # an option wins over the file
+
+
+@pytest.mark.parametrize("robot", [0, 4, 9])
+def test_a_calibration_wires_the_simulator_it_describes(robot):
+    """HiddenRobot.from_calibration is calibration_data's inverse, and a board wired by it
+    reads, through that calibration, the true angles."""
+    truth = HiddenRobot.draw(robot)
+    data = calibration_data(truth)
+    wired = HiddenRobot.from_calibration(data)
+    again = calibration_data(wired)
+    _close(again, data)
+    for j in ("lhip", "rknee"):
+        assert wired.pot_v(j, 120.0) == pytest.approx(truth.pot_v(j, 120.0), abs=1e-5)
+    assert wired.ubc_target_deg(1500.0) == pytest.approx(truth.ubc_target_deg(1500.0))
+    calibration = parse_calibration(data, "robot.yaml")
+    board = open_board("sim://?noise=0", rate_hz=250.0, hidden=wired).open()
+    angles = calibration.to_sensors(board.read()).angles_deg
+    true = board.truth()["joints_deg"]
+    assert angles == pytest.approx([true[j] for j in ("lhip", "lknee", "rhip", "rknee")],
+                                   abs=0.1)  # the converter's 2 mV steps
+    board.close()
+
+
+def test_a_calibration_with_switches_that_close_high_is_wired_so():
+    data = calibration_data(HiddenRobot.draw(0), "lab", v_as_per_ms2=0.05)
+    data["feet"]["rfoot"] = {"threshold_v": 2.0, "contact_below": False}
+    wired = HiddenRobot.from_calibration(data, v_as_per_ms2=0.05)
+    assert wired.foot_contact_v[1] > 2.0 > wired.foot_open_v[1]
+    assert wired.foot_contact_v[0] < data["feet"]["lfoot"]["threshold_v"] < wired.foot_open_v[0]
+    _close(calibration_data(wired, "lab", v_as_per_ms2=0.05), data)
+
+
+def _close(a, b, path="calibration"):
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for k in a:
+            _close(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, float):
+        assert a == pytest.approx(b, abs=1e-5), path
+    else:
+        assert a == b, path
+    return True

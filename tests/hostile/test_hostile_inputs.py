@@ -143,7 +143,7 @@ def test_config_values_are_refused_naming_the_key(tmp_path, capsys, key, value, 
 
 URL_KEYS = ["track", "seed", "robot", "noise", "irregularity", "realtime", "jig", "lean_deg",
             "lean_from_m", "lockstep", "kinematic", "fault", "baud", "watchdog_ms", "source",
-            "emulate", "firmware", "sha256", "ad", "da", "trak", "sed", ""]
+            "emulate", "firmware", "sha256", "ad", "da", "trak", "sed", "physics", ""]
 URL_VALUES = ["1", "0", "-1", "nan", "inf", "-inf", "1e999", "99999999999999999999999", "",
               "x", "level", "sim", "mock", "nan:accel@1", "stuck:lhip@-1", "disconnect@x",
               "lhip:0,lknee:1", "lhip:99", "%00", "1.5", "yes", "sim://", "foo"]
@@ -185,6 +185,39 @@ def test_board_url_mutations_are_refused_by_name_or_build_a_finite_board(scheme,
 def test_board_url_errors_name_the_option(url, message):
     with pytest.raises(BoardConfigError, match=re.escape(message)):
         open_board(url)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("hip_gear: 1.1\n", "unknown physical parameter 'hip_gear'"),
+    ("hip_gear_nm: fast\n", "hip_gear_nm: expected a number"),
+    ("hip_gear_nm: true\n", "hip_gear_nm: expected a number"),
+    ("hip_gear_nm: .nan\n", "hip_gear_nm=nan is outside"),
+    ("hip_gear_nm: 9\n", "hip_gear_nm=9.0 is outside 0.2–1.5"),
+    ("hip_gear_nm: 1.1\nhip_gear_nm: 1.2\n", "line 2: 'hip_gear_nm' appears twice"),
+    ("hip_gear_nm: [1, 2]\n", "line 1: expected name: number"),
+    ("a: &x [1]\nb: *x\n", "line 1: expected name: number"),
+    ("- 1\n- 2\n", "must be a mapping"),
+    ("hip_gear_nm: [\n", "not a YAML physics file"),
+    ("hip_gear_nm: !!python/object:os.system 1\n", "not a YAML physics file"),
+    ("x: 1\n" * 20000, "larger than"),
+])
+def test_physics_files_are_refused_naming_the_file_and_key(tmp_path, text, message):
+    path = tmp_path / "robot-physics.yaml"
+    path.write_text(text)
+    with pytest.raises(BoardConfigError) as exc:
+        open_board(f"sim://?physics={path}")
+    assert str(exc.value).startswith(str(path)) and message in str(exc.value), exc.value
+
+
+def test_a_physics_file_that_cannot_be_read_is_one_error_line(tmp_path, capsys):
+    path = tmp_path / "robot-physics.yaml"
+    path.write_bytes(b"\xff\xfe\x00binary")
+    for bad, message in ((tmp_path / "none.yaml", "No such file"), (tmp_path, "directory"),
+                         (path, "not a YAML physics file")):
+        code, err = run_cli(capsys, "sim", "--physics", str(bad), "--duration", "0.1",
+                            "--no-log")
+        line = one_error_line(err)
+        assert code == 2 and str(bad) in line and message in line, err
 
 
 def test_non_finite_ubc_zero_pulse_is_refused_by_every_board():
