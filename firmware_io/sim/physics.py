@@ -145,11 +145,11 @@ HIDDEN_RANGES: dict[str, tuple[float, float]] = {
     "accel_bw_hz": (3.0, 8.0),
 }
 """Where a hidden robot's (``robot=N``, N >= 1) physical parameters lie: each drawn uniformly
-within its range around robot 0's value, the others robot 0's. Motors ±15 % in strength and
-±25 % in damping, the trunk's centre of mass within 5 mm, the boom between half and nearly
-three times robot 0's mass with up to 0.3 N·s/m of drag, a foot friction of 0.6–1.4, the UBC's
-lever ±5 mm and the accelerometer's bandwidth 3–8 Hz: robots built to one drawing, with
-other parts and other wear."""
+within its range around robot 0's value, the others robot 0's. The hip motors ±15 % in
+strength, the knees' ±20 %, both about ±25 % in damping, the trunk's centre of mass within
+5 mm, the boom between half and nearly three times robot 0's mass with up to 0.3 N·s/m of
+drag, a foot friction of 0.6–1.4, the UBC's lever ±5 mm and the accelerometer's bandwidth
+3–8 Hz: robots built to one drawing, with other parts and other wear (docs/boards.md)."""
 PHYSICS_SEED = 0x506879
 """Keeps the physical draw apart from the electrical one (firmware_io.sim.hidden), so that a
 robot's electronics, and its calibration, are what they were before physics were drawn."""

@@ -46,13 +46,14 @@ def register(sub: Any) -> None:
                      help="--track ramp: its constant slope (0–30°)")
     sim.add_argument("--seed", type=seed, default=0,
                      help="trial seed: start pose, noise, ground (default 0)")
-    sim.add_argument("--robot", type=seed, default=0,
-                     help="hidden robot number (0 matches calibration/sim.yaml); N >= 1 also "
-                     "has hidden physics")
+    sim.add_argument("--robot", type=seed,
+                     help="hidden robot number (default 0, whose calibration is the shipped "
+                     "calibration/sim.yaml); N >= 1 also has hidden physics")
     sim.add_argument("--physics", type=Path, metavar="YAML",
                      help="the robot's physical parameters from this file (name: value, e.g. "
-                     "from `runbot sim identify`; unnamed ones are robot 0's) instead of the "
-                     "robot's own; the electronics stay --robot's")
+                     "from `runbot sim identify`; unnamed ones are robot 0's), wired as "
+                     "--calibration says, so that any robot's calibration (a real one's too) "
+                     "reads it right; with --robot N: robot N's electronics instead")
     sim.add_argument("--duration", type=positive, default=60.0, metavar="S",
                      help="seconds (default 60)")
     sim.add_argument("--realtime", action="store_true", help="pace to wall-clock time")
@@ -71,6 +72,10 @@ def register(sub: Any) -> None:
     add_settings(sim, "config", "calibration", "im", "gait", "w", "ubc_start_deg", "log_dir")
     add_record(sim)
     sim.set_defaults(func=sim_command)
+    from runbot_hw.cli import identify
+
+    identify.register(sim.add_subparsers(dest="sim_command", metavar="SUBCOMMAND",
+                                         title="subcommands"))
 
 
 def sim_command(args: argparse.Namespace) -> int:
@@ -85,14 +90,15 @@ def sim_command(args: argparse.Namespace) -> int:
     realtime = args.realtime or (live is not None and not args.fast)
     if (args.track == "ramp") != (args.slope is not None):
         raise ConfigError("sim: --track ramp needs --slope DEG, and only a ramp takes one")
-    options = {"robot": args.robot, "lean_deg": args.lean,
+    wired = args.physics is not None and args.robot is None
+    options = {"robot": args.robot or 0, "lean_deg": args.lean,
                "physics": str(args.physics) if args.physics else None,
                "lean_from_m": args.lean_from if args.lean is not None else None,
                "slope": args.slope}
     try:
         result = run_trial(config, track=args.track, seed=args.seed, duration_s=args.duration,
                            realtime=realtime, log=not args.no_log, board_options=options,
-                           live=live)
+                           live=live, wired=wired)
     finally:
         if live is not None:
             live.close()

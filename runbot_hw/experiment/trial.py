@@ -87,13 +87,22 @@ def run_trial(
     board_options: dict[str, Any] | None = None,
     stop: threading.Event | None = None,
     live: LiveView | None = None,
+    wired: bool = False,
 ) -> TrialResult:
-    """Run one trial; ``config.w`` is the body controller's weight."""
+    """Run one trial; ``config.w`` is the body controller's weight. ``wired``: the simulator's
+    electronics are the ones the calibration describes (``HiddenRobot.from_calibration``), so
+    a calibration of any robot, a real one's too, fits it."""
     pipeline = pipeline or build_pipeline(config)
-    check_calibration_fits(pipeline.calibration, "sim")
+    overrides: dict[str, Any] = {}
+    if wired:
+        from firmware_io.sim.hidden import HiddenRobot
+
+        overrides["hidden"] = HiddenRobot.from_calibration(pipeline.calibration.as_dict())
+    else:
+        check_calibration_fits(pipeline.calibration, "sim")
     url = sim_url(track, seed, realtime=int(realtime), **(board_options or {}))
     board = open_board(url, rate_hz=config.rate_hz,
-                       ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us)
+                       ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us, **overrides)
     assert isinstance(board, SimBoard)
     series = Series()
     stop = stop or threading.Event()

@@ -125,7 +125,8 @@ def test_files_that_are_not_logs(tmp_path, capsys, content, message):
     bad.write_bytes(content)
     for argv in (["log", "info", str(bad)], ["replay", str(bad)],
                  ["log", "recover", str(bad), "-o", str(tmp_path / "o.mcap")],
-                 ["train-im", str(bad), "--out", str(tmp_path / "im.yaml")]):
+                 ["train-im", str(bad), "--out", str(tmp_path / "im.yaml")],
+                 ["sim", "identify", str(bad), "-o", str(tmp_path / "physics.yaml")]):
         code, err = run_cli(capsys, *argv)
         if argv[1] == "recover" and message == "unfinished":  # recover's job: exit 0
             assert code == 0 and "unfinished" in err and read_log(tmp_path / "o.mcap").complete
@@ -169,6 +170,8 @@ def test_a_foreign_mcap_file_is_reported_as_not_ours(tmp_path, capsys):
     assert code == 3 and "no /runbot/tick messages" in one_error_line(err)
     code, err = run_cli(capsys, "train-im", str(other), "--out", str(tmp_path / "im.yaml"))
     assert code == 3
+    code, err = run_cli(capsys, "sim", "identify", str(other), "-o", str(tmp_path / "p.yaml"))
+    assert code == 3 and "lacks metadata calibration" in one_error_line(err)
     code, err = run_cli(capsys, "log", "recover", str(other), "-o", str(tmp_path / "r.mcap"))
     assert code == 0
     again = describe(tmp_path / "r.mcap")["topics"]
@@ -188,7 +191,10 @@ def test_no_command_overwrites_its_input(tmp_path, capsys):
                  ["replay", str(link), "--out", str(log)],
                  ["replay", str(log), "--csv", str(link)],
                  ["replay", str(log), "--plot", str(log)],
-                 ["train-im", str(log), "--out", str(link)]):
+                 ["train-im", str(log), "--out", str(link)],
+                 ["sim", "identify", str(log), "-o", str(link)],
+                 ["sim", "identify", str(log), "-o", str(tmp_path / "p.yaml"), "--plot",
+                  str(log)]):
         code, err = run_cli(capsys, *argv)
         assert code in (2, 3) and "input" in one_error_line(err), (argv, err)
         assert log.read_bytes() == before, argv
@@ -219,3 +225,22 @@ def test_outputs_that_are_directories_or_in_missing_folders(tmp_path, capsys):
     code, err = run_cli(capsys, "run", "--config", MOCK, "--duration", "1", "--no-socket",
                         "--log-dir", str(tmp_path / "a" / "b"))
     assert code == 3 and "does not exist" in err and not (tmp_path / "a").exists()
+
+
+def test_identify_needs_walks_with_their_settings(fresh_log, tmp_path, capsys):
+    """A missing log, a log too short to walk in, and no logs or no output at all: one line
+    each, 3 for a log, 2 for the command line."""
+    out = str(tmp_path / "physics.yaml")
+    code, err = run_cli(capsys, "sim", "identify", str(tmp_path / "none.mcap"), "-o", out)
+    line = one_error_line(err)
+    assert code == 3 and "none.mcap" in line and "no such log file" in line
+    code, err = run_cli(capsys, "sim", "identify", str(fresh_log), "-o", out)
+    line = one_error_line(err)
+    assert code == 3 and str(fresh_log) in line and "not a walk" in line
+    for argv in (["sim", "identify", "-o", out], ["sim", "identify", str(fresh_log)]):
+        code, err = run_cli(capsys, *argv)
+        assert code == 2 and "--protocol" in one_error_line(err)
+    code, err = run_cli(capsys, "sim", "identify", str(fresh_log), "-o", out,
+                        "--iterations", "0")
+    assert code == 2 and "--iterations" in err
+    assert not (tmp_path / "physics.yaml").exists()

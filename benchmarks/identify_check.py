@@ -1,0 +1,176 @@
+"""Does ``runbot sim identify`` predict robots it has not seen? For each hidden robot: calibrate
+it in the simulated jig, record the protocol with that calibration (the commands
+``runbot sim identify --protocol --board 'sim://?robot=N'`` prints), identify, then predict
+runs that were not part of the identification (tracks #1–#5 at w > 0, 60 s) with the fitted
+physics and with robot 0's (the baseline), each wired as the measured calibration says, as a
+lab's simulator would be, against the hidden robot itself; same seeds, same IM (the shipped
+one).
+
+    .venv/bin/python benchmarks/identify_check.py                  # robots 11–15
+    .venv/bin/python benchmarks/identify_check.py --robots 3 --iterations 1 --no-docs
+
+writes the results between the markers of docs/identification.md (and all numbers as JSON in
+the work folder, default /tmp/identify-check).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from runbot_hw.experiment.identify import calibrate_command, protocol_commands
+
+ROOT = Path(__file__).resolve().parent.parent
+DOC = ROOT / "docs" / "identification.md"
+BEGIN, END = "<!-- identify_check: begin -->", "<!-- identify_check: end -->"
+PREDICTIONS = (("1", 0.05, 101), ("2", 0.1, 102), ("3", 0.15, 103), ("4", 0.1, 104),
+               ("5", 0.05, 105))
+"""(track, w, seed) of the predicted runs, chosen before any result was seen."""
+LEAN_DEG = 5.0
+SPEED_SHARE = 0.10
+
+
+def runbot(argv: list[str], cwd: Path) -> str:
+    """One ``runbot`` command as a user types it (the venv's), its stdout."""
+    exe = str(Path(sys.executable).with_name("runbot"))
+    done = subprocess.run([exe, *argv], cwd=cwd, capture_output=True, text=True, check=False)
+    if done.returncode:
+        raise SystemExit(f"runbot {shlex.join(argv)}: exit {done.returncode}: "
+                         f"{done.stderr.strip()}")
+    return done.stdout
+
+
+def record(robot: int, folder: Path) -> None:
+    """Calibrate in the jig, then the protocol's walks with that calibration."""
+    (folder / "logs").mkdir(parents=True, exist_ok=True)
+    runbot(shlex.split(calibrate_command(f"sim://?robot={robot}"))[1:], folder)
+    with ProcessPoolExecutor(2) as pool:
+        list(pool.map(runbot, [shlex.split(c)[1:] for c in
+                               protocol_commands(f"sim://?robot={robot}")],
+                      [folder] * 8))
+
+
+def identify(folder: Path, iterations: int) -> dict[str, Any]:
+    """``runbot sim identify`` on the protocol's logs, timed, with the load around it."""
+    logs = sorted(glob.glob(str(folder / "logs" / "identify" / "*.mcap")))
+    load0 = os.getloadavg()[0]
+    t0 = time.monotonic()
+    runbot(["sim", "identify", *logs, "-o", "robot-physics.yaml", "--plot", "identify.png",
+            "--iterations", str(iterations)], folder)
+    seconds = time.monotonic() - t0
+    report = json.loads((folder / "robot-physics.report.json").read_text())
+    return {"seconds": seconds, "load": [load0, os.getloadavg()[0]],
+            "cost_robot0": report["cost_robot0"], "cost_fitted": report["cost_fitted"],
+            "determined": [n for n, p in report["parameters"].items() if p["determined"]]}
+
+
+def predict(job: tuple[int, str, str, float, int, str]) -> dict[str, Any]:
+    """One 60 s run: the hidden robot itself (``truth``), or the simulator wired as the
+    measured calibration says with the fitted physics or robot 0's."""
+    from runbot_hw.config.run_config import load_config
+    from runbot_hw.experiment.trial import run_trial
+
+    robot, which, folder, w, seed, track = job
+    config = load_config(None).replace(calibration=Path(folder) / "robot.yaml", w=w)
+    physics = {"fitted": str(Path(folder) / "robot-physics.yaml"), "robot0": "robot0"}
+    options = {"robot": robot} if which == "truth" else {"physics": physics[which]}
+    r = run_trial(config, track=track, seed=seed, duration_s=60.0, log=False,
+                  board_options=options, wired=which != "truth")
+    return {"robot": robot, "model": which, "track": track, "w": w, "seed": seed,
+            "reached": r.outcome.reached_end, "verdict": r.outcome.verdict(),
+            "speed": r.outcome.mean_speed_mps, "lean": float(np.mean(r.series.ubc_deg))}
+
+
+def compare(rows: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Per model: runs whose outcome agrees with the robot's, whose mean lean is within
+    LEAN_DEG and whose speed within SPEED_SHARE."""
+    truth = {(r["track"], r["seed"]): r for r in rows if r["model"] == "truth"}
+    out: dict[str, dict[str, int]] = {}
+    for model in ("fitted", "robot0"):
+        mine = [r for r in rows if r["model"] == model]
+        t = [truth[(r["track"], r["seed"])] for r in mine]
+        out[model] = {
+            "outcome": sum(a["reached"] == b["reached"] for a, b in zip(mine, t)),
+            "lean": sum(abs(a["lean"] - b["lean"]) <= LEAN_DEG for a, b in zip(mine, t)),
+            "speed": sum(abs(a["speed"] - b["speed"]) <= SPEED_SHARE * b["speed"]
+                         for a, b in zip(mine, t)),
+        }
+    return out
+
+
+def markdown(results: list[dict[str, Any]]) -> str:
+    """The results as the tables docs/identification.md shows."""
+    lines = ["| robot | identify (s) | load before/after | cost robot 0 → fitted | "
+             "determined | fitted: outcome / lean ±5° / speed ±10 % | "
+             "robot 0: outcome / lean / speed |", "|---|---|---|---|---|---|---|"]
+    for r in results:
+        f, b, i = r["score"]["fitted"], r["score"]["robot0"], r["identify"]
+        lines.append(
+            f"| {r['robot']} | {i['seconds']:.0f} | {i['load'][0]:.1f} / {i['load'][1]:.1f} | "
+            f"{i['cost_robot0']:.0f} → {i['cost_fitted']:.0f} | {len(i['determined'])} of 11 "
+            f"| {f['outcome']}/5, {f['lean']}/5, {f['speed']}/5 | "
+            f"{b['outcome']}/5, {b['lean']}/5, {b['speed']}/5 |")
+    lines += ["", "Each run (track, w, seed): the robot's outcome, mean UBC lean and speed; "
+              "then the fitted simulator's and robot 0's:", "",
+              "| robot | run | robot: outcome, lean, speed | fitted | robot 0 |",
+              "|---|---|---|---|---|"]
+    for r in results:
+        by = {(x["model"], x["track"]): x for x in r["rows"]}
+        for track, w, seed in PREDICTIONS:
+            cells = [by[(m, track)] for m in ("truth", "fitted", "robot0")]
+            text = [f"{'G' if c['reached'] else 'fell'}, {c['lean']:.0f}°, {c['speed']:.3f}"
+                    for c in cells]
+            lines.append(f"| {r['robot']} | #{track}, w {w:g}, seed {seed} | "
+                         + " | ".join(text) + " |")
+    return "\n".join(lines)
+
+
+def check_robot(robot: int, work: Path, iterations: int) -> dict[str, Any]:
+    folder = work / f"robot{robot}"
+    record(robot, folder)
+    found = identify(folder, iterations)
+    jobs = [(robot, which, str(folder), w, seed, track)
+            for track, w, seed in PREDICTIONS for which in ("truth", "fitted", "robot0")]
+    with ProcessPoolExecutor(2) as pool:
+        rows = list(pool.map(predict, jobs))
+    return {"robot": robot, "identify": found, "rows": rows, "score": compare(rows)}
+
+
+def write_doc(text: str) -> None:
+    doc = DOC.read_text(encoding="utf-8")
+    head, _, rest = doc.partition(BEGIN)
+    _, _, tail = rest.partition(END)
+    DOC.write_text(f"{head}{BEGIN}\n{text}\n{END}{tail}", encoding="utf-8")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", default="11,12,13,14,15")
+    parser.add_argument("--iterations", type=int, default=6)
+    parser.add_argument("--work", type=Path, default=Path("/tmp/identify-check"))
+    parser.add_argument("--no-docs", action="store_true")
+    args = parser.parse_args()
+    results = []
+    for robot in (int(n) for n in args.robots.split(",")):
+        results.append(check_robot(robot, args.work, args.iterations))
+        print(f"robot {robot}: {results[-1]['identify']} {results[-1]['score']}", flush=True)
+    (args.work / "results.json").write_text(json.dumps(results, indent=1))
+    text = markdown(results)
+    print(text)
+    if not args.no_docs:
+        write_doc(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,104 @@
+"""``runbot sim identify``: the simulator's physical parameters fitted to a robot's logs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from runbot_hw.cli.common import add_out, check_output, integer, log, number
+from runbot_hw.errors import ConfigError
+
+
+def register(sim_sub: Any) -> None:
+    p = sim_sub.add_parser(
+        "identify", help="fit the simulator's physics to a robot's logs",
+        description="Fit the simulated robot's physical parameters (motors, trunk centre of "
+        "mass, boom, foot friction, UBC lever, accelerometer bandwidth) so that the simulator, "
+        "running each log's own controller (calibration, gait, IM, w, UBC lean, from the log's "
+        "metadata) on the same floor, walks as the log does: the same phase-averaged gait "
+        "cycle of every pot and of a_AS, cadence, foot-switch duty, step length, a_AS mean and "
+        "spread. Logs of any board; record them with --protocol. Prints each parameter with "
+        "its 95 % interval and whether the logs determine it, the cost with robot 0's "
+        "physics and fitted; writes the physics file (sim://?physics=FILE, runbot sim "
+        "--physics) and a JSON report.")
+    p.add_argument("logs", nargs="*", type=Path, metavar="LOG", help="MCAP logs of the robot")
+    add_out(p, "the physics file to write (name: value)", metavar="YAML")
+    p.add_argument("--protocol", action="store_true",
+                   help="print the recording protocol (which walks, how long, the commands) "
+                   "and exit")
+    p.add_argument("--board", metavar="URL",
+                   help="--protocol: the board the commands name (sim://?robot=N: the "
+                   "simulator's commands)")
+    p.add_argument("--report", type=Path, metavar="JSON",
+                   help="where to write the report (default: the physics file's name with "
+                   ".report.json)")
+    p.add_argument("--plot", type=Path, metavar="PNG",
+                   help="draw each log's gait cycle: logged, robot 0's physics, fitted")
+    p.add_argument("--iterations", type=integer(1, 100), default=6,
+                   help="least-squares iterations at most (default 6; each simulates 1 + one "
+                   "per parameter candidates)")
+    p.add_argument("--seeds", type=integer(1, 20), default=2,
+                   help="simulated runs per log and candidate (default 2)")
+    p.add_argument("--sim-s", type=number(4.0, 600.0), default=12.0, metavar="S",
+                   help="seconds simulated per log (default 12, or the log's length)")
+    p.add_argument("--jobs", type=integer(1, 256), default=2,
+                   help="worker processes (default 2)")
+    p.add_argument("--cluster", metavar="ADDRESS",
+                   help="simulate on this Ray cluster instead (ray://HOST:PORT, auto, local)")
+    p.set_defaults(func=identify_command)
+
+
+def identify_command(args: argparse.Namespace) -> int:
+    from runbot_hw.experiment import identify as ident
+
+    if args.protocol:
+        print(ident.protocol_text(args.board))
+        return 0
+    if not args.logs or args.out is None:
+        raise ConfigError("sim identify: give the robot's logs and -o robot-physics.yaml "
+                          "(--protocol says how to record them)")
+    report = args.report or args.out.with_name(args.out.stem + ".report.json")
+    for path, what in ((args.out, "sim identify -o"), (report, "sim identify --report"),
+                       (args.plot, "sim identify --plot")):
+        check_output(path, what, *args.logs)
+    runs = [ident.load_run(path)[0] for path in args.logs]
+    settings = ident.Settings(iterations=args.iterations, seeds=args.seeds, sim_s=args.sim_s)
+    result = ident.identify(runs, settings, _executor(args), _progress())
+    ident.write_physics(result, args.out, args.logs)
+    report.write_text(json.dumps(ident.report(result, args.logs, settings), indent=1) + "\n",
+                      encoding="utf-8")
+    if args.plot:
+        ident.plot_identify(result, args.plot)
+    print(summary(result))
+    print(f"physics: {args.out}; report: {report}" + (f"; plot: {args.plot}" if args.plot
+                                                     else ""))
+    return 0
+
+
+def _executor(args: argparse.Namespace) -> Any:
+    from runbot_hw.cli.experiment import executor
+
+    return executor(args)
+
+
+def _progress() -> Any:
+    from runbot_hw.progress import progress_bar
+
+    return progress_bar
+
+
+def summary(result: Any) -> str:
+    """The parameters as a table, and the costs."""
+    rows = [f"{'parameter':18} {'robot 0':>9} {'fitted':>9}  {'95 % interval':>21}  "
+            f"{'sensitivity':>11}  determined"]
+    for name, p in result.parameters.items():
+        lo, hi = p["ci95"]
+        rows.append(f"{name:18} {p['robot0']:9.4g} {p['value']:9.4g}  [{lo:9.4g}, {hi:9.4g}]"
+                    f"  {p['sensitivity']:11.3g}  {'yes' if p['determined'] else 'no'}")
+    rows.append(f"cost: {result.cost_robot0:.1f} with robot 0's physics, "
+                f"{result.cost_fitted:.1f} fitted ({result.evaluations} candidates, "
+                f"{result.seconds:.0f} s)")
+    log.debug(f"best cost per iteration: {result.history}")
+    return "\n".join(rows)

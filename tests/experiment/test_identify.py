@@ -1,0 +1,110 @@
+"""``runbot sim identify``: the features of a walk, the cost that is lowest at the physics a
+log was recorded with, the search moving towards them, the files it writes, the protocol."""
+
+from __future__ import annotations
+
+import json
+import shlex
+
+import numpy as np
+import pytest
+
+from firmware_io.sim.physics import ROBOT0, load_physics
+from runbot_hw.cli import main, parser
+from runbot_hw.config.run_config import load_config
+from runbot_hw.experiment import identify as ident
+from runbot_hw.experiment.executors import ProcessExecutor
+from runbot_hw.experiment.identify_features import (
+    N_RESIDUALS,
+    PHASES,
+    Traces,
+    features,
+    residuals,
+)
+from runbot_hw.experiment.trial import run_trial
+
+MOVED = {"hip_gear_nm": 1.0}
+"""The robot the synthetic log is recorded on: robot 0 with weaker hips."""
+
+
+@pytest.fixture(scope="module")
+def weak_hips(tmp_path_factory):
+    """An 8 s level walk of robot 0's electronics with weaker hips, logged."""
+    folder = tmp_path_factory.mktemp("identify")
+    config = load_config(None).replace(log_dir=folder, w=0.0)
+    result = run_trial(config, seed=3, duration_s=8.0, board_options=dict(MOVED))
+    return result.log
+
+
+def synthetic(ticks: int = 2500, period: int = 80) -> Traces:
+    """A perfectly periodic gait: left touch-down every ``period`` ticks, right half-way."""
+    t = np.arange(ticks)
+    phase = (t % period) / period
+    left = phase < 0.5
+    right = ((t + period // 2) % period) / period < 0.5
+    angles = np.column_stack([90 + 20 * np.sin(2 * np.pi * phase), 160 + 0 * phase,
+                              90 - 20 * np.sin(2 * np.pi * phase), 160 + 0 * phase])
+    return Traces(angles, np.column_stack([left, right]), np.column_stack([left, right]),
+                  0.3 + 0.1 * np.cos(2 * np.pi * phase), np.full(ticks, 54.5), 250.0)
+
+
+def test_the_features_of_a_periodic_gait():
+    f = features(synthetic())
+    assert f is not None
+    assert f["cadence"][0] == pytest.approx(2 * 250 / 80, rel=0.02)  # two touch-downs a cycle
+    assert f["duty"][0] == pytest.approx(0.5, abs=0.01)
+    assert f["chatter"][0] == pytest.approx(1.0, abs=0.05)
+    wave = f["wave_lhip"]
+    assert len(wave) == PHASES and wave[0] == pytest.approx(90, abs=1)
+    assert wave[PHASES // 4] == pytest.approx(110, abs=1)  # the sine's peak a quarter in
+    assert f["a_as_mean"][0] == pytest.approx(0.3, abs=0.005)
+    assert residuals(f, f) == pytest.approx(np.zeros(N_RESIDUALS))
+    assert features(synthetic(ticks=700)) is None  # 2 s settle, then too few cycles
+    assert (residuals(None, f) > 0).all()
+
+
+def test_the_cost_is_lower_at_the_physics_the_log_was_recorded_with(weak_hips):
+    run, traces = ident.load_run(weak_hips)
+    assert run.track == "level" and run.duration_s == pytest.approx(8.0)
+    assert len(traces.a_as) == 2000 and traces.stance.shape == (2000, 2)
+    robot0, true = ident.score([run], [{}, MOVED], [11, 12], 8.0, ProcessExecutor(2))
+    assert true.cost < 0.5 * robot0.cost
+
+
+def test_the_search_moves_the_parameter_towards_the_logs_robot(weak_hips, tmp_path):
+    run, _ = ident.load_run(weak_hips)
+    settings = ident.Settings(iterations=2, seeds=1, seeds_final=1, sim_s=8.0,
+                              names=("hip_gear_nm",))
+    result = ident.identify([run], settings, ProcessExecutor(2))
+    fitted = result.physics.hip_gear_nm
+    assert abs(fitted - MOVED["hip_gear_nm"]) < abs(ROBOT0.hip_gear_nm - MOVED["hip_gear_nm"])
+    assert result.cost_fitted < result.cost_robot0
+    assert result.physics.changed().keys() <= {"hip_gear_nm"}
+    p = result.parameters["hip_gear_nm"]
+    assert p["ci95"][0] < p["value"] < p["ci95"][1] and p["sensitivity"] > 0
+    out = tmp_path / "robot-physics.yaml"
+    ident.write_physics(result, out, [weak_hips])
+    assert load_physics(str(out)) == result.physics  # the board reads what identify wrote
+    report = ident.report(result, [weak_hips], settings)
+    assert json.loads(json.dumps(report))["cost_fitted"] == result.cost_fitted
+    assert ident.plot_identify(result, tmp_path / "identify.png").stat().st_size > 1000
+
+
+def test_the_protocol_prints_commands_the_parser_takes(capsys):
+    assert main(["sim", "identify", "--protocol", "--board", "sim://?robot=4"]) == 0
+    text = capsys.readouterr().out
+    commands = [line.strip() for line in text.splitlines()
+                if line.strip().startswith("runbot ")]
+    assert len(commands) == len(ident.PROTOCOL) + 3  # calibrate, the walks, identify, sim
+    for command in commands:
+        argv = shlex.split(command)[1:]
+        parser().parse_args([a for a in argv if "*" not in a])
+    for run in ident.PROTOCOL:
+        assert any(f"--duration {run.duration_s:g}" in c for c in commands)
+    real = ident.protocol_commands("usbdux://")
+    assert all(c.startswith("runbot run --board usbdux:// ") for c in real)
+
+
+def test_runbot_sim_still_runs_a_trial_without_a_subcommand(capsys):
+    assert main(["sim", "--duration", "0.5", "--no-log", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["time_s"] == pytest.approx(0.5)
