@@ -157,7 +157,7 @@ def write_doc(text: str) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", default="11,12,13,14,15")
-    parser.add_argument("--iterations", type=int, default=6)
+    parser.add_argument("--iterations", type=int, default=8)
     parser.add_argument("--work", type=Path, default=Path("/tmp/identify-check"))
     parser.add_argument("--no-docs", action="store_true")
     args = parser.parse_args()

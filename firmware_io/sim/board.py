@@ -135,7 +135,8 @@ class SimBoard(Board):
         self.physics = own.with_values(named) if named else own
         self._given: dict[str, Any] = {
             **({"physics": physics_file} if physics_file else {}),
-            **({} if physics is None else physics.changed()), **named}
+            **({} if physics is None else physics.changed()), **named,
+            **({"wiring": "calibration"} if hidden is not None else {})}
         if str(track) not in (*TRACK_NAMES, tracks.RAMP):
             raise BoardConfigError(
                 f"sim:// track {track!r} is unknown; tracks: {', '.join(TRACK_NAMES)}, "

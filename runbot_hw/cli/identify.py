@@ -36,18 +36,25 @@ def register(sim_sub: Any) -> None:
                    ".report.json)")
     p.add_argument("--plot", type=Path, metavar="PNG",
                    help="draw each log's gait cycle: logged, robot 0's physics, fitted")
-    p.add_argument("--iterations", type=integer(1, 100), default=6,
-                   help="least-squares iterations at most (default 6; each simulates 1 + one "
-                   "per parameter candidates)")
-    p.add_argument("--seeds", type=integer(1, 20), default=2,
-                   help="simulated runs per log and candidate (default 2)")
-    p.add_argument("--sim-s", type=number(4.0, 600.0), default=12.0, metavar="S",
-                   help="seconds simulated per log (default 12, or the log's length)")
+    p.add_argument("--iterations", type=integer(1, 100), default=ident_defaults().iterations,
+                   help="least-squares iterations at most (default %(default)s; each simulates "
+                   "1 + one per parameter candidates)")
+    p.add_argument("--seeds", type=integer(1, 20), default=ident_defaults().seeds,
+                   help="simulated runs per log and candidate (default %(default)s)")
+    p.add_argument("--sim-s", type=number(4.0, 600.0), default=ident_defaults().sim_s,
+                   metavar="S", help="seconds simulated per log (default %(default)s, or the "
+                   "log's length)")
     p.add_argument("--jobs", type=integer(1, 256), default=2,
                    help="worker processes (default 2)")
     p.add_argument("--cluster", metavar="ADDRESS",
                    help="simulate on this Ray cluster instead (ray://HOST:PORT, auto, local)")
     p.set_defaults(func=identify_command)
+
+
+def ident_defaults() -> Any:
+    from runbot_hw.experiment.identify import Settings
+
+    return Settings()
 
 
 def identify_command(args: argparse.Namespace) -> int:

@@ -24,9 +24,9 @@ physics and the optimum are scored again with ``seeds_final`` other seeds: the c
 after. Then the sensitivities: differences of the residuals in each
 parameter at the optimum (J, the search's last Jacobian, its squares corrected for the noise
 the seeds put into a difference), the residuals' noise Σ from the seed-to-seed spread there (one
-log's run and the simulator's mean of ``seeds`` runs; a residual the fit leaves larger counts
-as noise of its size), and the Laplace approximation of the posterior with a wide prior (half
-the search range, 1σ): covariance (JᵀΣ⁻¹J + P⁻¹)⁻¹. A
+log's run and the simulator's mean of ``seeds`` runs), and the Laplace approximation of the
+posterior with a wide prior (half the search range, 1σ): covariance (JᵀΣ⁻¹J + P⁻¹)⁻¹, scaled
+up by the median of rᵢ²/Σᵢ when the fit leaves the residuals larger than their noise. A
 parameter whose 95 % interval is narrower than half its search range is *determined* by the
 logs; the others are not, and their fitted values mean little.
 """
@@ -53,6 +53,9 @@ from runbot_hw.experiment.identify_features import (
     residuals,
 )
 
+ROBUST_SCALE = 2.0
+"""Residuals beyond this count linearly in the search (soft L1), so that one feature the
+model cannot match (a foot's bounce, say) does not decide the fit alone."""
 FITTED = tuple(HIDDEN_RANGES)
 """The parameters identify fits; the others stay robot 0's."""
 
@@ -100,14 +103,14 @@ class Job:
 
 @dataclass(frozen=True)
 class Settings:
-    iterations: int = 6
+    iterations: int = 8
     """Residual evaluations of the least-squares search at most (each new point also costs
     a Jacobian: one candidate per parameter)."""
     seeds: int = 2
     """Simulated runs per log and candidate during the search."""
     seeds_final: int = 3
     """Simulated runs per log for the final scores and the sensitivities."""
-    sim_s: float = 12.0
+    sim_s: float = 10.0
     """Seconds simulated per log (the log's own length when shorter)."""
     step: float = 0.1
     """The forward differences' step, in units of the search range: large, so that it sees
@@ -365,7 +368,7 @@ def search(runs: Sequence[LoggedRun], space: Space, settings: Settings, executor
     s = Search(runs, space, settings, executor, progress, total or settings.iterations)
     result = least_squares(s.residuals, space.unit(ROBOT0), jac=s.jacobian, bounds=(0.0, 1.0),
                            method="trf", max_nfev=settings.iterations, x_scale=1.0,
-                           ftol=1e-3, xtol=1e-3)
+                           loss="soft_l1", f_scale=ROBUST_SCALE, ftol=1e-3, xtol=1e-3)
     return np.asarray(result.x), np.asarray(result.jac), s
 
 
@@ -379,9 +382,7 @@ def sensitivities(space: Space, x: np.ndarray, jac: np.ndarray, at: Score,
     spread = np.std(np.array(at.per_seed), axis=0, ddof=1) if len(at.per_seed) > 1 \
         else np.ones_like(at.residuals)
     spread = np.maximum(spread, 0.05)
-    # one log's run and the seeds' mean; a residual the fit leaves larger than that is the
-    # model's error and counts as noise of its size
-    noise = np.maximum(spread ** 2 * (1.0 + 1.0 / settings.seeds), at.residuals ** 2)
+    noise = spread ** 2 * (1.0 + 1.0 / settings.seeds)  # one log's run, the seeds' mean
     fisher = j.T @ (j / noise[:, None])
     h = settings.step
     fisher[np.diag_indices_from(fisher)] -= np.sum(2 * spread[:, None] ** 2
@@ -389,7 +390,8 @@ def sensitivities(space: Space, x: np.ndarray, jac: np.ndarray, at: Score,
                                                    axis=0)
     vals, vecs = np.linalg.eigh(fisher)
     fisher = (vecs * np.maximum(vals, 0.0)) @ vecs.T
-    cov = np.linalg.inv(fisher + np.eye(len(space.names)) / 0.5 ** 2)
+    misfit = max(1.0, float(np.median(at.residuals ** 2 / noise)))
+    cov = np.linalg.inv(fisher + np.eye(len(space.names)) / 0.5 ** 2) * misfit
     half = 1.96 * np.sqrt(np.diag(cov))
     values = space.values(x)
     out = {}
@@ -470,19 +472,21 @@ def plot_identify(result: Result, path: Path) -> Path:
                              squeeze=False)
     phase = np.arange(PHASES) / PHASES
     styles = (("logged", "black", "-"), ("robot0", "grey", "--"), ("fitted", "tab:red", "-"))
-    for row, name in zip(axes, names):
+    for i, (row, name) in enumerate(zip(axes, names), 1):
+        ubc = float(result.features[name]["logged"]["ubc_mean"][0])
         for ax, wave in zip(row, WAVES):
             for key, colour, line in styles:
                 feats = result.features[name][key]
                 if feats is not None:
                     ax.plot(phase, feats[f"wave_{wave}"], color=colour, ls=line, label=key)
-            ax.set_title(f"{name[:28]}: {wave}", fontsize=7)
+            ax.set_title(f"log {i} (UBC {ubc:.0f}°): {wave}", fontsize=7)
             ax.tick_params(labelsize=6)
     axes[0][0].legend(fontsize=6)
     for ax in axes[-1]:
         ax.set_xlabel("gait cycle (left touch-down to the next)", fontsize=7)
     fig.suptitle(f"runbot sim identify: cost {result.cost_robot0:.1f} with robot 0's physics, "
-                 f"{result.cost_fitted:.1f} fitted", fontsize=9)
+                 f"{result.cost_fitted:.1f} fitted; logs: "
+                 + ", ".join(f"{i} {n}" for i, n in enumerate(names, 1)), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -42,7 +42,7 @@ JOINT_NAMES = ("lhip", "lknee", "rhip", "rknee")
 WAVES = (*JOINT_NAMES, "a_as")
 SCALES: dict[str, float] = {
     "wave_angle": 1.0, "wave_a_as": 0.01, "cadence": 0.05, "duty": 0.01, "double": 0.01,
-    "chatter": 0.1, "step": 0.003, "speed": 0.01, "a_as_mean": 0.004, "a_as_std": 0.004,
+    "chatter": 0.5, "step": 0.003, "speed": 0.01, "a_as_mean": 0.004, "a_as_std": 0.004,
     "ubc_mean": 1.0, "walked": 0.05,
 }
 """What a residual of 1 is, per feature, in its unit (°, a_AS, steps/s, share, m, m/s)."""

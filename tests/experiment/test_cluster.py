@@ -46,3 +46,18 @@ def test_experiment_cli_with_a_dead_cluster_exits_2(tmp_path, capsys):
     assert main(["experiment", "exp1", "--track", "2", "--w", "0", "--runs", "1",
                  "--cluster", "127.0.0.1:1", "--out", str(tmp_path)]) == 2
     assert "cannot connect" in capsys.readouterr().err
+
+
+def test_identify_scores_candidates_on_the_cluster_as_the_local_pool_does(cluster, tmp_path):
+    from runbot_hw.config.run_config import load_config
+    from runbot_hw.experiment import identify as ident
+    from runbot_hw.experiment.trial import run_trial
+
+    config = load_config(None).replace(log_dir=tmp_path, w=0.0)
+    run, _ = ident.load_run(run_trial(config, seed=2, duration_s=6.0).log)
+    cluster.batch = None
+    candidates = [{}, {"hip_gear_nm": 1.1}]
+    remote = ident.score([run], candidates, [1], 6.0, cluster)
+    local = ident.score([run], candidates, [1], 6.0, executors.ProcessExecutor(1))
+    assert [s.cost for s in remote] == [s.cost for s in local]
+    assert remote[0].cost != remote[1].cost

@@ -108,3 +108,23 @@ def test_the_protocol_prints_commands_the_parser_takes(capsys):
 def test_runbot_sim_still_runs_a_trial_without_a_subcommand(capsys):
     assert main(["sim", "--duration", "0.5", "--no-log", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["time_s"] == pytest.approx(0.5)
+
+
+def test_runbot_sim_physics_wires_the_simulator_as_the_calibration_says(tmp_path, capsys):
+    """A real robot's calibration (another board's) drives the fitted physics."""
+    from firmware_io.sim.hidden import HiddenRobot, calibration_data
+    from runbot_hw.recording.reader import read_log
+    from runbot_hw.yaml_files import write_yaml
+
+    data = {**calibration_data(HiddenRobot.draw(4), "lab"), "board": "usbdux"}
+    calibration = tmp_path / "lab.yaml"
+    write_yaml(calibration, data, "a lab robot's calibration")
+    physics = tmp_path / "robot-physics.yaml"
+    physics.write_text("hip_gear_nm: 1.1\n")
+    assert main(["sim", "--physics", str(physics), "--calibration", str(calibration),
+                 "--duration", "2", "--log-dir", str(tmp_path), "--json"]) == 0
+    outcome = json.loads(capsys.readouterr().out)
+    assert not outcome["fell"] and outcome["distance_m"] > 0.2
+    board = read_log(next(tmp_path.glob("sim-*.mcap"))).metadata["board"]
+    assert board["wiring"] == "calibration" and board["physics"] == str(physics)
+    assert board["hip_gear_nm"] == 1.1
