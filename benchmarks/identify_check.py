@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from runbot_hw.experiment.identify import calibrate_command, protocol_commands
+from runbot_hw.experiment.identify import DETERMINED, calibrate_command, protocol_commands
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "identification.md"
@@ -72,7 +72,13 @@ def identify(folder: Path, iterations: int) -> dict[str, Any]:
     report = json.loads((folder / "robot-physics.report.json").read_text())
     return {"seconds": seconds, "load": [load0, os.getloadavg()[0]],
             "cost_robot0": report["cost_robot0"], "cost_fitted": report["cost_fitted"],
-            "determined": [n for n, p in report["parameters"].items() if p["determined"]]}
+            "determined": determined(report)}
+
+
+def determined(report: dict[str, Any]) -> list[str]:
+    """The parameters the logs determine (identify.DETERMINED), from the intervals."""
+    return [n for n, p in report["parameters"].items()
+            if (p["ci95"][1] - p["ci95"][0]) / 2 < DETERMINED * (p["search"][1] - p["search"][0])]
 
 
 def predict(job: tuple[int, str, str, float, int, str]) -> dict[str, Any]:
@@ -121,6 +127,10 @@ def markdown(results: list[dict[str, Any]]) -> str:
             f"{i['cost_robot0']:.0f} → {i['cost_fitted']:.0f} | {len(i['determined'])} of 11 "
             f"| {f['outcome']}/5, {f['lean']}/5, {f['speed']}/5 | "
             f"{b['outcome']}/5, {b['lean']}/5, {b['speed']}/5 |")
+    lines += ["", "The parameters each robot's logs determined (95 % interval narrower than "
+              "the search range):", ""]
+    lines += [f"- robot {r['robot']}: {', '.join(r['identify']['determined']) or 'none'}"
+              for r in results]
     lines += ["", "Each run (track, w, seed): the robot's outcome, mean UBC lean and speed; "
               "then the fitted simulator's and robot 0's:", "",
               "| robot | run | robot: outcome, lean, speed | fitted | robot 0 |",
@@ -160,12 +170,21 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=8)
     parser.add_argument("--work", type=Path, default=Path("/tmp/identify-check"))
     parser.add_argument("--no-docs", action="store_true")
+    parser.add_argument("--tables-only", action="store_true",
+                        help="write the tables again from the work folder's results")
     args = parser.parse_args()
-    results = []
-    for robot in (int(n) for n in args.robots.split(",")):
-        results.append(check_robot(robot, args.work, args.iterations))
-        print(f"robot {robot}: {results[-1]['identify']} {results[-1]['score']}", flush=True)
-    (args.work / "results.json").write_text(json.dumps(results, indent=1))
+    if args.tables_only:
+        results = json.loads((args.work / "results.json").read_text())
+    else:
+        results = []
+        for robot in (int(n) for n in args.robots.split(",")):
+            results.append(check_robot(robot, args.work, args.iterations))
+            print(f"robot {robot}: {results[-1]['identify']} {results[-1]['score']}",
+                  flush=True)
+        (args.work / "results.json").write_text(json.dumps(results, indent=1))
+    for r in results:  # from each robot's report, so the tables follow identify.DETERMINED
+        report = args.work / f"robot{r['robot']}" / "robot-physics.report.json"
+        r["identify"]["determined"] = determined(json.loads(report.read_text()))
     text = markdown(results)
     print(text)
     if not args.no_docs:

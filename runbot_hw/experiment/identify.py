@@ -27,8 +27,8 @@ the seeds put into a difference), the residuals' noise Σ from the seed-to-seed 
 log's run and the simulator's mean of ``seeds`` runs), and the Laplace approximation of the
 posterior with a wide prior (half the search range, 1σ): covariance (JᵀΣ⁻¹J + P⁻¹)⁻¹, scaled
 up by the median of rᵢ²/Σᵢ when the fit leaves the residuals larger than their noise. A
-parameter whose 95 % interval is narrower than half its search range is *determined* by the
-logs; the others are not, and their fitted values mean little.
+parameter whose 95 % interval is narrower than its search range is *determined* by the logs
+(:data:`DETERMINED`); the others are not, and their fitted values mean little.
 """
 
 from __future__ import annotations
@@ -53,6 +53,10 @@ from runbot_hw.experiment.identify_features import (
     residuals,
 )
 
+DETERMINED = 0.5
+"""A parameter is determined by the logs when its 95 % interval's half-width is below this
+share of its search range: the interval is narrower than the range, the logs at least halve
+what the prior allowed."""
 ROBUST_SCALE = 2.0
 """Residuals beyond this count linearly in the search (soft L1), so that one feature the
 model cannot match (a foot's bounce, say) does not decide the fit alone."""
@@ -402,7 +406,7 @@ def sensitivities(space: Space, x: np.ndarray, jac: np.ndarray, at: Score,
             "unit": PARAMETERS[name].unit, "search": list(SEARCH[name]),
             "ci95": [values[name] - half[i] * width, values[name] + half[i] * width],
             "sensitivity": float(0.1 * np.linalg.norm(j[:, i])),
-            "determined": bool(half[i] < 0.25)}
+            "determined": bool(half[i] < DETERMINED)}
     return out
 
 
@@ -485,7 +489,7 @@ def plot_identify(result: Result, path: Path) -> Path:
     for ax in axes[-1]:
         ax.set_xlabel("gait cycle (left touch-down to the next)", fontsize=7)
     fig.suptitle(f"runbot sim identify: cost {result.cost_robot0:.1f} with robot 0's physics, "
-                 f"{result.cost_fitted:.1f} fitted; logs: "
+                 f"{result.cost_fitted:.1f} fitted\nlogs: "
                  + ", ".join(f"{i} {n}" for i, n in enumerate(names, 1)), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)

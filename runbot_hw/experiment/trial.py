@@ -93,16 +93,10 @@ def run_trial(
     electronics are the ones the calibration describes (``HiddenRobot.from_calibration``), so
     a calibration of any robot, a real one's too, fits it."""
     pipeline = pipeline or build_pipeline(config)
-    overrides: dict[str, Any] = {}
-    if wired:
-        from firmware_io.sim.hidden import HiddenRobot
-
-        overrides["hidden"] = HiddenRobot.from_calibration(pipeline.calibration.as_dict())
-    else:
-        check_calibration_fits(pipeline.calibration, "sim")
     url = sim_url(track, seed, realtime=int(realtime), **(board_options or {}))
     board = open_board(url, rate_hz=config.rate_hz,
-                       ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us, **overrides)
+                       ubc_zero_pulse_us=pipeline.calibration.ubc_zero_pulse_us,
+                       **_wiring(pipeline, wired))
     assert isinstance(board, SimBoard)
     series = Series()
     stop = stop or threading.Event()
@@ -135,6 +129,17 @@ def run_trial(
         described = board.describe()
     return TrialResult(outcome, recorder.path if recorder else None, series, described, learned,
                        w_learned, result.fault)
+
+
+def _wiring(pipeline: Pipeline, wired: bool) -> dict[str, Any]:
+    """The board's electronics: the calibration's when ``wired`` (any calibration fits), else
+    the robot's own, which the calibration must be made for."""
+    if not wired:
+        check_calibration_fits(pipeline.calibration, "sim")
+        return {}
+    from firmware_io.sim.hidden import HiddenRobot
+
+    return {"hidden": HiddenRobot.from_calibration(pipeline.calibration.as_dict())}
 
 
 def _recorder(config: Config, pipeline: Pipeline, board: SimBoard, track: str, seed: int,
