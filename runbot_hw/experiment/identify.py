@@ -15,7 +15,8 @@ The cost of a candidate θ is the mean over the logs of Σ rᵢ², rᵢ = (featu
 run − feature of the log) / its scale (``identify_features.SCALES``; a waveform's points
 weighted 1/√points), the simulated features averaged over ``seeds`` runs with the same seeds
 for every candidate (common random numbers, so that candidates differ by their physics, not
-their luck).
+their luck). The search minimises the same residuals with a soft-L1 loss beyond
+:data:`ROBUST_SCALE`; the costs it reports are the plain sums of squares.
 
 The search is scipy's trust-region least squares (``least_squares``, ``trf``) over
 :data:`SEARCH` scaled to [0, 1], from robot 0's physics, with a Jacobian by forward differences
@@ -102,11 +103,12 @@ class Job:
     physics: tuple[tuple[str, float], ...]
     seed: int
     duration_s: float
-    keep_traces: bool = False
 
 
 @dataclass(frozen=True)
 class Settings:
+    """How much the identification simulates (the command line's options)."""
+
     iterations: int = 8
     """Residual evaluations of the least-squares search at most (each new point also costs
     a Jacobian: one candidate per parameter)."""
@@ -120,11 +122,16 @@ class Settings:
     """The forward differences' step, in units of the search range: large, so that it sees
     the parameter through the noise of a chaotic gait."""
     seed: int = 1
+    """Where the seeds of the simulated runs start (each run's own seed follows from it)."""
     names: tuple[str, ...] = FITTED
 
 
 @dataclass
 class Result:
+    """What the identification found: the fitted physics (unfitted parameters robot 0's),
+    the cost with robot 0's physics and with the fit's, each parameter's value, interval,
+    sensitivity and whether it is determined."""
+
     physics: Physics
     cost_robot0: float
     cost_fitted: float
@@ -132,7 +139,7 @@ class Result:
     evaluations: int
     seconds: float
     history: list[float] = field(default_factory=list)
-    """The best cost of each generation."""
+    """The cost of each point the search moved to or tried, in order."""
     features: dict[str, Any] = field(default_factory=dict)
     """Per log: the logged, robot 0's and the fitted features (for the plot)."""
 
@@ -228,9 +235,9 @@ def load_run(path: Path) -> tuple[LoggedRun, Traces]:
 
 # -- simulating a candidate ------------------------------------------------------------------
 
-def simulate(job: Job) -> tuple[dict[str, np.ndarray] | None, Traces | None]:
+def simulate(job: Job) -> dict[str, np.ndarray] | None:
     """Run one log's controller on the simulator with the job's physics: its features (None
-    if it walked too little to have them) and, when asked, its traces."""
+    if it walked too little to have them)."""
     from firmware_io.sim.board import SimBoard
     from firmware_io.sim.hidden import HiddenRobot
     from runbot_hw.offline.replay import pipeline_from_log
@@ -257,7 +264,7 @@ def simulate(job: Job) -> tuple[dict[str, np.ndarray] | None, Traces | None]:
             ticks += 1
     traces = Traces(angles[:ticks], flags[:ticks, :2], flags[:ticks, 2:], signals[:ticks, 0],
                     signals[:ticks, 1], run.rate_hz)
-    return features(traces, job.duration_s), traces if job.keep_traces else None
+    return features(traces, job.duration_s)
 
 
 @dataclass
@@ -276,7 +283,7 @@ def score(runs: Sequence[LoggedRun], candidates: Sequence[Mapping[str, float]],
     """Every candidate's :class:`Score`, all their simulations spread over ``executor``."""
     jobs = [Job(run, tuple(c.items()), seed, min(run.duration_s, sim_s))
             for c in candidates for run in runs for seed in seeds]
-    found = iter([f for f, _ in executor.map(simulate, jobs)])
+    found = iter(list(executor.map(simulate, jobs)))
     scores = []
     for _ in candidates:
         parts, means = [], []

@@ -8,6 +8,7 @@ import shlex
 
 import numpy as np
 import pytest
+from project import PROJECT_ROOT
 
 from firmware_io.sim.physics import ROBOT0, load_physics
 from runbot_hw.cli import main, parser
@@ -128,3 +129,10 @@ def test_runbot_sim_physics_wires_the_simulator_as_the_calibration_says(tmp_path
     board = read_log(next(tmp_path.glob("sim-*.mcap"))).metadata["board"]
     assert board["wiring"] == "calibration" and board["physics"] == str(physics)
     assert board["hip_gear_nm"] == 1.1
+
+
+def test_the_lab_guide_shows_the_protocol_the_command_prints():
+    page = (PROJECT_ROOT / "docs" / "identification.md").read_text(encoding="utf-8")
+    for command in [ident.calibrate_command("usbdux://"),
+                    *ident.protocol_commands("usbdux://")]:
+        assert command in page, command
