@@ -321,8 +321,9 @@ class Space:
         return np.array([SEARCH[n][1] - SEARCH[n][0] for n in self.names])
 
     def values(self, x: Sequence[float] | np.ndarray) -> dict[str, float]:
+        """The parameters at ``x``, to 6 significant digits (robot 0's own at its point)."""
         clipped = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
-        return {n: float(v) for n, v in zip(self.names, self.lo + clipped * self.width)}
+        return {n: float(f"{v:.6g}") for n, v in zip(self.names, self.lo + clipped * self.width)}
 
     def unit(self, physics: Physics) -> np.ndarray:
         return (np.array([getattr(physics, n) for n in self.names]) - self.lo) / self.width

@@ -91,6 +91,13 @@ def test_the_search_moves_the_parameter_towards_the_logs_robot(weak_hips, tmp_pa
     assert ident.plot_identify(result, tmp_path / "identify.png").stat().st_size > 1000
 
 
+def test_the_search_starts_at_robot_0s_physics_exactly():
+    space = ident.Space(ident.FITTED)
+    assert ROBOT0.with_values(space.values(space.unit(ROBOT0))) == ROBOT0
+    lo = space.values([0.0] * len(space.names))
+    assert lo == pytest.approx({n: ident.SEARCH[n][0] for n in space.names})
+
+
 def test_the_protocol_prints_commands_the_parser_takes(capsys):
     assert main(["sim", "identify", "--protocol", "--board", "sim://?robot=4"]) == 0
     text = capsys.readouterr().out
