@@ -475,7 +475,7 @@ def plot_identify(result: Result, path: Path) -> Path:
     """Each log's phase-averaged gait cycle of every pot and of a_AS: logged, robot 0's
     physics and the fitted physics, the same controller on the same floor."""
     from runbot_hw.experiment.identify_features import PHASES, WAVES
-    from runbot_hw.offline.plots import pyplot
+    from runbot_hw.offline.plots import pyplot, save_figure
 
     plt = pyplot()
     names = list(result.features)
@@ -499,10 +499,7 @@ def plot_identify(result: Result, path: Path) -> Path:
     fig.suptitle(f"runbot sim identify: cost {result.cost_robot0:.1f} with robot 0's physics, "
                  f"{result.cost_fitted:.1f} fitted\nlogs: "
                  + ", ".join(f"{i} {n}" for i, n in enumerate(names, 1)), fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 # -- the recording protocol ------------------------------------------------------------------
