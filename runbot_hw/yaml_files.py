@@ -12,6 +12,7 @@ from typing import Any, TypeVar
 import yaml
 
 from runbot_hw.errors import ConfigError
+from runbot_hw.input_files import open_input
 from runbot_hw.output_files import output_problem, replacing
 
 T = TypeVar("T")
@@ -37,6 +38,18 @@ class _StrictLoader(yaml.SafeLoader):
                 raise ConfigError(f"line {line}: key '{key}' appears twice in one mapping")
             seen.add(key)
         return super().construct_mapping(node, deep)
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node | None:
+        """Compose one node, refusing nesting past MAX_DEPTH before it recurses further (the
+        composer recurses once per level: ``[[[[…`` would end in a RecursionError)."""
+        self._depth = getattr(self, "_depth", 0) + 1
+        try:
+            if self._depth > MAX_DEPTH:
+                line = self.peek_event().start_mark.line + 1
+                raise ConfigError(f"line {line}: nested deeper than {MAX_DEPTH} levels")
+            return super().compose_node(parent, index)  # type: ignore[no-any-return]
+        finally:
+            self._depth -= 1
 
 
 def _check_depth(node: yaml.Node) -> None:
@@ -91,14 +104,17 @@ def parse_yaml(data: bytes, where: str, what: str) -> Any:
 
 
 def load_yaml(path: Path, what: str) -> Mapping[str, Any]:
-    """Load a YAML mapping from ``path``; ``what`` names the kind of file in errors."""
+    """Load a YAML mapping from ``path``; ``what`` names the kind of file in errors. Only a
+    regular file is read: a FIFO or a device is refused before it is opened."""
     try:
         if path.is_dir():
             raise ConfigError(f"{path}: is a directory, not a {what} file")
-        with path.open("rb") as f:
+        with open_input(path, f"{what} file") as f:
             raw = f.read(MAX_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(f"{path}: {what} file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a {what} file") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read {what} file: {exc.strerror}") from None
     data = parse_yaml(raw, str(path), what)

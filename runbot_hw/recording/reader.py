@@ -3,27 +3,39 @@
 Every reader scans linearly and checks every CRC (chunks and the data section): a file whose
 writer never called ``finish()`` gives every complete chunk and says it is unfinished; a
 damaged one (a CRC, a chunk that does not decompress, a record that does not parse) says
-where. A file that does not start with the MCAP magic is refused outright.
+where, and every part it could not read is listed. A file that does not start with the MCAP
+magic is refused outright, and so is anything but a regular file (a FIFO would never end).
+
+What a reader takes is bounded: no record, and no chunk once decompressed, bigger than
+:data:`MAX_RECORD_BYTES` (or the ``limit`` a caller passes), judged by its declared size
+before anything is allocated; decompression never runs past the size a chunk declares.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
+import io
+import json
 import multiprocessing
 import os
 import signal
+import struct
 import threading
 import zlib
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
+import lz4.frame
 import orjson
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
-from mcap.reader import make_reader
+from mcap.reader import SeekingReader
 from mcap.records import (
     Attachment,
     Channel,
@@ -34,33 +46,63 @@ from mcap.records import (
     Metadata,
     Schema,
 )
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader
 
-from runbot_hw.errors import LogError
-from runbot_hw.output_files import output_problem, replacing, same_file
+from runbot_hw.errors import ConfigError, LogError
+from runbot_hw.input_files import open_input
+from runbot_hw.json_limits import NestedTooDeep, check_depth
+from runbot_hw.output_files import create_new, output_problem, replacing, same_file
 from runbot_hw.recording.schemas import TICK_TOPIC, unflatten_metadata
 
 MAGIC = b"\x89MCAP0\r\n"
 
 COMPLETE, UNFINISHED, DAMAGED = "complete", "unfinished", "damaged"
 
+MAX_RECORD_BYTES = 64 << 20
+"""The largest record, and the largest chunk once decompressed, that a reader takes: 64 MiB
+(``--max-chunk-mb`` raises it). A runbot chunk is 64 KiB, other tools' a few MiB. A bigger
+one is refused by its declared size before anything is decompressed or allocated: 33 KB of
+zstd can declare, and expand to, a gigabyte."""
+
+
+@dataclass(frozen=True)
+class Loss:
+    """Something a scan could not read: where it starts and why."""
+
+    offset: int
+    reason: str
+
+    def __str__(self) -> str:
+        return f"byte {self.offset}: {self.reason}"
+
 
 @dataclass
 class ScanState:
     """How far a linear scan got: ``complete`` (footer reached, every CRC right),
     ``unfinished`` (the file ends mid-record: a writer that was killed, or a truncated copy)
-    or ``damaged`` (a CRC that does not match, a chunk that does not decompress, a record that
-    does not parse); ``problem`` says what and where."""
+    or ``damaged`` (a CRC that does not match, a chunk that does not decompress or is bigger
+    than ``limit``, a record that does not parse); ``problem`` says what and where, ``losses``
+    lists everything that could not be read."""
 
     status: str = COMPLETE
     problem: str | None = None
     chunks_skipped: int = 0
     chunks: list[tuple[str, int, int]] = field(default_factory=list)
     """Each chunk read: (compression, stored bytes, uncompressed bytes)."""
+    limit: int = MAX_RECORD_BYTES
+    """The largest record or decompressed chunk read (:data:`MAX_RECORD_BYTES`)."""
+    losses: list[Loss] = field(default_factory=list)
 
     def fail(self, status: str, problem: str) -> None:
         if self.status == COMPLETE:
             self.status, self.problem = status, problem
+
+    def lose(self, status: str, offset: int, reason: str, skipped: bool = False) -> None:
+        """Record what could not be read; ``skipped``: a chunk passed over, the scan goes on."""
+        self.losses.append(Loss(offset, reason))
+        self.chunks_skipped += skipped
+        self.fail(status, f"{status}: byte {offset}: {reason}" + (" (skipped)" if skipped
+                                                                   else ""))
 
 
 @dataclass
@@ -80,18 +122,29 @@ class LogContents:
         return self.messages.get(name, [])
 
 
-def check_mcap(path: Path) -> int:
-    """The file's size, or :class:`LogError` naming why it is no MCAP file at all."""
+def mib(n: int) -> str:
+    """A byte count in MiB, for the limit in messages."""
+    return f"{n / 2**20:g} MiB"
+
+
+def _open_log(path: Path) -> BinaryIO:
+    """A log file opened for reading; a FIFO or device is refused (exit 2) before it is
+    opened, a missing file or a directory is a :class:`LogError`."""
     try:
-        if path.is_dir():
-            raise LogError(f"{path}: is a directory, not an MCAP log")
-        with path.open("rb") as f:
-            head = f.read(len(MAGIC))
-            size = os.fstat(f.fileno()).st_size
+        return open_input(path, "MCAP log")
     except FileNotFoundError:
         raise LogError(f"{path}: no such log file") from None
+    except IsADirectoryError:
+        raise LogError(f"{path}: is a directory, not an MCAP log") from None
     except OSError as exc:
         raise LogError(f"{path}: cannot read: {exc.strerror}") from None
+
+
+def check_mcap(path: Path) -> int:
+    """The file's size, or an error naming why it is no MCAP file at all."""
+    with _open_log(path) as f:
+        head = f.read(len(MAGIC))
+        size = os.fstat(f.fileno()).st_size
     if not head:
         raise LogError(f"{path}: empty file, not an MCAP log")
     if head != MAGIC[:len(head)] or len(head) < len(MAGIC):
@@ -102,56 +155,140 @@ def check_mcap(path: Path) -> int:
 def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Iterator[Any]:
     """Every record in file order, chunks broken up with their CRCs checked. A problem ends
     the scan and is recorded in ``state``; with ``skip_bad_chunks`` a chunk that fails its
-    CRC or does not decompress is skipped (and counted) instead, since its length is intact."""
+    CRC, does not decompress or is too big is skipped (and counted) instead, since its
+    length is intact."""
     size = check_mcap(path)
-    footer: Footer | None = None
-    first = True
-    with path.open("rb") as stream:
+    with _open_log(path) as stream:
         stream.seek(len(MAGIC))
         opcode = stream.read(1)
         stream.seek(0)
         if opcode and opcode[0] != Opcode.HEADER:
             state.fail(DAMAGED, "not an MCAP log: no Header record after the magic")
             return
-        reader = StreamReader(stream, skip_magic=False, emit_chunks=True, validate_crcs=True,
-                              record_size_limit=size)
-        try:
-            for record in reader.records:
-                first = False  # the opcode check above made it the Header
-                if isinstance(record, Chunk):
-                    try:
-                        inner = breakup_chunk(record, validate_crc=True)
-                    except Exception as exc:  # CRC, zstd/lz4 and record errors alike
-                        where = f"a chunk ending near byte {stream.tell()}"
-                        if not skip_bad_chunks:
-                            state.fail(DAMAGED, f"damaged: {where}: {_reason(exc)}")
-                            return
-                        state.chunks_skipped += 1
-                        state.fail(DAMAGED, f"damaged: {where}: {_reason(exc)} (skipped)")
-                        continue
-                    state.chunks.append((record.compression, len(record.data),
-                                         record.uncompressed_size))
-                    yield from inner
-                else:
-                    if isinstance(record, Footer):
-                        footer = record
-                    yield record
-            if footer is not None and footer.summary_crc and footer.summary_start:
-                problem = _summary_crc_problem(stream, footer, size)
-                if problem:
-                    state.fail(DAMAGED, f"damaged: {problem}")
-            if stream.read(1):
-                state.fail(DAMAGED, f"damaged: bytes after the footer at byte "
-                                    f"{stream.tell() - 1}")
-        except Exception as exc:  # struct, CRC, magic or record-length errors
-            if isinstance(exc, EndOfFile | EOFError | RecordLengthLimitExceeded) or \
-                    stream.tell() >= size:  # a record that runs past the end of the file
-                state.fail(UNFINISHED, f"unfinished: the file ends mid-record at byte {size} "
-                                       "(a writer that was killed, or a truncated copy)")
-            elif first:
-                state.fail(DAMAGED, "not an MCAP log: no Header record after the magic")
+        yield from _scan(stream, size, state, skip_bad_chunks)
+
+
+def _scan(stream: BinaryIO, size: int, state: ScanState,
+          skip_bad_chunks: bool) -> Iterator[Any]:
+    reader = StreamReader(stream, skip_magic=False, emit_chunks=True, validate_crcs=True,
+                          record_size_limit=min(size, state.limit))
+    records = iter(reader.records)
+    footer: Footer | None = None
+    start = 0
+    try:
+        while (record := next(records, None)) is not None:
+            if isinstance(record, Chunk):
+                inner = _chunk_or_loss(record, start, state, skip_bad_chunks)
+                if inner is None and not skip_bad_chunks:
+                    return
+                yield from inner or ()
             else:
-                state.fail(DAMAGED, f"damaged near byte {stream.tell()}: {_reason(exc)}")
+                footer = record if isinstance(record, Footer) else footer
+                yield record
+            start = stream.tell()  # the reader reads exactly: here the next record starts
+        _check_end(stream, footer, size, state)
+    except Exception as exc:  # struct, CRC, magic or record-length errors
+        _scan_failed(exc, stream, start, size, state)
+
+
+def _chunk_or_loss(chunk: Chunk, offset: int, state: ScanState,
+                   skip: bool) -> list[Any] | None:
+    """The records of the chunk at ``offset``, or None (and a loss in ``state``)."""
+    try:
+        inner = chunk_records(chunk, state.limit)
+    except Exception as exc:  # CRC, zstd/lz4, size and record errors alike
+        state.lose(DAMAGED, offset, f"the chunk there: {_reason(exc)}", skipped=skip)
+        return None
+    state.chunks.append((chunk.compression, len(chunk.data), chunk.uncompressed_size))
+    return inner
+
+
+def _check_end(stream: BinaryIO, footer: Footer | None, size: int, state: ScanState) -> None:
+    if footer is not None and footer.summary_crc and footer.summary_start:
+        problem = _summary_crc_problem(stream, footer, size)
+        if problem:
+            state.fail(DAMAGED, f"damaged: {problem}")
+    if stream.read(1):
+        at = stream.tell() - 1
+        state.lose(DAMAGED, at, f"{size - at} bytes after the footer")
+
+
+def _scan_failed(exc: Exception, stream: BinaryIO, start: int, size: int,
+                 state: ScanState) -> None:
+    """Classify what ended a scan at the record starting at ``start`` (0: the header)."""
+    at = max(start, len(MAGIC))
+    stream.seek(at)
+    head = stream.read(9)
+    length = struct.unpack("<Q", head[1:])[0] if len(head) == 9 else None
+    if at >= size:  # the file ends right after a whole record: nothing is lost
+        state.fail(UNFINISHED, f"unfinished: the file ends at byte {size} with no footer "
+                               "(a writer that was killed, or a truncated copy)")
+    elif length is None or at + 9 + length > size or isinstance(exc, EndOfFile | EOFError):
+        state.lose(UNFINISHED, at, f"the file ends inside the record that starts there: its "
+                                   f"last {size - at} bytes cannot be read (a writer that was "
+                                   "killed, or a truncated copy)")
+    elif start == 0:
+        state.fail(DAMAGED, "not an MCAP log: no Header record after the magic")
+    elif isinstance(exc, RecordLengthLimitExceeded):
+        state.lose(DAMAGED, at, f"a record of {length} bytes, more than the limit of "
+                                f"{mib(state.limit)} (--max-chunk-mb raises it); the "
+                                f"{size - at} bytes from there are not read")
+    else:
+        state.lose(DAMAGED, at, f"{_reason(exc)}; the {size - at} bytes from there are not "
+                                "read")
+
+
+def chunk_records(chunk: Chunk, limit: int = MAX_RECORD_BYTES) -> list[Any]:
+    """The records of one chunk, decompressed to no more than its declared size, which may
+    not pass ``limit``; McapError when it does, or when the data or its CRC do not match."""
+    declared = chunk.uncompressed_size
+    if declared > limit:
+        raise McapError(f"it declares {declared} bytes uncompressed, more than the limit of "
+                        f"{mib(limit)} (--max-chunk-mb raises it)")
+    data = _decompressed(chunk, declared)
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise McapError(f"its CRC does not match (stored {chunk.uncompressed_crc:#010x}, "
+                        f"computed {zlib.crc32(data):#010x})")
+    stream = ReadDataStream(io.BytesIO(data))
+    records: list[Any] = []
+    while stream.count < declared:
+        opcode, length = stream.read1(), stream.read8()
+        begin = stream.count
+        if opcode == Opcode.MESSAGE:
+            records.append(Message.read(stream, length))
+        elif opcode == Opcode.CHANNEL:
+            records.append(Channel.read(stream))
+        elif opcode == Opcode.SCHEMA:
+            records.append(Schema.read(stream))
+        rest = length - (stream.count - begin)
+        if rest < 0:
+            raise McapError(f"a record inside runs {-rest} bytes past its length")
+        stream.read(rest)  # padding, or a record type a chunk does not hold
+    return records
+
+
+def _decompressed(chunk: Chunk, declared: int) -> bytes:
+    """The chunk's data decompressed, never to more than ``declared`` + 1 bytes (the one more
+    shows that it would not stop there): a zstd frame's own size field is not trusted."""
+    if chunk.compression == "zstd":
+        with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data)) as reader:
+            parts: list[bytes] = []
+            got = 0
+            while got <= declared and (piece := reader.read(declared + 1 - got)):
+                parts.append(piece)
+                got += len(piece)
+            data = b"".join(parts)
+    elif chunk.compression == "lz4":
+        data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=declared + 1)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise McapError(f"unknown compression {chunk.compression!r}")
+    if len(data) != declared:
+        more = "more than " if len(data) > declared else ""
+        raise McapError(f"it decompresses to {more}{len(data)} bytes, not the {declared} it "
+                        "declares")
+    return data
 
 
 def _summary_crc_problem(stream: Any, footer: Footer, size: int) -> str | None:
@@ -162,7 +299,9 @@ def _summary_crc_problem(stream: Any, footer: Footer, size: int) -> str | None:
         return f"the footer's summary offset {footer.summary_start} lies outside the file"
     here = stream.tell()
     stream.seek(footer.summary_start)
-    crc = zlib.crc32(stream.read(end - footer.summary_start))
+    crc = 0
+    for _ in range(footer.summary_start, end, 1 << 20):  # in pieces: a summary may be big
+        crc = zlib.crc32(stream.read(min(1 << 20, end - stream.tell())), crc)
     stream.seek(here)
     if crc != footer.summary_crc:
         return (f"the summary section fails its CRC (stored {footer.summary_crc:#010x}, "
@@ -181,11 +320,14 @@ def _linear(path: Path, state: ScanState | None = None
                 if isinstance(r, Channel | Message | Metadata))
 
 
-def _metadata_value(record: Metadata) -> Any:
+def _metadata_value(record: Metadata, path: Path) -> Any:
     """What the recorder stored (a flat map of JSON values, or older, the whole value as JSON
-    under ``json``); a foreign file's metadata as its string map."""
+    under ``json``); a foreign file's metadata as its string map. Nesting past
+    :data:`~runbot_hw.json_limits.MAX_DEPTH` is a :class:`LogError` naming the record."""
     try:
         return unflatten_metadata(dict(record.metadata))
+    except NestedTooDeep as exc:
+        raise LogError(f"{path}: metadata record {record.name!r}: {exc}") from None
     except (ValueError, TypeError, AttributeError):
         return dict(record.metadata)
 
@@ -195,8 +337,9 @@ def _linear_messages(path: Path, topics: set[str] | None = None,
                      state: ScanState | None = None,
                      encodings: dict[str, str] | None = None) -> Iterator[tuple[str, bytes]]:
     """(topic, data) of every complete chunk's messages, in file order, by a linear scan;
-    metadata records go into ``metadata`` when given, how far the scan got into ``state``,
-    each topic's message encoding into ``encodings``."""
+    metadata records go into ``metadata`` when given (as they come: those before a message
+    are there when it is yielded), how far the scan got into ``state``, each topic's
+    message encoding into ``encodings``."""
     channels: dict[int, str] = {}
     for record in _linear(path, state):
         if isinstance(record, Channel):
@@ -205,7 +348,7 @@ def _linear_messages(path: Path, topics: set[str] | None = None,
                 encodings.setdefault(record.topic, record.message_encoding)
         elif isinstance(record, Metadata):
             if metadata is not None:
-                metadata[record.name] = _metadata_value(record)
+                metadata[record.name] = _metadata_value(record, path)
         else:
             topic = channels.get(record.channel_id, "?")
             if topics is None or topic in topics:
@@ -215,11 +358,18 @@ def _linear_messages(path: Path, topics: set[str] | None = None,
 Decoder = Callable[[bytes], Any]
 
 
+def json_message(data: bytes) -> Any:
+    """A JSON message decoded, nesting limited (NestedTooDeep, a ValueError)."""
+    check_depth(data, "the message")
+    return orjson.loads(data)
+
+
 def read_log(path: Path, topics: set[str] | None = None,
              decoders: Mapping[str, Decoder] | None = None, *,
-             strict: bool = False, default: Decoder = orjson.loads) -> LogContents:
-    """Read a whole log into memory (the logs of this project are minutes, not hours), by a
-    linear scan that checks every CRC.
+             strict: bool = False, default: Decoder = json_message,
+             limit: int = MAX_RECORD_BYTES) -> LogContents:
+    """Read a whole log into memory, by a linear scan that checks every CRC (for a log too
+    long to hold, :func:`messages` streams).
 
     Messages are decoded by ``decoders[topic]`` where given (e.g. a typed decoder that reads
     only the fields a caller needs), else by ``default`` (JSON) on JSON channels; messages of
@@ -228,7 +378,7 @@ def read_log(path: Path, topics: set[str] | None = None,
     ``strict`` it is a :class:`LogError` instead (replay and training need the whole run)."""
     decoding: dict[str, Decoder] = dict(decoders or {})
     out = LogContents()
-    state = ScanState()
+    state = ScanState(limit=limit)
     encodings: dict[str, str] = {}
     for topic, data in _linear_messages(path, topics, out.metadata, state, encodings):
         decode = decoding.get(topic) or (default if encodings.get(topic) == "json" else bytes)
@@ -244,20 +394,21 @@ def read_log(path: Path, topics: set[str] | None = None,
     return out
 
 
-def require_complete(log: LogContents, path: Path) -> None:
+def require_complete(log: LogContents | ScanState, path: Path) -> None:
     """:class:`LogError` unless the log was read whole with every CRC right."""
-    if not log.complete:
+    if log.status != COMPLETE:
         raise LogError(f"{path}: {log.problem}; `runbot log recover {path}` rebuilds what is "
                        "readable")
 
 
-def read_summary(path: Path) -> tuple[dict[str, Any], dict[str, int]] | None:
+def read_summary(path: Path, limit: int = MAX_RECORD_BYTES
+                 ) -> tuple[dict[str, Any], dict[str, int]] | None:
     """A finished log's metadata and message count per topic, from its summary; None when
     the file is unfinished (or has no statistics)."""
+    check_mcap(path)
     try:
-        check_mcap(path)
-        with path.open("rb") as stream:
-            reader = make_reader(stream)
+        with _open_log(path) as stream:
+            reader = SeekingReader(stream, record_size_limit=limit)
             summary = reader.get_summary()
             if summary is None or summary.statistics is None:
                 return None
@@ -267,12 +418,12 @@ def read_summary(path: Path) -> tuple[dict[str, Any], dict[str, int]] | None:
                 counts[topic] = counts.get(topic, 0) + n
             if not summary.metadata_indexes:  # metadata may be there, unindexed: scan instead
                 return None
-            metadata = {m.name: _metadata_value(m) for m in reader.iter_metadata()}
-            return metadata, counts
-    except LogError:
+            records = list(reader.iter_metadata())
+    except (LogError, ConfigError):
         raise
     except Exception:  # no usable summary: the caller scans the file instead
         return None
+    return {m.name: _metadata_value(m, path) for m in records}, counts
 
 
 PIPE_BYTES = 1 << 20
@@ -280,7 +431,8 @@ PIPE_BYTES = 1 << 20
 far ahead while the replay computes (Linux's default of 64 KiB would stall it)."""
 
 
-def _send_messages(path: Path, topics: list[str], conn: Any, batch: int, theirs: Any) -> None:
+def _send_messages(path: Path, topics: list[str], conn: Any, batch: int, theirs: Any,
+                   limit: int) -> None:
     """In the child: parse the log and send (topic, data) pairs in batches, then None.
 
     The parent owns Ctrl-C; a parent that stops reading closes the pipe, which ends this."""
@@ -290,7 +442,7 @@ def _send_messages(path: Path, topics: list[str], conn: Any, batch: int, theirs:
         fcntl.fcntl(conn.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
     try:
         items: list[tuple[str, bytes]] = []
-        state = ScanState()
+        state = ScanState(limit=limit)
         # File order, chunk by chunk: the seeking reader's iter_messages decompresses every
         # chunk before it yields the first message, which would leave nothing to overlap.
         for item in _linear_messages(path, set(topics), state=state):
@@ -317,15 +469,16 @@ def can_prefetch() -> bool:
     return threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods()
 
 
-def prefetched_messages(path: Path, topics: set[str],
-                        batch: int = 64) -> Iterator[tuple[str, bytes]]:
+def prefetched_messages(path: Path, topics: set[str], batch: int = 64,
+                        limit: int = MAX_RECORD_BYTES) -> Iterator[tuple[str, bytes]]:
     """(topic, data) of a finished log's messages in file order, parsed by a forked child.
 
     MCAP record parsing is pure Python and about a third of a replay; in a child process it
     runs on another core while the caller decodes and computes."""
     ctx = multiprocessing.get_context("fork")
     receive, send = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_send_messages, args=(path, sorted(topics), send, batch, receive),
+    child = ctx.Process(target=_send_messages,
+                        args=(path, sorted(topics), send, batch, receive, limit),
                         name="mcap-reader", daemon=True)
     child.start()
     send.close()
@@ -355,56 +508,78 @@ class Recovered:
     problem: str | None
     out: Path
     chunks_skipped: int = 0
+    losses: list[Loss] = field(default_factory=list)
+    """Everything that could not be read (each chunk skipped, an unreadable end)."""
 
 
-def recover(path: Path, out: Path) -> Recovered:
+def recover(path: Path, out: Path, limit: int = MAX_RECORD_BYTES) -> Recovered:
     """Rebuild a log by a linear scan: every message of every chunk whose CRC is right, the
     schemas, channels, metadata and attachments, into a new, finished file. For an unfinished
-    file (the writer was killed) that loses only the last, unfinished chunk; for a damaged one
-    the chunks that fail their CRC are skipped and counted.
+    file (the writer was killed) that loses only the last, unfinished record; for a damaged
+    one the chunks that fail are skipped; each loss is listed in ``losses``.
 
-    The output is written beside ``out`` and renamed into place when finished; it may not be
-    the input."""
+    The output is written aside and renamed into place when finished; it may not be the
+    input."""
     check_mcap(path)
     if same_file(path, out):
         raise LogError(f"{out}: is the input log; pass another output")
-    state = ScanState()
+    state = ScanState(limit=limit)
     count = _copy([path], out, "runbot_hw log recover", [state], skip_bad_chunks=True)
-    return Recovered(count, state.status, state.problem, out, state.chunks_skipped)
+    return Recovered(count, state.status, state.problem, out, state.chunks_skipped,
+                     state.losses)
+
+
+MAX_IDS = 0xFFFF
+"""MCAP's schema and channel ids are 16 bits (0 is no schema): the most one file can hold."""
 
 
 class _Copier:
     """Copies records into a writer: schemas and channels matched by content (so the parts
     of one run share them), metadata and attachments of each name once."""
 
-    def __init__(self, writer: Any) -> None:
+    def __init__(self, writer: Any, out: Path) -> None:
         self.writer = writer
+        self.out = out
         self.schema_ids: dict[tuple[str, str, bytes], int] = {}
         self.channel_ids: dict[tuple[str, str, int, tuple[tuple[str, str], ...]], int] = {}
         self.seen: set[tuple[str, str]] = set()
         self.messages = 0
+
+    def _room(self, ids: dict[Any, int], what: str) -> None:
+        if len(ids) >= MAX_IDS:
+            raise ConfigError(f"{self.out}: the inputs have more than {MAX_IDS} distinct "
+                              f"{what}, more than one MCAP file can hold (16-bit ids); merge "
+                              "fewer files at a time")
+
+    def _schema(self, r: Schema) -> int:
+        key = (r.name, r.encoding, bytes(r.data))
+        if key not in self.schema_ids:
+            self._room(self.schema_ids, "schemas")
+            self.schema_ids[key] = self.writer.register_schema(r.name, r.encoding, r.data)
+        return self.schema_ids[key]
+
+    def _channel(self, r: Channel, schema: int) -> int:
+        key = (r.topic, r.message_encoding, schema, tuple(sorted(r.metadata.items())))
+        if key not in self.channel_ids:
+            self._room(self.channel_ids, "channels")
+            self.channel_ids[key] = self.writer.register_channel(r.topic, r.message_encoding,
+                                                                 schema, r.metadata)
+        return self.channel_ids[key]
 
     def copy(self, records: Iterator[Any]) -> None:
         w = self.writer
         schemas: dict[int, int] = {}
         channels: dict[int, int] = {}
         for r in records:
-            if isinstance(r, Schema):
-                key = (r.name, r.encoding, bytes(r.data))
-                if key not in self.schema_ids:
-                    self.schema_ids[key] = w.register_schema(r.name, r.encoding, r.data)
-                schemas[r.id] = self.schema_ids[key]
+            if isinstance(r, Message):
+                if r.channel_id in channels:
+                    w.add_message(channels[r.channel_id], r.log_time, r.data, r.publish_time,
+                                  r.sequence)
+                    self.messages += 1
+            elif isinstance(r, Schema):
+                schemas[r.id] = self._schema(r)
             elif isinstance(r, Channel) and r.id not in channels:
-                ckey = (r.topic, r.message_encoding, schemas.get(r.schema_id, 0),
-                        tuple(sorted(r.metadata.items())))
-                if ckey not in self.channel_ids:
-                    self.channel_ids[ckey] = w.register_channel(r.topic, r.message_encoding,
-                                                                ckey[2], r.metadata)
-                channels[r.id] = self.channel_ids[ckey]
-            elif isinstance(r, Message) and r.channel_id in channels:
-                w.add_message(channels[r.channel_id], r.log_time, r.data, r.publish_time,
-                              r.sequence)
-                self.messages += 1
+                channels[r.id] = self._channel(r, schemas.get(r.schema_id, 0))
             elif isinstance(r, Metadata) and r.name != "log_part" and \
                     ("metadata", r.name) not in self.seen:
                 self.seen.add(("metadata", r.name))
@@ -415,26 +590,26 @@ class _Copier:
 
 
 def _copy(sources: list[Path], out: Path, library: str, states: list[ScanState],
-          skip_bad_chunks: bool = False, require_complete: bool = False) -> int:
-    """Copy every readable record of ``sources`` into a new file ``out``, written beside it
-    and renamed into place when finished; the message count."""
+          skip_bad_chunks: bool = False, require_whole: bool = False) -> int:
+    """Copy every readable record of ``sources`` into a new file ``out``, written in a
+    private folder and renamed into place when finished; the message count."""
     from mcap.writer import CompressionType, Writer
 
     problem = output_problem(out)
     if problem:
         raise LogError(f"{out}: {problem}")
     try:
-        with replacing(out) as partial, partial.open("wb") as dst:
+        with replacing(out) as partial, create_new(partial) as dst:
             writer = Writer(dst, compression=CompressionType.ZSTD, enable_data_crcs=True)
             writer.start(profile="runbot", library=library)
-            copier = _Copier(writer)
+            copier = _Copier(writer, out)
             for source, state in zip(sources, states):
                 copier.copy(_records(source, state, skip_bad_chunks=skip_bad_chunks))
-                if require_complete and state.status != COMPLETE:
+                if require_whole and state.status != COMPLETE:
                     raise LogError(f"{source}: {state.problem}; recover it first "
                                    f"(`runbot log recover {source}`)")
             writer.finish()
-    except LogError:  # an OSError too: it already says what is wrong
+    except (LogError, ConfigError):  # an OSError too: it already says what is wrong
         raise
     except OSError as exc:
         raise LogError(f"{out}: cannot write: {exc.strerror}") from None
@@ -444,71 +619,91 @@ def _copy(sources: list[Path], out: Path, library: str, states: list[ScanState],
 # -- log tools: info, cat, export, merge ----------------------------------------------------
 
 EVENT_TOPIC = "/runbot/events"
+FAULT_KINDS = ("fault", "safe_off_failed", "disk_full", "rotation_failed")
 
 
-def describe(path: Path) -> dict[str, Any]:
+class _Description:
+    """What :func:`describe` gathers record by record."""
+
+    def __init__(self) -> None:
+        self.header: dict[str, str] = {}
+        self.schemas: dict[int, tuple[str, str]] = {}
+        self.channels: dict[int, dict[str, Any]] = {}
+        self.attachments: list[dict[str, Any]] = []
+        self.metadata: list[str] = []
+        self.events: list[dict[str, Any]] = []
+        self.first: int | None = None
+        self.last: int | None = None
+
+    def add(self, r: Any, state: ScanState) -> None:
+        if isinstance(r, Message):
+            self._message(r, state)
+        elif isinstance(r, Header):
+            self.header = {"profile": r.profile, "library": r.library}
+        elif isinstance(r, Schema):
+            self.schemas[r.id] = (r.name, r.encoding)
+        elif isinstance(r, Channel) and r.id not in self.channels:
+            name, encoding = self.schemas.get(r.schema_id, ("", ""))
+            self.channels[r.id] = {"topic": r.topic, "encoding": r.message_encoding,
+                                   "schema": name or None, "schema_encoding": encoding or None,
+                                   "messages": 0, "first_ns": None, "last_ns": None}
+        elif isinstance(r, Attachment):
+            self.attachments.append({"name": r.name, "media_type": r.media_type,
+                                     "bytes": len(r.data)})
+        elif isinstance(r, Metadata):
+            self.metadata.append(r.name)
+
+    def _message(self, r: Message, state: ScanState) -> None:
+        c = self.channels.get(r.channel_id)
+        if c is None:
+            state.fail(DAMAGED, f"damaged: a message on channel {r.channel_id}, which no "
+                                "Channel record defines")
+            return
+        c["messages"] += 1
+        t = r.log_time
+        c["first_ns"] = t if c["first_ns"] is None else min(c["first_ns"], t)
+        c["last_ns"] = t if c["last_ns"] is None else max(c["last_ns"], t)
+        self.first = t if self.first is None else min(self.first, t)
+        self.last = t if self.last is None else max(self.last, t)
+        if c["topic"] == EVENT_TOPIC:
+            with contextlib.suppress(ValueError):
+                event = orjson.loads(r.data)
+                if isinstance(event, dict):
+                    self.events.append(event)
+
+    def topics(self) -> dict[str, dict[str, Any]]:
+        """Per topic (channels of one topic summed): count, time range, rate."""
+        topics: dict[str, dict[str, Any]] = {}
+        for c in self.channels.values():
+            t = topics.setdefault(c["topic"], {**c, "messages": 0, "first_ns": None,
+                                               "last_ns": None})
+            t["messages"] += c["messages"]
+            for key, pick_one in (("first_ns", min), ("last_ns", max)):
+                if c[key] is not None:
+                    t[key] = c[key] if t[key] is None else pick_one(t[key], c[key])
+        for t in topics.values():
+            span = (t["last_ns"] - t["first_ns"]) / 1e9 if t["messages"] > 1 else 0.0
+            t["rate_hz"] = (t["messages"] - 1) / span if span > 0 else None
+        return topics
+
+
+def describe(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
     """What ``runbot log info`` shows, from one linear scan: size, time range, compression
     and chunking, per topic its count, rate, schema and encoding, attachments, metadata, and
     for a runbot log the run's outcome and faults. Times are integer nanoseconds."""
-    state = ScanState()
+    state = ScanState(limit=limit)
     size = check_mcap(path)
-    header: dict[str, str] = {}
-    schemas: dict[int, tuple[str, str]] = {}
-    channels: dict[int, dict[str, Any]] = {}
-    attachments: list[dict[str, Any]] = []
-    metadata: list[str] = []
-    events: list[dict[str, Any]] = []
-    first = last = None
+    d = _Description()
     for r in _records(path, state):
-        if isinstance(r, Header):
-            header = {"profile": r.profile, "library": r.library}
-        elif isinstance(r, Schema):
-            schemas[r.id] = (r.name, r.encoding)
-        elif isinstance(r, Channel) and r.id not in channels:
-            name, encoding = schemas.get(r.schema_id, ("", ""))
-            channels[r.id] = {"topic": r.topic, "encoding": r.message_encoding,
-                              "schema": name or None, "schema_encoding": encoding or None,
-                              "messages": 0, "first_ns": None, "last_ns": None}
-        elif isinstance(r, Message):
-            c = channels.get(r.channel_id)
-            if c is None:
-                state.fail(DAMAGED, f"damaged: a message on channel {r.channel_id}, which no "
-                                    "Channel record defines")
-                continue
-            c["messages"] += 1
-            c["first_ns"] = r.log_time if c["first_ns"] is None else min(c["first_ns"],
-                                                                         r.log_time)
-            c["last_ns"] = r.log_time if c["last_ns"] is None else max(c["last_ns"],
-                                                                       r.log_time)
-            first = r.log_time if first is None else min(first, r.log_time)
-            last = r.log_time if last is None else max(last, r.log_time)
-            if c["topic"] == EVENT_TOPIC:
-                with contextlib.suppress(ValueError):
-                    event = orjson.loads(r.data)
-                    if isinstance(event, dict):
-                        events.append(event)
-        elif isinstance(r, Attachment):
-            attachments.append({"name": r.name, "media_type": r.media_type,
-                                "bytes": len(r.data)})
-        elif isinstance(r, Metadata):
-            metadata.append(r.name)
-    topics: dict[str, dict[str, Any]] = {}
-    for c in channels.values():
-        t = topics.setdefault(c["topic"], {**c, "messages": 0, "first_ns": None,
-                                           "last_ns": None})
-        t["messages"] += c["messages"]
-        for key, pick in (("first_ns", min), ("last_ns", max)):
-            if c[key] is not None:
-                t[key] = c[key] if t[key] is None else pick(t[key], c[key])
-    for t in topics.values():
-        span = (t["last_ns"] - t["first_ns"]) / 1e9 if t["messages"] > 1 else 0.0
-        t["rate_hz"] = (t["messages"] - 1) / span if span > 0 else None
+        d.add(r, state)
+    topics = d.topics()
     compressions = sorted({c for c, _, _ in state.chunks} or {""})
-    faults = [e for e in events if e.get("kind") in ("fault", "safe_off_failed", "disk_full")]
-    outcome = next((e.get("message") for e in reversed(events)
+    faults = [e for e in d.events if e.get("kind") in FAULT_KINDS]
+    outcome = next((e.get("message") for e in reversed(d.events)
                     if e.get("kind") in ("outcome", "stop")), None)
+    first, last = d.first, d.last
     return {
-        "file": str(path), "bytes": size, **header,
+        "file": str(path), "bytes": size, **d.header,
         "status": state.status, "problem": state.problem,
         "runbot_log": TICK_TOPIC in topics,
         "start_ns": first, "end_ns": last,
@@ -518,8 +713,8 @@ def describe(path: Path) -> dict[str, Any]:
         "chunk_bytes": sum(n for _, n, _ in state.chunks),
         "uncompressed_bytes": sum(n for _, _, n in state.chunks),
         "topics": topics,
-        "attachments": attachments,
-        "metadata": metadata,
+        "attachments": d.attachments,
+        "metadata": d.metadata,
         "outcome": outcome,
         "faults": [f"{e.get('kind')}@{e.get('tick')}: {e.get('message')}" for e in faults],
     }
@@ -541,7 +736,8 @@ def messages(path: Path, topics: set[str] | None = None, start_s: float | None =
     """Every message in file order, of ``topics``, with ``start_s <= t < end_s`` where given:
     seconds after the first message of those topics, of its ``log`` time (when it was
     recorded) or its ``publish`` time (in a runbot log: the board's sample time, simulated
-    time for a lockstep simulator); how far the scan got goes into ``state``."""
+    time for a lockstep simulator); how far the scan got goes into ``state``. One message at
+    a time: memory does not grow with the log."""
     publish = clock == "publish"
     channels: dict[int, tuple[str, str]] = {}
     origin: int | None = None
@@ -564,18 +760,49 @@ def messages(path: Path, topics: set[str] | None = None, start_s: float | None =
                                 encoding)
 
 
-def merge(parts: list[Path], out: Path) -> Recovered:
+def start_metadata(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
+    """The metadata records written before the first message or chunk (where every writer
+    of this project puts them), read without scanning the rest of the file."""
+    out: dict[str, Any] = {}
+    for r in _records(path, ScanState(limit=limit)):
+        if isinstance(r, Message):
+            break
+        if isinstance(r, Metadata):
+            out[r.name] = _metadata_value(r, path)
+    return out
+
+
+def run_identity(metadata: dict[str, Any]) -> str:
+    """What tells one run from another: its ``run`` record's id, or for a log written before
+    there was one, its start metadata (every part of a rotated run carries the same)."""
+    run = metadata.get("run")
+    if isinstance(run, dict) and isinstance(run.get("id"), str):
+        return f"run id {run['id']}"
+    rest = {k: v for k, v in metadata.items() if k != "log_part"}
+    text = json.dumps(rest, sort_keys=True, default=str).encode()
+    return f"start metadata {hashlib.sha256(text).hexdigest()[:12]} (no run id)"
+
+
+def merge(parts: list[Path], out: Path, *, force: bool = False,
+          limit: int = MAX_RECORD_BYTES) -> Recovered:
     """Join the parts of a rotated run (or any MCAP files) into one, in the order given:
     schemas and channels matched by content, every message, the metadata and attachments of
-    each name once (the first part's). ``out`` may not be one of the parts."""
+    each name once (the first part's). ``out`` may not be one of the parts; parts of
+    different runs (:func:`run_identity`) are refused unless ``force``."""
     if not parts:
         raise LogError("log merge needs at least one part")
     for part in parts:
         check_mcap(part)
         if same_file(part, out):
             raise LogError(f"{out}: is one of the parts being merged; pass another output")
-    count = _copy(parts, out, "runbot_hw log merge", [ScanState() for _ in parts],
-                  require_complete=True)
+    if not force:
+        runs = [run_identity(start_metadata(part, limit)) for part in parts]
+        other = next((i for i, run in enumerate(runs) if run != runs[0]), None)
+        if other is not None:
+            raise ConfigError(f"{parts[other]}: is not of the run of {parts[0]} ({runs[other]}"
+                              f", not {runs[0]}); --force merges them anyway")
+    count = _copy(parts, out, "runbot_hw log merge", [ScanState(limit=limit) for _ in parts],
+                  require_whole=True)
     return Recovered(count, COMPLETE, None, out)
 
 

@@ -12,6 +12,7 @@ from typing import Any
 
 from firmware_io.samples import JOINTS
 from runbot_hw.controller.pipeline import TickRecord
+from runbot_hw.json_limits import MAX_DEPTH, NestedTooDeep, check_depth, depth_problem
 
 TICK_TOPIC = "/runbot/tick"
 EVENT_TOPIC = "/runbot/events"
@@ -261,15 +262,19 @@ def flat_metadata(value: Any) -> dict[str, str]:
 
 def unflatten_metadata(entries: dict[str, str]) -> Any:
     """The inverse of :func:`flat_metadata`; also reads the older layout, the whole value as
-    JSON under ``json``."""
-    if set(entries) == {"json"}:
-        return json.loads(entries["json"])
-    if set(entries) == {"value"}:
-        return json.loads(entries["value"])
+    JSON under ``json``. Nesting past :data:`~runbot_hw.json_limits.MAX_DEPTH`, by the keys'
+    dotted paths and the values together, is a NestedTooDeep naming the key."""
+    if set(entries) in ({"json"}, {"value"}):
+        key, text = next(iter(entries.items()))
+        check_depth(text, f"key '{key}'")
+        return json.loads(text)
     out: dict[str, Any] = {}
     for key, text in entries.items():
         node = out
         *parents, leaf = key.split(".")
+        if len(parents) >= MAX_DEPTH or depth_problem(text, MAX_DEPTH - len(parents)):
+            raise NestedTooDeep(f"key '{key[:80]}': nested deeper than {MAX_DEPTH} levels "
+                                "(its dotted path and its value together)")
         for part in parents:
             node = node.setdefault(part, {})
         node[leaf] = json.loads(text)

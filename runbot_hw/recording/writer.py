@@ -21,6 +21,7 @@ import os
 import queue
 import threading
 import time
+import uuid
 from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
@@ -32,6 +33,7 @@ from mcap.writer import CompressionType, Writer
 from runbot_hw import __version__
 from runbot_hw.controller.pipeline import TickRecord
 from runbot_hw.errors import LogError
+from runbot_hw.output_files import create_new
 from runbot_hw.recording.schemas import (
     EVENT_TOPIC,
     IM_TOPIC,
@@ -137,15 +139,39 @@ class Records:
 
 
 def create_log_file(path: Path) -> BinaryIO:
-    """Create (or empty) a log file, and its folder but never the folder's parents."""
+    """Create a new log file, and its folder but never the folder's parents. The file is made
+    with ``O_CREAT|O_EXCL|O_NOFOLLOW``: a name that is taken already, by a file or by a link
+    someone planted to have the log written elsewhere, is refused (FileExistsError), never
+    written through."""
     try:
         path.parent.mkdir(exist_ok=True)
-        return path.open("wb")
+        return create_new(path)
+    except FileExistsError:
+        raise
     except FileNotFoundError:
         raise LogError(f"{path}: cannot create log: folder {path.parent.parent} does not "
                        "exist") from None
     except OSError as exc:
         raise LogError(f"{path}: cannot create log: {exc.strerror}") from None
+
+
+def new_log_file(path: Path) -> BinaryIO:
+    """:func:`create_log_file`, with a taken name as a :class:`LogError`."""
+    try:
+        return create_log_file(path)
+    except FileExistsError:
+        raise LogError(f"{path}: cannot create log: the name is taken already (a file or a "
+                       "link); it is neither overwritten nor followed") from None
+
+
+PART_TRIES = 1000
+"""Numbered names tried for a log's next part before the run's log gives up."""
+
+
+def run_record() -> dict[str, Any]:
+    """What identifies one run in its log's metadata (record ``run``): a random id, the same
+    in every part of a rotated log, and the wall-clock time it started."""
+    return {"id": uuid.uuid4().hex, "started": datetime.now(UTC).isoformat()}
 
 
 def log_path(log_dir: Path, prefix: str = "run") -> Path:
@@ -158,11 +184,17 @@ class Recorder(Records):
     """Writes ticks, events and ground truth to MCAP from a background thread.
 
     With ``rotate_bytes`` or ``rotate_s`` the log continues in ``<stem>-001.mcap``, ``-002``…
-    once a file is that big or old; each part is a finished, self-describing file.
+    once a file is that big or old; each part is a finished, self-describing file. Every file
+    is created new (:func:`create_log_file`): a part whose name is taken already goes to the
+    next free number, and an event says so.
 
     ``metadata`` maps a record name (``config``, ``calibration``, ...) to a JSON-ready value,
     stored as MCAP metadata ``{"json": ...}``; ``attachments`` maps a file name to its bytes
-    (the YAML files as they were), so a log explains itself.
+    (the YAML files as they were), so a log explains itself. A ``run`` record
+    (:func:`run_record`) is added, the same in every part.
+
+    ``block``: a full queue waits for the writer instead of dropping (offline writers, such
+    as ``replay --out``, that have no tick to keep).
     """
 
     def __init__(
@@ -174,6 +206,7 @@ class Recorder(Records):
         rotate_bytes: int | None = None,
         rotate_s: float | None = None,
         taps: list[Callable[[str, bytes, int], None]] | None = None,
+        block: bool = False,
     ) -> None:
         super().__init__(path)
         self.taps = list(taps or [])
@@ -181,19 +214,21 @@ class Recorder(Records):
         message written: the live view. They must not block or raise."""
         self._full = False
         self._closed = False
+        self._block = block
         self.rotate_bytes = rotate_bytes
         self.rotate_s = rotate_s
-        self._metadata = dict(metadata or {})
+        self._number = 0
+        self._metadata = {**dict(metadata or {}), "run": run_record()}
         self._attachments = dict(attachments or {})
         self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
-        self._open_file(path)
+        self._open_file(path, new_log_file(path))
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._thread.start()
 
-    def _open_file(self, path: Path) -> None:
+    def _open_file(self, path: Path, file: BinaryIO, taken: list[Path] | None = None) -> None:
         """Start a file: header, schemas, channels, metadata and attachments."""
-        self._file = create_log_file(path)
+        self._file = file
         self.paths.append(path)
         self._opened = time.monotonic()
         self._reserved_to = 0.0
@@ -210,8 +245,26 @@ class Recorder(Records):
         now = time.time_ns()
         for name, data in self._attachments.items():
             self._writer.add_attachment(now, now, name, "application/yaml", data)
+        for other in taken or []:
+            self._write_event("part_name_taken", f"{other}: the name is taken already (a file "
+                              f"or a link), not written through; this part is {path}",
+                              "warning")
         if full:
             self._disk_full_event()
+
+    def _next_part(self) -> tuple[Path, BinaryIO, list[Path]]:
+        """A new file for the next part: ``<stem>-NNN.mcap``, the next number whose name is
+        free; the names found taken on the way."""
+        taken: list[Path] = []
+        for _ in range(PART_TRIES):
+            self._number += 1
+            path = self.path.with_name(f"{self.path.stem}-{self._number:03d}.mcap")
+            try:
+                return path, create_log_file(path), taken
+            except FileExistsError:
+                taken.append(path)
+        raise LogError(f"{self.path}: no free name for the next part: the next {PART_TRIES} "
+                       "are taken")
 
     def _reserve(self) -> bool:
         """Keep RESERVE_BYTES allocated past the end; True when the disk has just filled."""
@@ -246,13 +299,22 @@ class Recorder(Records):
             tap(topic, data, log_ns)
 
     def _maybe_rotate(self) -> None:
-        """Finish this file and continue in the next when it is big or old enough."""
+        """Finish this file and continue in the next when it is big or old enough. When no
+        next file can be made, the log goes on in this one and an event says why."""
         too_big = self.rotate_bytes is not None and self._file.tell() >= self.rotate_bytes
         too_old = self.rotate_s is not None and time.monotonic() - self._opened >= self.rotate_s
-        if (too_big or too_old) and not self._full:
-            self._writer.finish()
-            self._file.close()
-            self._open_file(self.path.with_name(f"{self.path.stem}-{len(self.paths):03d}.mcap"))
+        if not (too_big or too_old) or self._full:
+            return
+        try:
+            path, file, taken = self._next_part()
+        except LogError as exc:
+            self.rotate_bytes = self.rotate_s = None
+            self._write_event("rotation_failed", f"{exc}; the log continues in "
+                              f"{self.paths[-1]}", "error")
+            return
+        self._writer.finish()
+        self._file.close()
+        self._open_file(path, file, taken)
 
     def _channel(self, topic: str, schema: dict[str, Any]) -> int:
         schema_id = self._writer.register_schema(
@@ -263,6 +325,9 @@ class Recorder(Records):
     def _put(self, item: tuple[Any, ...]) -> None:
         if self._error is not None:
             self.dropped_queue += 1
+            return
+        if self._block:
+            self._put_final(item)
             return
         try:
             self._queue.put_nowait(item)
