@@ -22,6 +22,7 @@ Each module's ``register(subparsers)`` adds its parser and sets ``func``. Exit s
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import threading
 from collections.abc import Sequence
@@ -52,6 +53,7 @@ from runbot_hw.cli.common import (
 )
 from runbot_hw.errors import ConfigError, LogError, RunbotError
 from runbot_hw.offline.calibrate import CalibrationRefused
+from runbot_hw.terminal import printable
 
 __all__ = ["EXIT_BOARD", "EXIT_FAULT", "EXIT_INPUT", "EXIT_OK", "main", "parser"]
 
@@ -100,9 +102,26 @@ def _stop_on_signals() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; its exit status. Errors become one line on stderr (control
+    characters escaped: a message may quote a file); output cut short by a closed pipe
+    (``| head``) ends quietly with status 0, as Unix tools do."""
     from runbot_hw.provenance import set_command
 
     set_command(["runbot", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        code = _run(argv)
+        if sys.stdout is not None:
+            sys.stdout.flush()
+        return code
+    except BrokenPipeError:
+        if not _stdout_gone():
+            log.error(f"broken pipe: {printable(sys.exc_info()[1])}")
+            return EXIT_BOARD
+        _quiet_stdout()
+        return EXIT_OK
+
+
+def _run(argv: Sequence[str] | None) -> int:
     args = parser().parse_args(argv)
     setup_logging(args.verbose - args.quiet)
     if args.command != "run":
@@ -110,23 +129,50 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except (ConfigError, BoardConfigError) as exc:
-        log.error(str(exc))
+        log.error(printable(exc))
         return EXIT_INPUT
     except CalibrationRefused as exc:
-        log.error(f"calibration refused: {exc}")
+        log.error(f"calibration refused: {printable(exc)}")
         return EXIT_FAULT
     except (BoardError, LogError, RunbotError) as exc:
-        log.error(str(exc))
+        log.error(printable(exc))
         return EXIT_BOARD
+    except BrokenPipeError:
+        raise
     except OSError as exc:  # an output that cannot be written, a device gone mid-run
         where = f"{exc.filename}: " if exc.filename else ""
-        log.error(f"{where}{exc.strerror or exc}")
+        log.error(printable(f"{where}{exc.strerror or exc}"))
         return EXIT_BOARD
     except Stopped as exc:
         log.warning(f"stopped by signal {exc.signum}")
         return 128 + exc.signum
     except KeyboardInterrupt:
         return 130
+
+
+def _stdout_gone() -> bool:
+    """True when stdout is a pipe whose reader has closed it (and not, say, a socket of
+    ours that broke)."""
+    import select
+
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        return True  # no file behind it: the stream itself raised
+    poller = select.poll()
+    poller.register(fd, select.POLLOUT)
+    return any(events & select.POLLERR for _, events in poller.poll(0))
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush finds no broken pipe
+    (else it prints an error on the way out)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (AttributeError, OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -9,17 +9,21 @@ import json
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
-from runbot_hw.cli.common import EXIT_BOARD, add_out, check_output, log, number
+from runbot_hw.cli.common import EXIT_BOARD, EXIT_FAULT, add_out, check_output, log, number
 from runbot_hw.errors import ConfigError
+from runbot_hw.terminal import printable
+
+DEFAULT_MAX_CHUNK_MB = 64
 
 
 def register(sub: Any) -> None:
     logp = sub.add_parser(
         "log", help="inspect, print, export, join or repair MCAP logs",
         description="Every action reads any valid MCAP file, not only runbot's, and checks "
-        "its CRCs. Exit 3 for a file that is not MCAP, is damaged or (info) unfinished.")
+        "its CRCs. Exit 3 for a file that is not MCAP, is damaged or (info) unfinished; 2 for "
+        "an input that is not a regular file (a FIFO, a device).")
     actions = logp.add_subparsers(dest="action", required=True, metavar="ACTION")
 
     info = actions.add_parser("info", help="what is in a log, as `mcap info`",
@@ -28,6 +32,7 @@ def register(sub: Any) -> None:
                               "runbot log the run's outcome and faults.")
     info.add_argument("file", type=Path, help="the MCAP file")
     info.add_argument("--json", action="store_true", help="one JSON object, for scripts")
+    add_max_chunk(info)
     info.set_defaults(func=info_command)
 
     cat = actions.add_parser("cat", help="messages as JSON lines, as `mcap cat --json`",
@@ -44,7 +49,9 @@ def register(sub: Any) -> None:
                                 description="Flattens each JSON message into columns "
                                 "(a.b.c; lists as a.0, a.1) for pandas or MATLAB; the first "
                                 "columns are log_time_ns, publish_time_ns and t_s (seconds "
-                                "after the first exported message, of --clock).")
+                                "after the first exported message, of --clock). Streams: "
+                                "memory does not grow with the log; the CSV appears whole "
+                                "or not at all.")
     export.add_argument("file", type=Path, help="the MCAP file")
     export.add_argument("-o", "--out", "--csv", dest="out", type=Path, required=True,
                         metavar="CSV", help="the CSV file to write")
@@ -52,25 +59,52 @@ def register(sub: Any) -> None:
                         help="the topic to export (default /runbot/tick)")
     export.add_argument("--fields", metavar="A.B,C", help="only these columns")
     _window(export)
+    add_max_chunk(export)
     export.set_defaults(func=export_command)
+    _register_merge_recover(actions)
 
+
+def _register_merge_recover(actions: Any) -> None:
     merge = actions.add_parser("merge", help="join the parts of a rotated run, in order",
                                description="Writes one finished file with every message of "
                                "the parts in the order given (run-…mcap, run-…-001.mcap, …), "
-                               "schemas and channels matched, metadata and attachments once.")
+                               "schemas and channels matched, metadata and attachments once. "
+                               "Parts of different runs (by the run id in their metadata, or "
+                               "for older logs their start metadata) are refused (exit 2) "
+                               "unless --force.")
     merge.add_argument("parts", nargs="+", type=Path, metavar="PART",
                        help="the parts, first to last")
     add_out(merge, "the merged file", required=True, metavar="MCAP")
+    merge.add_argument("--force", action="store_true",
+                       help="merge files of different runs too")
+    add_max_chunk(merge)
     merge.set_defaults(func=merge_command)
 
     recover = actions.add_parser("recover", help="rebuild an unfinished or damaged log",
                                  description="A linear scan keeps every message of every "
                                  "chunk whose CRC is right and writes a new, finished file. "
-                                 "Exit 3 when damage (not only an unfinished end) cost "
-                                 "messages.")
+                                 "Every chunk or record it could not read is listed (byte "
+                                 "offset and reason); exit 1 when anything was lost, unless "
+                                 "--allow-loss.")
     recover.add_argument("file", type=Path, help="the MCAP file")
     add_out(recover, "output (default F.recovered.mcap)", metavar="MCAP")
+    recover.add_argument("--allow-loss", action="store_true",
+                         help="exit 0 even when chunks or records could not be read")
+    add_max_chunk(recover)
     recover.set_defaults(func=recover_command)
+
+
+def add_max_chunk(parser: argparse.ArgumentParser) -> None:
+    """``--max-chunk-mb``: the reader's bound on a record or a decompressed chunk."""
+    parser.add_argument("--max-chunk-mb", type=number(0.001, 2.0**20), metavar="MIB",
+                        default=DEFAULT_MAX_CHUNK_MB,
+                        help="refuse a record, or a chunk once decompressed, bigger than "
+                        f"this (default {DEFAULT_MAX_CHUNK_MB} MiB; runbot's chunks are "
+                        "64 KiB)")
+
+
+def max_bytes(args: argparse.Namespace) -> int:
+    return round(args.max_chunk_mb * 2**20)
 
 
 def _window(parser: argparse.ArgumentParser) -> None:
@@ -88,6 +122,7 @@ def _selection(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", type=Path, help="the MCAP file")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
     _window(parser)
+    add_max_chunk(parser)
 
 
 def _fields(text: str | None) -> list[list[str]] | None:
@@ -101,7 +136,7 @@ def _fields(text: str | None) -> list[list[str]] | None:
 
 def _problem(path: Path, problem: str | None) -> int:
     if problem:
-        log.error(f"{path}: {problem}")
+        log.error(printable(f"{path}: {problem}"))
         return EXIT_BOARD
     return 0
 
@@ -123,15 +158,23 @@ def _bytes(n: int) -> str:
 def info_command(args: argparse.Namespace) -> int:
     from runbot_hw.recording.reader import describe
 
-    info = describe(args.file)
-    if args.json:
+    info = describe(args.file, max_bytes(args))
+    if args.json:  # JSON escapes every control character itself
         print(json.dumps(info, indent=1))
-        return _problem(args.file, info["problem"])
+    else:
+        print("\n".join(info_lines(info)))
+    return _problem(args.file, info["problem"])
+
+
+def info_lines(info: dict[str, Any]) -> list[str]:
+    """``log info``'s table; every text from the file through :func:`printable`."""
+    p = printable
     lines = [
-        f"file:        {info['file']}",
-        f"library:     {info.get('library') or '–'} (profile {info.get('profile') or '–'})",
+        f"file:        {p(info['file'])}",
+        f"library:     {p(info.get('library') or '–')} (profile {p(info.get('profile') or '–')})",
         f"size:        {_bytes(info['bytes'])}",
-        f"state:       {info['status']}" + (f" — {info['problem']}" if info["problem"] else ""),
+        f"state:       {info['status']}" + (f" — {p(info['problem'])}" if info["problem"]
+                                            else ""),
         f"start:       {_when(info['start_ns'])}",
         f"end:         {_when(info['end_ns'])}",
         f"duration:    {info['duration_s']:.3f} s",
@@ -141,29 +184,39 @@ def info_command(args: argparse.Namespace) -> int:
            else " (messages outside chunks)"),
         "topics:",
     ]
-    width = max((len(t) for t in info["topics"]), default=5)
-    for topic, t in sorted(info["topics"].items()):
+    topics = {p(topic): t for topic, t in info["topics"].items()}
+    width = max((len(t) for t in topics), default=5)
+    for topic, t in sorted(topics.items()):
         rate = f"{t['rate_hz']:8.2f} Hz" if t["rate_hz"] else "        –   "
-        schema = t["schema"] or "(schemaless)"
+        schema = p(t["schema"] or "(schemaless)")
         lines.append(f"  {topic:<{width}}  {t['messages']:>8} msgs  {rate}  {schema} "
-                     f"[{t['encoding']}]")
-    lines.append(f"attachments: {', '.join(a['name'] for a in info['attachments']) or '–'}")
-    lines.append(f"metadata:    {', '.join(info['metadata']) or '–'}")
+                     f"[{p(t['encoding'])}]")
+    names = ", ".join(p(a["name"]) for a in info["attachments"])
+    lines.append(f"attachments: {names or '–'}")
+    lines.append(f"metadata:    {', '.join(p(m) for m in info['metadata']) or '–'}")
     if info["runbot_log"]:
-        lines.append(f"outcome:     {info['outcome'] or '–'}")
-        lines.append("faults:      " + ("\n             ".join(info["faults"]) or "none"))
+        lines.append(f"outcome:     {p(info['outcome'] or '–')}")
+        lines.append("faults:      " + ("\n             ".join(p(f) for f in info["faults"])
+                                        or "none"))
     else:
         lines.append("runbot log:  no (no /runbot/tick topic): shown as an MCAP file")
-    print("\n".join(lines))
-    return _problem(args.file, info["problem"])
+    return lines
 
 
-def _decoded(message: Any) -> tuple[str, Any]:
+def _decoded(message: Any, warned: set[str]) -> tuple[str, Any]:
+    """A message's data as JSON, or as base64 when it is not JSON (or nests too deeply to
+    print as JSON: a warning says so, once per topic)."""
+    from runbot_hw.recording.reader import json_message
+
     if message.encoding == "json":
         try:
-            return "data", json.loads(message.data)
-        except ValueError:
-            pass
+            return "data", json_message(message.data)
+        except ValueError as exc:
+            if message.topic not in warned:
+                warned.add(message.topic)
+                log.warning(printable(f"{message.topic} message at log time "
+                                      f"{message.log_ns}: {exc}: printed as data_base64 "
+                                      "(and any more like it on this topic)"))
     return "data_base64", base64.b64encode(message.data).decode("ascii")
 
 
@@ -171,60 +224,107 @@ def cat_command(args: argparse.Namespace) -> int:
     from runbot_hw.recording.reader import ScanState, messages, pick
 
     fields = _fields(args.fields)
-    state = ScanState()
+    state = ScanState(limit=max_bytes(args))
     out = sys.stdout
-    try:
-        for m in messages(args.file, set(args.topics) if args.topics else None, args.start,
-                          args.end, state, args.clock):
-            key, data = _decoded(m)
-            if fields is not None and key == "data":
-                data = pick(data, fields)
-            out.write(json.dumps({"topic": m.topic, "sequence": m.sequence,
-                                  "log_time": m.log_ns, "publish_time": m.publish_ns,
-                                  key: data}) + "\n")
-        out.flush()
-    except BrokenPipeError:  # `| head`: the reader has what it wanted
-        sys.stdout = None  # type: ignore[assignment]
-        return 0
+    warned: set[str] = set()
+    for m in messages(args.file, set(args.topics) if args.topics else None, args.start,
+                      args.end, state, args.clock):
+        key, data = _decoded(m, warned)
+        if fields is not None and key == "data":
+            data = pick(data, fields)
+        out.write(json.dumps({"topic": m.topic, "sequence": m.sequence,
+                              "log_time": m.log_ns, "publish_time": m.publish_ns,
+                              key: data}) + "\n")
+    out.flush()  # a closed pipe (`| head`) raises here or above; main ends quietly
     return _problem(args.file, state.problem)
+
+
+class CsvRows:
+    """CSV rows written as they come, so memory does not grow with the log.
+
+    Columns are in the order they first appear. The file starts with the first row's
+    columns as its header; when a later row brings a new column (it goes last), the file is
+    written again at the end with the whole header and the earlier rows padded. A runbot
+    topic's columns never change, so that second pass is for other tools' logs."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._file: TextIO = path.open("x", newline="", encoding="utf-8")
+        self._writer = csv.writer(self._file)
+        self.columns: dict[str, int] = {}
+        self._header = 0
+        self.rows = 0
+
+    def add(self, row: dict[str, Any]) -> None:
+        for key in row:
+            self.columns.setdefault(key, len(self.columns))
+        if self.rows == 0:
+            self._header = len(self.columns)
+            self._writer.writerow(list(self.columns))
+        values: list[Any] = [""] * len(self.columns)
+        for key, value in row.items():
+            values[self.columns[key]] = value
+        self._writer.writerow(values)
+        self.rows += 1
+
+    def finish(self) -> Path:
+        """Close the file; the path of the finished CSV."""
+        self._file.close()
+        if len(self.columns) == self._header:
+            return self.path
+        whole = self.path.with_name(self.path.name + ".whole")
+        width = len(self.columns)
+        with self.path.open(newline="", encoding="utf-8") as src, \
+                whole.open("x", newline="", encoding="utf-8") as dst:
+            rows, writer = csv.reader(src), csv.writer(dst)
+            next(rows)
+            writer.writerow(list(self.columns))
+            for values in rows:
+                writer.writerow(values + [""] * (width - len(values)))
+        return whole
 
 
 def export_command(args: argparse.Namespace) -> int:
-    from runbot_hw.recording.reader import ScanState, flatten, messages, pick
+    from runbot_hw.output_files import replacing
+    from runbot_hw.recording.reader import ScanState
 
     check_output(args.out, "log export", args.file)
+    state = ScanState(limit=max_bytes(args))
+    with replacing(args.out) as partial:
+        rows = CsvRows(partial)
+        _export_rows(args, state, rows)
+        if not rows.rows:
+            raise ConfigError(f"{args.file}: no messages on {args.topic} in that time range")
+        rows.finish().replace(partial)
+    print(printable(f"{rows.rows} rows × {len(rows.columns)} columns: {args.out}"))
+    return _problem(args.file, state.problem)
+
+
+def _export_rows(args: argparse.Namespace, state: Any, rows: CsvRows) -> None:
+    from runbot_hw.recording.reader import flatten, json_message, messages, pick
+
     fields = _fields(args.fields)
-    state = ScanState()
-    rows: list[dict[str, Any]] = []
-    columns: dict[str, None] = {}
     first = None
     for m in messages(args.file, {args.topic}, args.start, args.end, state, args.clock):
         try:
-            data = json.loads(m.data)
-        except ValueError:
-            raise ConfigError(f"{args.file}: {args.topic} is not JSON ({m.encoding}); "
-                              "`runbot log cat` prints it as base64") from None
+            data = json_message(m.data)
+        except ValueError as exc:
+            raise ConfigError(f"{args.file}: {args.topic} message at log time {m.log_ns} is "
+                              f"not JSON ({m.encoding}: {exc}); `runbot log cat` prints it "
+                              "as base64") from None
         t = m.publish_ns if args.clock == "publish" else m.log_ns
         first = t if first is None else first
-        row = {"log_time_ns": m.log_ns, "publish_time_ns": m.publish_ns, "t_s": (t - first) / 1e9,
-               **(pick(data, fields) if fields is not None else flatten(data))}
-        columns.update(dict.fromkeys(row))
-        rows.append(row)
-    if not rows:
-        raise ConfigError(f"{args.file}: no messages on {args.topic} in that time range")
-    with args.out.open("w", newline="", encoding="utf-8") as f:
-        writer = csv.DictWriter(f, fieldnames=list(columns), restval="")
-        writer.writeheader()
-        writer.writerows(rows)
-    print(f"{len(rows)} rows × {len(columns)} columns: {args.out}")
-    return _problem(args.file, state.problem)
+        rows.add({"log_time_ns": m.log_ns, "publish_time_ns": m.publish_ns,
+                  "t_s": (t - first) / 1e9,
+                  **(pick(data, fields) if fields is not None else flatten(data))})
 
 
 def merge_command(args: argparse.Namespace) -> int:
     from runbot_hw.recording.reader import merge
 
-    result = merge(args.parts, args.out)
-    print(f"{result.messages} messages from {len(args.parts)} part(s) into {args.out}")
+    result = merge(args.parts, args.out, force=args.force, limit=max_bytes(args))
+    print(printable(f"{result.messages} messages from {len(args.parts)} part(s) into "
+                    f"{args.out}"))
     return 0
 
 
@@ -232,12 +332,19 @@ def recover_command(args: argparse.Namespace) -> int:
     from runbot_hw.recording.reader import recover
 
     out = args.out or args.file.with_suffix(".recovered.mcap")
-    result = recover(args.file, out)
-    print(f"{result.messages} messages recovered into {out}")
-    if result.status == "unfinished":
-        log.warning(f"{args.file}: {result.problem}: the last, unfinished chunk is lost")
-    elif result.status == "damaged":
-        log.error(f"{args.file}: {result.problem}; {result.chunks_skipped} chunk(s) skipped, "
-                  "their messages are lost")
-        return EXIT_BOARD
-    return 0
+    result = recover(args.file, out, max_bytes(args))
+    print(printable(f"{result.messages} messages recovered into {out}"))
+    for loss in result.losses:
+        log.warning(printable(f"{args.file}: not read: {loss}"))
+    if not result.losses:
+        if result.status != "complete":
+            log.warning(printable(f"{args.file}: {result.problem}; nothing in the file was "
+                                  "lost"))
+        return 0
+    what = f"{len(result.losses)} part(s) of the file could not be read (listed above)"
+    if args.allow_loss:
+        log.warning(printable(f"{args.file}: {what}; accepted (--allow-loss)"))
+        return 0
+    log.error(printable(f"{args.file}: {what}, their messages are lost; --allow-loss "
+                        "accepts that"))
+    return EXIT_FAULT

@@ -7,8 +7,10 @@ from pathlib import Path
 from typing import Any
 
 from runbot_hw.cli.common import add_out, check_output, integer, log, number, positive, seed
+from runbot_hw.cli.log import add_max_chunk, max_bytes
 from runbot_hw.controller.stages.internal_model import delays_problem
 from runbot_hw.errors import ConfigError
+from runbot_hw.terminal import printable
 
 
 def register(sub: Any) -> None:
@@ -59,6 +61,7 @@ def register(sub: Any) -> None:
                        "(what value climbs depends on the sensor chain: docs/experiments.md)")
     train.add_argument("--name", help="model name (default: the output file's stem)")
     train.add_argument("--plot", type=Path, metavar="PNG", help="plot the learning curve")
+    add_max_chunk(train)
     train.set_defaults(func=train_command)
 
 
@@ -87,9 +90,14 @@ def train_command(args: argparse.Namespace) -> int:
     delays = (args.delays or TDNN_DELAYS) if args.arch == "tdnn" else ()
     check_output(args.out, "train-im --out", *args.logs, args.slope_log)
     check_output(args.plot, "train-im --plot", *args.logs, args.slope_log, args.out)
-    data = load_dataset(args.logs, skip_s=args.skip)
-    slope = load_dataset([args.slope_log], skip_s=args.skip) if args.slope_log else None
-    log.info(f"{len(data.y)} patterns from {len(args.logs)} log(s)")
+    limit = max_bytes(args)
+    data = load_dataset(args.logs, skip_s=args.skip, limit=limit)
+    slope = load_dataset([args.slope_log], skip_s=args.skip, limit=limit) \
+        if args.slope_log else None
+    if slope is not None and slope.rate_hz != data.rate_hz:
+        raise ConfigError(f"{args.slope_log}: recorded at {slope.rate_hz:g} Hz, the training "
+                          f"logs at {data.rate_hz:g} Hz; pass a slope log of their rate")
+    log.info(f"{len(data.y)} patterns from {len(args.logs)} log(s) at {data.rate_hz:g} Hz")
     bar = Progress("train-im")
 
     def progress(restart: int, epoch: int, epochs: int, mse: float) -> None:
@@ -109,16 +117,18 @@ def train_command(args: argparse.Namespace) -> int:
                f"Forward internal model trained by runbot train-im ({args.method}, "
                f"{args.inputs}, {args.arch}{' ' + ','.join(map(str, delays)) if delays else ''})")
     print(f"train MSE {result.train_mse:.5f}, held-out MSE {result.test_mse:.5f} "
-          f"({result.seconds:.1f} s); weights: {args.out}")
+          f"({result.seconds:.1f} s); weights: {printable(args.out)}")
     if slope is not None:
         # no verdict: what climbed depends on the sensor chain (docs/experiments.md: ≥ 0.15
         # on the simulator before 2026-12-17; on the fitted one the shipped IM climbs at 0.002)
-        print(f"slope error over the last fifth of {args.slope_log}: {error:+.3f} "
+        print(f"slope error over the last fifth of {printable(args.slope_log)}: {error:+.3f} "
               "(the mean a_AS − a_IM that eq. (2) leans on there)")
     if args.plot:
         from runbot_hw.offline.plots import plot_curves
+        from runbot_hw.output_files import replacing
 
-        plot_curves({args.inputs: result.curve}, args.plot, f"train-im {name}",
-                    {args.inputs: result.test_curve} if result.test_curve else None)
-        print(f"learning curve: {args.plot}")
+        with replacing(args.plot) as partial:
+            plot_curves({args.inputs: result.curve}, partial, printable(f"train-im {name}"),
+                        {args.inputs: result.test_curve} if result.test_curve else None)
+        print(f"learning curve: {printable(args.plot)}")
     return 0

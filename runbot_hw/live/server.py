@@ -15,11 +15,14 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
+import re
 import signal
 import socket
 import struct
 import sys
 import threading
+import time
 from typing import Any
 
 from runbot_hw.recording.schemas import TOPIC_SCHEMAS
@@ -50,6 +53,40 @@ class _Counters(logging.Handler):
             self.overflows += 1
 
 
+REPEAT_WINDOW_S = 10.0
+"""A message the SDK logs again and again (one per channel a client names) is printed once per
+this many seconds, with the count of those not printed."""
+
+
+class _Repeats(logging.Filter):
+    """Lets the first of each kind of message through (its numbers do not count: a client
+    port, a channel id) and counts the rest for REPEAT_WINDOW_S: a client that subscribes to
+    thousands of channels makes one line on the daemon's stderr, not thousands."""
+
+    def __init__(self, clock: Any = time.monotonic) -> None:
+        super().__init__()
+        self.clock = clock
+        self.kinds: dict[str, tuple[float, int]] = {}
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        kind = re.sub(r"\d+", "N", text)
+        now = self.clock()
+        since, hidden = self.kinds.get(kind, (-math.inf, 0))
+        if now - since < REPEAT_WINDOW_S:
+            self.kinds[kind] = (since, hidden + 1)
+            return False
+        self.kinds[kind] = (now, 0)
+        if hidden:
+            record.msg, record.args = f"{text} (and {hidden} more like it before)", None
+        return True
+
+    def leftover(self) -> list[str]:
+        """What was counted and not printed yet, one line per kind."""
+        return [f"{hidden} more like: {kind}" for kind, (_, hidden) in self.kinds.items()
+                if hidden]
+
+
 def _listener(changed: threading.Event) -> Any:
     from foxglove.websocket import ServerListener
 
@@ -76,31 +113,40 @@ def _send(sock: socket.socket, message: dict[str, Any]) -> None:
         sock.send(json.dumps(message).encode(), socket.MSG_DONTWAIT)
 
 
+def _start(host: str, port: int, name: str, changed: threading.Event) -> tuple[Any, ...]:
+    """The SDK's server with one channel per topic, its listener, and the context they share
+    (held by the caller: a context that is collected takes the channels with it)."""
+    import foxglove
+
+    foxglove.set_log_level("INFO")
+    context = foxglove.Context()
+    clients = _listener(changed)
+    channels = [
+        foxglove.Channel(topic, message_encoding="json", context=context,
+                         schema=foxglove.Schema(name=TOPIC_SCHEMAS[topic]["title"],
+                                                encoding="jsonschema",
+                                                data=json.dumps(TOPIC_SCHEMAS[topic])
+                                                .encode()))
+        for topic in TOPICS]
+    server = foxglove.start_server(name=name, host=host, port=port, context=context,
+                                   server_listener=clients, message_backlog_size=BACKLOG)
+    return server, clients, channels, context
+
+
 def serve(sock: socket.socket, host: str, port: int, name: str) -> int:
     """Serve until the daemon closes its end of ``sock``."""
     printed = logging.StreamHandler()
     printed.setLevel(logging.WARNING)
     printed.setFormatter(logging.Formatter("runbot live view: %(message)s"))
+    repeats = _Repeats()
+    printed.addFilter(repeats)
     logging.getLogger().addHandler(printed)
     counters = _Counters()
     logging.getLogger(OVERFLOW_LOGGER).addHandler(counters)
     logging.getLogger("foxglove").setLevel(logging.INFO)
+    changed = threading.Event()
     try:
-        import foxglove
-
-        foxglove.set_log_level("INFO")
-        context = foxglove.Context()
-        changed = threading.Event()
-        clients = _listener(changed)
-        channels = [
-            foxglove.Channel(topic, message_encoding="json", context=context,
-                             schema=foxglove.Schema(name=TOPIC_SCHEMAS[topic]["title"],
-                                                    encoding="jsonschema",
-                                                    data=json.dumps(TOPIC_SCHEMAS[topic])
-                                                    .encode()))
-            for topic in TOPICS]
-        server = foxglove.start_server(name=name, host=host, port=port, context=context,
-                                       server_listener=clients, message_backlog_size=BACKLOG)
+        server, clients, channels, _context = _start(host, port, name, changed)
     except Exception as exc:  # ImportError, or the SDK's own error for a taken address
         _send(sock, {"error": str(exc) or type(exc).__name__})
         return 1
@@ -118,6 +164,22 @@ def serve(sock: socket.socket, host: str, port: int, name: str) -> int:
     reporter = threading.Thread(target=report, name="live-status", daemon=True)
     reporter.start()
     try:
+        _forward(sock, channels, counters)
+    finally:
+        done.set()
+        changed.set()
+        reporter.join(1)
+        server.stop()
+        for channel in channels:
+            channel.close()
+        for line in repeats.leftover():
+            print(f"runbot live view: {line}", file=sys.stderr)
+    return 0
+
+
+def _forward(sock: socket.socket, channels: list[Any], counters: _Counters) -> None:
+    """Publish each packet from the daemon on its channel, until the daemon closes."""
+    try:
         while packet := sock.recv(MAX_PACKET):
             try:
                 index, log_ns = HEADER.unpack_from(packet)
@@ -127,14 +189,6 @@ def serve(sock: socket.socket, host: str, port: int, name: str) -> int:
                 counters.errors += 1
     except OSError:
         pass
-    finally:
-        done.set()
-        changed.set()
-        reporter.join(1)
-        server.stop()
-        for channel in channels:
-            channel.close()
-    return 0
 
 
 def main(argv: list[str]) -> int:

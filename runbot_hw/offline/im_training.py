@@ -31,7 +31,7 @@ from runbot_hw.controller.stages.internal_model import (
     split_input,
 )
 from runbot_hw.errors import ConfigError, LogError
-from runbot_hw.recording.reader import read_log
+from runbot_hw.recording.reader import MAX_RECORD_BYTES, logged_rate_hz, read_log
 from runbot_hw.recording.schemas import TICK_TOPIC, TRUTH_TOPIC, tick_struct
 
 INPUT_SETS: dict[str, tuple[str, ...]] = {
@@ -48,6 +48,8 @@ class Dataset:
     y: np.ndarray
     groups: np.ndarray
     names: tuple[str, ...] = ALL_INPUTS
+    rate_hz: float = 250.0
+    """The tick rate of the logs the patterns come from."""
 
     def columns(self, names: Sequence[str]) -> np.ndarray:
         """The named inputs; ``name@D`` is the input D patterns earlier in the same log, the
@@ -85,34 +87,52 @@ def _row(tick: _TrainTick) -> list[float]:
     return row
 
 
-def load_dataset(logs: Sequence[Path], skip_s: float = 2.0, rate_hz: float = 250.0) -> Dataset:
-    """Patterns from level-floor logs with the UBC held at its zero position (N_UBC = 1)."""
+def load_dataset(logs: Sequence[Path], skip_s: float = 2.0,
+                 limit: int = MAX_RECORD_BYTES) -> Dataset:
+    """Patterns from level-floor logs with the UBC held at its zero position (N_UBC = 1).
+
+    The tick rate is each log's own (its metadata); logs of different rates are refused,
+    since a pattern's target is the next tick and ``skip_s`` counts ticks at that rate."""
     xs, ys, groups = [], [], []
+    rate: tuple[float, Path] | None = None
     for i, path in enumerate(logs):
-        log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC}, {TICK_TOPIC: _decode_tick}, strict=True)
-        ticks: list[_TrainTick] = log.topic(TICK_TOPIC)  # type: ignore[assignment]
-        if len(ticks) < 10:
-            raise LogError(f"{path}: only {len(ticks)} tick messages; nothing to train on")
-        moving = next((t.tick for t in ticks if t.n_ubc != N_ZERO), None)
-        if moving is not None:
-            raise ConfigError(
-                f"{path}: the UBC moved (N_UBC != 1 from tick {moving}); the model is trained "
-                "on walks with the UBC fixed at its zero position (w = 0)"
-            )
-        truth = log.topic(TRUTH_TOPIC)
-        end = len(ticks)
-        fallen = next((j for j, t in enumerate(truth) if t.get("fallen")), None)
-        if fallen is not None:
-            end = min(end, fallen)
-        start = round(skip_s * rate_hz)
-        rows = [_row(t) for t in ticks[start:end - 1]]
-        target = [float(t.a_as) for t in ticks[start + 1:end]]  # type: ignore[arg-type]
+        log = read_log(path, {TICK_TOPIC, TRUTH_TOPIC}, {TICK_TOPIC: _decode_tick}, strict=True,
+                       limit=limit)
+        here = logged_rate_hz(log.metadata, path)
+        if rate is not None and here != rate[0]:
+            raise ConfigError(f"{path}: recorded at {here:g} Hz, {rate[1]} at {rate[0]:g} Hz; "
+                              "train on logs of one rate")
+        rate = rate or (here, path)
+        rows, target = _patterns(path, log, round(skip_s * here))
         if not rows:
             raise LogError(f"{path}: nothing left after dropping the first {skip_s} s")
         xs.append(np.array(rows))
         ys.append(np.array(target))
         groups.append(np.full(len(rows), i))
-    return Dataset(np.vstack(xs), np.concatenate(ys), np.concatenate(groups))
+    assert rate is not None, "no logs"
+    return Dataset(np.vstack(xs), np.concatenate(ys), np.concatenate(groups),
+                   rate_hz=rate[0])
+
+
+def _patterns(path: Path, log: Any, start: int) -> tuple[list[list[float]], list[float]]:
+    """One log's inputs and next-tick targets from tick ``start`` up to a fall."""
+    ticks: list[_TrainTick] = log.topic(TICK_TOPIC)
+    if len(ticks) < 10:
+        raise LogError(f"{path}: only {len(ticks)} tick messages; nothing to train on")
+    moving = next((t.tick for t in ticks if t.n_ubc != N_ZERO), None)
+    if moving is not None:
+        raise ConfigError(
+            f"{path}: the UBC moved (N_UBC != 1 from tick {moving}); the model is trained "
+            "on walks with the UBC fixed at its zero position (w = 0)"
+        )
+    end = len(ticks)
+    fallen = next((j for j, t in enumerate(log.topic(TRUTH_TOPIC))
+                   if isinstance(t, dict) and t.get("fallen")), None)
+    if fallen is not None:
+        end = min(end, fallen)
+    rows = [_row(t) for t in ticks[start:end - 1]]
+    target = [float(t.a_as) for t in ticks[start + 1:end]]  # type: ignore[arg-type]
+    return rows, target
 
 
 @dataclass

@@ -4,15 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
 
 from firmware_io.robot import UBC_RANGE_DEG
 from runbot_hw.controller.stages.body_controller import N_ZERO, ubc_angle_deg
 from runbot_hw.errors import RunbotError
 from runbot_hw.provenance import png_metadata
-
-if TYPE_CHECKING:
-    from runbot_hw.offline.replay import ReplayResult
 
 
 class TrialSeries(Protocol):
@@ -25,6 +22,18 @@ class TrialSeries(Protocol):
     a_im: list[float]
     ubc_deg: list[float]
     section: list[str]
+
+
+class ReplaySeries(Protocol):
+    """What :func:`plot_replay` draws of a replay: records with ``a_as``, ``a_im`` and
+    ``n_ubc``, and the track section of each (a :class:`~runbot_hw.offline.replay.ReplayResult`,
+    or the window a streaming replay kept)."""
+
+    @property
+    def records(self) -> Sequence[Any]: ...
+
+    @property
+    def sections(self) -> Sequence[str]: ...
 
 
 def pyplot():  # type: ignore[no-untyped-def]
@@ -75,7 +84,7 @@ def _mark_ubc_zero(ax, value: float, label: str) -> None:  # type: ignore[no-unt
     ax.axhline(value, color="black", lw=0.6, ls=":", label=label)
 
 
-def _mark_sections(axes, t: list[float], sections: list[str]) -> None:  # type: ignore[no-untyped-def]
+def _mark_sections(axes, t: list[float], sections: Sequence[str]) -> None:  # type: ignore[no-untyped-def]
     """A dashed line on every axis where the track section changes, each labelled with the
     section entered, above the top axes (so no label sits on the data)."""
     top = axes[0]
@@ -125,17 +134,18 @@ def plot_curves(curves: dict[str, list[float]], path: Path, title: str,
     return _save(fig, path, title)
 
 
-def plot_replay(result: ReplayResult, path: Path, rate_hz: float, title: str,
+def plot_replay(result: ReplaySeries, path: Path, rate_hz: float, title: str,
                 logged: Sequence[Any] | None = None, window: tuple[int, int] | None = None,
-                ) -> Path:
+                first_tick: int = 0) -> Path:
     """Fig. 9: a_AS and a_IM, their difference, N_UBC over time, track sections marked.
 
     With ``logged`` (the log's own ticks, when a setting changed) the logged a_IM, error and
-    N_UBC are drawn dashed under the replayed ones; ``window`` is the tick range shown."""
+    N_UBC are drawn dashed under the replayed ones; ``window`` is the tick range shown, of
+    records whose first is tick ``first_tick``."""
     plt = pyplot()
     lo, hi = window or (0, len(result.records))
     recs = result.records[lo:hi]
-    t = [(lo + i) / rate_hz for i in range(len(recs))]
+    t = [(first_tick + lo + i) / rate_hz for i in range(len(recs))]
     fig, axes = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
     axes[0].plot(t, [r.a_as for r in recs], lw=0.6, label="a_AS")
     axes[0].plot(t, [r.a_im for r in recs], lw=0.6, label="a_IM" + (" (replayed)" if logged

@@ -332,7 +332,7 @@ def _metadata_value(record: Metadata, path: Path) -> Any:
         return dict(record.metadata)
 
 
-def _linear_messages(path: Path, topics: set[str] | None = None,
+def linear_messages(path: Path, topics: set[str] | None = None,
                      metadata: dict[str, Any] | None = None,
                      state: ScanState | None = None,
                      encodings: dict[str, str] | None = None) -> Iterator[tuple[str, bytes]]:
@@ -380,7 +380,7 @@ def read_log(path: Path, topics: set[str] | None = None,
     out = LogContents()
     state = ScanState(limit=limit)
     encodings: dict[str, str] = {}
-    for topic, data in _linear_messages(path, topics, out.metadata, state, encodings):
+    for topic, data in linear_messages(path, topics, out.metadata, state, encodings):
         decode = decoding.get(topic) or (default if encodings.get(topic) == "json" else bytes)
         try:
             out.messages.setdefault(topic, []).append(decode(data))
@@ -445,7 +445,7 @@ def _send_messages(path: Path, topics: list[str], conn: Any, batch: int, theirs:
         state = ScanState(limit=limit)
         # File order, chunk by chunk: the seeking reader's iter_messages decompresses every
         # chunk before it yields the first message, which would leave nothing to overlap.
-        for item in _linear_messages(path, set(topics), state=state):
+        for item in linear_messages(path, set(topics), state=state):
             items.append(item)
             if len(items) >= batch:
                 conn.send(items)
@@ -770,6 +770,24 @@ def start_metadata(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
         if isinstance(r, Metadata):
             out[r.name] = _metadata_value(r, path)
     return out
+
+
+def log_metadata(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
+    """A log's metadata without reading its messages: from the summary of a finished log,
+    else the records before its first message."""
+    summary = read_summary(path, limit)
+    return summary[0] if summary is not None else start_metadata(path, limit)
+
+
+def logged_rate_hz(metadata: dict[str, Any], source: Path | str) -> float:
+    """The control rate a runbot log was recorded at (its ``config`` record's ``rate_hz``);
+    a :class:`LogError` naming the log when it has none that makes sense."""
+    config = metadata.get("config")
+    rate = config.get("rate_hz") if isinstance(config, dict) else None
+    if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 < rate <= 1e6:
+        raise LogError(f"{source}: no tick rate in its metadata (config.rate_hz is "
+                       f"{rate!r}); not a runbot log, or one too old to train or replay on")
+    return float(rate)
 
 
 def run_identity(metadata: dict[str, Any]) -> str:
