@@ -51,7 +51,8 @@ def register(sub: Any) -> None:
                                 "columns are log_time_ns, publish_time_ns and t_s (seconds "
                                 "after the first exported message, of --clock). Streams: "
                                 "memory does not grow with the log; the CSV appears whole "
-                                "or not at all.")
+                                "or not at all (none for an unfinished or damaged log: "
+                                "recover it first).")
     export.add_argument("file", type=Path, help="the MCAP file")
     export.add_argument("-o", "--out", "--csv", dest="out", type=Path, required=True,
                         metavar="CSV", help="the CSV file to write")
@@ -286,18 +287,19 @@ class CsvRows:
 
 def export_command(args: argparse.Namespace) -> int:
     from runbot_hw.output_files import replacing
-    from runbot_hw.recording.reader import ScanState
+    from runbot_hw.recording.reader import ScanState, require_complete
 
     check_output(args.out, "log export", args.file)
     state = ScanState(limit=max_bytes(args))
     with replacing(args.out) as partial:
         rows = CsvRows(partial)
         _export_rows(args, state, rows)
+        require_complete(state, args.file)  # else no CSV: a part of a run passing for all
         if not rows.rows:
             raise ConfigError(f"{args.file}: no messages on {args.topic} in that time range")
         rows.finish().replace(partial)
     print(printable(f"{rows.rows} rows × {len(rows.columns)} columns: {args.out}"))
-    return _problem(args.file, state.problem)
+    return 0
 
 
 def _export_rows(args: argparse.Namespace, state: Any, rows: CsvRows) -> None:
@@ -341,7 +343,8 @@ def recover_command(args: argparse.Namespace) -> int:
             log.warning(printable(f"{args.file}: {result.problem}; nothing in the file was "
                                   "lost"))
         return 0
-    what = f"{len(result.losses)} part(s) of the file could not be read (listed above)"
+    what = (f"{result.status}: {len(result.losses)} part(s) of the file could not be read "
+            "(listed above)")
     if args.allow_loss:
         log.warning(printable(f"{args.file}: {what}; accepted (--allow-loss)"))
         return 0

@@ -303,19 +303,7 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
     if problem:
         raise ConfigError(f"--delays: {problem}")
     names = delayed_inputs(INPUT_SETS[inputs], tuple(delays))
-    x, y = data.columns(names), data.y
-    groups = np.unique(data.groups)
-    if len(groups) > 1:
-        n_test = max(1, round(holdout * len(groups)))
-        test = np.isin(data.groups, groups[-n_test:])
-    else:
-        test = np.arange(len(y)) >= round((1 - holdout) * len(y))
-    xtr, ytr, xte, yte = x[~test], y[~test], x[test], y[test]
-    x_all, y_all = xtr, ytr
-    rng0 = np.random.default_rng(seed)
-    if max_patterns and len(ytr) > max_patterns:
-        keep = rng0.choice(len(ytr), max_patterns, replace=False)
-        xtr, ytr = xtr[keep], ytr[keep]
+    (x_all, y_all), (xtr, ytr), (xte, yte) = _split(data, names, holdout, max_patterns, seed)
     best: TrainResult | None = None
     for r in range(restarts):
         rng = np.random.default_rng([seed, r])
@@ -338,10 +326,7 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
         else:
             curve = train_incremental(net, xtr, ytr, epochs, rng, rate=rate, progress=report,
                                       after_epoch=after)
-        shift = None
-        if center_bias:
-            shift = float(np.mean(y_all - net.forward(x_all)[2]))
-            net.w2[-1] += shift / net.steepness_output
+        shift = _center(net, x_all, y_all) if center_bias else None
         result = TrainResult(net, names, net.mse(xtr, ytr), net.mse(xte, yte), curve,
                              test_curve, seed=r, seconds=time.perf_counter() - t0,
                              bias_shift=shift)
@@ -349,6 +334,35 @@ def train(data: Dataset, *, inputs: str = "both", method: str = "batch", epochs:
             best = result
     assert best is not None
     return best
+
+
+def _center(net: Network, x: np.ndarray, y: np.ndarray) -> float:
+    """Shift the output bias so the mean residual on ``x`` is zero; the shift."""
+    shift = float(np.mean(y - net.forward(x)[2]))
+    net.w2[-1] += shift / net.steepness_output
+    return shift
+
+
+Patterns = tuple[np.ndarray, np.ndarray]
+
+
+def _split(data: Dataset, names: Sequence[str], holdout: float, max_patterns: int | None,
+           seed: int) -> tuple[Patterns, Patterns, Patterns]:
+    """All training patterns, those trained on (a random ``max_patterns`` of them) and the
+    held-out ones: the last ``holdout`` share of the logs, or of one log's patterns."""
+    x, y = data.columns(names), data.y
+    groups = np.unique(data.groups)
+    if len(groups) > 1:
+        n_test = max(1, round(holdout * len(groups)))
+        test = np.isin(data.groups, groups[-n_test:])
+    else:
+        test = np.arange(len(y)) >= round((1 - holdout) * len(y))
+    xtr, ytr = x[~test], y[~test]
+    every = (xtr, ytr)
+    if max_patterns and len(ytr) > max_patterns:
+        keep = np.random.default_rng(seed).choice(len(ytr), max_patterns, replace=False)
+        xtr, ytr = xtr[keep], ytr[keep]
+    return every, (xtr, ytr), (x[test], y[test])
 
 
 def slope_error(result: TrainResult, data: Dataset) -> float:

@@ -159,13 +159,22 @@ def _records(path: Path, state: ScanState, skip_bad_chunks: bool = False) -> Ite
     length is intact."""
     size = check_mcap(path)
     with _open_log(path) as stream:
-        stream.seek(len(MAGIC))
-        opcode = stream.read(1)
-        stream.seek(0)
-        if opcode and opcode[0] != Opcode.HEADER:
-            state.fail(DAMAGED, "not an MCAP log: no Header record after the magic")
+        if not _header_follows(stream):
+            state.fail(DAMAGED, NO_HEADER)
             return
         yield from _scan(stream, size, state, skip_bad_chunks)
+
+
+NO_HEADER = "not an MCAP log: no Header record after the magic"
+
+
+def _header_follows(stream: BinaryIO) -> bool:
+    """False when the magic is followed by something other than a Header record (or the
+    start of one: a file cut short there is unfinished, not foreign)."""
+    stream.seek(len(MAGIC))
+    opcode = stream.read(1)
+    stream.seek(0)
+    return not opcode or opcode[0] == Opcode.HEADER
 
 
 def _scan(stream: BinaryIO, size: int, state: ScanState,
@@ -228,7 +237,7 @@ def _scan_failed(exc: Exception, stream: BinaryIO, start: int, size: int,
                                    f"last {size - at} bytes cannot be read (a writer that was "
                                    "killed, or a truncated copy)")
     elif start == 0:
-        state.fail(DAMAGED, "not an MCAP log: no Header record after the magic")
+        state.lose(DAMAGED, at, f"{NO_HEADER} that can be read ({_reason(exc)})")
     elif isinstance(exc, RecordLengthLimitExceeded):
         state.lose(DAMAGED, at, f"a record of {length} bytes, more than the limit of "
                                 f"{mib(state.limit)} (--max-chunk-mb raises it); the "
@@ -523,6 +532,9 @@ def recover(path: Path, out: Path, limit: int = MAX_RECORD_BYTES) -> Recovered:
     check_mcap(path)
     if same_file(path, out):
         raise LogError(f"{out}: is the input log; pass another output")
+    with _open_log(path) as stream:
+        if not _header_follows(stream):
+            raise LogError(f"{path}: {NO_HEADER}; nothing to recover")
     state = ScanState(limit=limit)
     count = _copy([path], out, "runbot_hw log recover", [state], skip_bad_chunks=True)
     return Recovered(count, state.status, state.problem, out, state.chunks_skipped,

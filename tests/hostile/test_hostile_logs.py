@@ -38,20 +38,25 @@ def fresh_log(tmp_path_factory) -> Path:
     return path
 
 
-def chunk_boundaries(path: Path) -> list[int]:
+def chunk_boundaries(path: Path) -> tuple[list[int], set[int], dict[int, int]]:
+    """Cuts at, just inside and in the middle of every chunk; those of them that fall
+    between two records (a cut there loses nothing that was written); and for the others,
+    where the chunk they cut starts."""
     with path.open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and len(summary.chunk_indexes) >= 2
-    cuts = set()
+    cuts, between, inside = set(), set(), {}
     for c in summary.chunk_indexes:
         start, end = c.chunk_start_offset, c.chunk_start_offset + c.chunk_length
         cuts.update({start, start + 1, (start + end) // 2, end - 1, end})
-    return sorted(cuts)
+        between.update({start, end})
+        inside.update(dict.fromkeys((start + 1, (start + end) // 2, end - 1), start))
+    return sorted(cuts), between, inside
 
 
 def test_truncation_at_every_chunk_boundary(tmp_path, capsys):
     data = GOLDEN.read_bytes()
-    cuts = chunk_boundaries(GOLDEN)
+    cuts, between, inside = chunk_boundaries(GOLDEN)
     assert len(cuts) >= 10
     full = len(read_log(GOLDEN).topic(TICK_TOPIC))
     for cut in [*cuts, len(data) - 1, len(data) - 20, 9, 8]:
@@ -68,7 +73,13 @@ def test_truncation_at_every_chunk_boundary(tmp_path, capsys):
         assert code == 3 and "unfinished" in one_error_line(err)
         out = tmp_path / f"fixed-{cut}.mcap"
         code, err = run_cli(capsys, "log", "recover", str(bad), "-o", str(out))
-        assert code == 0 and "unfinished" in err
+        if cut in between or cut == 8:  # nothing written was lost: the footer is missing
+            assert code == 0 and "unfinished" in err and "nothing in the file was lost" in err
+        else:  # the record the file ends in is lost, and recover says where
+            assert code == 1 and "--allow-loss" in one_error_line(err), (cut, err)
+            assert f"not read: byte {inside.get(cut, 8 if cut == 9 else '')}" in err
+            again = run_cli(capsys, "log", "recover", str(bad), "-o", str(out), "--allow-loss")
+            assert again[0] == 0
         fixed = read_log(out)
         assert fixed.complete and len(fixed.topic(TICK_TOPIC)) == len(log.topic(TICK_TOPIC))
 
@@ -92,8 +103,13 @@ def test_any_flipped_byte_of_a_fresh_log_is_reported_as_damage(fresh_log, tmp_pa
         replay(bad)
     info = describe(bad)
     assert info["problem"]
+    if at == 8:  # the Header's opcode: no longer an MCAP log at all
+        with pytest.raises(LogError, match="no Header record"):
+            recover(bad, tmp_path / "fixed.mcap")
+        return
     result = recover(bad, tmp_path / "fixed.mcap")
     assert read_log(result.out).complete
+    assert result.losses or result.status != "complete"
 
 
 def test_replay_check_on_a_damaged_log_says_so_and_exits_3(fresh_log, tmp_path, capsys):
@@ -107,7 +123,7 @@ def test_replay_check_on_a_damaged_log_says_so_and_exits_3(fresh_log, tmp_path, 
     assert code == 3 and "damaged" in one_error_line(err)
     assert not (tmp_path / "im.yaml").exists()
     code, err = run_cli(capsys, "log", "recover", str(bad), "-o", str(tmp_path / "r.mcap"))
-    assert code == 3 and "chunk(s) skipped" in err
+    assert code == 1 and "not read: byte" in err and "the chunk there" in err
     recovered = read_log(tmp_path / "r.mcap")
     assert recovered.complete and 0 < len(recovered.topic(TICK_TOPIC)) < 250
 
@@ -127,8 +143,10 @@ def test_files_that_are_not_logs(tmp_path, capsys, content, message):
                  ["log", "recover", str(bad), "-o", str(tmp_path / "o.mcap")],
                  ["train-im", str(bad), "--out", str(tmp_path / "im.yaml")]):
         code, err = run_cli(capsys, *argv)
-        if argv[1] == "recover" and message == "unfinished":  # recover's job: exit 0
-            assert code == 0 and "unfinished" in err and read_log(tmp_path / "o.mcap").complete
+        if argv[1] == "recover" and message == "unfinished":  # recover's job
+            lost = len(content) > 8  # the half record after the magic
+            assert code == (1 if lost else 0) and read_log(tmp_path / "o.mcap").complete, err
+            assert ("not read: byte 8" in err) == lost and "unfinished" in err
             continue
         line = one_error_line(err)
         assert code == 3 and str(bad) in line and message in line, (argv, err)
