@@ -21,8 +21,9 @@ class NestedTooDeep(ValueError):
 
 
 def depth_problem(text: bytes | str, limit: int = MAX_DEPTH) -> str | None:
-    """Why ``text`` nests too deeply, naming the byte (of its UTF-8) where it passes ``limit``; None when
-    it does not. Brackets inside strings do not count; ``text`` need not be valid JSON."""
+    """Why ``text`` nests too deeply, naming the byte (of its UTF-8) where it passes
+    ``limit``; None when it does not. Brackets inside strings do not count; ``text`` need not
+    be valid JSON."""
     if isinstance(text, str):
         text = text.encode("utf-8", "surrogatepass")
     if text.count(b"[") + text.count(b"{") <= limit:

@@ -205,8 +205,9 @@ class EventCheck:
         self.expected.append((what, tick, body))
 
     def logged(self, what: str, tick: int, body: bytes) -> None:
-        if self.expected and self.expected[0][:2] == (what, tick):
-            _, _, again = self.expected.pop(0)
+        found = next((i for i, e in enumerate(self.expected) if e[:2] == (what, tick)), None)
+        if found is not None:
+            _, _, again = self.expected.pop(found)
             if again != body:
                 self._differ(tick, f"{what}: {body.decode(errors='replace')[:200]} → "
                                    f"{again.decode(errors='replace')[:200]}")

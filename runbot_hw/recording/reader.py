@@ -293,9 +293,10 @@ def _decompressed(chunk: Chunk, declared: int) -> bytes:
         data = chunk.data
     else:
         raise McapError(f"unknown compression {chunk.compression!r}")
-    if len(data) != declared:
-        more = "more than " if len(data) > declared else ""
-        raise McapError(f"it decompresses to {more}{len(data)} bytes, not the {declared} it "
+    if len(data) > declared:
+        raise McapError(f"it decompresses to more than the {declared} bytes it declares")
+    if len(data) < declared:
+        raise McapError(f"it decompresses to {len(data)} bytes, not the {declared} it "
                         "declares")
     return data
 
