@@ -288,3 +288,53 @@ def test_replay_window_and_overlay(tmp_path, capsys):
     assert plot.stat().st_size > 20_000
     code, err = run_cli(capsys, "replay", str(GOLDEN), "--start", "5")
     assert code == 2 and "past the log's end" in err
+
+
+def test_export_columns_that_appear_late_go_last_and_earlier_rows_are_padded(tmp_path):
+    from runbot_hw.cli.log import CsvRows
+
+    rows = CsvRows(tmp_path / "x.csv")
+    rows.add({"a": 1, "b": 2})
+    rows.add({"b": 3, "c": "x,y\nz"})  # a new column, and a value CSV must quote
+    rows.add({"a": 5})
+    out = rows.finish()
+    with out.open(newline="") as f:
+        assert list(csv.reader(f)) == [["a", "b", "c"], ["1", "2", ""], ["", "3", "x,y\nz"],
+                                       ["5", "", ""]]
+    same = CsvRows(tmp_path / "y.csv")
+    same.add({"a": 1})
+    same.add({"a": 2})
+    assert same.finish() == tmp_path / "y.csv"  # no new column: written once, not twice
+
+
+def long_log(path: Path, pipeline, ticks: int) -> None:
+    from firmware_io.mock import MockBoard
+    from runbot_hw.daemon.assembly import pipeline_metadata
+    from runbot_hw.daemon.control_loop import ControlLoop, LockstepPacer
+
+    metadata = {"config": {"rate_hz": 250}, **pipeline_metadata(pipeline)}
+    with Recorder(path, metadata, block=True) as recorder:
+        ControlLoop(MockBoard(lockstep=True).open(), pipeline, recorder, LockstepPacer(),
+                    max_ticks=ticks).run()
+
+
+def test_export_and_replay_memory_does_not_grow_with_the_log(tmp_path, capsys, pipeline):
+    import tracemalloc
+
+    from runbot_hw.cli import main
+
+    peaks: dict[str, list[int]] = {"export": [], "replay": []}
+    for ticks in (1000, 5000):
+        path = tmp_path / f"{ticks}.mcap"
+        long_log(path, pipeline, ticks)
+        for what, run in (("export", lambda p=path: main(["log", "export", str(p), "-o",
+                                                           str(tmp_path / "t.csv")])),
+                          ("replay", lambda p=path: replay(p, prefetch=False, keep=False)[0])):
+            tracemalloc.start()
+            result = run()
+            peaks[what].append(tracemalloc.get_traced_memory()[1])
+            tracemalloc.stop()
+            assert result == 0 or result.identical
+    capsys.readouterr()
+    for what, (short, five_times) in peaks.items():
+        assert five_times < 1.5 * short, (what, short, five_times)  # held all: ≈ 5×

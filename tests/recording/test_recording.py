@@ -133,3 +133,36 @@ def test_full_disk_drops_with_a_count_and_an_event_and_finishes_the_log(tmp_path
     kinds = {e["kind"]: e for e in log.topic(EVENT_TOPIC)}
     assert kinds["disk_full"]["level"] == 4  # foxglove.Log ERROR
     assert f"{report['disk']} records dropped" in kinds["dropped"]["message"]
+
+
+def test_every_part_of_a_run_carries_one_run_id_and_each_run_its_own(pipeline, tmp_path):
+    parts = []
+    for name in ("a.mcap", "b.mcap"):
+        recorder = Recorder(tmp_path / name, {"config": {"w": 1}}, rotate_bytes=60_000)
+        loop = ControlLoop(MockBoard(lockstep=True).open(), pipeline, recorder,
+                           LockstepPacer(), max_ticks=1000 if name == "a.mcap" else 10)
+        loop.run()
+        recorder.close()
+        parts.append([read_log(p, set()).metadata["run"] for p in recorder.paths])
+    first, second = parts
+    assert len(first) >= 2 and len({r["id"] for r in first}) == 1
+    assert len(first[0]["id"]) == 32 and first[0]["started"].endswith("+00:00")
+    assert second[0]["id"] != first[0]["id"]
+
+
+def test_an_offline_recorder_waits_instead_of_dropping(pipeline, tmp_path):
+    board = MockBoard(lockstep=True).open()
+    state = pipeline.initial_state()
+    records = []
+    for _ in range(400):
+        record, state = pipeline.step(board.read(), state)
+        board.write(record.command)
+        records.append(record)
+    for block in (False, True):
+        path = tmp_path / f"{block}.mcap"
+        with Recorder(path, queue_size=4, block=block) as recorder:
+            for i in range(4000):  # far faster than the writer encodes
+                recorder.tick(i, records[i % 400], {})
+        ticks = read_log(path, {TICK_TOPIC}, {TICK_TOPIC: bytes}).topic(TICK_TOPIC)
+        assert (len(ticks) == 4000) == block and recorder.dropped == (0 if block else
+                                                                      4000 - len(ticks))
