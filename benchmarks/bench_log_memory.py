@@ -4,7 +4,7 @@
 
 Writes a 250 Hz log of each length (the mock board in lockstep through the pipeline and the
 recorder, as `runbot run --board mock://?lockstep=1` would, without the wall-clock pacing),
-then runs each command in a fresh process and reads its peak resident set (``ru_maxrss``) and
+then runs each command in a fresh process and reads its peak resident set (``VmHWM``) and
 that of its largest child (replay's forked reader). The target: the same peak for every
 length (memory independent of the log's length). ``--code DIR`` runs the commands from
 another checkout (e.g. the code before streaming) for a side-by-side column.
@@ -23,13 +23,19 @@ from pathlib import Path
 
 RATE_HZ = 250
 CHILD = """
-import resource, sys
+import re, resource, sys
 sys.path.insert(0, sys.argv[1])
 from runbot_hw.cli import main
 code = main(sys.argv[2:])
-mib = lambda who: resource.getrusage(who).ru_maxrss / 1024
-print("RESULT", code, mib(resource.RUSAGE_SELF), mib(resource.RUSAGE_CHILDREN))
+status = open("/proc/self/status").read()
+own = int(re.search(r"VmHWM:\\s+(\\d+) kB", status).group(1)) / 1024
+child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+print("RESULT", code, own, child)
 """
+"""The command in a fresh interpreter, then its peak resident set: VmHWM, this process's own
+(ru_maxrss would carry the peak of the process that started it across the exec), and the
+largest child's (replay's forked reader; its count includes the pages it shares with the
+parent)."""
 
 
 def write_log(path: Path, minutes: float) -> None:

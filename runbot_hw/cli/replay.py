@@ -163,11 +163,8 @@ def _report(args: argparse.Namespace, result: Any, pipeline: Any, window: _Windo
 def _plot(args: argparse.Namespace, result: Any, pipeline: Any, window: _Window,
           rate: float) -> None:
     from runbot_hw.offline.plots import plot_replay
-    from runbot_hw.output_files import replacing
 
     logged = window.logged if not result.identical else None
-    with replacing(args.plot) as partial:
-        plot_replay(window, partial, rate, printable(f"{args.log.name}, w = {pipeline.w:g}")
-                    + (" (dashed: as logged)" if logged else ""), logged,
-                    first_tick=window.lo)
+    plot_replay(window, args.plot, rate, printable(f"{args.log.name}, w = {pipeline.w:g}")
+                + (" (dashed: as logged)" if logged else ""), logged, first_tick=window.lo)
     print(printable(f"plot: {args.plot}"))

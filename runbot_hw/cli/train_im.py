@@ -125,10 +125,8 @@ def train_command(args: argparse.Namespace) -> int:
               "(the mean a_AS − a_IM that eq. (2) leans on there)")
     if args.plot:
         from runbot_hw.offline.plots import plot_curves
-        from runbot_hw.output_files import replacing
 
-        with replacing(args.plot) as partial:
-            plot_curves({args.inputs: result.curve}, partial, printable(f"train-im {name}"),
-                        {args.inputs: result.test_curve} if result.test_curve else None)
+        plot_curves({args.inputs: result.curve}, args.plot, printable(f"train-im {name}"),
+                    {args.inputs: result.test_curve} if result.test_curve else None)
         print(f"learning curve: {printable(args.plot)}")
     return 0

@@ -9,6 +9,7 @@ from typing import Any, Protocol
 from firmware_io.robot import UBC_RANGE_DEG
 from runbot_hw.controller.stages.body_controller import N_ZERO, ubc_angle_deg
 from runbot_hw.errors import RunbotError
+from runbot_hw.output_files import replacing
 from runbot_hw.provenance import png_metadata
 
 
@@ -106,9 +107,11 @@ def _save(fig, path: Path, title: str) -> Path:  # type: ignore[no-untyped-def]
 
 def save_figure(fig, path: Path, **savefig: Any) -> Path:  # type: ignore[no-untyped-def]
     """Lay out, write (with the provenance as PNG text) and close a figure: every PNG the
-    tools write goes through here."""
+    tools write goes through here. The file is written aside and renamed into place: whole or
+    not at all, and a link at ``path`` is replaced, not followed."""
     fig.tight_layout()
-    fig.savefig(path, dpi=110, metadata=png_metadata(), **savefig)
+    with replacing(path) as partial:
+        fig.savefig(partial, dpi=110, metadata=png_metadata(), **savefig)
     fig.clf()
     pyplot().close(fig)
     return path

@@ -273,9 +273,11 @@ def mcap_with_chunk(path: Path, data: bytes, declared: int, compression: str = "
 
 
 def peak_rss_mib(argv: list[str]) -> tuple[int, float, str]:
-    """``runbot ARGV`` in a fresh process: its exit status, its peak resident memory, stderr."""
-    code = ("import resource, sys\nfrom runbot_hw.cli import main\ncode = main(sys.argv[1:])\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, code)")
+    """``runbot ARGV`` in a fresh process: its exit status, its peak resident memory (VmHWM:
+    ru_maxrss would carry the peak of the test process across the exec), stderr."""
+    code = ("import re, sys\nfrom runbot_hw.cli import main\ncode = main(sys.argv[1:])\n"
+            "hwm = re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1)\n"
+            "print(int(hwm) / 1024, code)")
     done = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
                           timeout=120)
     rss, status = done.stdout.split()[-2:]
@@ -302,7 +304,7 @@ def test_a_zstd_bomb_is_refused_without_decompressing_it(tmp_path, capsys, zstd_
         assert code == 1 and f"not read: byte {at}: the chunk there: it " in err
         status, rss, err = peak_rss_mib(["log", "recover", str(path), "-o",
                                          str(tmp_path / "r.mcap")])
-        assert status == 1 and rss < 400, (rss, err)  # the bomb alone would be 1024 MiB
+        assert status == 1 and rss < 250, (rss, err)  # the bomb alone would be 1024 MiB
     code, err = run_cli(capsys, "log", "info", str(lying), "--max-chunk-mb", "2048")
     assert code == 3 and "decompresses to more than" in err  # a bigger limit: still no lie
 
