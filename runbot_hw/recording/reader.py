@@ -35,7 +35,6 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
-from mcap.reader import SeekingReader
 from mcap.records import (
     Attachment,
     Channel,
@@ -44,7 +43,9 @@ from mcap.records import (
     Header,
     Message,
     Metadata,
+    MetadataIndex,
     Schema,
+    Statistics,
 )
 from mcap.stream_reader import StreamReader
 
@@ -87,8 +88,12 @@ class ScanState:
     status: str = COMPLETE
     problem: str | None = None
     chunks_skipped: int = 0
-    chunks: list[tuple[str, int, int]] = field(default_factory=list)
-    """Each chunk read: (compression, stored bytes, uncompressed bytes)."""
+    chunks: int = 0
+    """Chunks read, and below their compressions and bytes stored and uncompressed (totals:
+    a scan keeps nothing per chunk, so it does not grow with the file)."""
+    compressions: set[str] = field(default_factory=set)
+    chunk_bytes: int = 0
+    uncompressed_bytes: int = 0
     limit: int = MAX_RECORD_BYTES
     """The largest record or decompressed chunk read (:data:`MAX_RECORD_BYTES`)."""
     losses: list[Loss] = field(default_factory=list)
@@ -208,7 +213,10 @@ def _chunk_or_loss(chunk: Chunk, offset: int, state: ScanState,
     except Exception as exc:  # CRC, zstd/lz4, size and record errors alike
         state.lose(DAMAGED, offset, f"the chunk there: {_reason(exc)}", skipped=skip)
         return None
-    state.chunks.append((chunk.compression, len(chunk.data), chunk.uncompressed_size))
+    state.chunks += 1
+    state.compressions.add(chunk.compression)
+    state.chunk_bytes += len(chunk.data)
+    state.uncompressed_bytes += chunk.uncompressed_size
     return inner
 
 
@@ -414,26 +422,71 @@ def require_complete(log: LogContents | ScanState, path: Path) -> None:
 def read_summary(path: Path, limit: int = MAX_RECORD_BYTES
                  ) -> tuple[dict[str, Any], dict[str, int]] | None:
     """A finished log's metadata and message count per topic, from its summary; None when
-    the file is unfinished (or has no statistics)."""
-    check_mcap(path)
+    the file is unfinished (or has no statistics or metadata index). The summary's records
+    are read one at a time and only channels, statistics and metadata indexes kept: its chunk
+    indexes grow with the log, and are not needed here."""
+    size = check_mcap(path)
     try:
         with _open_log(path) as stream:
-            reader = SeekingReader(stream, record_size_limit=limit)
-            summary = reader.get_summary()
-            if summary is None or summary.statistics is None:
+            footer = _footer(stream, size)
+            if footer is None or not footer.summary_start:
                 return None
-            counts: dict[str, int] = {}
-            for channel_id, n in summary.statistics.channel_message_counts.items():
-                topic = summary.channels[channel_id].topic
-                counts[topic] = counts.get(topic, 0) + n
-            if not summary.metadata_indexes:  # metadata may be there, unindexed: scan instead
+            topics, stats, indexes = _summary_records(stream, footer, limit)
+            if stats is None or not indexes:  # metadata may be there, unindexed: scan instead
                 return None
-            records = list(reader.iter_metadata())
+            records = [_metadata_at(stream, index, limit) for index in indexes]
     except (LogError, ConfigError):
         raise
     except Exception:  # no usable summary: the caller scans the file instead
         return None
+    counts: dict[str, int] = {}
+    for channel_id, n in stats.channel_message_counts.items():
+        if channel_id not in topics:  # channels not repeated in the summary
+            return None
+        counts[topics[channel_id]] = counts.get(topics[channel_id], 0) + n
     return {m.name: _metadata_value(m, path) for m in records}, counts
+
+
+_FOOTER = struct.Struct("<BQQQI")
+
+
+def _footer(stream: BinaryIO, size: int) -> Footer | None:
+    """The footer record before the closing magic, or None (an unfinished file)."""
+    if size < len(MAGIC) * 2 + _FOOTER.size:
+        return None
+    stream.seek(size - len(MAGIC) - _FOOTER.size)
+    raw = stream.read(_FOOTER.size + len(MAGIC))
+    opcode, length, start, offsets, crc = _FOOTER.unpack(raw[:_FOOTER.size])
+    if opcode != Opcode.FOOTER or length != 20 or raw[_FOOTER.size:] != MAGIC:
+        return None
+    return Footer(summary_start=start, summary_offset_start=offsets, summary_crc=crc)
+
+
+def _summary_records(stream: BinaryIO, footer: Footer, limit: int
+                     ) -> tuple[dict[int, str], Statistics | None, list[MetadataIndex]]:
+    """Channel topics, statistics and metadata indexes of the summary section."""
+    stream.seek(footer.summary_start)
+    topics: dict[int, str] = {}
+    stats: Statistics | None = None
+    indexes: list[MetadataIndex] = []
+    for record in StreamReader(stream, skip_magic=True, record_size_limit=limit).records:
+        if isinstance(record, Channel):
+            topics[record.id] = record.topic
+        elif isinstance(record, Statistics):
+            stats = record
+        elif isinstance(record, MetadataIndex):
+            indexes.append(record)
+    return topics, stats, indexes
+
+
+def _metadata_at(stream: BinaryIO, index: MetadataIndex, limit: int) -> Metadata:
+    if index.length > limit:
+        raise McapError(f"metadata record {index.name!r} is {index.length} bytes")
+    stream.seek(index.offset)
+    raw = stream.read(index.length)
+    if len(raw) < 9 or raw[0] != Opcode.METADATA:
+        raise McapError(f"no metadata record at byte {index.offset}")
+    return Metadata.read(ReadDataStream(io.BytesIO(raw[9:])))
 
 
 PIPE_BYTES = 1 << 20
@@ -710,7 +763,7 @@ def describe(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
     for r in _records(path, state):
         d.add(r, state)
     topics = d.topics()
-    compressions = sorted({c for c, _, _ in state.chunks} or {""})
+    compressions = sorted(state.compressions)
     faults = [e for e in d.events if e.get("kind") in FAULT_KINDS]
     outcome = next((e.get("message") for e in reversed(d.events)
                     if e.get("kind") in ("outcome", "stop")), None)
@@ -721,10 +774,10 @@ def describe(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
         "runbot_log": TICK_TOPIC in topics,
         "start_ns": first, "end_ns": last,
         "duration_s": (last - first) / 1e9 if first is not None and last is not None else 0.0,
-        "chunks": len(state.chunks),
-        "compression": [c or "none" for c in compressions] if state.chunks else [],
-        "chunk_bytes": sum(n for _, n, _ in state.chunks),
-        "uncompressed_bytes": sum(n for _, _, n in state.chunks),
+        "chunks": state.chunks,
+        "compression": [c or "none" for c in compressions],
+        "chunk_bytes": state.chunk_bytes,
+        "uncompressed_bytes": state.uncompressed_bytes,
         "topics": topics,
         "attachments": d.attachments,
         "metadata": d.metadata,
