@@ -29,11 +29,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
-import lz4.frame
 import orjson
-import zstandard
+from mcap import stream_reader as mcap_stream
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
+from mcap.exceptions import (
+    EndOfFile,
+    McapError,
+    RecordLengthLimitExceeded,
+    UnsupportedCompressionError,
+)
 from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
@@ -288,7 +292,8 @@ def _decompressed(chunk: Chunk, declared: int) -> bytes:
     """The chunk's data decompressed, never to more than ``declared`` + 1 bytes (the one more
     shows that it would not stop there): a zstd frame's own size field is not trusted."""
     if chunk.compression == "zstd":
-        with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data)) as reader:
+        zstd = _codec(mcap_stream.zstandard, "zstandard")
+        with zstd.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data)) as reader:
             parts: list[bytes] = []
             got = 0
             while got <= declared and (piece := reader.read(declared + 1 - got)):
@@ -296,7 +301,8 @@ def _decompressed(chunk: Chunk, declared: int) -> bytes:
                 got += len(piece)
             data = b"".join(parts)
     elif chunk.compression == "lz4":
-        data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=declared + 1)
+        lz4 = _codec(mcap_stream.lz4, "lz4")
+        data = lz4.LZ4FrameDecompressor().decompress(chunk.data, max_length=declared + 1)
     elif chunk.compression == "":
         data = chunk.data
     else:
@@ -307,6 +313,13 @@ def _decompressed(chunk: Chunk, declared: int) -> bytes:
         raise McapError(f"it decompresses to {len(data)} bytes, not the {declared} it "
                         "declares")
     return data
+
+
+def _codec(module: Any, name: str) -> Any:
+    """The compression module the mcap library found (None when it is not installed)."""
+    if module is None:
+        raise UnsupportedCompressionError(name)
+    return module
 
 
 def _summary_crc_problem(stream: Any, footer: Footer, size: int) -> str | None:

@@ -190,8 +190,9 @@ class Recorder(Records):
 
     ``metadata`` maps a record name (``config``, ``calibration``, ...) to a JSON-ready value,
     stored as MCAP metadata ``{"json": ...}``; ``attachments`` maps a file name to its bytes
-    (the YAML files as they were), so a log explains itself. A ``run`` record
-    (:func:`run_record`) is added, the same in every part.
+    (the YAML files as they were), so a log explains itself. The ``run`` record (the
+    operator's note and tags, when given) gets the run's id and start (:func:`run_record`),
+    the same in every part.
 
     ``block``: a full queue waits for the writer instead of dropping (offline writers, such
     as ``replay --out``, that have no tick to keep).
@@ -218,7 +219,10 @@ class Recorder(Records):
         self.rotate_bytes = rotate_bytes
         self.rotate_s = rotate_s
         self._number = 0
-        self._metadata = {**dict(metadata or {}), "run": run_record()}
+        given = dict(metadata or {})
+        run = given.get("run")
+        self._metadata = {**given, "run": {**(run if isinstance(run, dict) else {}),
+                                           **run_record()}}
         self._attachments = dict(attachments or {})
         self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
         self._open_file(path, new_log_file(path))

@@ -120,7 +120,9 @@ def test_a_log_that_cannot_be_written_ends_with_a_clear_error_and_a_recoverable_
     log_file = only_log(tmp_path / "logs")
     assert f"{log_file}: writing the log failed" in proc.stderr and "recover" in proc.stderr
     recovered = tmp_path / "recovered.mcap"
-    assert main(["log", "recover", str(log_file), "--out", str(recovered)]) == 0
+    # the write that failed left half a record: recover lists it, and accepts the loss when told
+    assert main(["log", "recover", str(log_file), "--out", str(recovered),
+                 "--allow-loss"]) == 0
     ticks = [t["tick"] for t in read_log(recovered).topic(TICK_TOPIC)]
     assert 0 < len(ticks) < 500 and ticks == list(range(len(ticks)))
 

@@ -42,8 +42,10 @@ def test_a_run_keeps_its_note_and_tags(tmp_path):
                  "--tag", "surface=wood", "--tag", "slope=1.3", "--tag", "surface=cork",
                  "--log-dir", str(tmp_path)]) == 0
     (log,) = tmp_path.glob("*.mcap")
-    assert read_log(log, set()).metadata["run"] == {
+    run = read_log(log, set()).metadata["run"]
+    assert {k: run[k] for k in ("note", "tags")} == {
         "note": "new feet, first try", "tags": {"slope": "1.3", "surface": "cork"}}
+    assert set(run) == {"note", "tags", "id", "started"}  # and what tells runs apart
 
 
 def test_bad_notes_and_tags_are_one_line(capsys):
