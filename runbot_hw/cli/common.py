@@ -272,13 +272,14 @@ def add_live(parser: argparse.ArgumentParser) -> None:
                         "given); open Foxglove, 'Open connection', ws://HOST:PORT")
 
 
-def start_live(text: str | None) -> Any:
-    """The live view for ``--live``, or None."""
+def start_live(text: str | None, control: Path | None = None) -> Any:
+    """The live view for ``--live``, or None; ``control`` (the daemon's control socket) lets
+    Foxglove's parameters and services act on the run."""
     if text is None:
         return None
     from runbot_hw.live.view import LiveView, parse_address
 
-    view = LiveView(parse_address(text))
+    view = LiveView(parse_address(text), control=control)
     log.info(f"live view: ws://{view.address.host}:{view.port} (Foxglove: Open connection)")
     return view
 

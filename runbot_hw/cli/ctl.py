@@ -13,7 +13,7 @@ from runbot_hw.errors import ConfigError, LogError
 
 
 def register(sub: Any) -> None:
-    arg = {"number": " VALUE", "name": " NAME", "text": " TEXT", None: ""}
+    arg = {"number": " VALUE", "rate": " VALUE", "name": " NAME", "text": " TEXT", None: ""}
     listing = "; ".join(f"{c.words}{arg[c.value]}: {c.help}" for c in COMMANDS)
     ctl = sub.add_parser(
         "ctl", help="talk to a running daemon over its control socket",
@@ -33,7 +33,8 @@ def register(sub: Any) -> None:
 
 
 def ctl_command(args: argparse.Namespace) -> int:
-    from runbot_hw.daemon.control_socket import SERVICE_SOCKET, find_socket, request, status_line
+    from runbot_hw.control_client import request
+    from runbot_hw.daemon.control_socket import SERVICE_SOCKET, find_socket, status_line
 
     try:
         line = from_words(args.words)

@@ -99,7 +99,7 @@ def _run(args: argparse.Namespace, signals: Any) -> int:
                                                args.seed))
     check_learn_im(args, config, "run")
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
-    live = start_live(args.live)
+    live = start_live(args.live, socket_path)
     try:
         result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
                                         latch=not args.exit_on_fault, realtime=not args.no_rt,

@@ -187,7 +187,8 @@ def parse_im_learning(s: Fields) -> tuple[bool, IMLearning]:
     method = s.get("method", str, "backprop")
     if method not in LEARNING_METHODS:
         raise s.error("method", f"expected one of {', '.join(LEARNING_METHODS)}, got {method!r}")
-    learning = IMLearning(rate=s.number("rate", 0.002, lo=1e-9, hi=10.0),
+    learning = IMLearning(rate=s.number("rate", 0.002, lo=IMLearning.RATE_RANGE[0],
+                                        hi=IMLearning.RATE_RANGE[1]),
                           gate_n=None if gate is None else s.number("gate_n", 0.05, lo=0.0,
                                                                     hi=4.0),
                           method=method, p0=s.number("p0", 1.0, lo=1e-9, hi=1e6),

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from runbot_hw.controller.stages.body_controller import W_RANGE
+from runbot_hw.controller.stages.internal_model import IMLearning
 
 
 class CommandRefused(ValueError):
@@ -35,8 +36,8 @@ class Command:
     """As the loop knows it."""
     help: str
     value: str | None = None
-    """What the command takes: ``"number"`` (w), ``"name"`` (a gait), ``"text"`` (the rest of
-    the words: a note), or nothing."""
+    """What the command takes: ``"number"`` (w), ``"rate"`` (a learning rate), ``"name"`` (a
+    gait), ``"text"`` (the rest of the words: a note), or nothing."""
 
     @property
     def key(self) -> str | None:
@@ -49,6 +50,8 @@ COMMANDS: tuple[Command, ...] = (
     Command("set w", "set_w", "change the UBC weight w of eq. (2) (a number in [-1, 1])",
             "number"),
     Command("set gait", "set_gait", "switch to another profile of the gaits file", "name"),
+    Command("set im_rate", "set_im_rate", "the IM's online learning rate (only while it "
+            "learns: run --learn-im)", "rate"),
     Command("start", "start", "drive again after `stop` (not while latched: reset first)"),
     Command("stop", "stop", "stop driving: safe-off, the loop keeps its rate"),
     Command("estop", "estop", "latch a fault at once: safe-off until reset"),
@@ -79,10 +82,22 @@ def check_w(value: Any) -> float:
     return w
 
 
+def check_rate(value: Any) -> float:
+    """The IM's learning rate as a float, or :class:`CommandRefused`."""
+    lo, hi = IMLearning.RATE_RANGE
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not (math.isfinite(value) and lo <= value <= hi):
+        raise CommandRefused(f"the IM's learning rate must be a number in [{lo:g}, {hi:g}], "
+                             f"got {value!r}")
+    return float(value)
+
+
 def check_argument(command: Command, value: Any) -> Any:
     """The argument the loop gets, checked; :class:`CommandRefused` when it is not one."""
     if command.value == "number":
         return check_w(value)
+    if command.value == "rate":
+        return check_rate(value)
     if command.value == "name":
         if not isinstance(value, str) or not value:
             raise CommandRefused(f"{command.words} needs a profile name, got {value!r}")
@@ -120,9 +135,9 @@ def from_words(words: list[str]) -> dict[str, Any]:
             return {"cmd": command.words}
         if len(rest) != 1:
             raise CommandRefused(f"usage: runbot ctl {command.words} "
-                                 f"{'VALUE' if command.value == 'number' else 'NAME'}")
+                                 f"{'NAME' if command.value == 'name' else 'VALUE'}")
         value: Any = rest[0]
-        if command.value == "number":
+        if command.value in ("number", "rate"):
             try:
                 value = float(value)
             except ValueError:

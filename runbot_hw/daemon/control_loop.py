@@ -222,6 +222,8 @@ class Snapshot(NamedTuple):
     w: float
     gait: str
     n_ubc: float
+    im_rate: float | None
+    """The IM's online learning rate, None when it does not learn."""
 
 
 class ControlLoop:
@@ -311,9 +313,10 @@ class ControlLoop:
         return future
 
     def _publish(self) -> None:
+        learning = self.pipeline.im_learning
         self.snapshot = Snapshot(self.tick, self.missed, self.mode, self.fault,
                                  self.pipeline.w, self.pipeline.gait.name,
-                                 self.state.body.n_ubc)
+                                 self.state.body.n_ubc, learning.rate if learning else None)
 
     def status(self) -> dict[str, Any]:
         """State, fault, tick, settings, timing, board and log, from what the control thread
@@ -321,7 +324,7 @@ class ControlLoop:
         snap = self.snapshot
         status = {
             "state": snap.mode.value, "fault": snap.fault, "tick": snap.tick, "missed": snap.missed,
-            "w": snap.w, "gait": snap.gait, "n_ubc": snap.n_ubc,
+            "w": snap.w, "gait": snap.gait, "n_ubc": snap.n_ubc, "im_rate": snap.im_rate,
             "timing": self.timing.summary(), "board": self.board_description,
         }
         if self.recorder:
@@ -355,6 +358,14 @@ class ControlLoop:
         self.state = self.state._replace(w=None)  # --learn-w goes on from the w just set
         self._event("set_w", f"w = {w!r}", data={"w": w})
         return {"w": w}
+
+    def _cmd_set_im_rate(self, rate: float) -> dict[str, Any]:
+        learning = self.pipeline.im_learning
+        if learning is None:
+            raise CommandNotNow("the IM is not learning in this run (run --learn-im)")
+        self.pipeline = replace(self.pipeline, im_learning=replace(learning, rate=rate))
+        self._event("set_im_rate", f"IM learning rate = {rate!r}", data={"im_rate": rate})
+        return {"im_rate": rate}
 
     def _cmd_set_gait(self, name: str) -> dict[str, Any]:
         if name not in self.gaits:

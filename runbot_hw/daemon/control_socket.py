@@ -49,6 +49,7 @@ from runbot_hw.daemon.socket_access import (
     prepare_socket_path,
     user_folder,
 )
+from runbot_hw.json_limits import check_depth
 
 MAX_LINE = 4096
 STATUS_MAX_AGE_S = 0.05
@@ -138,6 +139,7 @@ async def supervise(loop: ControlLoop, notifier: Notifier, period_s: float, done
 
 def parse_request(line: bytes) -> tuple[str, Any]:
     """A request line to (command, argument); ValueError with a reason when it is not one."""
+    check_depth(line, "not a request")
     try:
         request = json.loads(line)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -380,17 +382,3 @@ def _is_socket(path: Path) -> bool:
     except OSError:
         return False
 
-
-def request(path: Path, line: dict[str, Any], timeout: float = 5.0) -> dict[str, Any]:
-    """One request to a running daemon (the `runbot ctl` client)."""
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
-        sock.settimeout(timeout)
-        sock.connect(str(path))
-        sock.sendall(json.dumps(line).encode() + b"\n")
-        data = b""
-        while not data.endswith(b"\n"):
-            chunk = sock.recv(65536)
-            if not chunk:
-                break
-            data += chunk
-    return json.loads(data)

@@ -7,7 +7,7 @@ socket (:data:`HEADER`, then the encoded bytes), and sends back small JSON statu
 first says ``ready`` (with the port) or ``error``; later ones count subscriptions, messages
 published and each time a client's outbox overflowed. It ends when the daemon closes its end.
 
-    python -m runbot_hw.live.server FD HOST PORT NAME
+    python -m runbot_hw.live.server FD HOST PORT NAME [CONTROL_SOCKET]
 """
 
 from __future__ import annotations
@@ -23,8 +23,10 @@ import struct
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
+from runbot_hw.live.console import SERVICES, Console, request_schema
 from runbot_hw.recording.schemas import TOPIC_SCHEMAS
 
 HEADER = struct.Struct("<BQ")
@@ -87,13 +89,32 @@ class _Repeats(logging.Filter):
                 if hidden]
 
 
-def _listener(changed: threading.Event) -> Any:
-    from foxglove.websocket import ServerListener
+def _listener(changed: threading.Event, console: Console | None) -> Any:
+    from foxglove.websocket import Parameter, ServerListener
+
+    def parameters(names: list[str] | None = None) -> list[Any]:
+        assert console is not None
+        return [Parameter(name, value=value) for name, value in console.values().items()
+                if not names or name in names]
 
     class Clients(ServerListener):
         def __init__(self) -> None:
             self.lock = threading.Lock()
             self.subscriptions = 0
+
+        def on_get_parameters(self, client: Any, param_names: list[str],
+                              request_id: str | None = None) -> list[Any]:
+            return parameters(param_names) if console else []
+
+        def on_set_parameters(self, client: Any, params: list[Any],
+                              request_id: str | None = None) -> list[Any]:
+            if console is None:
+                return []
+            for param in params:
+                problem = console.set(param.name, param.get_value())
+                if problem:
+                    logging.getLogger(__name__).warning(f"{param.name}: {problem}")
+            return parameters()
 
         def on_subscribe(self, client: Any, channel: Any) -> None:
             with self.lock:
@@ -113,14 +134,35 @@ def _send(sock: socket.socket, message: dict[str, Any]) -> None:
         sock.send(json.dumps(message).encode(), socket.MSG_DONTWAIT)
 
 
-def _start(host: str, port: int, name: str, changed: threading.Event) -> tuple[Any, ...]:
-    """The SDK's server with one channel per topic, its listener, and the context they share
-    (held by the caller: a context that is collected takes the channels with it)."""
+def _services(console: Console) -> list[Any]:
+    """The console's services, JSON in and out."""
     import foxglove
+    from foxglove.websocket import MessageSchema, Service, ServiceSchema
+
+    def schema(name: str, body: dict[str, Any]) -> Any:
+        return MessageSchema(encoding="json", schema=foxglove.Schema(
+            name=name, encoding="jsonschema", data=json.dumps(body).encode()))
+
+    def handler(service: str) -> Any:
+        return lambda request: console.call(service, request.payload)
+
+    return [Service(name, schema=ServiceSchema(
+        f"runbot.{name}", request=schema(f"runbot.{name}.request", request_schema(name)),
+        response=schema(f"runbot.{name}.response", {"type": "object"})),
+        handler=handler(name)) for name in SERVICES]
+
+
+def _start(host: str, port: int, name: str, changed: threading.Event,
+           console: Console | None) -> tuple[Any, ...]:
+    """The SDK's server with one channel per topic, its listener, and the context they share
+    (held by the caller: a context that is collected takes the channels with it); with a
+    ``console``, the run's parameters and services too."""
+    import foxglove
+    from foxglove.websocket import Capability
 
     foxglove.set_log_level("INFO")
     context = foxglove.Context()
-    clients = _listener(changed)
+    clients = _listener(changed, console)
     channels = [
         foxglove.Channel(topic, message_encoding="json", context=context,
                          schema=foxglove.Schema(name=TOPIC_SCHEMAS[topic]["title"],
@@ -128,13 +170,19 @@ def _start(host: str, port: int, name: str, changed: threading.Event) -> tuple[A
                                                 data=json.dumps(TOPIC_SCHEMAS[topic])
                                                 .encode()))
         for topic in TOPICS]
+    extra: dict[str, Any] = {} if console is None else {
+        "capabilities": [Capability.Parameters, Capability.Services],
+        "services": _services(console)}
     server = foxglove.start_server(name=name, host=host, port=port, context=context,
-                                   server_listener=clients, message_backlog_size=BACKLOG)
+                                   server_listener=clients, message_backlog_size=BACKLOG,
+                                   **extra)
     return server, clients, channels, context
 
 
-def serve(sock: socket.socket, host: str, port: int, name: str) -> int:
-    """Serve until the daemon closes its end of ``sock``."""
+def serve(sock: socket.socket, host: str, port: int, name: str,
+          control: Path | None = None) -> int:
+    """Serve until the daemon closes its end of ``sock``; with the daemon's ``control``
+    socket, Foxglove's parameters and services act on the run through it."""
     printed = logging.StreamHandler()
     printed.setLevel(logging.WARNING)
     printed.setFormatter(logging.Formatter("runbot live view: %(message)s"))
@@ -146,7 +194,8 @@ def serve(sock: socket.socket, host: str, port: int, name: str) -> int:
     logging.getLogger("foxglove").setLevel(logging.INFO)
     changed = threading.Event()
     try:
-        server, clients, channels, _context = _start(host, port, name, changed)
+        server, clients, channels, _context = _start(
+            host, port, name, changed, Console(control) if control else None)
     except Exception as exc:  # ImportError, or the SDK's own error for a taken address
         _send(sock, {"error": str(exc) or type(exc).__name__})
         return 1
@@ -194,8 +243,9 @@ def _forward(sock: socket.socket, channels: list[Any], counters: _Counters) -> N
 def main(argv: list[str]) -> int:
     for number in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(number, signal.SIG_IGN)  # the daemon ends us by closing the socket
-    fd, host, port, name = argv
-    return serve(socket.socket(fileno=int(fd)), host, int(port), name)
+    fd, host, port, name, *control = argv
+    path = Path(control[0]) if control and control[0] != "-" else None
+    return serve(socket.socket(fileno=int(fd)), host, int(port), name, path)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from runbot_hw.errors import ConfigError
@@ -68,7 +69,10 @@ class LiveView:
     message is dropped and counted (``dropped``), and the writer goes on.
     """
 
-    def __init__(self, address: Address, name: str = "runbot") -> None:
+    def __init__(self, address: Address, name: str = "runbot",
+                 control: Path | None = None) -> None:
+        """``control``: the daemon's control socket, through which Foxglove's parameters and
+        services act on the run (runbot_hw.live.console); None: a view only."""
         if importlib.util.find_spec("foxglove") is None:
             raise ConfigError("--live needs foxglove-sdk, which is not installed "
                               "(pip install foxglove-sdk)")
@@ -78,7 +82,7 @@ class LiveView:
         try:
             self._process = subprocess.Popen(
                 [sys.executable, "-m", "runbot_hw.live.server", str(theirs.fileno()),
-                 address.host, str(address.port), name],
+                 address.host, str(address.port), name, str(control) if control else "-"],
                 pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL, start_new_session=True)
         finally:
             theirs.close()

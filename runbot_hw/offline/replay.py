@@ -28,7 +28,7 @@ from runbot_hw.controller.pipeline import Pipeline, TickRecord
 from runbot_hw.controller.stages.body_controller import N_MAX, N_MIN, N_ZERO
 from runbot_hw.controller.stages.ico import IcoOnline
 from runbot_hw.controller.stages.internal_model import IMLearning, IMWeights
-from runbot_hw.daemon.command_table import CommandRefused, check_w
+from runbot_hw.daemon.command_table import CommandRefused, check_rate, check_w
 from runbot_hw.daemon.control_loop import IM_LOG_TICKS
 from runbot_hw.errors import ConfigError, LogError
 from runbot_hw.recording.reader import (
@@ -302,7 +302,7 @@ def _stream(path: Path, topics: set[str], prefetch: bool, limit: int
     return metadata, linear_messages(path, topics, metadata, state), state
 
 
-RUNTIME_EVENTS = ("set_w", "set_gait", "reset")
+RUNTIME_EVENTS = ("set_w", "set_gait", "set_im_rate", "reset")
 """Events of the control socket that change what the pipeline computes, applied by replay at
 the tick they took effect on (the loop applies commands before that tick's read)."""
 
@@ -319,6 +319,9 @@ def _apply_event(event: dict[str, Any], pipeline: Pipeline, state: Any, source: 
             name = str(gait.pop("name", "logged"))
             pipeline = replace(pipeline, gait=parse_gait(gait, f"{source} (event set_gait)",
                                                          name))
+        elif kind == "set_im_rate" and pipeline.im_learning is not None:
+            rate = check_rate(data["im_rate"])
+            pipeline = replace(pipeline, im_learning=replace(pipeline.im_learning, rate=rate))
         elif kind == "reset":
             state = pipeline.initial_state()
     except (KeyError, TypeError, ValueError, ConfigError, CommandRefused) as exc:

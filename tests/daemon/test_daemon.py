@@ -22,6 +22,7 @@ from firmware_io.mock import MockBoard, MockFault
 from firmware_io.samples import JOINTS
 from runbot_hw.config.run_config import load_config
 from runbot_hw.config.shipped_files import SHIPPED
+from runbot_hw.control_client import request
 from runbot_hw.daemon.assembly import build_pipeline
 from runbot_hw.daemon.control_loop import (
     SPIN_FIFO_NS,
@@ -30,7 +31,7 @@ from runbot_hw.daemon.control_loop import (
     LockstepPacer,
     RealTimePacer,
 )
-from runbot_hw.daemon.control_socket import Notifier, parse_request, request
+from runbot_hw.daemon.control_socket import Notifier, parse_request
 from runbot_hw.daemon.process import run_daemon
 from runbot_hw.daemon.safety import SafetyMonitor
 from runbot_hw.recording.reader import read_log, recover

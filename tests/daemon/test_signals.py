@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from processes import wait_for_log
 
-from runbot_hw.daemon.control_socket import request
+from runbot_hw.control_client import request
 from runbot_hw.daemon.signals import ESTOP_SIGNAL, STOP_SIGNALS, RunSignals
 from runbot_hw.recording.reader import read_log
 

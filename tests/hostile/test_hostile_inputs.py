@@ -23,10 +23,11 @@ from firmware_io.board import Board, open_board
 from firmware_io.errors import BoardConfigError
 from runbot_hw.config.run_config import load_config, load_gaits, load_im
 from runbot_hw.config.shipped_files import SHIPPED
+from runbot_hw.control_client import request
 from runbot_hw.controller.calibration import load_calibration
 from runbot_hw.daemon.assembly import build_pipeline
 from runbot_hw.daemon.command_table import BY_NAME, REQUESTS
-from runbot_hw.daemon.control_socket import parse_request, request
+from runbot_hw.daemon.control_socket import parse_request
 from runbot_hw.errors import ConfigError
 from runbot_hw.offline.fann_files import from_fann, load_fann, to_fann
 

@@ -28,8 +28,9 @@ from processes import NOBODY, as_user
 
 from runbot_hw.config.run_config import load_config
 from runbot_hw.config.shipped_files import SHIPPED
+from runbot_hw.control_client import request
 from runbot_hw.daemon import control_socket, socket_access
-from runbot_hw.daemon.control_socket import find_socket, request
+from runbot_hw.daemon.control_socket import find_socket
 from runbot_hw.daemon.process import run_daemon
 from runbot_hw.daemon.signals import RunSignals
 from runbot_hw.daemon.socket_access import SocketRefused, bind_socket, check_socket_file

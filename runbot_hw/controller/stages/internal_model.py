@@ -14,7 +14,7 @@ import math
 import operator
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -193,6 +193,8 @@ LEARNING_METHODS = ("backprop", "ekf")
 class IMLearning:
     """Online learning of the IM from its own prediction error (``--learn-im``).
 
+    ``RATE_RANGE`` bounds the rate wherever it is set (config, command line, control socket).
+
     One pattern per tick: last tick's inputs and this tick's a_AS. ``method``:
 
     - ``backprop``: incremental backpropagation at ``rate``, as the paper trained offline;
@@ -208,6 +210,7 @@ class IMLearning:
     (|N_UBC − 1| ≤ ``gate_n``), which on a slope it soon leaves.
     """
 
+    RATE_RANGE: ClassVar[tuple[float, float]] = (1e-9, 10.0)
     rate: float = 0.02
     gate_n: float | None = 0.05
     """None: learn on every tick (the ungated rule, to show what goes wrong)."""

@@ -1,0 +1,24 @@
+"""The control socket's client side: one JSON-line request to a running daemon and its
+one-line reply (``runbot ctl`` and the live view's console use it)."""
+
+from __future__ import annotations
+
+import json
+import socket
+from pathlib import Path
+from typing import Any
+
+
+def request(path: Path, line: dict[str, Any], timeout: float = 5.0) -> dict[str, Any]:
+    """One request to a running daemon (the `runbot ctl` client)."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+        sock.settimeout(timeout)
+        sock.connect(str(path))
+        sock.sendall(json.dumps(line).encode() + b"\n")
+        data = b""
+        while not data.endswith(b"\n"):
+            chunk = sock.recv(65536)
+            if not chunk:
+                break
+            data += chunk
+    return json.loads(data)
