@@ -5,8 +5,9 @@ Every log carries it as the MCAP metadata record ``provenance`` (flattened like 
 CSV, PNG) carries the same fields. The record holds the package's version and, when the code
 runs from a git checkout, its commit; the versions of the dependencies a result depends on;
 the exact command line; the host; the SHA-256 of each file the run read (config, calibration,
-gait, IM); the seeds. Its only times are ``created_utc`` and ``created_ns``: two runs of the
-same command with the same seeds differ there and nowhere else.
+gait, IM); the seeds; and the run's own identity, ``run_id`` (random, the same in every part
+of a rotated log) with the times it was made, ``created_utc`` and ``created_ns``: two runs of
+the same command with the same seeds differ in these three and nowhere else.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import socket
 import subprocess
 import sys
 import time
+import uuid
 from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
 from functools import cache
@@ -31,7 +33,7 @@ from runbot_hw import __version__
 DEPENDENCIES = ("numpy", "mujoco", "mcap", "pyyaml", "orjson", "foxglove-sdk", "pyusb",
                 "pyserial")
 """The installed packages whose versions a run's numbers can depend on."""
-TIMES = ("created_utc", "created_ns")
+VARYING = ("run_id", "created_utc", "created_ns")
 """The fields that differ between two otherwise identical runs."""
 _command: list[str] | None = None
 
@@ -94,14 +96,15 @@ def provenance(files: Mapping[str, Path] | None = None, seeds: Mapping[str, Any]
         "host": {"name": socket.gethostname(), "platform": platform.platform()},
         "files": {role: file_digest(path) for role, path in (files or {}).items()},
         "seeds": dict(seeds or {}),
+        "run_id": uuid.uuid4().hex,
         "created_utc": datetime.fromtimestamp(now / 1e9, UTC).isoformat(),
         "created_ns": now,
     }
 
 
-def without_times(record: Mapping[str, Any]) -> dict[str, Any]:
-    """The record with its times removed: what two identical runs share."""
-    return {k: v for k, v in record.items() if k not in TIMES}
+def without_varying(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The record without its run id and times: what two identical runs share."""
+    return {k: v for k, v in record.items() if k not in VARYING}
 
 
 def png_metadata(record: Mapping[str, Any] | None = None) -> dict[str, str]:

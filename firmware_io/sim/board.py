@@ -365,8 +365,8 @@ class SimBoard(Board):
         for name, v in zip(CHANNELS, volts):
             code = round(v * INV_LSB)
             analog[name] = (-2048 if code < -2048 else 2047 if code > 2047 else code) * AD_LSB_V
-        t_ns = (round(self._tick * 1e9 / self.rate_hz) if self.clocked
-                else time.monotonic_ns())
+        # the simulated robot's own clock, also when paced in real time: a tick is a period
+        t_ns = round(self._tick * 1e9 / self.rate_hz)
         return RawSample(t_ns=t_ns, analog=analog, seq=self._tick)
 
     def _write(self, command: RawCommand) -> None:

@@ -18,6 +18,7 @@ from runbot_hw.controller.stages.ico import IcoOnline
 from runbot_hw.controller.stages.internal_model import IMLearning
 from runbot_hw.errors import ConfigError
 from runbot_hw.provenance import provenance
+from runbot_hw.recording.writer import SimulatedTime
 
 
 def build_pipeline(config: Config) -> Pipeline:
@@ -104,3 +105,11 @@ def check_calibration_fits(calibration: Calibration, scheme: str) -> None:
             "-o robot.yaml`, then --calibration robot.yaml)")
     raise ConfigError(f"{calibration.source}: calibration of robot '{calibration.robot}' is "
                       f"for a '{calibration.board}' board, not '{scheme}://'; pass {hint}")
+
+
+def log_clock(board: Board) -> dict[str, Any]:
+    """How a run on ``board`` stamps its log: a simulated robot in its own time (its loop
+    timing kept only when paced in real time), any other board with the host's clock; a
+    lockstep board keeps no deadline, so its log waits for the writer instead of dropping."""
+    simulated = SimulatedTime(wall_timing=not board.clocked) if board.scheme == "sim" else None
+    return {"simulated": simulated, "block": board.clocked}

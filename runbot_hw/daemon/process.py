@@ -28,6 +28,7 @@ from runbot_hw.controller.stages.gait import GaitProfile
 from runbot_hw.daemon.assembly import (
     build_pipeline,
     check_calibration_fits,
+    log_clock,
     log_metadata,
     source_files,
 )
@@ -114,7 +115,7 @@ async def _record(config: Config, pipeline: Pipeline, board: Board,
     recorder = Recorder(path, log_metadata(config, pipeline, board), source_files(config),
                         rotate_bytes=round(config.log_rotate_mb * 2**20),
                         rotate_s=config.log_rotate_min * 60.0,
-                        taps=[options.live.tap] if options.live else None)
+                        taps=[options.live.tap] if options.live else None, **log_clock(board))
     log_error: str | None = None
     try:
         pacer = LockstepPacer() if board.clocked else RealTimePacer(config.rate_hz)

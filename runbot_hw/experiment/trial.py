@@ -17,6 +17,7 @@ from runbot_hw.controller.pipeline import Pipeline, TickRecord
 from runbot_hw.daemon.assembly import (
     build_pipeline,
     check_calibration_fits,
+    log_clock,
     log_metadata,
     source_files,
 )
@@ -148,6 +149,7 @@ def _recorder(config: Config, pipeline: Pipeline, board: SimBoard, track: str, s
     path = log_path(config.log_dir, f"sim-track{track}-seed{seed}")
     metadata = {**log_metadata(config, pipeline, board), "trial": {
         "track": track, "seed": seed, "w": pipeline.w, "duration_s": duration_s}}
-    recorder = Recorder(path, metadata, source_files(config), taps=[live.tap] if live else [])
+    recorder = Recorder(path, metadata, source_files(config), taps=[live.tap] if live else [],
+                        **log_clock(board))
     recorder.event("start", f"{url} w={pipeline.w}")
     return recorder

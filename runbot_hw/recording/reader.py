@@ -870,11 +870,11 @@ def logged_rate_hz(metadata: dict[str, Any], source: Path | str) -> float:
 
 
 def run_identity(metadata: dict[str, Any]) -> str:
-    """What tells one run from another: its ``run`` record's id, or for a log written before
-    there was one, its start metadata (every part of a rotated run carries the same)."""
-    run = metadata.get("run")
-    if isinstance(run, dict) and isinstance(run.get("id"), str):
-        return f"run id {run['id']}"
+    """What tells one run from another: its provenance's run id, or for a log without one,
+    its start metadata (every part of a rotated run carries the same)."""
+    provenance = metadata.get("provenance")
+    if isinstance(provenance, dict) and isinstance(provenance.get("run_id"), str):
+        return f"run id {provenance['run_id']}"
     rest = {k: v for k, v in metadata.items() if k != "log_part"}
     text = json.dumps(rest, sort_keys=True, default=str).encode()
     return f"start metadata {hashlib.sha256(text).hexdigest()[:12]} (no run id)"

@@ -21,8 +21,8 @@ import os
 import queue
 import threading
 import time
-import uuid
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, BinaryIO, Protocol
@@ -93,14 +93,48 @@ class LogSink(Protocol):
     def close(self) -> None: ...
 
 
+SIM_EPOCH_NS = 946_684_800_000_000_000
+"""2000-01-01T00:00:00Z: where a simulated run's log times start (its tick 0), so that two
+simulated runs opened side by side in Foxglove line up."""
+NO_TIMING: dict[str, float | int] = {"lateness_us": 0.0, "read_us": 0.0, "compute_us": 0.0,
+                                     "write_us": 0.0, "record_us": 0.0, "missed": 0}
+"""The tick's loop timing in a lockstep run, which has no deadline: nothing to measure."""
+
+
+@dataclass(frozen=True)
+class SimulatedTime:
+    """A log in the simulated robot's own time: ``log_time`` and ``publish_time`` are the
+    epoch plus the board's sample time (its tick times the control period), events are
+    stamped with the latest tick's. ``wall_timing``: keep the loop's wall-clock timing of each
+    tick (a run paced in real time); without it (lockstep) a tick's timing is zeros and two
+    runs of the same seed give the same messages."""
+
+    epoch_ns: int = SIM_EPOCH_NS
+    wall_timing: bool = False
+
+    def record(self) -> dict[str, Any]:
+        """The log's ``time`` metadata record."""
+        epoch = datetime.fromtimestamp(self.epoch_ns / 1e9, UTC).isoformat()
+        return {"base": "simulated", "epoch_ns": self.epoch_ns, "epoch_utc": epoch,
+                "loop_timing": "wall clock" if self.wall_timing else "none (lockstep)"}
+
+
+HOST_TIME = {"base": "host", "epoch_ns": 0, "epoch_utc": "1970-01-01T00:00:00+00:00",
+             "loop_timing": "wall clock"}
+"""The ``time`` record of a log stamped with the host's clock (a board run)."""
+
+
 class Records:
     """The calls that put records on a log's queue, as (topic, log ns, publish ns, seq,
-    body, timing) tuples; ``_put`` decides what a full queue does. Times are
-    ``time.time_ns()`` when the call is made; the encoding happens wherever the queue goes.
-    Also the counts every writer keeps for ``ctl status``."""
+    body, timing) tuples; ``_put`` decides what a full queue does. Times are the host's
+    ``time.time_ns()`` when the call is made, or with ``simulated`` the simulated robot's
+    (:class:`SimulatedTime`); the encoding happens wherever the queue goes. Also the counts
+    every writer keeps for ``ctl status``."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, simulated: SimulatedTime | None = None) -> None:
         self.path = path
+        self.simulated = simulated
+        self._sim_now = simulated.epoch_ns if simulated else 0
         self.paths: list[Path] = []
         """The files written so far (more than one once the log rotates)."""
         self.dropped_queue = 0
@@ -118,23 +152,39 @@ class Records:
     def _put(self, item: tuple[Any, ...]) -> None:
         raise NotImplementedError
 
+    def now(self) -> int:
+        """The log's time now: the host's clock, or the latest simulated tick's."""
+        return self._sim_now if self.simulated else time.time_ns()
+
+    def _stamps(self, t_ns: int) -> tuple[int, int]:
+        """(log time, publish time) of a record of board sample time ``t_ns``."""
+        if self.simulated is None:
+            return time.time_ns(), t_ns
+        stamp = self.simulated.epoch_ns + t_ns
+        return stamp, stamp
+
     def tick(self, tick: int, record: TickRecord, timing: dict[str, float | int]) -> None:
         """Queue one tick (called on the control thread; never blocks)."""
-        self._put((TICK_TOPIC, time.time_ns(), record.raw.t_ns, tick, record, timing))
+        log_ns, pub_ns = self._stamps(record.raw.t_ns)
+        if self.simulated is not None:
+            self._sim_now = log_ns
+            if not self.simulated.wall_timing:
+                timing = NO_TIMING
+        self._put((TICK_TOPIC, log_ns, pub_ns, tick, record, timing))
 
     def event(self, kind: str, message: str, tick: int | None = None, level: str = "info",
               data: dict[str, Any] | None = None) -> None:
         """Queue one event; ``data`` carries what replay needs of it (a new w, a gait)."""
-        now = time.time_ns()
+        now = self.now()
         self._put((EVENT_TOPIC, now, now, tick or 0,
                    event_body(kind, message, tick, level, now, data), None))
 
     def truth(self, tick: int, t_ns: int, body: dict[str, Any]) -> None:
-        self._put((TRUTH_TOPIC, time.time_ns(), t_ns, tick, body, None))
+        self._put((TRUTH_TOPIC, *self._stamps(t_ns), tick, body, None))
 
     def im(self, tick: int, t_ns: int, hidden: Any, output: Any) -> None:
         """The IM's weights while it learns (tuples; encoded by the writer)."""
-        self._put((IM_TOPIC, time.time_ns(), t_ns, tick,
+        self._put((IM_TOPIC, *self._stamps(t_ns), tick,
                    {"tick": tick, "hidden": hidden, "output": output}, None))
 
 
@@ -168,12 +218,6 @@ PART_TRIES = 1000
 """Numbered names tried for a log's next part before the run's log gives up."""
 
 
-def run_record() -> dict[str, Any]:
-    """What identifies one run in its log's metadata (record ``run``): a random id, the same
-    in every part of a rotated log, and the wall-clock time it started."""
-    return {"id": uuid.uuid4().hex, "started": datetime.now(UTC).isoformat()}
-
-
 def log_path(log_dir: Path, prefix: str = "run") -> Path:
     """A new file in ``log_dir`` named by the UTC start time."""
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
@@ -190,9 +234,8 @@ class Recorder(Records):
 
     ``metadata`` maps a record name (``config``, ``calibration``, ...) to a JSON-ready value,
     stored as MCAP metadata ``{"json": ...}``; ``attachments`` maps a file name to its bytes
-    (the YAML files as they were), so a log explains itself. The ``run`` record (the
-    operator's note and tags, when given) gets the run's id and start (:func:`run_record`),
-    the same in every part.
+    (the YAML files as they were), so a log explains itself; the ``time`` record says which
+    clock stamped it (``simulated``: :class:`SimulatedTime`, else the host's).
 
     ``block``: a full queue waits for the writer instead of dropping (offline writers, such
     as ``replay --out``, that have no tick to keep).
@@ -208,8 +251,9 @@ class Recorder(Records):
         rotate_s: float | None = None,
         taps: list[Callable[[str, bytes, int], None]] | None = None,
         block: bool = False,
+        simulated: SimulatedTime | None = None,
     ) -> None:
-        super().__init__(path)
+        super().__init__(path, simulated)
         self.taps = list(taps or [])
         """Called on the writer thread with (topic, encoded message, log time ns) for each
         message written: the live view. They must not block or raise."""
@@ -219,10 +263,8 @@ class Recorder(Records):
         self.rotate_bytes = rotate_bytes
         self.rotate_s = rotate_s
         self._number = 0
-        given = dict(metadata or {})
-        run = given.get("run")
-        self._metadata = {**given, "run": {**(run if isinstance(run, dict) else {}),
-                                           **run_record()}}
+        self._metadata = {**dict(metadata or {}),
+                          "time": simulated.record() if simulated else HOST_TIME}
         self._attachments = dict(attachments or {})
         self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
         self._open_file(path, new_log_file(path))
@@ -246,7 +288,7 @@ class Recorder(Records):
                 else None}
         for name, value in {**self._metadata, "log_part": part}.items():
             self._writer.add_metadata(name, flat_metadata(value))
-        now = time.time_ns()
+        now = self.now()
         for name, data in self._attachments.items():
             self._writer.add_attachment(now, now, name, "application/yaml", data)
         for other in taken or []:
@@ -291,7 +333,7 @@ class Recorder(Records):
 
     def _write_event(self, kind: str, message: str, level: str) -> None:
         """An event written at once, from the writer's side (not through the queue)."""
-        now = time.time_ns()
+        now = self.now()
         self._add(EVENT_TOPIC, now, now, 0, event_body(kind, message, None, level, now))
 
     def _add(self, topic: str, log_ns: int, pub_ns: int, seq: int, body: Any) -> None:

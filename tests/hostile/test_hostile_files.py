@@ -34,6 +34,7 @@ from runbot_hw.errors import ConfigError, LogError
 from runbot_hw.json_limits import MAX_DEPTH, NestedTooDeep, check_depth
 from runbot_hw.offline.replay import replay
 from runbot_hw.output_files import replacing
+from runbot_hw.provenance import provenance
 from runbot_hw.recording.reader import MAGIC, describe, messages, read_log
 from runbot_hw.recording.schemas import EVENT_TOPIC, IM_TOPIC, TICK_TOPIC
 from runbot_hw.recording.writer import Recorder
@@ -399,7 +400,8 @@ def test_merge_refuses_parts_of_different_runs_unless_forced(tmp_path, capsys, p
     from runbot_hw.daemon.control_loop import ControlLoop, LockstepPacer
 
     def run(name: str, ticks: int, rotate: int | None = None) -> list[Path]:
-        rec = Recorder(tmp_path / name, {"config": {"rate_hz": 250}}, rotate_bytes=rotate)
+        rec = Recorder(tmp_path / name, {"config": {"rate_hz": 250}, "provenance": provenance()},
+                       rotate_bytes=rotate)
         ControlLoop(MockBoard(lockstep=True).open(), pipeline, rec, LockstepPacer(),
                     max_ticks=ticks).run()
         rec.close()

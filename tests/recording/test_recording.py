@@ -4,6 +4,7 @@ from mcap.reader import make_reader
 
 from firmware_io.mock import MockBoard
 from runbot_hw.daemon.control_loop import ControlLoop, LockstepPacer
+from runbot_hw.provenance import provenance
 from runbot_hw.recording.reader import read_log
 from runbot_hw.recording.schemas import EVENT_TOPIC, TICK_TOPIC
 from runbot_hw.recording.writer import Recorder
@@ -138,16 +139,17 @@ def test_full_disk_drops_with_a_count_and_an_event_and_finishes_the_log(tmp_path
 def test_every_part_of_a_run_carries_one_run_id_and_each_run_its_own(pipeline, tmp_path):
     parts = []
     for name in ("a.mcap", "b.mcap"):
-        recorder = Recorder(tmp_path / name, {"config": {"w": 1}}, rotate_bytes=60_000)
+        recorder = Recorder(tmp_path / name, {"config": {"w": 1}, "provenance": provenance()},
+                            rotate_bytes=60_000)
         loop = ControlLoop(MockBoard(lockstep=True).open(), pipeline, recorder,
                            LockstepPacer(), max_ticks=1000 if name == "a.mcap" else 10)
         loop.run()
         recorder.close()
-        parts.append([read_log(p, set()).metadata["run"] for p in recorder.paths])
+        parts.append([read_log(p, set()).metadata["provenance"] for p in recorder.paths])
     first, second = parts
-    assert len(first) >= 2 and len({r["id"] for r in first}) == 1
-    assert len(first[0]["id"]) == 32 and first[0]["started"].endswith("+00:00")
-    assert second[0]["id"] != first[0]["id"]
+    assert len(first) >= 2 and len({r["run_id"] for r in first}) == 1
+    assert len(first[0]["run_id"]) == 32 and first[0]["created_utc"].endswith("+00:00")
+    assert second[0]["run_id"] != first[0]["run_id"]
 
 
 def test_an_offline_recorder_waits_instead_of_dropping(pipeline, tmp_path):
