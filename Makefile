@@ -36,16 +36,20 @@ lock:
 		--output-file $(RUN_LOCK) pyproject.toml
 	rm -rf .venv-lock
 
-## run: the simulated RunBot walks up track #1 with the efference-copy body controller
-## (w = 0.05); prints the outcome, writes the MCAP log and a PNG
+## run: the daemon drives the simulated RunBot up track #1 in real time with the
+## efference-copy body controller (w = 0.05) for 20 s (`runbot ctl status` from another
+## terminal talks to it), then draws its log
 run: $(STAMP)
-	$(BIN)/runbot sim --track 1 --w 0.05 --duration 30 --plot logs/sim-walk.png
+	$(BIN)/runbot run --board 'sim://?track=1' --w 0.05 --duration 20 --log-dir logs \
+		--note "make run" --tag source=make
+	$(BIN)/runbot log list logs --tag source=make | tail -1
+	$(BIN)/runbot log plot "$$(ls -t logs/run-*.mcap | head -1)" -o logs/run.png
 
 ## test: lint, type check, then the whole test suite
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/pytest
+	$(BIN)/pytest -n 2
 
 ## bench: the benchmarks (a few minutes); results go into docs/benchmarks.md by hand
 bench: $(STAMP)

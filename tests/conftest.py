@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -22,6 +23,33 @@ def pipeline() -> Pipeline:
     return build_pipeline(load_config(SHIPPED / "config" / "mock.yaml"))
 
 
+@pytest.fixture(scope="session")
+def simulated_walk(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The log of a 2 s simulated trial (seed 2): the log tools' real input."""
+    from runbot_hw.cli import main
+
+    folder = tmp_path_factory.mktemp("walk")
+    assert main(["-q", "sim", "--duration", "2", "--seed", "2", "--log-dir", str(folder)]) == 0
+    (log,) = folder.glob("*.mcap")
+    return log
+
+
+@pytest.fixture
+def mock_records(pipeline: Pipeline):  # type: ignore[no-untyped-def]
+    """A function: the records of ``n`` ticks of a lockstep mock board through the pipeline."""
+
+    def run(n: int) -> list:  # type: ignore[type-arg]
+        board = MockBoard(lockstep=True).open()
+        state, records = pipeline.initial_state(), []
+        for _ in range(n):
+            record, state = pipeline.step(board.read(), state)
+            board.write(record.command)
+            records.append(record)
+        return records
+
+    return run
+
+
 @pytest.fixture
 def mock_board() -> MockBoard:
     return MockBoard(lockstep=True)
@@ -29,7 +57,7 @@ def mock_board() -> MockBoard:
 
 @pytest.fixture(autouse=True, scope="session")
 def private_board_locks(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
-    """Board lock files (firmware_io.locks) in this session's own folder, for the children it
+    """Board lock files (firmware_io.locks) in this test run's own folder, for the children it
     starts too: other test runs on the machine lock the same emulated devices' keys."""
     before = os.environ.get(LOCK_DIR_ENV)
     os.environ[LOCK_DIR_ENV] = str(tmp_path_factory.mktemp("board-locks"))

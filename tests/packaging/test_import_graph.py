@@ -12,8 +12,9 @@ from project import PROJECT_ROOT
 
 FLOORS = ["firmware_io", "runbot_hw", "runbot_hw.controller", "runbot_hw.config",
           "runbot_hw.recording", "runbot_hw.live", "runbot_hw.daemon", "runbot_hw.offline",
-          "runbot_hw.experiment", "runbot_hw.cli"]
-"""The product's rooms from the bottom up; ``runbot_hw`` alone is its small shared modules."""
+          "runbot_hw.experiment", "runbot_hw.cli", "runbot_hw.launch"]
+"""The product's rooms from the bottom up; ``runbot_hw`` alone is its small shared modules;
+``launch``, the ``runbot`` command's entry point, stands above the command line it imports."""
 
 
 def module_name(path: Path) -> str:
