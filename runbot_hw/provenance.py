@@ -47,18 +47,24 @@ def set_command(argv: Sequence[str]) -> None:
 @cache
 def git_commit() -> str | None:
     """The commit of the checkout this package runs from (``+dirty`` when it has changes),
-    or None for an installed package or where git is missing."""
+    None for an installed package, ``unknown: …`` for a checkout git cannot read (git
+    missing, a damaged repository). The checkout is trusted whoever owns it (``sudo runbot``
+    in a user's checkout): its commit is only read."""
     root = Path(__file__).resolve().parents[1]
     if not (root / ".git").exists():
         return None
+    git = ["git", "-c", f"safe.directory={root}", "-C", str(root)]
     try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], text=True,
+        head = subprocess.run([*git, "rev-parse", "HEAD"], text=True,
                               capture_output=True, timeout=5, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
-                                "--untracked-files=no"], text=True, capture_output=True,
-                               timeout=5, check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
+        dirty = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"],
+                               text=True, capture_output=True, timeout=5,
+                               check=True).stdout.strip()
+    except subprocess.CalledProcessError as exc:
+        lines = (exc.stderr or "").strip().splitlines()
+        return f"unknown: {lines[0][:120] if lines else 'git failed'}"
+    except (OSError, subprocess.SubprocessError) as exc:
+        return f"unknown: {type(exc).__name__}"
     return head + ("+dirty" if dirty else "")
 
 
@@ -102,6 +108,24 @@ def provenance(files: Mapping[str, Path] | None = None, seeds: Mapping[str, Any]
     }
 
 
+_outputs: dict[str, Any] | None = None
+
+
+def begin_outputs(files: Mapping[str, Path] | None = None,
+                  seeds: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Make the one record every output of this command carries (an experiment's JSON, CSV
+    and PNG alike): the files it read and the seeds it drew from."""
+    global _outputs
+    _outputs = provenance(files, seeds)
+    return _outputs
+
+
+def output_record() -> dict[str, Any]:
+    """The record of this command's outputs (:func:`begin_outputs`; made bare when a library
+    caller did not begin)."""
+    return _outputs if _outputs is not None else begin_outputs()
+
+
 def without_varying(record: Mapping[str, Any]) -> dict[str, Any]:
     """The record without its run id and times: what two identical runs share."""
     return {k: v for k, v in record.items() if k not in VARYING}
@@ -112,7 +136,7 @@ def png_metadata(record: Mapping[str, Any] | None = None) -> dict[str, str]:
     software, and the whole record as JSON under ``Provenance``."""
     import json
 
-    record = provenance() if record is None else record
+    record = output_record() if record is None else record
     return {"Software": f"runbot_hw {__version__}", "Provenance": json.dumps(record)}
 
 
@@ -120,5 +144,5 @@ def csv_header(record: Mapping[str, Any] | None = None) -> str:
     """The record as one comment line for the top of a CSV file (pandas: ``comment="#"``)."""
     import json
 
-    record = provenance() if record is None else record
+    record = output_record() if record is None else record
     return f"# provenance: {json.dumps(record)}\n"

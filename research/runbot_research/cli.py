@@ -12,6 +12,7 @@ from firmware_io.robot import UBC_RANGE_DEG
 from runbot_hw.cli.common import integer, number, positive
 from runbot_hw.cli.experiment import (
     add_trial_options,
+    begin_outputs_in,
     config_name,
     executor,
     im_name,
@@ -112,10 +113,11 @@ def _lean_map(args: argparse.Namespace) -> int:
     from runbot_research import lean_map
 
     out = out_folder(args.out)
+    begin_outputs_in(out, ("lean-map.json", "lean-map.png"), args)
     result = lean_map.lean_map(config_name(args), args.slopes or lean_map.SLOPES,
                                args.leans or lean_map.LEANS, args.runs or 6, _pool(args),
                                im=im_name(args), progress=progress_bar, first_seed=args.seed)
-    write_json(out / "lean-map.json", result, args)
+    write_json(out / "lean-map.json", result)
     lean_map.plot(result, out / "lean-map.png")
     for slope, lean in result["settles_deg"].items():
         paper = result["paper_settled_deg"].get(slope)
@@ -202,11 +204,12 @@ def _steepest(args: argparse.Namespace) -> int:
     from runbot_research.learning import plot_steepest, steepest
 
     out = out_folder(args.out)
+    begin_outputs_in(out, ("steepest.json", "steepest.png"), args)
     ws = sorted({0.0, *(args.w or [0.025, 0.05, 0.1])})
     slopes = args.slopes or [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0]
     result = steepest(config_name(args), slopes, ws, args.runs or 20, _pool(args),
                       im=im_name(args), progress=progress_bar, first_seed=args.seed)
-    write_json(out / "steepest.json", result, args)
+    write_json(out / "steepest.json", result)
     plot_steepest(result, out / "steepest.png")
     for controller, slope in result["steepest"].items():
         learned = [r["w"] for r in result["rows"] if r["controller"] == controller

@@ -119,6 +119,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_BOARD
         _quiet_stdout()
         return EXIT_OK
+    except KeyboardInterrupt:  # before a command started (its own handlers catch it later)
+        return 130
 
 
 def _run(argv: Sequence[str] | None) -> int:

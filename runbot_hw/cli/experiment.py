@@ -13,7 +13,16 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from runbot_hw.cli.common import add_out, add_settings, integer, log, number, positive, seed
+from runbot_hw.cli.common import (
+    add_out,
+    add_settings,
+    check_output,
+    integer,
+    log,
+    number,
+    positive,
+    seed,
+)
 from runbot_hw.errors import ConfigError
 
 ENTRY_POINT_GROUP = "runbot_hw.experiments"
@@ -102,14 +111,36 @@ def out_folder(out: Path | None, default: Path = DEFAULT_OUT) -> Path:
     return folder
 
 
-def write_json(path: Path, result: dict[str, Any], args: argparse.Namespace,
-               indent: int | None = 1) -> None:
-    """An experiment's result as JSON, with its provenance (the command, versions, seeds)."""
-    from runbot_hw.provenance import provenance
+def begin_outputs_in(out: Path, names: Sequence[str], args: argparse.Namespace,
+                     logs: Sequence[Path] = ()) -> None:
+    """Before an experiment runs: refuse an output (``out/NAME``) that would overwrite one of
+    its inputs or cannot be written (exit 2), and make the one provenance record its JSON, CSV
+    and PNG all carry: every file it reads (config, calibration, gait, IM, logs) and its
+    first seed."""
+    from runbot_hw.config.run_config import load_config
+    from runbot_hw.config.shipped_files import resolve_file
+    from runbot_hw.provenance import begin_outputs
 
-    files = {"config": args.config} if getattr(args, "config", None) else {}
-    record = provenance(files, {"first_seed": getattr(args, "seed", None)})
-    path.write_text(json.dumps({**result, "provenance": record}, indent=indent))
+    config = load_config(Path(args.config) if getattr(args, "config", None) else None)
+    im = getattr(args, "im", None)
+    files: dict[str, Path] = {
+        "calibration": config.calibration, "gait": config.gait_file,
+        "im": resolve_file("im", Path(im)) if im else config.im,
+        **({"config": Path(config.source)} if Path(config.source).is_file() else {}),
+        **{f"log{n}": Path(log) for n, log in enumerate(logs)}}
+    for name in names:
+        check_output(out / name, f"experiment output {name}", *files.values())
+    begin_outputs(files, {"first_seed": getattr(args, "seed", None)})
+
+
+def write_json(path: Path, result: dict[str, Any], indent: int | None = 1) -> None:
+    """An experiment's result as JSON, with the command's provenance; written aside and
+    renamed into place (a link at ``path`` is replaced, not followed)."""
+    from runbot_hw.output_files import replacing
+    from runbot_hw.provenance import output_record
+
+    with replacing(path) as partial:
+        partial.write_text(json.dumps({**result, "provenance": output_record()}, indent=indent))
 
 
 def config_name(args: argparse.Namespace) -> str | None:
@@ -174,6 +205,7 @@ def _fig4(args: argparse.Namespace) -> int:
     from runbot_hw.progress import progress_bar
 
     out = out_folder(args.out)
+    begin_outputs_in(out, ("fig4.png", "fig4.json"), args, args.logs)
     rows, curves, held_out = fig4(args.logs, epochs=args.epochs, method=args.method,
                                   executor=executor(args), progress=progress_bar,
                                   seed=args.seed)
@@ -181,7 +213,7 @@ def _fig4(args: argparse.Namespace) -> int:
         print(f"{row['inputs']:8s} train MSE {row['train_mse']:.5f}  "
               f"held-out MSE {row['test_mse']:.5f}")
     plot_curves(curves, out / "fig4.png", "Fig. 4: IM learning curves by input set", held_out)
-    write_json(out / "fig4.json", {"rows": rows}, args)
+    write_json(out / "fig4.json", {"rows": rows})
     print(f"plot: {out / 'fig4.png'}")
     return 0
 
@@ -206,10 +238,11 @@ def _exp1(args: argparse.Namespace) -> int:
     from runbot_hw.progress import progress_bar
 
     out = out_folder(args.out)
+    begin_outputs_in(out, ("exp1.json", "exp1.csv", "exp1.png"), args)
     ws = args.w or [0.0, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2]
     table = exp1(config_name(args), args.track or ["1", "2"], ws, args.runs or 20,
                  executor(args), im=im_name(args), progress=progress_bar, first_seed=args.seed)
-    write_json(out / "exp1.json", table, args)
+    write_json(out / "exp1.json", table)
     write_exp1_csv(table, out / "exp1.csv")
     plot_exp1(table, out / "exp1.png")
     for c in table["cells"]:
@@ -240,13 +273,14 @@ def _exp2(args: argparse.Namespace) -> int:
     from runbot_hw.progress import progress_bar
 
     out = out_folder(args.out)
+    begin_outputs_in(out, ("exp2.json", "exp2.png"), args)
     runs = args.runs or 20
     settings = list(EXP2_SETTINGS)
     if args.track:
         settings = [(t, w) for t in args.track for w in (args.w or [0.05])]
     result = exp2(config_name(args), settings, runs, executor(args), im=im_name(args),
                   progress=progress_bar, first_seed=args.seed)
-    write_json(out / "exp2.json", result, args, indent=None)
+    write_json(out / "exp2.json", result, indent=None)
     plot_exp2(result, out / "exp2.png")
     for c in result["curves"]:
         eq, lvl, sd = (c["equilibrium_part_iv_deg"], c["level_mean_deg"],
@@ -276,6 +310,7 @@ def _fig9(args: argparse.Namespace) -> int:
     from runbot_hw.experiment.paper import fig9
 
     folder = out_folder(args.out)
+    begin_outputs_in(folder, ("fig9.png",), args)
     f9 = fig9(config_name(args), folder / "fig9.png", folder / "fig9-logs", seed=args.seed,
               w=0.05 if args.w is None else args.w)
     print(f"{'reached G' if f9['reached_end'] else 'fell in ' + f9['section']} after "

@@ -5,14 +5,23 @@ from __future__ import annotations
 import argparse
 import base64
 import csv
-import json
 import sys
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
-from runbot_hw.cli.common import EXIT_BOARD, EXIT_FAULT, add_out, check_output, log, number
+from runbot_hw.cli.common import (
+    EXIT_BOARD,
+    EXIT_FAULT,
+    add_out,
+    check_output,
+    log,
+    number,
+    tag,
+)
 from runbot_hw.errors import ConfigError
+from runbot_hw.json_limits import section, strict_json
 from runbot_hw.terminal import printable
 
 DEFAULT_MAX_CHUNK_MB = 64
@@ -63,6 +72,71 @@ def register(sub: Any) -> None:
     add_max_chunk(export)
     export.set_defaults(func=export_command)
     _register_merge_recover(actions)
+    _register_list(actions)
+    _register_play_plot(actions)
+
+
+def _register_play_plot(actions: Any) -> None:
+    play = actions.add_parser(
+        "play", help="serve a log to Foxglove in its own time, as a live run was",
+        description="Starts the live view (as runbot run --live does), waits for a Foxglove "
+        "client to subscribe (Open connection, ws://HOST:PORT), then sends the log's messages "
+        "each at its logged time, --speed times real time. Messages keep their log times (a "
+        "simulated run's simulated time), so played simulated runs line up. A played run "
+        "offers no parameters or services. Ends after the last message (with --hold, on "
+        "Ctrl-C).")
+    play.add_argument("file", type=Path, help="the MCAP file")
+    play.add_argument("--speed", type=number(0.01, 1000.0), default=1.0, metavar="X",
+                      help="times real time (default 1; 0.5 is slow motion)")
+    play.add_argument("--live", default=None, metavar="[HOST:]PORT",
+                      help="where to serve (default 127.0.0.1:8765; only loopback unless a "
+                      "host is given)")
+    play.add_argument("--no-wait", action="store_true",
+                      help="start at once, not when a client has subscribed")
+    play.add_argument("--hold", action="store_true",
+                      help="keep serving after the last message, until Ctrl-C")
+    _window(play, clock=False)
+    add_max_chunk(play)
+    play.set_defaults(func=play_command)
+
+    plot = actions.add_parser(
+        "plot", help="draw a log as the Foxglove layout's panels, to a PNG",
+        description="One row per panel of the shipped Foxglove layout: hip and knee angles "
+        "against their motor commands and the gait's reflex angles, the UBC commanded and "
+        "(simulator) true, a_AS against a_IM, the error and N_UBC, foot contacts, loop "
+        "lateness; faults, notes and changes marked. A long log is thinned to 20 000 points "
+        "a line. An unfinished or damaged log is drawn as far as it can be read, the "
+        "problem named, exit 3.")
+    plot.add_argument("file", type=Path, help="the MCAP file")
+    add_out(plot, "the PNG to write", required=True, metavar="PNG")
+    _window(plot, clock=False)
+    add_max_chunk(plot)
+    plot.set_defaults(func=plot_command)
+
+
+def _register_list(actions: Any) -> None:
+    listing = actions.add_parser(
+        "list", help="one line per log of a folder: start, duration, board, w, outcome, tags",
+        description="Reads only each file's summary and metadata, never its messages, so a "
+        "folder of a thousand runs lists in a moment. Rows are ordered by start time; an "
+        "unfinished log is listed from its start metadata (no duration or outcome). A file "
+        "that is not a readable log is named on stderr and the exit status is 3; the others "
+        "are still listed.")
+    listing.add_argument("paths", nargs="*", type=Path, metavar="FOLDER|LOG",
+                         help="folders (their *.mcap files) and log files (default: ./logs, "
+                         "where runbot run writes without --log-dir)")
+    listing.add_argument("-r", "--recursive", action="store_true",
+                         help="look into the folders' subfolders too")
+    listing.add_argument("--tag", type=tag, action="append", default=[], metavar="KEY=VALUE",
+                         help="only runs with this tag (repeatable: every one must match)")
+    listing.add_argument("--since", metavar="WHEN",
+                         help="only runs that started at or after WHEN (ISO date or date and "
+                         "time, UTC unless it says otherwise)")
+    listing.add_argument("--until", metavar="WHEN",
+                         help="only runs that started at or before WHEN")
+    listing.add_argument("--json", action="store_true", help="one JSON object per line")
+    add_max_chunk(listing)
+    listing.set_defaults(func=list_command)
 
 
 def _register_merge_recover(actions: Any) -> None:
@@ -108,11 +182,19 @@ def max_bytes(args: argparse.Namespace) -> int:
     return round(args.max_chunk_mb * 2**20)
 
 
-def _window(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--start", type=number(0.0), metavar="S",
-                        help="seconds after the first message of the chosen topics")
-    parser.add_argument("--end", type=number(0.0), metavar="S",
-                        help="seconds after the first message of the chosen topics")
+MAX_WINDOW_S = 1e9
+"""The largest --start/--end (about 32 years): past it, seconds would not fit nanoseconds."""
+
+
+def _window(parser: argparse.ArgumentParser, clock: bool = True) -> None:
+    parser.add_argument("--start", "--from", dest="start", type=number(0.0, MAX_WINDOW_S),
+                        metavar="S", help="seconds after the first message of the chosen "
+                        "topics")
+    parser.add_argument("--end", "--to", dest="end", type=number(0.0, MAX_WINDOW_S),
+                        metavar="S", help="seconds after the first message of the chosen "
+                        "topics (after --start)")
+    if not clock:
+        return
     parser.add_argument("--clock", choices=("log", "publish"), default="log",
                         help="which time --start/--end count: log (when recorded, default) or "
                         "publish (a runbot log's board sample time: simulated time in a "
@@ -124,6 +206,12 @@ def _selection(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
     _window(parser)
     add_max_chunk(parser)
+
+
+def check_window(args: argparse.Namespace) -> None:
+    """--end after --start, where both are given."""
+    if args.start is not None and args.end is not None and args.end <= args.start:
+        raise ConfigError(f"--end/--to {args.end:g} is not after --start/--from {args.start:g}")
 
 
 def _fields(text: str | None) -> list[list[str]] | None:
@@ -161,10 +249,40 @@ def info_command(args: argparse.Namespace) -> int:
 
     info = describe(args.file, max_bytes(args))
     if args.json:  # JSON escapes every control character itself
-        print(json.dumps(info, indent=1))
+        print(strict_json(info, indent=1))
     else:
         print("\n".join(info_lines(info)))
     return _problem(args.file, info["problem"])
+
+
+def _record_lines(info: dict[str, Any]) -> list[str]:
+    """The run's time base, note and tags, and its provenance, where the log has them."""
+    p, lines = printable, []
+    clock = section(info, "time")
+    if clock:
+        lines.append(f"time base:   {p(clock.get('base'))}" + (
+            f", from {p(clock.get('epoch_utc'))}" if clock.get("base") == "simulated" else ""))
+    run, tags = section(info, "run"), section(info.get("run"), "tags")
+    if run.get("note") or tags:
+        lines.append(f"note, tags:  {p(run.get('note') or '–')}; "
+                     + (" ".join(f"{p(k)}={p(v)}" for k, v in sorted(tags.items())) or "–"))
+    record = section(info, "provenance")
+    if record:
+        package, host = section(record, "package"), section(record, "host")
+        deps = section(record, "dependencies")
+        lines += [
+            f"made by:     {p(package.get('name'))} {p(package.get('version'))}"
+            + (f" (commit {p(package.get('git_commit'))})" if package.get("git_commit") else ""),
+            f"command:     {p(record.get('command'))}",
+            f"on:          {p(host.get('name'))}, {p(record.get('created_utc'))}; run "
+            f"{p(record.get('run_id'))}",
+            "with:        " + ", ".join(f"{p(k)} {p(v)}" for k, v in sorted(deps.items())),
+        ]
+        for role, item in sorted(section(record, "files").items()):
+            if isinstance(item, dict):
+                lines.append(f"  {p(role):<11} {p(item.get('path'))} sha256 "
+                             f"{p(str(item.get('sha256'))[:16])}…")
+    return lines
 
 
 def info_lines(info: dict[str, Any]) -> list[str]:
@@ -195,6 +313,7 @@ def info_lines(info: dict[str, Any]) -> list[str]:
     names = ", ".join(p(a["name"]) for a in info["attachments"])
     lines.append(f"attachments: {names or '–'}")
     lines.append(f"metadata:    {', '.join(p(m) for m in info['metadata']) or '–'}")
+    lines += _record_lines(info)
     if info["runbot_log"]:
         lines.append(f"outcome:     {p(info['outcome'] or '–')}")
         lines.append("faults:      " + ("\n             ".join(p(f) for f in info["faults"])
@@ -224,6 +343,7 @@ def _decoded(message: Any, warned: set[str]) -> tuple[str, Any]:
 def cat_command(args: argparse.Namespace) -> int:
     from runbot_hw.recording.reader import ScanState, messages, pick
 
+    check_window(args)
     fields = _fields(args.fields)
     state = ScanState(limit=max_bytes(args))
     out = sys.stdout
@@ -233,9 +353,9 @@ def cat_command(args: argparse.Namespace) -> int:
         key, data = _decoded(m, warned)
         if fields is not None and key == "data":
             data = pick(data, fields)
-        out.write(json.dumps({"topic": m.topic, "sequence": m.sequence,
-                              "log_time": m.log_ns, "publish_time": m.publish_ns,
-                              key: data}) + "\n")
+        out.write(strict_json({"topic": m.topic, "sequence": m.sequence,
+                               "log_time": m.log_ns, "publish_time": m.publish_ns,
+                               key: data}) + "\n")
     out.flush()  # a closed pipe (`| head`) raises here or above; main ends quietly
     return _problem(args.file, state.problem)
 
@@ -289,6 +409,7 @@ def export_command(args: argparse.Namespace) -> int:
     from runbot_hw.output_files import replacing
     from runbot_hw.recording.reader import ScanState, require_complete
 
+    check_window(args)
     check_output(args.out, "log export", args.file)
     state = ScanState(limit=max_bytes(args))
     with replacing(args.out) as partial:
@@ -319,6 +440,84 @@ def _export_rows(args: argparse.Namespace, state: Any, rows: CsvRows) -> None:
         rows.add({"log_time_ns": m.log_ns, "publish_time_ns": m.publish_ns,
                   "t_s": (t - first) / 1e9,
                   **(pick(data, fields) if fields is not None else flatten(data))})
+
+
+def _log_files(paths: list[Path], recursive: bool) -> list[Path]:
+    files = []
+    for path in paths or [Path("logs")]:
+        if path.is_dir():
+            files += sorted(path.rglob("*.mcap") if recursive else path.glob("*.mcap"))
+        elif path.exists() or path.is_symlink():
+            files.append(path)
+        else:
+            raise ConfigError(f"{path}: no such folder or log")
+    return files
+
+
+def list_command(args: argparse.Namespace) -> int:
+    from runbot_hw.recording.catalog import catalog, parse_time, table
+
+    since = parse_time(args.since, "--since") if args.since else None
+    until = parse_time(args.until, "--until") if args.until else None
+    if since is not None and until is not None and until < since:
+        raise ConfigError(f"--until {args.until} is before --since {args.since}")
+    rows, problems = catalog(_log_files(args.paths, args.recursive), dict(args.tag), since,
+                             until, max_bytes(args))
+    for problem in problems:
+        log.error("%s", printable(problem))
+    if args.json:
+        for row in rows:
+            print(strict_json(row.as_dict()))
+    else:
+        print("\n".join(table(rows)) if rows else "no logs match", flush=True)
+    return EXIT_BOARD if problems else 0
+
+
+def play_command(args: argparse.Namespace) -> int:
+    from runbot_hw.live.playback import MAX_GAP_S, play, wait_for_client
+    from runbot_hw.live.view import DEFAULT_ADDRESS, LiveView, parse_address
+    from runbot_hw.progress import Progress
+    from runbot_hw.recording.reader import check_mcap, summary_parts
+
+    check_window(args)
+    check_mcap(args.file)
+    parts = summary_parts(args.file, max_bytes(args))
+    total = (parts[1].message_end_time - parts[1].message_start_time) / 1e9 if parts else 0.0
+    total = min(total, args.end or total) - (args.start or 0.0)
+    view = LiveView(parse_address(args.live or DEFAULT_ADDRESS), name=args.file.name)
+    bar = Progress(f"playing {args.file.name}")
+    try:
+        address = view.url
+        if not args.no_wait:
+            wait_for_client(view, lambda: log.warning(
+                f"serving {printable(args.file)} on {address}: waiting for a Foxglove client "
+                "(Open connection)"))
+        played, state = play(args.file, view, args.speed, args.start, args.end,
+                             max_bytes(args),
+                             lambda s: bar.update(round(s), max(round(total), 1), f"{s:.1f} s"))
+        print(f"played {played.log_s:.1f} s of log ({played.sent} messages) on {address}"
+              + (f"; {played.skipped} skipped (topics the live view does not serve, or not "
+                 "JSON)" if played.skipped else "")
+              + (f"; {played.gaps} gaps longer than {MAX_GAP_S:g} s shortened to it"
+                 if played.gaps else "")
+              + (f"; {played.lost} the server could not take" if played.lost else ""))
+        while args.hold:
+            time.sleep(1.0)
+    finally:
+        view.close()
+    return _problem(args.file, state.problem)
+
+
+def plot_command(args: argparse.Namespace) -> int:
+    from runbot_hw.offline.log_plot import plot_log
+    from runbot_hw.provenance import begin_outputs
+
+    check_window(args)
+    check_output(args.out, "log plot", args.file, png=True)
+    begin_outputs({"log": args.file})  # the PNG's provenance names the log it drew
+    out, state = plot_log(args.file, args.out, args.start, args.end, max_bytes(args))
+    print(f"plot: {printable(out)}")
+    return _problem(args.file, state.problem)
 
 
 def merge_command(args: argparse.Namespace) -> int:

@@ -6,9 +6,8 @@ import argparse
 import asyncio
 from pathlib import Path
 from typing import Any
-from urllib.parse import parse_qs, urlsplit
 
-from firmware_io.board import known_schemes
+from firmware_io.board import known_schemes, parse_url
 from runbot_hw.cli.common import (
     EXIT_BOARD,
     EXIT_FAULT,
@@ -28,6 +27,7 @@ from runbot_hw.cli.common import (
     write_learned_im,
 )
 from runbot_hw.errors import ConfigError
+from runbot_hw.terminal import printable
 
 
 def register(sub: Any) -> None:
@@ -69,6 +69,11 @@ def register(sub: Any) -> None:
                      help="end the run on a fault (exit 1) instead of latching in safe-off "
                      "until `runbot ctl reset`")
     add_live(run)
+    run.add_argument("--console", action="store_true",
+                     help="with --live: Foxglove may change the run (w, gait, the IM's rate; "
+                     "start, stop, reset, note) through the control socket. Anyone who can "
+                     "reach the port can then (on loopback: every local user); without it "
+                     "the parameters are read-only and estop the one service")
     add_learn_im(run)
     add_record(run)
     run.set_defaults(func=run_command)
@@ -99,7 +104,9 @@ def _run(args: argparse.Namespace, signals: Any) -> int:
                                                args.seed))
     check_learn_im(args, config, "run")
     socket_path = None if args.no_socket else (args.socket or default_socket_path())
-    live = start_live(args.live, socket_path)
+    if args.console and (args.live is None or socket_path is None):
+        raise ConfigError("--console needs --live and the control socket (no --no-socket)")
+    live = start_live(args.live, socket_path, args.console)
     try:
         result = asyncio.run(run_daemon(config, args.duration, socket_path=socket_path,
                                         latch=not args.exit_on_fault, realtime=not args.no_rt,
@@ -110,7 +117,8 @@ def _run(args: argparse.Namespace, signals: Any) -> int:
             live.close()
     write_learned_im(args.im_out, result.im_learned, config, f"runbot run, {config.board}")
     loop = result.loop
-    print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; log: {result.log}")
+    print(f"{loop.ticks} ticks at {config.rate_hz:g} Hz, {loop.missed} missed; "
+          f"log: {printable(result.log)}")
     if result.log_error:
         log.error(result.log_error)
     if loop.fault:
@@ -122,13 +130,13 @@ def _run(args: argparse.Namespace, signals: Any) -> int:
 def paced_board(url: str, fast: bool) -> str:
     """The board URL a run drives: the simulator in real time unless ``fast`` or its URL says
     otherwise (``realtime=`` given); every other board is paced by its hardware."""
-    parts = urlsplit(url)
-    if parts.scheme != "sim":
+    scheme, _, options = parse_url(url)
+    if scheme != "sim":
         if fast:
             raise ConfigError(f"--fast: only a sim:// board can run faster than real time; "
                               f"{url} is paced by its own clock")
         return url
-    if "realtime" in parse_qs(parts.query, keep_blank_values=True):
+    if "realtime" in options:
         return url
     return url + ("&" if "?" in url else "?") + f"realtime={0 if fast else 1}"
 
@@ -141,11 +149,11 @@ def seeded_board(url: str, seed: int | None) -> str:
     """The board URL with ``seed=`` set from ``--seed`` (None: as it is)."""
     if seed is None:
         return url
-    parts = urlsplit(url)
-    if parts.scheme not in SEEDED:
+    scheme, _, options = parse_url(url)
+    if scheme not in SEEDED:
         raise ConfigError(f"--seed: {url} draws no random numbers; only "
                           f"{' and '.join(s + '://' for s in SEEDED)} take a seed")
-    if "seed" in parse_qs(parts.query, keep_blank_values=True):
+    if "seed" in options:
         raise ConfigError(f"--seed {seed}: the board URL {url} has a seed of its own; give one")
     return url + ("&" if "?" in url else "?") + f"seed={seed}"
 

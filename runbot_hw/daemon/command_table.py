@@ -85,11 +85,17 @@ def check_w(value: Any) -> float:
 def check_rate(value: Any) -> float:
     """The IM's learning rate as a float, or :class:`CommandRefused`."""
     lo, hi = IMLearning.RATE_RANGE
-    if isinstance(value, bool) or not isinstance(value, int | float) \
-            or not (math.isfinite(value) and lo <= value <= hi):
-        raise CommandRefused(f"the IM's learning rate must be a number in [{lo:g}, {hi:g}], "
-                             f"got {value!r}")
-    return float(value)
+    refused = CommandRefused(f"the IM's learning rate must be a number in [{lo:g}, {hi:g}], "
+                             f"got {str(value)[:40]!r}")
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise refused
+    try:
+        rate = float(value)
+    except OverflowError:  # an integer too large for a float
+        raise refused from None
+    if not (math.isfinite(rate) and lo <= rate <= hi):
+        raise refused
+    return rate
 
 
 def check_argument(command: Command, value: Any) -> Any:

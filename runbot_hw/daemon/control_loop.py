@@ -457,6 +457,9 @@ class ControlLoop:
         self.pacer.start()
         self._idling = False
         self._last_wake_ns = time.monotonic_ns()
+        # the dead-man counts from the first tick: a slow start (mlockall of a large process
+        # takes seconds) is no silence of the client's
+        self.client_seen_ns = max(self.client_seen_ns, self._last_wake_ns)
         if safety is not None and recorder is not None:
             self._log_watch = LogWatch(recorder.paths)
         try:

@@ -51,7 +51,9 @@ from runbot_hw.daemon.socket_access import (
 )
 from runbot_hw.json_limits import check_depth
 
-MAX_LINE = 4096
+MAX_LINE = 32768
+"""The longest request line: a note of the most characters ``check_note`` allows fits, even
+with every character \\u-escaped as a surrogate pair (12 bytes)."""
 STATUS_MAX_AGE_S = 0.05
 """A status reply is rebuilt at most this often; clients asking faster get the same one."""
 REPLY_TIMEOUT_S = 2.0

@@ -238,4 +238,7 @@ async def _drive(config: Config, loop: ControlLoop, recorder: Recorder, options:
            else "ended")
     recorder.event("stop", f"{why}; latched fault: {result.fault}" if result.fault else why,
                    result.ticks, "error" if result.fault else "info")
+    fault = result.fault or loop.fault
+    recorder.result = {"ticks": result.ticks, "missed": result.missed, "fault": fault,
+                       "outcome": f"{why}; fault: {fault}" if fault else why}
     return result

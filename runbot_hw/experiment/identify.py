@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import re
+import shlex
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -53,6 +54,8 @@ from runbot_hw.experiment.identify_features import (
     mean_features,
     residuals,
 )
+from runbot_hw.json_limits import section
+from runbot_hw.terminal import printable
 
 DETERMINED = 0.5
 """A parameter is determined by the logs when its 95 % interval's half-width is below this
@@ -175,31 +178,68 @@ def log_traces(ticks: Sequence[Any], rate_hz: float) -> Traces:
 
 
 def _rate(metadata: Mapping[str, Any], ticks: Sequence[Any], source: str) -> float:
-    rate = (metadata.get("config") or {}).get("rate_hz")
-    if isinstance(rate, int | float) and not isinstance(rate, bool) and 0 < rate <= 100_000:
-        return float(rate)
+    """The tick rate: the config's, which the ticks' own sample times must agree with (within
+    10 %), or theirs alone when the config has none."""
+    rate = section(metadata, "config").get("rate_hz")
     steps = np.diff([t.t_ns for t in ticks[:1000]])
-    if not len(steps) or np.median(steps) <= 0:
+    measured = float(1e9 / np.median(steps)) if len(steps) and np.median(steps) > 0 else None
+    if isinstance(rate, int | float) and not isinstance(rate, bool) and 0 < rate <= 100_000:
+        if measured is not None and abs(measured / rate - 1) > 0.1:
+            raise LogError(f"{source}: config.rate_hz says {rate:g} Hz but the ticks' sample "
+                           f"times are {measured:.4g} Hz apart")
+        return float(rate)
+    if measured is None:
         raise LogError(f"{source}: neither config.rate_hz nor the ticks' t_ns give the rate")
-    return float(1e9 / np.median(steps))
+    return measured
+
+
+FLOOR_RANGES = {"lean_deg": (0.0, 180.0), "lean_from_m": (0.0, 1000.0),
+                "noise": (0.0, 100.0), "irregularity": (0.0, 10.0), "slope": (0.0, 30.0)}
+"""What ``sim://`` accepts of each (firmware_io.sim.board), so that a log's claim outside it
+is refused here, naming the log, rather than in a worker."""
+
+
+def _floor_value(board: Mapping[str, Any], key: str, default: float | None,
+                 source: str) -> float | None:
+    value = board.get(key)
+    if value is None:
+        return default
+    lo, hi = FLOOR_RANGES[key]
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    try:
+        number = float(value) if ok else math.nan
+    except OverflowError:
+        number = math.nan
+    if not (math.isfinite(number) and lo <= number <= hi):
+        raise LogError(f"{source}: its board metadata says {key} = {str(value)[:40]!r}; the "
+                       f"simulator takes a number in [{lo:g}, {hi:g}]")
+    return number
 
 
 def _floor(metadata: Mapping[str, Any], source: str) -> dict[str, Any]:
     """The floor and the held lean a log ran on: a ``sim://`` log's own track, slope, lean,
-    noise and roughness; any other board's a level floor (the protocol's)."""
-    board = metadata.get("board") or {}
+    noise and roughness; any other board's a level floor (the protocol's). A value the
+    simulator would not take is a :class:`LogError` naming the log."""
+    from firmware_io.sim.tracks import TRACK_NAMES
+
+    board = section(metadata, "board")
     if board.get("scheme") != "sim":
         return {"track": "level", "slope": None, "lean_deg": None, "lean_from_m": 0.0}
     track = str(board.get("track", "level"))
     slope = None
-    ramp = re.fullmatch(r"ramp ([0-9.]+)°", track)
+    ramp = re.fullmatch(r"ramp ([0-9]+(?:\.[0-9]+)?)°", track)
     if ramp:
-        track, slope = "ramp", float(ramp.group(1))
-    out = {"track": track, "slope": slope, "lean_deg": board.get("lean_deg"),
-           "lean_from_m": float(board.get("lean_from_m") or 0.0)}
+        track, slope = "ramp", _floor_value({"slope": float(ramp.group(1))}, "slope", 0.0,
+                                            source)
+    elif track not in TRACK_NAMES:
+        raise LogError(f"{source}: its board metadata names the track {track[:40]!r}; the "
+                       f"simulator has {', '.join(TRACK_NAMES)} and ramps")
+    out = {"track": track, "slope": slope,
+           "lean_deg": _floor_value(board, "lean_deg", None, source),
+           "lean_from_m": _floor_value(board, "lean_from_m", 0.0, source)}
     for key in ("noise", "irregularity"):
-        if isinstance(board.get(key), int | float):
-            out[key] = float(board[key])
+        if key in board:
+            out[key] = _floor_value(board, key, 1.0, source)
     return out
 
 
@@ -462,12 +502,12 @@ def write_physics(result: Result, path: Path, logs: Sequence[Path]) -> None:
 
     loose = [n for n, p in result.parameters.items() if not p["determined"]]
     header = (f"Physical parameters fitted by runbot sim identify to {len(logs)} log(s): "
-              f"{', '.join(p.name for p in logs)}\n"
+              f"{', '.join(printable(p.name) for p in logs)}\n"
               f"cost {result.cost_robot0:.1f} with robot 0's physics, "
               f"{result.cost_fitted:.1f} fitted; fitted: {', '.join(result.parameters)}; "
               "the others are robot 0's\n"
               f"not determined by these logs: {', '.join(loose) or 'none'}\n"
-              f"run it: runbot sim --physics {path.name} --calibration ROBOT.yaml")
+              f"run it: runbot sim --physics {printable(path.name)} --calibration ROBOT.yaml")
     write_yaml(path, result.physics.as_dict(), header)
 
 
@@ -534,7 +574,8 @@ def protocol_commands(board: str | None = None) -> list[str]:
                          f"{lean} --duration {run.duration_s:g} --seed {i} "
                          "--log-dir logs/identify")
         else:
-            lines.append(f"runbot run --board {board or 'URL'} --calibration robot.yaml --w 0"
+            lines.append(f"runbot run --board {shlex.quote(board) if board else 'URL'} "
+                         "--calibration robot.yaml --w 0"
                          f"{lean} --duration {run.duration_s:g} --no-socket "
                          "--log-dir logs/identify")
     return lines
@@ -545,7 +586,7 @@ def calibrate_command(board: str | None = None) -> str:
     if robot:  # the simulated jig moves itself
         return f"runbot calibrate --board 'sim://?robot={robot.group(1)}&jig=1' --auto " \
             "-o robot.yaml"
-    return f"runbot calibrate --board {board or 'URL'} -o robot.yaml"
+    return f"runbot calibrate --board {shlex.quote(board) if board else 'URL'} -o robot.yaml"
 
 
 def protocol_text(board: str | None = None) -> str:

@@ -25,7 +25,8 @@ from firmware_io.sim.tracks import SECTIONS, Track, track
 from runbot_hw.config.run_config import load_config
 from runbot_hw.experiment.executors import Executor, ProcessExecutor
 from runbot_hw.offline.plots import save_figure
-from runbot_hw.provenance import csv_header, provenance
+from runbot_hw.output_files import replacing
+from runbot_hw.provenance import csv_header
 
 if TYPE_CHECKING:
     from runbot_hw.offline.im_training import Dataset
@@ -260,8 +261,8 @@ def success_interval(successes: int, runs: int, confidence: float = 0.95) -> tup
 def write_exp1_csv(table: dict[str, Any], path: Path) -> None:
     import csv
 
-    with path.open("w", newline="", encoding="utf-8") as f:
-        f.write(csv_header(provenance(seeds={"first_seed": table.get("first_seed", 0)})))
+    with replacing(path) as partial, partial.open("w", newline="", encoding="utf-8") as f:
+        f.write(csv_header())
         out = csv.writer(f)
         out.writerow(["track", "w", "success", "success_low_95", "success_high_95",
                       *OUTCOME_ORDER, "walking", "fell_forward"])

@@ -23,7 +23,7 @@ from runbot_hw.daemon.assembly import (
 )
 from runbot_hw.daemon.control_loop import ControlLoop, LockstepPacer, RealTimePacer
 from runbot_hw.live.view import LiveView
-from runbot_hw.recording.writer import LogSink, Recorder, log_path
+from runbot_hw.recording.writer import Recorder, log_path
 
 
 @dataclass
@@ -108,7 +108,7 @@ def run_trial(
         if board.done:
             stop.set()
 
-    recorder: LogSink | None = None
+    recorder: Recorder | None = None
     with board:
         if log:
             recorder = _recorder(config, pipeline, board, track, seed, duration_s, url, live)
@@ -124,6 +124,9 @@ def run_trial(
             if recorder:
                 recorder.event("outcome", outcome.summary(), result.ticks,
                                "warning" if outcome.fell else "info", outcome.as_dict())
+                recorder.result = {**outcome.as_dict(), "ticks": result.ticks,
+                                   "fault": result.fault,
+                                   "outcome": "fault" if result.fault else outcome.verdict()}
         finally:
             if recorder:
                 recorder.close()

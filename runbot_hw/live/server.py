@@ -7,7 +7,7 @@ socket (:data:`HEADER`, then the encoded bytes), and sends back small JSON statu
 first says ``ready`` (with the port) or ``error``; later ones count subscriptions, messages
 published and each time a client's outbox overflowed. It ends when the daemon closes its end.
 
-    python -m runbot_hw.live.server FD HOST PORT NAME [CONTROL_SOCKET]
+    python -m runbot_hw.live.server FD HOST PORT NAME [CONTROL_SOCKET [console|view]]
 """
 
 from __future__ import annotations
@@ -26,8 +26,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from runbot_hw.live.console import SERVICES, Console, request_schema
+from runbot_hw.live.console import Console, request_schema
 from runbot_hw.recording.schemas import TOPIC_SCHEMAS
+from runbot_hw.terminal import printable
 
 HEADER = struct.Struct("<BQ")
 """Topic index into :data:`TOPICS`, log time in integer nanoseconds."""
@@ -113,7 +114,7 @@ def _listener(changed: threading.Event, console: Console | None) -> Any:
             for param in params:
                 problem = console.set(param.name, param.get_value())
                 if problem:
-                    logging.getLogger(__name__).warning(f"{param.name}: {problem}")
+                    logging.getLogger(__name__).warning(printable(f"{param.name}: {problem}"))
             return parameters()
 
         def on_subscribe(self, client: Any, channel: Any) -> None:
@@ -149,7 +150,7 @@ def _services(console: Console) -> list[Any]:
     return [Service(name, schema=ServiceSchema(
         f"runbot.{name}", request=schema(f"runbot.{name}.request", request_schema(name)),
         response=schema(f"runbot.{name}.response", {"type": "object"})),
-        handler=handler(name)) for name in SERVICES]
+        handler=handler(name)) for name in console.services]
 
 
 def _start(host: str, port: int, name: str, changed: threading.Event,
@@ -180,9 +181,10 @@ def _start(host: str, port: int, name: str, changed: threading.Event,
 
 
 def serve(sock: socket.socket, host: str, port: int, name: str,
-          control: Path | None = None) -> int:
+          control: Path | None = None, console: bool = False) -> int:
     """Serve until the daemon closes its end of ``sock``; with the daemon's ``control``
-    socket, Foxglove's parameters and services act on the run through it."""
+    socket, Foxglove's parameters and services reach the run through it (changes only with
+    ``console``)."""
     printed = logging.StreamHandler()
     printed.setLevel(logging.WARNING)
     printed.setFormatter(logging.Formatter("runbot live view: %(message)s"))
@@ -195,7 +197,7 @@ def serve(sock: socket.socket, host: str, port: int, name: str,
     changed = threading.Event()
     try:
         server, clients, channels, _context = _start(
-            host, port, name, changed, Console(control) if control else None)
+            host, port, name, changed, Console(control, console) if control else None)
     except Exception as exc:  # ImportError, or the SDK's own error for a taken address
         _send(sock, {"error": str(exc) or type(exc).__name__})
         return 1
@@ -245,7 +247,8 @@ def main(argv: list[str]) -> int:
         signal.signal(number, signal.SIG_IGN)  # the daemon ends us by closing the socket
     fd, host, port, name, *control = argv
     path = Path(control[0]) if control and control[0] != "-" else None
-    return serve(socket.socket(fileno=int(fd)), host, int(port), name, path)
+    console = len(control) > 1 and control[1] == "console"
+    return serve(socket.socket(fileno=int(fd)), host, int(port), name, path, console)
 
 
 if __name__ == "__main__":

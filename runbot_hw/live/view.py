@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import json
+import select
 import socket
 import subprocess
 import sys
@@ -70,9 +71,10 @@ class LiveView:
     """
 
     def __init__(self, address: Address, name: str = "runbot",
-                 control: Path | None = None) -> None:
+                 control: Path | None = None, console: bool = False) -> None:
         """``control``: the daemon's control socket, through which Foxglove's parameters and
-        services act on the run (runbot_hw.live.console); None: a view only."""
+        services reach the run (runbot_hw.live.console); None: a view only. ``console``: they
+        may change it (else parameters are read-only and estop the one service)."""
         if importlib.util.find_spec("foxglove") is None:
             raise ConfigError("--live needs foxglove-sdk, which is not installed "
                               "(pip install foxglove-sdk)")
@@ -82,7 +84,8 @@ class LiveView:
         try:
             self._process = subprocess.Popen(
                 [sys.executable, "-m", "runbot_hw.live.server", str(theirs.fileno()),
-                 address.host, str(address.port), name, str(control) if control else "-"],
+                 address.host, str(address.port), name, str(control) if control else "-",
+                 "console" if console else "view"],
                 pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL, start_new_session=True)
         finally:
             theirs.close()
@@ -152,6 +155,34 @@ class LiveView:
         except OSError:  # the server process is gone
             self._gone = True
             self.errors += 1
+
+    @property
+    def url(self) -> str:
+        """Where a Foxglove client connects (an IPv6 host in brackets)."""
+        host = self.address.host
+        return f"ws://[{host}]:{self.port}" if ":" in host else f"ws://{host}:{self.port}"
+
+    def send(self, topic: str, data: bytes, log_ns: int, timeout_s: float = 1.0) -> bool:
+        """Forward one message, waiting up to ``timeout_s`` for room toward the server: for
+        a playback, where no control thread waits behind the caller (a run uses :meth:`tap`).
+        False when the message was not taken (a topic the view does not serve, no room)."""
+        index = self._topics.get(topic)
+        if index is None or self._gone or len(data) + HEADER.size > MAX_PACKET:
+            return False
+        _read, writable, _error = select.select([], [self._sock], [], timeout_s)
+        try:
+            if not writable:
+                raise BlockingIOError
+            self._sock.send(HEADER.pack(index, log_ns) + data)
+        except BlockingIOError:
+            self.dropped += 1
+            return False
+        except OSError:
+            self._gone = True
+            self.errors += 1
+            return False
+        self.sent += 1
+        return True
 
     def status(self) -> dict[str, Any]:
         """What ``ctl status`` shows: what was sent, dropped, and the server's own counts."""

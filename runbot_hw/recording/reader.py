@@ -432,12 +432,13 @@ def require_complete(log: LogContents | ScanState, path: Path) -> None:
                        "readable")
 
 
-def read_summary(path: Path, limit: int = MAX_RECORD_BYTES
-                 ) -> tuple[dict[str, Any], dict[str, int]] | None:
-    """A finished log's metadata and message count per topic, from its summary; None when
-    the file is unfinished (or has no statistics or metadata index). The summary's records
-    are read one at a time and only channels, statistics and metadata indexes kept: its chunk
-    indexes grow with the log, and are not needed here."""
+def summary_parts(path: Path, limit: int = MAX_RECORD_BYTES, need_metadata: bool = True
+                  ) -> tuple[dict[str, Any], Statistics, dict[int, str]] | None:
+    """A finished log's metadata, statistics and channel topics, from its summary alone; None
+    when the file is unfinished or its summary unusable (no statistics, damaged, past
+    ``limit``; with ``need_metadata`` also no metadata index). The summary's records are read
+    one at a time and only channels, statistics and metadata indexes kept: its chunk indexes
+    grow with the log, and are not needed here."""
     size = check_mcap(path)
     try:
         with _open_log(path) as stream:
@@ -445,19 +446,30 @@ def read_summary(path: Path, limit: int = MAX_RECORD_BYTES
             if footer is None or not footer.summary_start:
                 return None
             topics, stats, indexes = _summary_records(stream, footer, limit)
-            if stats is None or not indexes:  # metadata may be there, unindexed: scan instead
+            if stats is None or (need_metadata and not indexes):  # unindexed: scan instead
                 return None
             records = [_metadata_at(stream, index, limit) for index in indexes]
     except (LogError, ConfigError):
         raise
     except Exception:  # no usable summary: the caller scans the file instead
         return None
+    return {m.name: _metadata_value(m, path) for m in records}, stats, topics
+
+
+def read_summary(path: Path, limit: int = MAX_RECORD_BYTES
+                 ) -> tuple[dict[str, Any], dict[str, int]] | None:
+    """A finished log's metadata and message count per topic, from its summary (None as
+    :func:`summary_parts`)."""
+    parts = summary_parts(path, limit)
+    if parts is None:
+        return None
+    metadata, stats, topics = parts
     counts: dict[str, int] = {}
     for channel_id, n in stats.channel_message_counts.items():
         if channel_id not in topics:  # channels not repeated in the summary
             return None
         counts[topics[channel_id]] = counts.get(topics[channel_id], 0) + n
-    return {m.name: _metadata_value(m, path) for m in records}, counts
+    return metadata, counts
 
 
 _FOOTER = struct.Struct("<BQQQI")
@@ -477,12 +489,17 @@ def _footer(stream: BinaryIO, size: int) -> Footer | None:
 
 def _summary_records(stream: BinaryIO, footer: Footer, limit: int
                      ) -> tuple[dict[int, str], Statistics | None, list[MetadataIndex]]:
-    """Channel topics, statistics and metadata indexes of the summary section."""
+    """Channel topics, statistics and metadata indexes of the summary section. Chunks are
+    taken as they are, never decompressed: a summary holds none, so one there is damage (or a
+    forged file whose small chunk would expand past any limit)."""
     stream.seek(footer.summary_start)
     topics: dict[int, str] = {}
     stats: Statistics | None = None
     indexes: list[MetadataIndex] = []
-    for record in StreamReader(stream, skip_magic=True, record_size_limit=limit).records:
+    for record in StreamReader(stream, skip_magic=True, emit_chunks=True,
+                               record_size_limit=limit).records:
+        if isinstance(record, Chunk):
+            raise McapError(f"a chunk in the summary section (byte {footer.summary_start} on)")
         if isinstance(record, Channel):
             topics[record.id] = record.topic
         elif isinstance(record, Statistics):
@@ -713,6 +730,7 @@ class _Description:
         self.events: list[dict[str, Any]] = []
         self.first: int | None = None
         self.last: int | None = None
+        self.records: dict[str, Metadata] = {}
 
     def add(self, r: Any, state: ScanState) -> None:
         if isinstance(r, Message):
@@ -731,6 +749,8 @@ class _Description:
                                      "bytes": len(r.data)})
         elif isinstance(r, Metadata):
             self.metadata.append(r.name)
+            if r.name in SHOWN_RECORDS:
+                self.records[r.name] = r
 
     def _message(self, r: Message, state: ScanState) -> None:
         c = self.channels.get(r.channel_id)
@@ -766,6 +786,10 @@ class _Description:
         return topics
 
 
+SHOWN_RECORDS = ("provenance", "run", "time", "result")
+"""The metadata records ``log info`` shows in full (the others by name)."""
+
+
 def describe(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
     """What ``runbot log info`` shows, from one linear scan: size, time range, compression
     and chunking, per topic its count, rate, schema and encoding, attachments, metadata, and
@@ -794,6 +818,7 @@ def describe(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
         "topics": topics,
         "attachments": d.attachments,
         "metadata": d.metadata,
+        **{name: _metadata_value(r, path) for name, r in d.records.items()},
         "outcome": outcome,
         "faults": [f"{e.get('kind')}@{e.get('tick')}: {e.get('message')}" for e in faults],
     }
@@ -839,11 +864,13 @@ def messages(path: Path, topics: set[str] | None = None, start_s: float | None =
                                 encoding)
 
 
-def start_metadata(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
+def start_metadata(path: Path, limit: int = MAX_RECORD_BYTES,
+                   state: ScanState | None = None) -> dict[str, Any]:
     """The metadata records written before the first message or chunk (where every writer
-    of this project puts them), read without scanning the rest of the file."""
+    of this project puts them), read without scanning the rest of the file; what the scan
+    met on the way goes into ``state``."""
     out: dict[str, Any] = {}
-    for r in _records(path, ScanState(limit=limit)):
+    for r in _records(path, state or ScanState(limit=limit)):
         if isinstance(r, Message):
             break
         if isinstance(r, Metadata):
@@ -884,14 +911,18 @@ def merge(parts: list[Path], out: Path, *, force: bool = False,
           limit: int = MAX_RECORD_BYTES) -> Recovered:
     """Join the parts of a rotated run (or any MCAP files) into one, in the order given:
     schemas and channels matched by content, every message, the metadata and attachments of
-    each name once (the first part's). ``out`` may not be one of the parts; parts of
-    different runs (:func:`run_identity`) are refused unless ``force``."""
+    each name once (the first part's). ``out`` may not be one of the parts, nor a part be
+    given twice; parts of different runs (:func:`run_identity`) are refused unless
+    ``force``."""
     if not parts:
         raise LogError("log merge needs at least one part")
-    for part in parts:
+    for n, part in enumerate(parts):
         check_mcap(part)
         if same_file(part, out):
-            raise LogError(f"{out}: is one of the parts being merged; pass another output")
+            raise ConfigError(f"{out}: is one of the parts being merged; pass another output")
+        twice = next((p for p in parts[:n] if same_file(p, part)), None)
+        if twice is not None:
+            raise ConfigError(f"{part}: given twice (also as {twice}); each part once")
     if not force:
         runs = [run_identity(start_metadata(part, limit)) for part in parts]
         other = next((i for i, run in enumerate(runs) if run != runs[0]), None)

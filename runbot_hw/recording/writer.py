@@ -265,6 +265,9 @@ class Recorder(Records):
         self._number = 0
         self._metadata = {**dict(metadata or {}),
                           "time": simulated.record() if simulated else HOST_TIME}
+        self.result: dict[str, Any] | None = None
+        """How the run ended, set by whoever runs it: written as the last metadata record,
+        ``result``, at close (what ``log list`` shows without reading the messages)."""
         self._attachments = dict(attachments or {})
         self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=queue_size)
         self._open_file(path, new_log_file(path))
@@ -429,6 +432,8 @@ class Recorder(Records):
             self._write_event("dropped", f"{self.dropped} records dropped: {why}", "warning")
         try:
             if self._error is None:
+                if self.result is not None:
+                    self._writer.add_metadata("result", flat_metadata(self.result))
                 self._writer.finish()
             self._file.truncate()  # give back the reservation past the end
             self._file.close()

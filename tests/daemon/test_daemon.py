@@ -188,7 +188,7 @@ def test_control_socket_end_to_end(tmp_path):
     assert oct(sock.stat().st_mode & 0o777) == "0o660"
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as raw:
         raw.connect(str(sock))
-        raw.sendall(b"garbage\n" + b'{"cmd": "explode"}\n' + b"x" * 5000 + b"\n")
+        raw.sendall(b"garbage\n" + b'{"cmd": "explode"}\n' + b"x" * 40000 + b"\n")
         stream = raw.makefile()
         replies = [json.loads(stream.readline()) for _ in range(3)]
     assert [r["ok"] for r in replies] == [False, False, False]

@@ -290,3 +290,16 @@ def test_a_stopped_daemon_on_a_serial_device_trips_its_watchdog_then_latches_a_s
     (fault,) = [e for e in read_log(path).topic(EVENT_TOPIC) if e["kind"] == "fault"]
     assert fault["message"].startswith("stall:"), fault["message"]
     assert fault["data"]["stall_s"] >= 0.75
+
+
+def test_the_heartbeat_counts_from_the_first_tick_not_from_a_slow_start(mock_pipeline):
+    """A loop built, then started a second later (mlockall of a large process, a board that
+    opens slowly), is not faulted for the client's silence during the start: the dead-man
+    counts from the first tick, and faults half a second after that."""
+    loop = ControlLoop(MockBoard().open(), mock_pipeline, None, RealTimePacer(250.0),
+                       max_ticks=50, heartbeat_s=0.5)
+    time.sleep(1.0)  # the start
+    assert loop.run().fault is None  # 0.2 s of ticks, inside the heartbeat
+    late = ControlLoop(MockBoard().open(), mock_pipeline, None, RealTimePacer(250.0),
+                       max_ticks=250, heartbeat_s=0.5, latch=False)
+    assert "lost heartbeat" in (late.run().fault or "")  # 1 s of silence after the start

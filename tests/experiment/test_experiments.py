@@ -8,6 +8,7 @@ import pytest
 
 import runbot_hw
 from runbot_hw.cli import main
+from runbot_hw.config.shipped_files import shipped_file
 from runbot_hw.experiment import executors
 from runbot_hw.experiment import paper as ex
 
@@ -65,12 +66,34 @@ def test_experiment_cli_writes_table_and_plot_with_their_provenance(tmp_path, ca
     assert record["package"]["version"] == runbot_hw.__version__
     assert record["seeds"] == {"first_seed": 7} and "--seed 7" in record["command"]
     assert record["dependencies"]["mujoco"] == metadata.version("mujoco")
+    assert set(record["files"]) == {"config", "calibration", "gait", "im"}
+    assert record["files"]["im"]["sha256"] is not None
     png = PIL.Image.open(tmp_path / "exp1.png")
-    assert json.loads(png.text["Provenance"])["package"]["name"] == "runbot_hw"
     header, columns = (tmp_path / "exp1.csv").read_text().splitlines()[:2]
-    assert json.loads(header.removeprefix("# provenance: "))["seeds"] == {"first_seed": 7}
+    assert json.loads(png.text["Provenance"]) == record  # one record for the three outputs
+    assert json.loads(header.removeprefix("# provenance: ")) == record
     assert columns.startswith("track,w,success,success_low_95,success_high_95")
     assert "track 1 w=0" in capsys.readouterr().out
+
+
+def test_experiment_outputs_never_overwrite_an_input_nor_write_through_a_link(tmp_path,
+                                                                               capsys):
+    from hostile import one_error_line, run_cli
+
+    im = tmp_path / "exp1.json"
+    im.write_bytes(shipped_file("im", "sim-level").read_bytes())
+    code, err = run_cli(capsys, "experiment", "exp1", "--track", "1", "--runs", "1",
+                        "--w", "0", "--im", str(im), "--out", str(tmp_path))
+    assert code == 2 and "would overwrite the input" in one_error_line(err)
+    assert im.read_bytes() == shipped_file("im", "sim-level").read_bytes()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "exp1.csv").symlink_to(victim)
+    assert main(["-q", "experiment", "exp1", "--track", "1", "--w", "0", "--runs", "1",
+                 "--jobs", "1", "--out", str(out)]) == 0
+    assert victim.read_text() == "keep me" and not (out / "exp1.csv").is_symlink()
 
 
 def test_the_first_seed_moves_every_run():

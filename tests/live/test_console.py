@@ -5,6 +5,7 @@ socket, is an event at its tick, and the run replays bit for bit."""
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import struct
 import subprocess
@@ -75,8 +76,8 @@ def test_w_set_three_times_from_foxglove_and_a_note_from_ctl_replay_bit_for_bit(
     port, sock = free_port(), tmp_path / "ctl.sock"
     daemon = subprocess.Popen(
         [sys.executable, "-m", "runbot_hw.cli", "run", "--config", str(MOCK), "--duration", "8",
-         "--socket", str(sock), "--live", f"127.0.0.1:{port}", "--learn-im", "--log-dir",
-         str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+         "--socket", str(sock), "--live", f"127.0.0.1:{port}", "--console", "--learn-im",
+         "--log-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_for_log(tmp_path, "run-*.mcap", daemon)
         for _ in range(100):  # the socket is bound just after the log starts
@@ -120,10 +121,49 @@ def check_the_log(folder) -> None:
     assert main(["-q", "replay", "--check", str(log_path)]) == 0
 
 
+def test_without_console_foxglove_watches_and_can_only_estop(tmp_path):
+    port, sock = free_port(), tmp_path / "ctl.sock"
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "runbot_hw.cli", "run", "--config", str(MOCK), "--duration", "20",
+         "--socket", str(sock), "--live", f"127.0.0.1:{port}", "--log-dir", str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_log(tmp_path, "run-*.mcap", daemon)
+        for _ in range(100):
+            if sock.exists():
+                break
+            time.sleep(0.05)
+        with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
+                     open_timeout=20) as ws:
+            client = FoxgloveClient(ws)
+            assert set(client.services) == {"estop"}
+            assert client.parameters(["w"]) == {"w": 0.05}
+            assert client.set("w", 0.07)["w"] == 0.05  # refused: read-only
+            assert client.call("estop", {}) == {"state": "latched"}
+        daemon.send_signal(signal.SIGTERM)
+    finally:
+        _out, err = daemon.communicate(timeout=60)
+    assert daemon.returncode == 1, err  # ended latched in the estop's fault
+    (log_path,) = tmp_path.glob("run-*.mcap")
+    kinds = [e["kind"] for e in read_log(log_path).topic("/runbot/events")]
+    assert "set_w" not in kinds and "fault" in kinds
+
+
+def test_console_needs_live_and_a_socket(capsys):
+    from hostile import one_error_line, run_cli
+
+    code, err = run_cli(capsys, "run", "--config", str(MOCK), "--duration", "1", "--console")
+    assert code == 2 and "--console needs --live" in one_error_line(err)
+
+
 def test_without_a_control_socket_the_view_has_no_console(tmp_path):
     from runbot_hw.live.console import Console
 
-    console = Console(tmp_path / "nobody.sock")
+    watcher = Console(tmp_path / "nobody.sock")
+    assert "--console" in watcher.set("w", 0.1) and watcher.services == ("estop",)
+    with pytest.raises(ValueError, match="--console"):
+        watcher.call("start", b"")
+    console = Console(tmp_path / "nobody.sock", control=True)
     assert console.values() == {}
     assert console.set("w", 0.1) is not None and "did not answer" in console.set("w", 0.1)
     assert console.set("speed", 1) == "unknown parameter 'speed'; parameters: w, gait, " \

@@ -107,21 +107,44 @@ def test_sim_live_paces_in_real_time_unless_fast(tmp_path, capsys):
     assert time.monotonic() - t0 < 2.5
 
 
-def test_the_foxglove_layout_is_current_and_plots_fields_of_the_schema():
+def _layout_paths(node) -> list[str]:
+    """Every message path a layout's panels name (Plot series' ``value``)."""
+    if isinstance(node, dict):
+        found = [s["value"] for s in node.get("paths", []) if isinstance(s, dict)]
+        return found + [p for v in node.values() for p in _layout_paths(v)]
+    if isinstance(node, list):
+        return [p for v in node for p in _layout_paths(v)]
+    return []
+
+
+def test_every_path_the_shipped_layout_names_is_in_a_real_log(tmp_path):
     from project import PROJECT_ROOT
 
-    from runbot_hw.live.layout import PLOTS, layout_json
+    from runbot_hw.cli import main
+    from runbot_hw.live.layout import layout_json
+    from runbot_hw.recording.panels import PANELS
+    from runbot_hw.recording.reader import describe, read_log
 
     shipped = (PROJECT_ROOT / "runbot_hw" / "shipped" / "foxglove-layout.json").read_text()
     assert shipped == layout_json()  # regenerate: python -m runbot_hw.live.layout
-    for _title, series, _unit in PLOTS:
-        for path, _label in series:
-            topic, _, field = path.partition(".")
-            assert topic == "/runbot/tick"
-            node = TICK_SCHEMA
-            for key in field.split("."):
-                node = node["properties"][key]  # a KeyError names a field the log lacks
-    assert '"panelType": "Log"' in shipped
+    layout = json.loads(shipped)
+    paths = _layout_paths(layout)
+    assert len(paths) == sum(len(p.series) for p in PANELS) >= 16
+    assert main(["-q", "sim", "--duration", "0.3", "--log-dir", str(tmp_path)]) == 0
+    (path,) = tmp_path.glob("*.mcap")
+    log = read_log(path)
+    for message_path in paths:
+        topic, *fields = message_path.split(".")
+        messages = log.topic(topic)
+        assert messages, f"{topic}: not in the log"
+        for message in (messages[0], messages[-1]):
+            node = message
+            for key in fields:
+                node = node[key]  # a KeyError names a field the log lacks
+            assert isinstance(node, int | float), message_path
+    assert '"panelType": "Log"' in shipped and "/runbot/events" in shipped
+    schemas = {t: d["schema"] for t, d in describe(path)["topics"].items()}
+    assert schemas["/runbot/events"] == "foxglove.Log"  # what the Log panel shows
 
 
 async def stuck_client(port: int, subscribed: threading.Event, release: threading.Event):

@@ -167,21 +167,12 @@ def test_log_merge_joins_a_rotated_run(tmp_path, capsys, pipeline_and_records):
     assert "log_part" not in merged.metadata and merged.metadata["config"]["rate_hz"] == 250
     code, err = run_cli(capsys, "log", "merge", str(parts[0]), str(parts[1]), "-o",
                         str(parts[1]))
-    assert code == 3 and "one of the parts" in err
+    assert code == 2 and "one of the parts" in err
 
 
 @pytest.fixture
-def pipeline_and_records(pipeline):
-    from firmware_io.mock import MockBoard
-
-    board = MockBoard(lockstep=True).open()
-    state = pipeline.initial_state()
-    records = []
-    for _ in range(1500):
-        record, state = pipeline.step(board.read(), state)
-        board.write(record.command)
-        records.append(record)
-    return records
+def pipeline_and_records(mock_records):
+    return mock_records(1500)
 
 
 def test_every_option_and_positional_has_help():

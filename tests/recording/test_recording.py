@@ -152,14 +152,8 @@ def test_every_part_of_a_run_carries_one_run_id_and_each_run_its_own(pipeline, t
     assert second[0]["run_id"] != first[0]["run_id"]
 
 
-def test_an_offline_recorder_waits_instead_of_dropping(pipeline, tmp_path):
-    board = MockBoard(lockstep=True).open()
-    state = pipeline.initial_state()
-    records = []
-    for _ in range(400):
-        record, state = pipeline.step(board.read(), state)
-        board.write(record.command)
-        records.append(record)
+def test_an_offline_recorder_waits_instead_of_dropping(mock_records, tmp_path):
+    records = mock_records(400)
     for block in (False, True):
         path = tmp_path / f"{block}.mcap"
         with Recorder(path, queue_size=4, block=block) as recorder:
