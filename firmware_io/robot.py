@@ -25,5 +25,5 @@ V_AS_AT_REST = 0.25
 V_AS_PER_MS2 = 0.1
 """… and changes by this many volts per m/s² of forward specific force. The walking trunk
 leans back (≈ 17° on the simulated robot), so the level walk's mean sits near 0.53 V, inside
-X
-(docs/experiments.md, issue 15), the real robot's chain is not published."""
+eq. (3)'s graded window (0.28–1.05 V, docs/robot.md); fitted to the paper's figures
+(docs/experiments.md): the real robot's chain is not published."""

@@ -14,6 +14,8 @@ does not give for the real robot.
 from __future__ import annotations
 
 import math
+import os
+import stat
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -178,11 +180,17 @@ def load_physics(source: str) -> Physics:
         return ROBOT0
     path = Path(source)
     try:
-        with path.open("rb") as f:
-            data = f.read(MAX_FILE_BYTES + 1)
+        regular = stat.S_ISREG(os.stat(path).st_mode)  # a FIFO would wait for ever
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC) if regular else -1
+        if regular:
+            with os.fdopen(fd, "rb") as f:
+                data = f.read(MAX_FILE_BYTES + 1)
     except (OSError, ValueError) as exc:  # ValueError: a NUL in the name
         raise BoardConfigError(f"{path}: cannot read physics file: "
                                f"{getattr(exc, 'strerror', None) or exc}") from None
+    if not regular:
+        kind = "a directory" if path.is_dir() else "not a regular file"
+        raise BoardConfigError(f"{path}: {kind}; pass a physics YAML file")
     if len(data) > MAX_FILE_BYTES:
         raise BoardConfigError(f"{path}: physics file is larger than {MAX_FILE_BYTES} bytes")
     values = _physics_mapping(data, path)
@@ -192,6 +200,11 @@ def load_physics(source: str) -> Physics:
                                    f"{', '.join(NAMES)}")
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise BoardConfigError(f"{path}: {name}: expected a number, got {value!r}")
+        try:
+            float(value)
+        except OverflowError:  # an integer of hundreds of digits
+            raise BoardConfigError(f"{path}: {name}: {str(value)[:20]}…: not a number in "
+                                   "range") from None
     try:
         return ROBOT0.with_values(values, str(path))
     except BoardConfigError as exc:
@@ -206,6 +219,8 @@ def _physics_mapping(data: bytes, path: Path) -> dict[str, Any]:
     except (UnicodeDecodeError, yaml.YAMLError) as exc:
         raise BoardConfigError(f"{path}: not a YAML physics file: "
                                f"{str(exc).splitlines()[0]}") from None
+    except RecursionError:  # [[[[… : the file is bounded, so this is all it costs
+        raise BoardConfigError(f"{path}: not a physics file: nested too deeply") from None
     if node is None:
         return {}
     if not isinstance(node, yaml.MappingNode):
@@ -220,7 +235,7 @@ def _physics_mapping(data: bytes, path: Path) -> dict[str, Any]:
         seen.add(key.value)
     try:
         loaded = yaml.SafeLoader("").construct_document(node)
-    except yaml.YAMLError as exc:  # a tag no safe loader builds
-        raise BoardConfigError(f"{path}: not a YAML physics file: "
-                               f"{str(exc).splitlines()[0]}") from None
+    except (yaml.YAMLError, ValueError) as exc:  # a tag no safe loader builds; an integer
+        raise BoardConfigError(f"{path}: not a YAML physics file: "  # past Python's digits
+                               f"{str(exc).splitlines()[0][:120]}") from None
     return {str(k): v for k, v in loaded.items()}

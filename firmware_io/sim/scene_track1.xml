@@ -46,5 +46,6 @@
     <geom name="tile29" class="floor" type="box" pos="6.451723 0 0.096375" size="0.126000 0.3 0.025" euler="0 -0.00000000 0"/>
     <geom name="tile30" class="floor" type="box" pos="6.701723 0 0.096375" size="0.126000 0.3 0.025" euler="0 -0.00000000 0"/>
     <geom name="tile31" class="floor" type="box" pos="6.951723 0 0.096375" size="0.126000 0.3 0.025" euler="0 -0.00000000 0"/>
+    <geom name="tile32" class="floor" type="box" pos="57.076723 0 0.096375" size="50.001000 0.3 0.025" euler="0 -0.00000000 0"/>
   </worldbody>
 </mujoco>

@@ -2,7 +2,8 @@
 
 Positions along a track (``s``) are metres along the walking surface from the start. Part I is
 level (2.14 m), then parts II, III, IV of 0.80, 0.80, 1.34 m at the track's angles; sections
-A–F (0.355 m each) cover parts III and IV, G is the end. A level landing follows the end.
+A–F (0.355 m each) cover parts III and IV, G is the end. A level landing follows the end, and
+level floor beyond it.
 
 Ground irregularity: each part is laid in tiles at its nominal angle, and every tile's corner
 is raised or lowered by a small seeded random height, so the tiles' slopes differ from the
@@ -37,6 +38,9 @@ LEVEL_LENGTH_M = 60.0
 RUN_UP_M = 1.0
 """Level floor behind the start, so a backward fall at the start lands on something."""
 LANDING_M = 2.0
+BEYOND_M = 100.0
+"""Level floor past the landing, one tile: a run that goes on after the end (the daemon, for
+minutes) keeps walking instead of stepping off the world."""
 TILE_M = 0.25
 FLOOR_CLASS_ATTRS = (
     'contype="2" conaffinity="1" condim="3" friction="1" solref="0.005 1" '
@@ -161,10 +165,10 @@ def lay_ground(t: Track, roughness_m: float = 0.0, seed: int = 0) -> Ground:
     rng = np.random.default_rng(seed)
     pieces = [("run-up", RUN_UP_M, 0.0), *t.parts]
     if t.sloped:
-        pieces.append(("landing", LANDING_M, 0.0))
+        pieces += [("landing", LANDING_M, 0.0), ("beyond", BEYOND_M, 0.0)]
     xs, zs = [-RUN_UP_M], [0.0]
-    for _, length, angle in pieces:
-        n = max(1, round(length / TILE_M))
+    for name, length, angle in pieces:
+        n = 1 if name == "beyond" else max(1, round(length / TILE_M))
         a = math.radians(angle)
         for _ in range(n):
             xs.append(xs[-1] + length / n * math.cos(a))

@@ -17,6 +17,7 @@ from firmware_io.errors import BoardConfigError
 from firmware_io.sim.hidden import HiddenRobot, calibration_data
 from firmware_io.sim.tracks import (
     HERE,
+    LANDING_M,
     TRACK_NAMES,
     lay_ground,
     scene_mjcf,
@@ -123,6 +124,8 @@ def test_sections_follow_table1_geometry():
         abs=1e-6,
     )
     assert ground.position(x_iv) == pytest.approx(3.74, abs=1e-6)
+    assert ground.x[-1] > t.end_m + LANDING_M + 90  # past the end the floor goes on, level
+    assert ground.height(ground.x[-1] - 1) == pytest.approx(ground.height(t.end_m + 3))
 
 
 def test_a_rough_floor_stays_within_millimetres_of_the_track():
