@@ -233,7 +233,10 @@ def board_class(scheme: str) -> type[Board]:
 def parse_url(url: str) -> tuple[str, str, dict[str, str]]:
     """Split a board URL into (scheme, location, query options); a repeated option is an
     error (which one should win is a guess)."""
-    parts = urlsplit(url)
+    try:
+        parts = urlsplit(url)
+    except ValueError as exc:  # an unclosed [ of an IPv6 host, a bad port
+        raise BoardConfigError(f"board URL {url!r}: {exc}") from None
     if not parts.scheme:
         raise BoardConfigError(
             f"board URL {url!r} has no scheme; expected e.g. mock:// or sim://?track=1; "

@@ -14,7 +14,7 @@ def request(path: Path, line: dict[str, Any], timeout: float = 5.0) -> dict[str,
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
         sock.settimeout(timeout)
         sock.connect(str(path))
-        sock.sendall(json.dumps(line).encode() + b"\n")
+        sock.sendall(json.dumps(line, ensure_ascii=False).encode() + b"\n")  # UTF-8: short
         data = b""
         while not data.endswith(b"\n"):
             chunk = sock.recv(65536)

@@ -6,7 +6,10 @@ recursion, turns that into an error that says where.
 
 from __future__ import annotations
 
+import json
+import math
 import re
+from typing import Any
 
 MAX_DEPTH = 64
 """Deepest nesting of arrays and objects accepted; the project's own JSON nests 5 levels."""
@@ -45,3 +48,30 @@ def check_depth(text: bytes | str, where: str, limit: int = MAX_DEPTH) -> None:
     problem = depth_problem(text, limit)
     if problem:
         raise NestedTooDeep(f"{where}: {problem}")
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def strict_json(value: Any, **options: Any) -> str:
+    """``value`` as standard JSON: a NaN or infinity read from a file (Python's parser takes
+    them) is written as null, not as the ``NaN`` strict parsers refuse. Values nest at most
+    :data:`MAX_DEPTH` deep (they were checked when read)."""
+    try:
+        return json.dumps(value, allow_nan=False, **options)
+    except ValueError:
+        return json.dumps(_finite(value), allow_nan=False, **options)
+
+
+def section(record: Any, key: str) -> dict[str, Any]:
+    """``record[key]`` when both are JSON objects, else an empty one: a log's metadata is read
+    as it is, of whatever types a file holds."""
+    value = record.get(key) if isinstance(record, dict) else None
+    return value if isinstance(value, dict) else {}

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import re
 
-_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u061c\u200e\u200f\u202a-\u202e\u2066-\u2069]")
-"""C0 and C1 controls (ESC and CSI among them), DEL, and the bidirectional overrides that
-reorder what is shown."""
+_UNPRINTABLE = re.compile(
+    "[\x00-\x1f\x7f-\x9f\u061c\u200e\u200f\u202a-\u202e\u2066-\u2069\ud800-\udfff]")
+"""C0 and C1 controls (ESC and CSI among them), DEL, the bidirectional overrides that
+reorder what is shown, and lone surrogates (a file name's bytes that are not UTF-8, which a
+UTF-8 terminal cannot be sent)."""
 
 
 def _escape(match: re.Match[str]) -> str:

@@ -24,6 +24,8 @@ class PtyProgram:
         if pid == 0:  # the child: the pty is its terminal
             try:
                 os.chdir(cwd)
+                for number in (signal.SIGINT, signal.SIGQUIT):  # as a terminal's shell leaves
+                    signal.signal(number, signal.SIG_DFL)  # them, even under `make test &`
                 os.execve(argv[0], list(argv), environment)
             finally:
                 os._exit(127)

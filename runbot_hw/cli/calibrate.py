@@ -217,7 +217,10 @@ def calibrate_command(args: argparse.Namespace) -> int:
     config = load_config(resolve_file("config", args.config) if args.config else None)
     out = args.out or Path(f"{args.robot}.yaml")
     if not args.check:
-        check_output(out, "the calibration")
+        check_output(out, "the calibration",
+                     resolve_file("config", args.config) if args.config else None)
+    elif args.out is not None:
+        raise ConfigError("--check compares with a calibration and writes none: drop -o")
     else:
         args.check = resolve_file("calibration", args.check)
         load_calibration(args.check)  # a bad file is refused before the robot moves

@@ -24,6 +24,7 @@ from runbot_hw.config.shipped_files import DEFAULT_CALIBRATIONS, resolve_file, s
 from runbot_hw.controller.stages.body_controller import W_RANGE
 from runbot_hw.controller.stages.internal_model import LEARNING_METHODS
 from runbot_hw.errors import ConfigError
+from runbot_hw.terminal import printable
 
 EXIT_OK = 0
 EXIT_FAULT = 1
@@ -40,15 +41,21 @@ log = logging.getLogger("runbot")
 
 # -- argument types --------------------------------------------------------------------------
 
+PLAIN_NUMBER = re.compile(
+    r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|(?i:nan|inf|infinity))")
+"""A decimal as a person types it; NaN and infinities pass, to be refused as not finite."""
+
+
 def number(lo: float | None = None, hi: float | None = None, *,
            positive: bool = False) -> Callable[[str], float]:
-    """An argparse type: a finite float, > 0 when ``positive``, within [lo, hi]."""
+    """An argparse type: a finite float written plainly (digits, a point, an exponent: not
+    the ``1_0`` or other scripts' digits Python's float() also takes, where a typo for 0.3
+    would drive 3 V), > 0 when ``positive``, within [lo, hi]."""
 
     def convert(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not PLAIN_NUMBER.fullmatch(text.strip()):
+            raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}")
+        value = float(text)
         if not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
         if positive and not value > 0:
@@ -229,11 +236,12 @@ TAG_KEY = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 def tag(text: str) -> tuple[str, str]:
     """An argparse type: ``KEY=VALUE`` with a short plain key and a printable value."""
     key, sep, value = text.partition("=")
+    shown = repr(text if len(text) <= 60 else text[:60] + "…")
     if not sep or not TAG_KEY.fullmatch(key):
-        raise argparse.ArgumentTypeError(f"{text!r}: want KEY=VALUE, KEY of letters, digits "
+        raise argparse.ArgumentTypeError(f"{shown}: want KEY=VALUE, KEY of letters, digits "
                                          "and _.- (at most 64)")
     if len(value) > 200 or not value.isprintable():
-        raise argparse.ArgumentTypeError(f"{text!r}: the value must be printable, at most 200 "
+        raise argparse.ArgumentTypeError(f"{shown}: the value must be printable, at most 200 "
                                          "characters")
     return key, value
 
@@ -272,15 +280,15 @@ def add_live(parser: argparse.ArgumentParser) -> None:
                         "given); open Foxglove, 'Open connection', ws://HOST:PORT")
 
 
-def start_live(text: str | None, control: Path | None = None) -> Any:
-    """The live view for ``--live``, or None; ``control`` (the daemon's control socket) lets
-    Foxglove's parameters and services act on the run."""
+def start_live(text: str | None, control: Path | None = None, console: bool = False) -> Any:
+    """The live view for ``--live``, or None; ``control`` (the daemon's control socket) shows
+    the run's parameters in Foxglove, and with ``console`` lets Foxglove change the run."""
     if text is None:
         return None
     from runbot_hw.live.view import LiveView, parse_address
 
-    view = LiveView(parse_address(text), control=control)
-    log.info(f"live view: ws://{view.address.host}:{view.port} (Foxglove: Open connection)")
+    view = LiveView(parse_address(text), control=control, console=console)
+    log.info(f"live view: {view.url} (Foxglove: Open connection)")
     return view
 
 
@@ -291,10 +299,11 @@ def add_out(parser: argparse.ArgumentParser, what: str, *, required: bool = Fals
                         help=what)
 
 
-def check_output(path: Path | None, what: str, *inputs: Path | None) -> None:
+def check_output(path: Path | None, what: str, *inputs: Path | None, png: bool = False) -> None:
     """Refuse an output path that would destroy an input or cannot be written: one of the
-    inputs (also through a link), a directory, a folder that does not exist. Nothing is
-    created as a side effect."""
+    inputs (also through a link), a directory, a folder that does not exist; with ``png``, a
+    name that does not end in .png (the plots are PNGs). Nothing is created as a side
+    effect."""
     if path is None:
         return
     from runbot_hw.output_files import output_problem, same_file
@@ -302,6 +311,8 @@ def check_output(path: Path | None, what: str, *inputs: Path | None) -> None:
     for source in inputs:
         if source is not None and same_file(source, path):
             raise ConfigError(f"{path}: {what} would overwrite the input {source}")
+    if png and path.suffix.lower() != ".png":
+        raise ConfigError(f"{path}: {what} writes a PNG: give a name ending in .png")
     problem = output_problem(path)
     if problem:
         raise ConfigError(f"{path}: {problem} (for {what})")
@@ -323,7 +334,8 @@ class _Formatter(logging.Formatter):
 
     def format(self, record: logging.LogRecord) -> str:
         level = "" if record.levelno == logging.INFO else f"{record.levelname.lower()}: "
-        text = f"runbot: {level}{record.getMessage()}"
+        message = "\n".join(printable(line) for line in record.getMessage().split("\n"))
+        text = f"runbot: {level}{message}"  # a path from a config cannot reach the screen raw
         if self.journal:
             return f"<{self.PRIORITY.get(record.levelno, 6)}>{text}"
         return text

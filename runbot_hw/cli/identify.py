@@ -59,6 +59,7 @@ def ident_defaults() -> Any:
 
 def identify_command(args: argparse.Namespace) -> int:
     from runbot_hw.experiment import identify as ident
+    from runbot_hw.output_files import replacing
 
     if args.protocol:
         print(ident.protocol_text(args.board))
@@ -67,15 +68,17 @@ def identify_command(args: argparse.Namespace) -> int:
         raise ConfigError("sim identify: give the robot's logs and -o robot-physics.yaml "
                           "(--protocol says how to record them)")
     report = args.report or args.out.with_name(args.out.stem + ".report.json")
-    for path, what in ((args.out, "sim identify -o"), (report, "sim identify --report"),
-                       (args.plot, "sim identify --plot")):
-        check_output(path, what, *args.logs)
+    outputs = [(args.out, "sim identify -o"), (report, "sim identify --report"),
+               (args.plot, "sim identify --plot")]
+    for n, (path, what) in enumerate(outputs):
+        check_output(path, what, *args.logs, *(p for p, _ in outputs[:n]), png=n == 2)
     runs = [ident.load_run(path)[0] for path in args.logs]
     settings = ident.Settings(iterations=args.iterations, seeds=args.seeds, sim_s=args.sim_s)
     result = ident.identify(runs, settings, _executor(args), _progress())
     ident.write_physics(result, args.out, args.logs)
-    report.write_text(json.dumps(ident.report(result, args.logs, settings), indent=1) + "\n",
-                      encoding="utf-8")
+    with replacing(report) as partial:
+        partial.write_text(json.dumps(ident.report(result, args.logs, settings), indent=1)
+                           + "\n", encoding="utf-8")
     if args.plot:
         ident.plot_identify(result, args.plot)
     print(summary(result))

@@ -28,6 +28,7 @@ def im_command(args: argparse.Namespace) -> int:
     from runbot_hw.config.run_config import load_im
     from runbot_hw.config.shipped_files import resolve_file
     from runbot_hw.offline.fann_files import load_fann, to_fann
+    from runbot_hw.output_files import replacing
     from runbot_hw.yaml_files import write_yaml
 
     if args.action == "export":
@@ -36,7 +37,8 @@ def im_command(args: argparse.Namespace) -> int:
     if args.action == "export":
         text = to_fann(load_im(args.source))
         try:
-            args.out.write_text(text, encoding="ascii")
+            with replacing(args.out) as partial:  # a link at the name is replaced, not followed
+                partial.write_text(text, encoding="ascii")
         except OSError as exc:
             raise ConfigError(f"{args.out}: cannot write: {exc.strerror}") from None
         print(f"FANN network: {args.out}")

@@ -85,12 +85,15 @@ def _sinks(args: argparse.Namespace, stack: ExitStack, window: _Window, rate: fl
         sinks.append(csv_ticks)
     if args.out:
         from runbot_hw.daemon.assembly import pipeline_metadata
+        from runbot_hw.provenance import provenance
         from runbot_hw.recording.writer import Recorder
 
         start = start_pipeline(metadata, str(args.log), args.w, im)
         rec = stack.enter_context(Recorder(
             stack.enter_context(replacing(args.out)),
-            {**metadata, **pipeline_metadata(start), "replay_of": str(args.log)}, block=True))
+            {**metadata, **pipeline_metadata(start), "replay_of": str(args.log),
+             "provenance": provenance({"log": args.log, **({"im": args.im} if args.im else {})})},
+            block=True, simulated=_simulated_time(metadata)))
 
         def write(i: int, record: Any, _logged: Any, _section: str) -> None:
             if i >= window.lo and (window.hi is None or i < window.hi):
@@ -98,6 +101,22 @@ def _sinks(args: argparse.Namespace, stack: ExitStack, window: _Window, rate: fl
 
         sinks.append(write)
     return sinks
+
+
+def _simulated_time(metadata: dict[str, Any]) -> Any:
+    """The source's simulated time base, for a replay of a simulated log (so that two replays
+    of one log are the same file but for provenance, and line up with it); None for a log in
+    the host's time, whose replay is stamped with the host's clock as it runs."""
+    from runbot_hw.json_limits import section
+    from runbot_hw.recording.writer import SIM_EPOCH_NS, SimulatedTime
+
+    clock = section(metadata, "time")
+    if clock.get("base") != "simulated":
+        return None
+    epoch = clock.get("epoch_ns")
+    if not isinstance(epoch, int) or isinstance(epoch, bool) or not 0 <= epoch < 2**62:
+        epoch = SIM_EPOCH_NS
+    return SimulatedTime(epoch_ns=epoch)
 
 
 def _fan_out(sinks: list[Callable[..., None]]) -> Callable[..., None]:
@@ -117,7 +136,7 @@ def replay_command(args: argparse.Namespace) -> int:
         raise ConfigError(f"--end {args.end:g} must be after --start {args.start:g}")
     for path, what in ((args.out, "replay --out"), (args.csv, "replay --csv"),
                        (args.plot, "replay --plot")):
-        check_output(path, what, args.log, args.im)
+        check_output(path, what, args.log, args.im, png=what == "replay --plot")
     im = load_im(args.im) if args.im else None
     limit = max_bytes(args)
     metadata = log_metadata(args.log, limit)

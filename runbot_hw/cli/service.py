@@ -27,6 +27,8 @@ from typing import Any
 from runbot_hw.cli.common import EXIT_FAULT, log
 from runbot_hw.config.shipped_files import SHIPPED
 from runbot_hw.errors import ConfigError, RunbotError
+from runbot_hw.input_files import open_input
+from runbot_hw.terminal import printable
 
 UNIT = "/etc/systemd/system/runbot.service"
 RULES = "/etc/udev/rules.d"
@@ -118,7 +120,15 @@ def plan(root: Path, runbot: Path) -> list[Step]:
 
 
 def under(root: Path, path: str) -> Path:
-    return root / path.lstrip("/")
+    """``path`` inside ``root``; a ConfigError when a link on the way leads out of it (an
+    image's ``etc -> /etc`` would have the install write to this machine's files)."""
+    dest = root / path.lstrip("/")
+    inside, reached = root.resolve(), dest.parent.resolve() / dest.name  # a link AT dest is
+    # the file step's to judge (kept, or replaced): only the folders on the way are followed
+    if not reached.is_relative_to(inside):
+        raise ConfigError(f"--root {root}: {path} leads out of the root through a link (to "
+                          f"{reached}); nothing was changed")
+    return dest
 
 
 def installed_runbot() -> Path:
@@ -154,7 +164,11 @@ def systemd_quote(word: str) -> str:
 
 
 def file_step(dest: Path, data: bytes, note: str = "", keep: bool = False) -> Step:
-    """Write ``dest`` (mode 0644); with ``keep``, never over a file that exists."""
+    """Write ``dest`` (mode 0644); with ``keep``, never over a file that exists. A folder in
+    its place is refused now, before anything is written."""
+    if dest.is_dir() and not dest.is_symlink():
+        raise ConfigError(f"{dest}: is a folder, where the install writes a file; nothing "
+                          "was changed")
     exists = dest.exists() or dest.is_symlink()
     if keep and exists:
         return Step(f"keep {dest}: it exists", lambda: f"kept {dest}: it exists")
@@ -204,11 +218,22 @@ def lookup_user(root: Path, name: str) -> tuple[int, int] | None:
         except KeyError:
             return None
         return entry.pw_uid, entry.pw_gid
-    with contextlib.suppress(FileNotFoundError):
-        for line in (root / "etc" / "passwd").read_text().splitlines():
-            fields = line.split(":")
-            if len(fields) >= 4 and fields[0] == name:
-                return int(fields[2]), int(fields[3])
+    passwd = root / "etc" / "passwd"
+    try:
+        with open_input(passwd, "user database") as f:
+            text = f.read(1 << 24).decode("utf-8")
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{passwd}: cannot read the user database: {exc}") from None
+    for number, line in enumerate(text.splitlines(), 1):
+        fields = line.split(":")
+        if len(fields) >= 4 and fields[0] == name:
+            ids = fields[2], fields[3]
+            if not all(i.isdigit() and int(i) < 2**32 - 1 for i in ids):
+                raise ConfigError(f"{passwd}: line {number}: the user {name} has uid:gid "
+                                  f"{printable(':'.join(ids))[:40]}, not numbers below 2³²-1")
+            return int(ids[0]), int(ids[1])
     return None
 
 
@@ -250,6 +275,9 @@ def user_step(root: Path, sysusers: Path) -> Step:
 
 def log_dir_step(root: Path) -> Step:
     folder = under(root, LOG_DIR)
+    if (folder.exists() or folder.is_symlink()) and not folder.is_dir():
+        raise ConfigError(f"{folder}: exists and is not a folder, where the logs go; nothing "
+                          "was changed")
 
     def run() -> str:
         ids = lookup_user(root, USER)

@@ -25,6 +25,7 @@ from runbot_hw.cli.common import (
     write_learned_im,
 )
 from runbot_hw.errors import ConfigError
+from runbot_hw.terminal import printable
 
 if TYPE_CHECKING:
     from firmware_io.sim.board import Outcome
@@ -82,7 +83,7 @@ def sim_command(args: argparse.Namespace) -> int:
     from runbot_hw.experiment.trial import run_trial
 
     config = record_settings(settings(args), args)
-    check_output(args.plot, "sim --plot")
+    check_output(args.plot, "sim --plot", png=True)
     check_learn_im(args, config, "sim")
     if args.live is not None and args.no_log:
         raise ConfigError("sim --live serves what is logged: drop --no-log")
@@ -121,9 +122,9 @@ def sim_command(args: argparse.Namespace) -> int:
         if result.w_learned is not None:
             print(f"w learned inside the run: {config.w:g} → {result.w_learned:.4f}")
         if result.log:
-            print(f"log: {result.log}")
+            print(f"log: {printable(result.log)}")
         if args.plot:
-            print(f"plot: {args.plot}")
+            print(f"plot: {printable(args.plot)}")
     if result.fault is not None:
         log.error(f"the trial ended on a fault after {o.time_s:.1f} s, board put in safe-off: "
                   f"{result.fault}")

@@ -89,7 +89,8 @@ def train_command(args: argparse.Namespace) -> int:
         raise ConfigError("train-im --delays belongs to --arch tdnn")
     delays = (args.delays or TDNN_DELAYS) if args.arch == "tdnn" else ()
     check_output(args.out, "train-im --out", *args.logs, args.slope_log)
-    check_output(args.plot, "train-im --plot", *args.logs, args.slope_log, args.out)
+    check_output(args.plot, "train-im --plot", *args.logs, args.slope_log, args.out,
+                 png=True)
     limit = max_bytes(args)
     data = load_dataset(args.logs, skip_s=args.skip, limit=limit)
     slope = load_dataset([args.slope_log], skip_s=args.skip, limit=limit) \

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from runbot_hw.controller.stages.internal_model import ALL_INPUTS, IMWeights
 from runbot_hw.errors import ConfigError
+from runbot_hw.input_files import open_input
 from runbot_hw.yaml_files import MAX_BYTES
 
 VERSION = "FANN_FLO_2.1"
@@ -156,6 +157,9 @@ def _from_fann(text: str, source: str, name: str, inputs: tuple[str, ...]) -> IM
     out = conns[n_hid * (n_in + 1):]
     if [src for src, _ in out] != list(range(n_in + 1, n_in + 2 + n_hid)):
         raise ConfigError(f"{source}: the output is not connected to every hidden neuron")
+    if len(steep := sorted({s for _, _, s in hidden_neurons})) > 1:
+        raise ConfigError(f"{source}: the hidden neurons' steepnesses differ ({steep}); the "
+                          "IM has one steepness for its hidden layer")
     return IMWeights(
         name=name, inputs=inputs, hidden=tuple(hidden), output=tuple(wt for _, wt in out),
         steepness_hidden=hidden_neurons[0][2], steepness_output=out_neuron[2],
@@ -166,7 +170,7 @@ def load_fann(path: Path, name: str | None = None) -> IMWeights:
     try:
         if path.is_dir():
             raise ConfigError(f"{path}: is a directory, not a FANN file")
-        with path.open("rb") as f:
+        with open_input(path, "FANN file") as f:  # a FIFO is refused, not waited on
             data = f.read(MAX_BYTES + 1)
         if len(data) > MAX_BYTES:
             raise ConfigError(f"{path}: more than {MAX_BYTES} bytes: not a FANN network of "

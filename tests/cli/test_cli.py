@@ -225,3 +225,21 @@ def test_run_seed_reaches_the_board_and_is_refused_where_nothing_is_drawn(tmp_pa
     assert "--seed: usbdux:// draws no random numbers" in capsys.readouterr().err
     assert main(["run", "--board", "sim://?seed=2", "--seed", "1", "--no-socket"]) == 2
     assert "has a seed of its own" in capsys.readouterr().err
+
+
+def test_ctrl_c_while_the_command_starts_is_quiet():
+    """SIGINT at any moment of the start (the interpreter's, the imports', the parser's):
+    status 130 (or the signal itself, before Python's handler exists), never a traceback."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    for delay in (0.05, 0.15, 0.3, 0.5, 0.8):
+        child = subprocess.Popen([sys.executable, "-m", "runbot_hw.launch", "log", "list",
+                                  "/nonexistent-folder"], stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        child.send_signal(signal.SIGINT)
+        _out, err = child.communicate(timeout=60)
+        assert child.returncode in (130, -signal.SIGINT, 2), (delay, child.returncode, err)
+        assert "Traceback" not in err, (delay, err)

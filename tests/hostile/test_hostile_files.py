@@ -444,7 +444,9 @@ def test_merge_of_more_channels_than_mcap_holds_is_one_line(tmp_path, capsys):
     code, err = run_cli(capsys, "log", "merge", str(a), str(b), "-o", str(out))
     assert code == 2 and "more than 65535 distinct channels" in one_error_line(err)
     assert not out.exists()
-    code, err = run_cli(capsys, "log", "merge", str(a), str(a), "-o", str(out))
+    copy = tmp_path / "a-copy.mcap"  # the same channels again: matched, not added
+    copy.write_bytes(a.read_bytes())
+    code, err = run_cli(capsys, "log", "merge", str(a), str(copy), "-o", str(out))
     assert code == 0 and describe(out)["topics"]["/t39999"]["messages"] == 2
 
 

@@ -279,13 +279,19 @@ def test_a_flood_of_refused_commands_is_logged_as_a_count(tmp_path, shared_folde
 def test_another_users_status_polls_are_no_heartbeat(tmp_path, shared_folder):
     config = replace(load_config(MOCK), log_dir=tmp_path)
     sock = shared_folder / "c.sock"
-    daemon = Daemon(config, sock, heartbeat_s=0.5)
+    # no mlockall: locking a test process's memory can hold the loop's first tick for seconds
+    daemon = Daemon(config, sock, heartbeat_s=0.5, realtime=False)
 
     def poll() -> str | None:
-        for _ in range(20):
-            request(sock, {"cmd": "status"})
+        """Poll every 0.1 s, five times per heartbeat, until the fault comes (bounded: on a
+        loaded machine the loop may start ticking a while after the socket is up)."""
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline:
+            fault = request(sock, {"cmd": "status"})["result"]["fault"]
+            if fault is not None:
+                return fault
             time.sleep(0.1)
-        return request(sock, {"cmd": "status"})["result"]["fault"]
+        return None
 
     fault = as_user(NOBODY, NOBODY, [], poll)
     daemon.stop()

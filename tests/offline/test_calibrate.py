@@ -431,7 +431,8 @@ def test_the_procedure_documented_is_the_one_that_runs():
 
 def test_check_takes_a_shipped_calibration_by_its_bare_name(tmp_path, capsys):
     """The simulated robot 0 is what the shipped `sim` calibration describes: no drift."""
-    assert main(["calibrate", "--board", "sim://?jig=1", "--auto", "--check", "sim",
-                 "-o", str(tmp_path / "unused.yaml")]) == 0
+    assert main(["calibrate", "--board", "sim://?jig=1", "--auto", "--check", "sim"]) == 0
     assert "shipped/calibration/sim.yaml: matches the robot" in capsys.readouterr().out
+    assert main(["calibrate", "--board", "sim://?jig=1", "--auto", "--check", "sim",
+                 "-o", str(tmp_path / "unused.yaml")]) == 2  # --check writes nothing
     assert not (tmp_path / "unused.yaml").exists()
