@@ -55,6 +55,8 @@ class RunSignals:
         self._on_stop: Callable[[int], None] | None = None
         self._on_estop: Callable[[], None] | None = None
         self._estop_pending = False
+        self._stop_passed = False
+        """A stop has been handed to the loop (:meth:`attach`'s ``on_stop`` has returned)."""
 
     @property
     def installed(self) -> bool:
@@ -79,8 +81,9 @@ class RunSignals:
     def attach(self, on_stop: Callable[[int], None], on_estop: Callable[[], None]) -> None:
         """Route the signals to a running loop; those that came before are passed on now."""
         self._on_stop, self._on_estop = on_stop, on_estop
-        if self.stops:
+        if self.stops and not self._stop_passed:
             on_stop(self.stops[0])
+            self._stop_passed = True
         if self._estop_pending:
             self._estop_pending = False
             on_estop()
@@ -104,8 +107,11 @@ class RunSignals:
                 self._estop_pending = True
             return
         self.stops.append(signum)
-        if self._on_stop is not None and len(self.stops) == 1:
+        # handlers nest: a signal can interrupt this one between any two lines, so the stop
+        # is passed on until one call has returned (twice is harmless, never is not)
+        if self._on_stop is not None and not self._stop_passed:
             self._on_stop(signum)
+            self._stop_passed = True
 
     def __enter__(self) -> RunSignals:
         return self.install()

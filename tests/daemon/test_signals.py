@@ -37,7 +37,11 @@ def test_a_second_signal_during_shutdown_cuts_nothing(tmp_path, sig):
     os.kill(proc.pid, sig)
     os.kill(proc.pid, sig)  # two at once, then more until the process has gone
     sent = 2
+    deadline = time.monotonic() + 60
     while proc.poll() is None:
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"the daemon did not stop after {sent} signals")
         try:
             os.kill(proc.pid, sig)
         except ProcessLookupError:
@@ -124,3 +128,24 @@ def test_a_run_that_is_not_the_process_gives_the_handlers_back(handlers):
     with RunSignals(final=True):
         pass
     assert signal.getsignal(signal.SIGINT) == before  # final, but no stop signal came
+
+
+def test_a_signal_that_interrupts_the_handler_of_the_first_does_not_lose_the_stop():
+    """Python's handlers nest: a second signal can run its handler between two lines of the
+    first's. Whichever order they interleave in, the loop is told to stop."""
+    seen: list[int] = []
+    signals = RunSignals()
+    signals.attach(seen.append, lambda: None)
+
+    class Interrupted(list):  # the second signal lands right after the first is counted
+        def append(self, item: object) -> None:
+            super().append(item)
+            if len(self) == 1:
+                signals.deliver(signal.SIGINT)
+
+    signals.stops = Interrupted()
+    signals.deliver(signal.SIGINT)
+    assert len(signals.stops) == 2 and 1 <= len(seen) <= 2  # told (twice is harmless)
+    told = len(seen)
+    signals.deliver(signal.SIGINT)
+    assert len(seen) == told and len(signals.stops) == 3  # once told, only counted
