@@ -8,6 +8,7 @@ one).
 
     .venv/bin/python benchmarks/identify_check.py                  # robots 11–15
     .venv/bin/python benchmarks/identify_check.py --robots 3 --iterations 1 --no-docs
+    .venv/bin/python benchmarks/identify_check.py --robots 3 --walks 1,2,3,4 --no-docs
 
 writes the results between the markers of docs/identification.md (and all numbers as JSON in
 the work folder, default /tmp/identify-check).
@@ -51,14 +52,18 @@ def runbot(argv: list[str], cwd: Path) -> str:
     return done.stdout
 
 
-def record(robot: int, folder: Path) -> None:
-    """Calibrate in the jig, then the protocol's walks with that calibration."""
+def record(robot: int, folder: Path, walks: list[int] | None = None) -> None:
+    """Calibrate in the jig, then the protocol's walks (``walks``: their numbers, from 1;
+    default all) with that calibration."""
+    if glob.glob(str(folder / "logs" / "identify" / "*.mcap")):
+        raise SystemExit(f"{folder}: holds the logs of an earlier check, which identify would "
+                         "read with the new ones; give another --work")
     (folder / "logs").mkdir(parents=True, exist_ok=True)
     runbot(shlex.split(calibrate_command(f"sim://?robot={robot}"))[1:], folder)
+    commands = protocol_commands(f"sim://?robot={robot}")
+    chosen = [commands[i - 1] for i in walks] if walks else commands
     with ProcessPoolExecutor(2) as pool:
-        list(pool.map(runbot, [shlex.split(c)[1:] for c in
-                               protocol_commands(f"sim://?robot={robot}")],
-                      [folder] * 8))
+        list(pool.map(runbot, [shlex.split(c)[1:] for c in chosen], [folder] * len(chosen)))
 
 
 def identify(folder: Path, iterations: int) -> dict[str, Any]:
@@ -146,9 +151,10 @@ def markdown(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def check_robot(robot: int, work: Path, iterations: int) -> dict[str, Any]:
+def check_robot(robot: int, work: Path, iterations: int,
+                walks: list[int] | None = None) -> dict[str, Any]:
     folder = work / f"robot{robot}"
-    record(robot, folder)
+    record(robot, folder, walks)
     found = identify(folder, iterations)
     jobs = [(robot, which, str(folder), w, seed, track)
             for track, w, seed in PREDICTIONS for which in ("truth", "fitted", "robot0")]
@@ -169,6 +175,8 @@ def main() -> None:
     parser.add_argument("--robots", default="11,12,13,14,15")
     parser.add_argument("--iterations", type=int, default=8)
     parser.add_argument("--work", type=Path, default=Path("/tmp/identify-check"))
+    parser.add_argument("--walks", help="record only these of the protocol's walks, by "
+                        "number (e.g. 1,2,3,4: which walks the prediction needs)")
     parser.add_argument("--no-docs", action="store_true")
     parser.add_argument("--tables-only", action="store_true",
                         help="write the tables again from the work folder's results")
@@ -178,7 +186,8 @@ def main() -> None:
     else:
         results = []
         for robot in (int(n) for n in args.robots.split(",")):
-            results.append(check_robot(robot, args.work, args.iterations))
+            walks = [int(n) for n in args.walks.split(",")] if args.walks else None
+            results.append(check_robot(robot, args.work, args.iterations, walks))
             print(f"robot {robot}: {results[-1]['identify']} {results[-1]['score']}",
                   flush=True)
         (args.work / "results.json").write_text(json.dumps(results, indent=1))

@@ -243,9 +243,27 @@ def _floor(metadata: Mapping[str, Any], source: str) -> dict[str, Any]:
     return out
 
 
-def load_run(path: Path) -> tuple[LoggedRun, Traces]:
+def ubc_moves(metadata: Mapping[str, Any]) -> bool:
+    """Whether the body controller moved the UBC during the log (w ≠ 0, or w learning): then
+    the walk is not stationary, and its features depend on how long into it they are taken."""
+    w = section(metadata, "controller").get("w")
+    return "w_learning" in metadata or (isinstance(w, int | float) and w != 0)
+
+
+def head(traces: Traces, seconds: float) -> Traces:
+    """The first ``seconds`` of ``traces``."""
+    n = round(seconds * traces.rate_hz)
+    return Traces(traces.angles_deg[:n], traces.contact[:n], traces.stance[:n],
+                  traces.a_as[:n], traces.ubc_deg[:n], traces.rate_hz)
+
+
+def load_run(path: Path, span_s: float | None = None) -> tuple[LoggedRun, Traces]:
     """A log's run and its traces; :class:`LogError` naming the log when it cannot be used
-    (not a complete runbot log, no controller settings in its metadata, too short a walk)."""
+    (not a complete runbot log, no controller settings in its metadata, too short a walk).
+    A log whose UBC moved (:func:`ubc_moves`) has its features taken from its first
+    ``span_s`` seconds, the span the simulator runs it for (``Settings.sim_s``), so that a
+    lean still on its way is compared at the same time into the walk; a stationary walk's
+    over the whole log, the better estimate."""
     from runbot_hw.offline.replay import pipeline_from_log
     from runbot_hw.recording.reader import read_log
     from runbot_hw.recording.schemas import TICK_TOPIC
@@ -261,7 +279,7 @@ def load_run(path: Path) -> tuple[LoggedRun, Traces]:
     ticks = log.topic(TICK_TOPIC)
     rate = _rate(log.metadata, ticks, source)
     traces = log_traces(ticks, rate)
-    found = features(traces)
+    found = features(head(traces, span_s) if span_s and ubc_moves(log.metadata) else traces)
     if found is None or not all(np.isfinite(v).all() for v in found.values()):
         raise LogError(f"{source}: {len(ticks) / rate:.1f} s of ticks, not a walk of "
                        "several gait cycles with finite readings: identify needs walks "
@@ -549,6 +567,7 @@ class ProtocolRun:
     what: str
     lean_deg: float | None
     duration_s: float
+    w: float = 0.0
 
 
 PROTOCOL = (
@@ -570,12 +589,12 @@ def protocol_commands(board: str | None = None) -> list[str]:
     for i, run in enumerate(PROTOCOL, 1):
         lean = f" --ubc-start-deg {run.lean_deg:g}" if run.lean_deg is not None else ""
         if robot:
-            lines.append(f"runbot sim --robot {robot.group(1)} --calibration robot.yaml --w 0"
-                         f"{lean} --duration {run.duration_s:g} --seed {i} "
+            lines.append(f"runbot sim --robot {robot.group(1)} --calibration robot.yaml "
+                         f"--w {run.w:g}{lean} --duration {run.duration_s:g} --seed {i} "
                          "--log-dir logs/identify")
         else:
             lines.append(f"runbot run --board {shlex.quote(board) if board else 'URL'} "
-                         "--calibration robot.yaml --w 0"
+                         f"--calibration robot.yaml --w {run.w:g}"
                          f"{lean} --duration {run.duration_s:g} --no-socket "
                          "--log-dir logs/identify")
     return lines
@@ -592,8 +611,9 @@ def calibrate_command(board: str | None = None) -> str:
 def protocol_text(board: str | None = None) -> str:
     """``runbot sim identify --protocol``: the recording protocol, with its commands."""
     total = sum(r.duration_s for r in PROTOCOL)
+    at = " at w = 0" if all(r.w == 0 for r in PROTOCOL) else ""
     lines = [f"Recording protocol for runbot sim identify: {len(PROTOCOL)} walks on a level "
-             f"floor at w = 0, {total:g} s of walking (a few minutes with setting up).",
+             f"floor{at}, {total:g} s of walking (a few minutes with setting up).",
              "Let the robot go as always (a small push); the first 2 s of each walk are not "
              "used. A walk that ends in a fall is used up to the fall.", "",
              "mkdir -p logs  (the log folder's parent must exist)",

@@ -72,6 +72,22 @@ def test_the_cost_is_lower_at_the_physics_the_log_was_recorded_with(weak_hips):
     assert true.cost < 0.5 * robot0.cost
 
 
+def test_a_log_whose_ubc_moves_is_compared_over_the_span_the_simulator_runs(weak_hips,
+                                                                           tmp_path):
+    """A lean on its way (w > 0) is taken at the same time into the walk as the simulator's
+    run of it; a stationary walk (w = 0) over the whole log, whatever the span."""
+    config = load_config(None).replace(log_dir=tmp_path, w=0.05, ubc_start_deg=100.0)
+    leaning = run_trial(config, seed=3, duration_s=8.0).log
+    run, traces = ident.load_run(leaning, span_s=5.0)
+    first = features(ident.head(traces, 5.0))
+    assert first is not None and len(ident.head(traces, 5.0).a_as) == 1250
+    assert run.features["ubc_mean"] == pytest.approx(first["ubc_mean"])
+    whole = features(traces)
+    assert whole is not None and abs(whole["ubc_mean"][0] - first["ubc_mean"][0]) > 0.5
+    level, level_traces = ident.load_run(weak_hips, span_s=5.0)
+    assert level.features["cadence"] == pytest.approx(features(level_traces)["cadence"])
+
+
 def test_the_search_moves_the_parameter_towards_the_logs_robot(weak_hips, tmp_path):
     run, _ = ident.load_run(weak_hips)
     settings = ident.Settings(iterations=2, seeds=1, seeds_final=1, sim_s=8.0,
