@@ -228,18 +228,24 @@ def test_run_seed_reaches_the_board_and_is_refused_where_nothing_is_drawn(tmp_pa
 
 
 def test_ctrl_c_while_the_command_starts_is_quiet():
-    """SIGINT at any moment of the start (the interpreter's, the imports', the parser's):
-    status 130 (or the signal itself, before Python's handler exists), never a traceback."""
+    """SIGINT at any moment of the program's start (the imports', the parser's): status 130,
+    never a traceback. The child runs what the ``runbot`` script runs, once the interpreter
+    itself is up: a SIGINT during CPython's own initialisation (site, before any line of the
+    script) is the interpreter's to report, not the program's."""
     import signal
     import subprocess
     import sys
     import time
 
+    start = ("import sys; print('up', flush=True); from runbot_hw.launch import main; "
+             "sys.argv = ['runbot', 'log', 'list', '/nonexistent-folder']; sys.exit(main())")
     for delay in (0.05, 0.15, 0.3, 0.5, 0.8):
-        child = subprocess.Popen([sys.executable, "-m", "runbot_hw.launch", "log", "list",
-                                  "/nonexistent-folder"], stderr=subprocess.PIPE, text=True)
+        child = subprocess.Popen([sys.executable, "-c", start], stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
+        assert child.stdout is not None and child.stdout.readline() == "up\n"
         time.sleep(delay)
         child.send_signal(signal.SIGINT)
         _out, err = child.communicate(timeout=60)
-        assert child.returncode in (130, -signal.SIGINT, 2), (delay, child.returncode, err)
+        # 2: done before the signal (no such folder); -SIGINT: done, the interpreter finishing
+        assert child.returncode in (130, 2, -signal.SIGINT), (delay, child.returncode, err)
         assert "Traceback" not in err, (delay, err)
