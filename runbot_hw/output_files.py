@@ -51,8 +51,9 @@ def create_new(path: Path) -> BinaryIO:
 def private_folder(beside: Path) -> Iterator[Path]:
     """A new folder only this user can enter (0700), in ``beside``'s folder, removed with
     whatever is left in it when the block ends."""
-    folder = Path(tempfile.mkdtemp(prefix=f".{beside.name}.", suffix=".partial",
-                                   dir=beside.parent))
+    # the name's first 200 bytes: any legal name (255 bytes) still makes a legal folder name
+    stem = os.fsdecode(os.fsencode(beside.name)[:200])
+    folder = Path(tempfile.mkdtemp(prefix=f".{stem}.", suffix=".partial", dir=beside.parent))
     try:
         yield folder
     finally:

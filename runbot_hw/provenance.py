@@ -17,6 +17,7 @@ import os
 import platform
 import shlex
 import socket
+import stat
 import subprocess
 import sys
 import time
@@ -79,11 +80,18 @@ def dependency_versions() -> dict[str, str | None]:
 
 
 def file_digest(path: Path) -> dict[str, Any]:
-    """Path and SHA-256 of a file the run read (None where it cannot be read)."""
+    """Path and SHA-256 of a file the run read, read in blocks (a log may be gigabytes);
+    None where it cannot be read or is no regular file (a FIFO would wait for a writer, a
+    device never end)."""
+    digest: str | None = None
     try:
-        digest: str | None = hashlib.sha256(path.read_bytes()).hexdigest()
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        with open(fd, "rb") as f:
+            if stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                os.set_blocking(fd, True)
+                digest = hashlib.file_digest(f, "sha256").hexdigest()
     except OSError:
-        digest = None
+        pass
     return {"path": str(path), "sha256": digest}
 
 

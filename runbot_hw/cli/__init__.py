@@ -22,6 +22,7 @@ Each module's ``register(subparsers)`` adds its parser and sets ``func``. Exit s
 from __future__ import annotations
 
 import argparse
+import io
 import os
 import sys
 import threading
@@ -108,6 +109,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from runbot_hw.provenance import set_command
 
     set_command(["runbot", *(sys.argv[1:] if argv is None else argv)])
+    for stream in (sys.stdout, sys.stderr):  # a name the terminal's encoding cannot show
+        if isinstance(stream, io.TextIOWrapper):
+            stream.reconfigure(errors="backslashreplace")
     try:
         code = _run(argv)
         if sys.stdout is not None:

@@ -69,6 +69,14 @@ def number(lo: float | None = None, hi: float | None = None, *,
     return convert
 
 
+def given_path(text: str) -> Path:
+    """A path typed on the command line; an empty one (an unset shell variable) is refused,
+    not taken as the current folder."""
+    if not text:
+        raise argparse.ArgumentTypeError("an empty name, not a path (an unset variable?)")
+    return Path(text)
+
+
 def integer(lo: int = 0, hi: int | None = None) -> Callable[[str], int]:
     """An argparse type: an integer within [lo, hi]."""
 

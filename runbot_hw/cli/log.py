@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import base64
 import csv
+import os
 import sys
 import time
 from datetime import UTC, datetime
@@ -16,11 +17,12 @@ from runbot_hw.cli.common import (
     EXIT_FAULT,
     add_out,
     check_output,
+    given_path,
     log,
     number,
     tag,
 )
-from runbot_hw.errors import ConfigError
+from runbot_hw.errors import ConfigError, LogError
 from runbot_hw.json_limits import section, strict_json
 from runbot_hw.terminal import printable
 
@@ -85,7 +87,7 @@ def _register_play_plot(actions: Any) -> None:
         "simulated run's simulated time), so played simulated runs line up. A played run "
         "offers no parameters or services. Ends after the last message (with --hold, on "
         "Ctrl-C).")
-    play.add_argument("file", type=Path, help="the MCAP file")
+    play.add_argument("file", type=given_path, help="the MCAP file")
     play.add_argument("--speed", type=number(0.01, 1000.0), default=1.0, metavar="X",
                       help="times real time (default 1; 0.5 is slow motion)")
     play.add_argument("--live", default=None, metavar="[HOST:]PORT",
@@ -107,7 +109,7 @@ def _register_play_plot(actions: Any) -> None:
         "lateness; faults, notes and changes marked. A long log is thinned to 20 000 points "
         "a line. An unfinished or damaged log is drawn as far as it can be read, the "
         "problem named, exit 3.")
-    plot.add_argument("file", type=Path, help="the MCAP file")
+    plot.add_argument("file", type=given_path, help="the MCAP file")
     add_out(plot, "the PNG to write", required=True, metavar="PNG")
     _window(plot, clock=False)
     add_max_chunk(plot)
@@ -122,7 +124,7 @@ def _register_list(actions: Any) -> None:
         "unfinished log is listed from its start metadata (no duration or outcome). A file "
         "that is not a readable log is named on stderr and the exit status is 3; the others "
         "are still listed.")
-    listing.add_argument("paths", nargs="*", type=Path, metavar="FOLDER|LOG",
+    listing.add_argument("paths", nargs="*", type=given_path, metavar="FOLDER|LOG",
                          help="folders (their *.mcap files) and log files (default: ./logs, "
                          "where runbot run writes without --log-dir)")
     listing.add_argument("-r", "--recursive", action="store_true",
@@ -133,7 +135,8 @@ def _register_list(actions: Any) -> None:
                          help="only runs that started at or after WHEN (ISO date or date and "
                          "time, UTC unless it says otherwise)")
     listing.add_argument("--until", metavar="WHEN",
-                         help="only runs that started at or before WHEN")
+                         help="only runs that started at or before the end of WHEN (a date: "
+                         "that whole day; a time to the minute: that whole minute)")
     listing.add_argument("--json", action="store_true", help="one JSON object per line")
     add_max_chunk(listing)
     listing.set_defaults(func=list_command)
@@ -443,22 +446,26 @@ def _export_rows(args: argparse.Namespace, state: Any, rows: CsvRows) -> None:
 
 
 def _log_files(paths: list[Path], recursive: bool) -> list[Path]:
-    files = []
+    """The logs the paths name (a folder: its *.mcap files), each once however often it is
+    named (``logs logs/run.mcap`` lists run.mcap once)."""
+    files: dict[Path, Path] = {}
     for path in paths or [Path("logs")]:
         if path.is_dir():
-            files += sorted(path.rglob("*.mcap") if recursive else path.glob("*.mcap"))
+            found = sorted(path.rglob("*.mcap") if recursive else path.glob("*.mcap"))
         elif path.exists() or path.is_symlink():
-            files.append(path)
+            found = [path]
         else:
             raise ConfigError(f"{path}: no such folder or log")
-    return files
+        for file in found:
+            files.setdefault(Path(os.path.realpath(file)), file)
+    return list(files.values())
 
 
 def list_command(args: argparse.Namespace) -> int:
     from runbot_hw.recording.catalog import catalog, parse_time, table
 
-    since = parse_time(args.since, "--since") if args.since else None
-    until = parse_time(args.until, "--until") if args.until else None
+    since = parse_time(args.since, "--since") if args.since is not None else None
+    until = parse_time(args.until, "--until", end=True) if args.until is not None else None
     if since is not None and until is not None and until < since:
         raise ConfigError(f"--until {args.until} is before --since {args.since}")
     rows, problems = catalog(_log_files(args.paths, args.recursive), dict(args.tag), since,
@@ -484,7 +491,8 @@ def play_command(args: argparse.Namespace) -> int:
     parts = summary_parts(args.file, max_bytes(args))
     total = (parts[1].message_end_time - parts[1].message_start_time) / 1e9 if parts else 0.0
     total = min(total, args.end or total) - (args.start or 0.0)
-    view = LiveView(parse_address(args.live or DEFAULT_ADDRESS), name=args.file.name)
+    view = LiveView(parse_address(DEFAULT_ADDRESS if args.live is None else args.live),
+                    name=args.file.name)
     bar = Progress(f"playing {args.file.name}")
     try:
         address = view.url
@@ -495,6 +503,11 @@ def play_command(args: argparse.Namespace) -> int:
         played, state = play(args.file, view, args.speed, args.start, args.end,
                              max_bytes(args),
                              lambda s: bar.update(round(s), max(round(total), 1), f"{s:.1f} s"))
+        if not played.sent and state.problem is None:
+            window = (f" from {args.start or 0:g} s to "
+                      f"{'its end' if args.end is None else f'{args.end:g} s'}")
+            raise LogError(f"{printable(args.file)}: no message{window} to play (a window "
+                           "past the log's end?)")
         print(f"played {played.log_s:.1f} s of log ({played.sent} messages) on {address}"
               + (f"; {played.skipped} skipped (topics the live view does not serve, or not "
                  "JSON)" if played.skipped else "")
@@ -511,9 +524,11 @@ def play_command(args: argparse.Namespace) -> int:
 def plot_command(args: argparse.Namespace) -> int:
     from runbot_hw.offline.log_plot import plot_log
     from runbot_hw.provenance import begin_outputs
+    from runbot_hw.recording.reader import check_mcap
 
     check_window(args)
     check_output(args.out, "log plot", args.file, png=True)
+    check_mcap(args.file)  # a FIFO or device refused before anything reads it
     begin_outputs({"log": args.file})  # the PNG's provenance names the log it drew
     out, state = plot_log(args.file, args.out, args.start, args.end, max_bytes(args))
     print(f"plot: {printable(out)}")

@@ -10,12 +10,14 @@ as that long. Nothing is served back to the log: a played run has no parameters 
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from runbot_hw.errors import RunbotError
+from runbot_hw.json_limits import depth_problem
 from runbot_hw.live.server import TOPICS
 from runbot_hw.live.view import LiveView
 from runbot_hw.recording.reader import MAX_RECORD_BYTES, ScanState, messages
@@ -49,6 +51,18 @@ def wait_for_client(view: LiveView, announce: Callable[[], None],
         time.sleep(poll_s)
 
 
+def _is_json(data: bytes) -> bool:
+    """Whether a payload is JSON a Foxglove client can decode (nesting bounded, so the
+    check itself cannot recurse too deep)."""
+    if depth_problem(data) is not None:
+        return False
+    try:
+        json.loads(data)
+    except ValueError:  # also UnicodeDecodeError
+        return False
+    return True
+
+
 def play(path: Path, view: LiveView, speed: float = 1.0, start_s: float | None = None,
          end_s: float | None = None, limit: int = MAX_RECORD_BYTES,
          progress: Callable[[float], None] | None = None) -> tuple[Played, ScanState]:
@@ -58,7 +72,7 @@ def play(path: Path, view: LiveView, speed: float = 1.0, start_s: float | None =
     played, state = Played(), ScanState(limit=limit)
     served, origin, wall, last_ns = set(TOPICS), None, 0.0, 0
     for m in messages(path, None, start_s, end_s, state):
-        if m.topic not in served or m.encoding != "json":
+        if m.topic not in served or m.encoding != "json" or not _is_json(m.data):
             played.skipped += 1
             continue
         if origin is None:

@@ -7,9 +7,10 @@ from its start metadata, without duration or outcome.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -68,9 +69,9 @@ def _moment(value: Any) -> datetime | None:
         return None
     try:
         moment = datetime.fromisoformat(value)
-    except ValueError:
+        return (moment if moment.tzinfo else moment.replace(tzinfo=UTC)).astimezone(UTC)
+    except (ValueError, OverflowError):  # OverflowError: a zone that moves it past year 1 or 9999
         return None
-    return (moment if moment.tzinfo else moment.replace(tzinfo=UTC)).astimezone(UTC)
 
 
 def _start_only(path: Path, limit: int) -> dict[str, Any]:
@@ -139,12 +140,36 @@ def catalog(paths: Iterable[Path], tags: Mapping[str, str] | None = None,
     return rows, problems
 
 
-def parse_time(text: str, option: str) -> datetime:
-    """An ISO date or date and time (UTC unless it says otherwise), for --since/--until."""
+_PRECISION = re.compile(r"\d{4}-\d{2}-\d{2}(?:[T ](\d{2})(?::(\d{2})(?::(\d{2})([.,]\d+)?)?)?)?")
+"""A date, and the hours, minutes, seconds and fraction it goes on to give."""
+
+
+def _end_of(text: str, moment: datetime) -> datetime:
+    """The last instant of the day, hour, minute or second ``text`` names (itself when it
+    gives a fraction of a second or is in a form this does not know)."""
+    given = _PRECISION.match(text)
+    if given is None or given.group(4) or not re.fullmatch(r"(Z|[+-]\d{2}(:?\d{2})?)?",
+                                                           text[given.end():]):
+        return moment
+    span = (timedelta(days=1), timedelta(hours=1), timedelta(minutes=1),
+            timedelta(seconds=1))[sum(g is not None for g in given.groups()[:3])]
+    try:
+        return moment + span - timedelta(microseconds=1)
+    except OverflowError:
+        return datetime.max.replace(tzinfo=UTC)
+
+
+def parse_time(text: str, option: str, end: bool = False) -> datetime:
+    """An ISO date or date and time (UTC unless it says otherwise), for --since/--until. With
+    ``end`` (--until) the moment is the end of what the text names: a date the last instant
+    of that day, a time to the minute the last instant of that minute, so that ``--since D
+    --until D`` is the whole of day D."""
     moment = _moment(text)
     if moment is None:
         raise ConfigError(f"{option} {text!r}: want a date or date and time, e.g. 2026-12-22 "
                           "or 2026-12-22T14:30")
+    if end:
+        moment = _end_of(text, moment)
     return moment
 
 

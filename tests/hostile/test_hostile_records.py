@@ -108,6 +108,8 @@ def test_a_forged_summary_is_refused_by_its_declared_size(tmp_path, capsys):
      {"start": "2026-12-22T05:00:00+00:00"}),
     ("provenance", {"created_utc": '"2026-12-22T05:00:00+05:00"'},
      {"start": "2026-12-22T00:00:00+00:00"}),
+    ("provenance", {"created_utc": '"0001-01-01T00:00:00+01:00"'}, {"start": None}),  # < year 1
+    ("provenance", {"created_utc": '"9999-12-31T23:59:59-01:00"'}, {"start": None}),
     ("run", {"tags": "[1, 2]", "note": "5"}, {"tags": {}, "note": "5"}),
 ])
 def test_metadata_of_the_wrong_type_is_unknown_not_a_crash(tmp_path, capsys, record, value,
@@ -194,6 +196,10 @@ def test_play_skips_what_it_cannot_serve_and_shortens_gaps(tmp_path):
     try:
         played, _ = play(log, view, speed=100.0)
         assert played.sent == 0 and played.skipped == 3
+        liar = tmp_path / "liar.mcap"  # says json, is not, or nests past any decoder
+        runbot_like(liar, {}, [b"\xff\xfe not json", b"[" * 100_000, {"a_as": 0.1}])
+        played, _ = play(liar, view, speed=100.0)
+        assert played.sent == 1 and played.skipped == 2
         gap = tmp_path / "gap.mcap"
         runbot_like(gap, {}, [{"a_as": 0.1}] * 3, gap_ns=10**18)  # a 31-year pause
         start = time.monotonic()
@@ -301,3 +307,63 @@ def test_a_replay_of_a_simulated_log_keeps_its_time_and_has_its_own_provenance(
 def test_a_bad_tag_names_itself_shortly(capsys):
     code, err = run_cli(capsys, "sim", "--no-log", "--tag", "k=" + "\x07" * 100_000)
     assert code == 2 and len(one_error_line(err)) < 400
+
+
+def test_a_fifo_or_a_device_given_to_plot_is_refused_before_anything_reads_it(tmp_path):
+    """Its provenance hashes the log: that read must not wait for a FIFO's writer or run
+    through an endless device."""
+    import os
+    import subprocess
+    import sys
+
+    from runbot_hw.provenance import file_digest
+
+    fifo = tmp_path / "pipe.mcap"
+    os.mkfifo(fifo)
+    assert file_digest(fifo)["sha256"] is None and file_digest(Path("/dev/zero"))["sha256"] is None
+    for given in (fifo, Path("/dev/zero")):
+        done = subprocess.run([sys.executable, "-m", "runbot_hw.cli", "log", "plot", str(given),
+                               "-o", str(tmp_path / "p.png")], capture_output=True, text=True,
+                              timeout=60)
+        assert done.returncode == 2, done.stderr
+        assert "not a MCAP log" in one_error_line(done.stderr)
+
+
+@pytest.mark.parametrize("argv", [
+    ["log", "list", "--until", "0001-01-01T00:00+01:00"],
+    ["log", "list", "--since", "9999-12-31T23:59:59-01:00"],
+    ["log", "list", "--since", ""],
+    ["log", "list", "--until", ""],
+    ["log", "list", ""],
+    ["log", "plot", "", "-o", "x.png"],
+])
+def test_times_past_the_calendar_and_empty_values_are_one_line(capsys, argv):
+    code, err = run_cli(capsys, *argv)
+    assert code == 2 and one_error_line(err)
+
+
+def test_play_of_an_empty_window_says_so(simulated_walk, capsys):
+    for window in (["--from", "100"], ["--to", "0"]):
+        code, err = run_cli(capsys, "log", "play", str(simulated_walk), "--no-wait", "--live",
+                            "127.0.0.1:0", *window)
+        assert code == 3 and "no message from" in one_error_line(err)
+    code, err = run_cli(capsys, "log", "play", str(simulated_walk), "--no-wait", "--live", "")
+    assert code == 2 and "--live" in one_error_line(err)
+
+
+def test_an_output_name_of_legal_length_is_written(simulated_walk, tmp_path, capsys):
+    """The private folder it is written in beside it takes a shorter name than the output."""
+    for name in ("x" * 240 + ".png", "é" * 125 + ".png"):  # 244 and 254 bytes
+        out = tmp_path / name
+        code, err = run_cli(capsys, "log", "plot", str(simulated_walk), "-o", str(out))
+        assert code == 0, err
+        assert out.read_bytes().startswith(b"\x89PNG")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ("x" * 240 + ".png", "é" * 125 + ".png"))  # no private folder left behind
+
+
+def test_a_log_named_twice_is_listed_once(simulated_walk, capsys):
+    folder = simulated_walk.parent
+    code, out, _err = listed(capsys, str(folder), str(folder), str(simulated_walk))
+    assert code == 0
+    assert sum(simulated_walk.name in line for line in out.splitlines()) == 1

@@ -57,6 +57,15 @@ def test_since_and_until_filter_by_start(tmp_path, capsys):
     (row,) = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert row["path"].endswith("r1.mcap") and row["outcome"] == "top"
     assert row["w"] == 0.05 and row["track"] == "2"
+    # --until names a day, an hour, a minute: all of it (the run at 23:59 is on the 30th)
+    for until, names in (("2026-06-30", ["r2"]), ("2026-06-30T23", ["r2"]),
+                         ("2026-06-30T23:59", ["r2"]), ("2026-06-30T23:58", []),
+                         ("2026-06-30T23:59:00Z", ["r2"]), ("2026-06-30T23:58:59.5", [])):
+        assert main(["log", "list", str(tmp_path), "--since", "2026-06-30", "--until", until,
+                     "--json"]) == 0
+        rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()
+                if x.startswith("{")]
+        assert [r["path"].rsplit("/", 1)[-1][:2] for r in rows] == names, until
 
 
 def test_an_unfinished_log_is_listed_from_its_start(tmp_path):
