@@ -418,3 +418,40 @@ def test_ctl_on_a_socket_this_user_may_not_reach_says_so(shared_folder, capfd):
     assert code == 3
     assert f"{closed / 'c.sock'}: not permitted to connect (this user may not enter {closed}" \
         in capfd.readouterr().err
+
+
+def test_a_reply_written_before_the_request_is_read_still_reaches_the_client(tmp_path,
+                                                                             monkeypatch):
+    """A daemon with every slot taken answers busy and closes without reading: a client
+    whose request then meets a closed socket (EPIPE) still reads that answer."""
+    import threading
+
+    path = tmp_path / "s.sock"
+    server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    server.bind(str(path))
+    server.listen()
+    closed = threading.Event()
+
+    def refuse() -> None:
+        conn, _ = server.accept()
+        conn.sendall(b'{"ok": false, "kind": "busy", "error": "full"}\n')
+        conn.close()
+        closed.set()
+
+    threading.Thread(target=refuse, daemon=True).start()
+    send = socket.socket.sendall
+    failed: list[OSError] = []
+
+    def late(sock: socket.socket, data: bytes) -> None:  # the request goes after the close
+        closed.wait(5)
+        time.sleep(0.05)
+        try:
+            send(sock, data)
+        except OSError as exc:
+            failed.append(exc)
+            raise
+
+    monkeypatch.setattr(socket.socket, "sendall", late)
+    assert request(path, {"cmd": "estop"}) == {"ok": False, "kind": "busy", "error": "full"}
+    assert failed and isinstance(failed[0], BrokenPipeError | ConnectionResetError)
+    server.close()
