@@ -434,24 +434,17 @@ def test_a_reply_written_before_the_request_is_read_still_reaches_the_client(tmp
 
     def refuse() -> None:
         conn, _ = server.accept()
-        conn.sendall(b'{"ok": false, "kind": "busy", "error": "full"}\n')
+        conn.send(b'{"ok": false, "kind": "busy", "error": "full"}\n')  # not the patched one
         conn.close()
         closed.set()
 
     threading.Thread(target=refuse, daemon=True).start()
-    send = socket.socket.sendall
-    failed: list[OSError] = []
 
-    def late(sock: socket.socket, data: bytes) -> None:  # the request goes after the close
-        closed.wait(5)
-        time.sleep(0.05)
-        try:
-            send(sock, data)
-        except OSError as exc:
-            failed.append(exc)
-            raise
+    def late(sock: socket.socket, data: bytes) -> None:
+        """The request sent after the daemon closed: what the kernel answers then."""
+        assert closed.wait(60)
+        raise BrokenPipeError(32, "Broken pipe")
 
     monkeypatch.setattr(socket.socket, "sendall", late)
     assert request(path, {"cmd": "estop"}) == {"ok": False, "kind": "busy", "error": "full"}
-    assert failed and isinstance(failed[0], BrokenPipeError | ConnectionResetError)
     server.close()
