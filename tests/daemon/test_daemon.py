@@ -174,10 +174,16 @@ def _daemon_thread(config, duration, socket_path, notify=None):
 
     thread = threading.Thread(target=target)
     thread.start()
-    for _ in range(200):
-        if socket_path.exists():
-            break
-        time.sleep(0.02)
+    # serving, not only bound: the daemon binds at 0600, checks, then opens it to its group
+    # and listens, so a socket that merely exists may not have its final mode yet
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and thread.is_alive():
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+            try:
+                probe.connect(str(socket_path))
+                break
+            except OSError:
+                time.sleep(0.02)
     return thread, box
 
 

@@ -50,10 +50,21 @@ class Daemon:
         self.thread = threading.Thread(target=self._run, args=(config, sock, options))
         self.thread.start()
         deadline = time.monotonic() + 60
-        while not sock.is_socket() and "error" not in self.box \
+        while not self._serving(sock) and "error" not in self.box \
                 and time.monotonic() < deadline:
             time.sleep(0.02)
         assert "error" not in self.box, self.box
+
+    @staticmethod
+    def _serving(sock: Path) -> bool:
+        """Listening, not only bound: the daemon binds at 0600, checks the file, opens it to
+        its group and only then listens."""
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
+            try:
+                probe.connect(str(sock))
+            except OSError:
+                return False
+        return True
 
     def _run(self, config: Any, sock: Path, options: dict[str, Any]) -> None:
         try:
@@ -322,21 +333,33 @@ def idle_clients(sock: Path, n: int) -> list[socket.socket]:
     return clients
 
 
+def until(ask: Callable[[], dict[str, Any]], done: Callable[[dict[str, Any]], bool],
+          seconds: float = 30.0) -> dict[str, Any]:
+    """Ask again until the reply is ``done`` (the daemon takes connections when it gets the
+    CPU, later on a loaded machine); the last reply."""
+    deadline = time.monotonic() + seconds
+    while not done(reply := ask()):
+        assert time.monotonic() < deadline, reply
+        time.sleep(0.05)
+    return reply
+
+
 def test_estop_gets_through_when_every_slot_is_taken(tmp_path, monkeypatch):
-    monkeypatch.setattr(control_socket, "ESTOP_WAIT_S", 1.0)
+    monkeypatch.setattr(control_socket, "ESTOP_WAIT_S", 3.0)
     config = replace(load_config(MOCK), log_dir=tmp_path)
     sock = tmp_path / "c.sock"
     daemon = Daemon(config, sock)
     held = idle_clients(sock, control_socket.MAX_CLIENTS)
     try:
-        time.sleep(0.2)  # the daemon has taken them all
-        busy = request(sock, {"cmd": "status"})
+        busy = until(lambda: request(sock, {"cmd": "status"}), lambda r: not r["ok"])
         assert busy["kind"] == "busy" and "only estop is served" in busy["error"]
         assert request(sock, {"cmd": "estop"}) == {"ok": True, "result": {"state": "latched"}}
         overflow = idle_clients(sock, control_socket.ESTOP_SLOTS)
-        time.sleep(0.2)
-        assert request(sock, {"cmd": "estop"})["kind"] == "busy"  # past the reserve: at once
-        time.sleep(1.2)  # the reserve's idle connections have had their ESTOP_WAIT_S
+        # once the reserve is taken too, an estop is refused at once (a served one meanwhile
+        # found a reserve slot still free)
+        refused = until(lambda: request(sock, {"cmd": "estop"}), lambda r: not r["ok"])
+        assert refused["kind"] == "busy" and "only estop is served" in refused["error"]
+        time.sleep(3.2)  # the reserve's idle connections have had their ESTOP_WAIT_S
         assert all(c.recv(100) == b"" for c in overflow)
         assert request(sock, {"cmd": "estop"})["ok"]
     finally:
