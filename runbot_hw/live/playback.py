@@ -10,17 +10,15 @@ as that long. Nothing is served back to the log: a played run has no parameters 
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from runbot_hw.errors import RunbotError
-from runbot_hw.json_limits import depth_problem
 from runbot_hw.live.server import TOPICS
 from runbot_hw.live.view import LiveView
-from runbot_hw.recording.reader import MAX_RECORD_BYTES, ScanState, messages
+from runbot_hw.recording.reader import MAX_RECORD_BYTES, ScanState, json_message, messages
 
 MAX_GAP_S = 5.0
 """A longer pause between two messages (a host clock that stepped, a run stopped for a while)
@@ -52,13 +50,11 @@ def wait_for_client(view: LiveView, announce: Callable[[], None],
 
 
 def _is_json(data: bytes) -> bool:
-    """Whether a payload is JSON a Foxglove client can decode (nesting bounded, so the
-    check itself cannot recurse too deep)."""
-    if depth_problem(data) is not None:
-        return False
+    """Whether a payload is JSON a Foxglove client can decode (the reader's own decoding,
+    nesting bounded)."""
     try:
-        json.loads(data)
-    except ValueError:  # also UnicodeDecodeError
+        json_message(data)
+    except ValueError:  # also NestedTooDeep and a payload that is not UTF-8
         return False
     return True
 
