@@ -503,7 +503,7 @@ def play_command(args: argparse.Namespace) -> int:
         played, state = play(args.file, view, args.speed, args.start, args.end,
                              max_bytes(args),
                              lambda s: bar.update(round(s), max(round(total), 1), f"{s:.1f} s"))
-        if not played.sent and state.problem is None:
+        if not (played.sent or played.skipped or played.lost) and state.problem is None:
             window = (f" from {args.start or 0:g} s to "
                       f"{'its end' if args.end is None else f'{args.end:g} s'}")
             raise LogError(f"{printable(args.file)}: no message{window} to play (a window "

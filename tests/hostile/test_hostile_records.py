@@ -351,6 +351,15 @@ def test_play_of_an_empty_window_says_so(simulated_walk, capsys):
     assert code == 2 and "--live" in one_error_line(err)
 
 
+def test_play_of_a_window_whose_messages_are_all_skipped_says_that_not_empty(tmp_path, capsys):
+    log = tmp_path / "cdr.mcap"
+    runbot_like(log, {}, [b"\x00\x01"] * 3, encoding="cdr")
+    from runbot_hw.cli import main
+
+    code = main(["log", "play", str(log), "--no-wait", "--live", "127.0.0.1:0"])
+    assert code == 0 and "3 skipped" in capsys.readouterr().out
+
+
 def test_an_output_name_of_legal_length_is_written(simulated_walk, tmp_path, capsys):
     """The private folder it is written in beside it takes a shorter name than the output."""
     for name in ("x" * 240 + ".png", "é" * 125 + ".png"):  # 244 and 254 bytes
