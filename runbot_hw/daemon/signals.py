@@ -81,9 +81,7 @@ class RunSignals:
     def attach(self, on_stop: Callable[[int], None], on_estop: Callable[[], None]) -> None:
         """Route the signals to a running loop; those that came before are passed on now."""
         self._on_stop, self._on_estop = on_stop, on_estop
-        if self.stops and not self._stop_passed:
-            on_stop(self.stops[0])
-            self._stop_passed = True
+        self._pass_stop()
         if self._estop_pending:
             self._estop_pending = False
             on_estop()
@@ -107,10 +105,14 @@ class RunSignals:
                 self._estop_pending = True
             return
         self.stops.append(signum)
-        # handlers nest: a signal can interrupt this one between any two lines, so the stop
-        # is passed on until one call has returned (twice is harmless, never is not)
-        if self._on_stop is not None and not self._stop_passed:
-            self._on_stop(signum)
+        self._pass_stop()
+
+    def _pass_stop(self) -> None:
+        """Tell the attached loop of the first stop signal. Handlers nest: a signal can
+        interrupt this between any two lines, so the stop is passed on until one call has
+        returned (twice is harmless, never is not)."""
+        if self._on_stop is not None and self.stops and not self._stop_passed:
+            self._on_stop(self.stops[0])
             self._stop_passed = True
 
     def __enter__(self) -> RunSignals:
