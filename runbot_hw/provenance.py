@@ -13,11 +13,11 @@ the same command with the same seeds differ in these three and nowhere else.
 from __future__ import annotations
 
 import hashlib
+import io
 import os
 import platform
 import shlex
 import socket
-import stat
 import subprocess
 import sys
 import time
@@ -27,7 +27,7 @@ from datetime import UTC, datetime
 from functools import cache
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from runbot_hw import __version__
 
@@ -82,15 +82,15 @@ def dependency_versions() -> dict[str, str | None]:
 def file_digest(path: Path) -> dict[str, Any]:
     """Path and SHA-256 of a file the run read, read in blocks (a log may be gigabytes);
     None where it cannot be read or is no regular file (a FIFO would wait for a writer, a
-    device never end)."""
+    device never end: :func:`~runbot_hw.input_files.open_input` refuses both)."""
+    from runbot_hw.errors import ConfigError
+    from runbot_hw.input_files import open_input
+
     digest: str | None = None
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-        with open(fd, "rb") as f:
-            if stat.S_ISREG(os.fstat(f.fileno()).st_mode):
-                os.set_blocking(fd, True)
-                digest = hashlib.file_digest(f, "sha256").hexdigest()
-    except OSError:
+        with open_input(path, "file") as f:  # a BufferedReader, which file_digest reads raw
+            digest = hashlib.file_digest(cast(io.BufferedReader, f), "sha256").hexdigest()
+    except (OSError, ConfigError):
         pass
     return {"path": str(path), "sha256": digest}
 
