@@ -279,11 +279,15 @@ def load_run(path: Path, span_s: float | None = None) -> tuple[LoggedRun, Traces
     ticks = log.topic(TICK_TOPIC)
     rate = _rate(log.metadata, ticks, source)
     traces = log_traces(ticks, rate)
-    found = features(head(traces, span_s) if span_s and ubc_moves(log.metadata) else traces)
+    span = span_s if span_s is not None and ubc_moves(log.metadata) \
+        and len(ticks) / rate > span_s else None
+    found = features(head(traces, span) if span is not None else traces)
     if found is None or not all(np.isfinite(v).all() for v in found.values()):
-        raise LogError(f"{source}: {len(ticks) / rate:.1f} s of ticks, not a walk of "
-                       "several gait cycles with finite readings: identify needs walks "
-                       "(`runbot sim identify --protocol`)")
+        read = (f"its first {span:g} s (--sim-s: its UBC moves, so only the span the "
+                "simulator runs is compared)" if span is not None
+                else f"{len(ticks) / rate:.1f} s of ticks")
+        raise LogError(f"{source}: {read}, not a walk of several gait cycles with finite "
+                       "readings: identify needs walks (`runbot sim identify --protocol`)")
     md = {k: log.metadata[k] for k in (*METADATA_KEYS, "im_learning", "w_learning")
           if k in log.metadata}
     run = LoggedRun(name=path.name, metadata=md, rate_hz=rate, duration_s=len(ticks) / rate,
