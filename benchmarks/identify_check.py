@@ -77,7 +77,7 @@ def identify(folder: Path, iterations: int) -> dict[str, Any]:
     report = json.loads((folder / "robot-physics.report.json").read_text())
     return {"seconds": seconds, "load": [load0, os.getloadavg()[0]],
             "cost_robot0": report["cost_robot0"], "cost_fitted": report["cost_fitted"],
-            "determined": determined(report)}
+            "determined": determined(report), "fitted": len(report["parameters"])}
 
 
 def determined(report: dict[str, Any]) -> list[str]:
@@ -129,8 +129,9 @@ def markdown(results: list[dict[str, Any]]) -> str:
         f, b, i = r["score"]["fitted"], r["score"]["robot0"], r["identify"]
         lines.append(
             f"| {r['robot']} | {i['seconds']:.0f} | {i['load'][0]:.1f} / {i['load'][1]:.1f} | "
-            f"{i['cost_robot0']:.0f} → {i['cost_fitted']:.0f} | {len(i['determined'])} of 11 "
-            f"| {f['outcome']}/5, {f['lean']}/5, {f['speed']}/5 | "
+            f"{i['cost_robot0']:.0f} → {i['cost_fitted']:.0f} | "
+            f"{len(i['determined'])} of {i['fitted']} | "
+            f"{f['outcome']}/5, {f['lean']}/5, {f['speed']}/5 | "
             f"{b['outcome']}/5, {b['lean']}/5, {b['speed']}/5 |")
     lines += ["", "The parameters each robot's logs determined (95 % interval narrower than "
               "the search range):", ""]
@@ -193,7 +194,9 @@ def main() -> None:
         (args.work / "results.json").write_text(json.dumps(results, indent=1))
     for r in results:  # from each robot's report, so the tables follow identify.DETERMINED
         report = args.work / f"robot{r['robot']}" / "robot-physics.report.json"
-        r["identify"]["determined"] = determined(json.loads(report.read_text()))
+        found = json.loads(report.read_text())
+        r["identify"]["determined"] = determined(found)
+        r["identify"]["fitted"] = len(found["parameters"])
     text = markdown(results)
     print(text)
     if not args.no_docs:

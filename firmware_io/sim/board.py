@@ -286,9 +286,11 @@ class SimBoard(Board):
         self._accel_k = 1.0 - math.exp(-2.0 * math.pi * self.physics.accel_bw_hz
                                        * m.opt.timestep)
         self._joint_q = tuple(self._qadr[j] for j in JOINTS)
-        self._motors = [(j, self._act[j], self.hidden.motor_sign[j], self.hidden.motor_strength[j])
-                        for j in JOINTS]
-        self._pot_gain = [self.hidden.pot_gain_v_per_deg[j] for j in JOINTS]
+        physics, hidden = self.physics, self.hidden
+        self._motors = [(j, self._act[j], hidden.motor_sign[j],
+                         hidden.motor_strength[j] * physics.motor_scale(j)) for j in JOINTS]
+        # a joint that travels s degrees per degree its pot reads: s times fewer volts a degree
+        self._pot_gain = [hidden.pot_gain_v_per_deg[j] / physics.angle_scale(j) for j in JOINTS]
         self._pot_mid = [self.hidden.pot_mid_v[j] for j in JOINTS]
         self._noise_block: list[list[float]] = []
         self._noise_std = self.noise * np.array(

@@ -31,6 +31,16 @@ def _param(default: float, unit: str, lo: float, hi: float, source: str) -> Any:
     return field(default=default, metadata={"unit": unit, "range": (lo, hi), "source": source})
 
 
+MOTOR_SCALE_SOURCE = (
+    "this one motor's torque against its pair's gear (hip_gear_nm, knee_gear_nm), on top of "
+    "the board's own spread of motors (a hidden robot's): servos of one type differ by a few "
+    "per cent, and no calibration step measures it; 1: as the gear")
+ANGLE_SCALE_SOURCE = (
+    "this joint's true degrees from mid-range per degree its pot reads as calibrated: a "
+    "calibration that drives the joint into its stops reads the range a little short where "
+    "the motor pushes the joint past them; 1: as calibrated")
+
+
 @dataclass(frozen=True)
 class Physics:
     """One simulated robot's mechanics and sensor bandwidth (SI units in the names)."""
@@ -85,6 +95,22 @@ class Physics:
     accel_height_m: float = _param(
         0.01, "m", -0.02, 0.1, "[model] the accelerometer's height above the hip axis, 'on top "
         "of the right hip joint' [paper]")
+    lhip_motor_scale: float = _param(
+        1.0, "×", 0.5, 1.5, MOTOR_SCALE_SOURCE)
+    lknee_motor_scale: float = _param(
+        1.0, "×", 0.5, 1.5, MOTOR_SCALE_SOURCE)
+    rhip_motor_scale: float = _param(
+        1.0, "×", 0.5, 1.5, MOTOR_SCALE_SOURCE)
+    rknee_motor_scale: float = _param(
+        1.0, "×", 0.5, 1.5, MOTOR_SCALE_SOURCE)
+    lhip_angle_scale: float = _param(
+        1.0, "×", 0.8, 1.2, ANGLE_SCALE_SOURCE)
+    lknee_angle_scale: float = _param(
+        1.0, "×", 0.8, 1.2, ANGLE_SCALE_SOURCE)
+    rhip_angle_scale: float = _param(
+        1.0, "×", 0.8, 1.2, ANGLE_SCALE_SOURCE)
+    rknee_angle_scale: float = _param(
+        1.0, "×", 0.8, 1.2, ANGLE_SCALE_SOURCE)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -94,6 +120,12 @@ class Physics:
                     or not math.isfinite(value) or not lo <= value <= hi:
                 raise BoardConfigError(f"sim:// {f.name}={value!r} is outside {lo:g}–{hi:g} "
                                        f"{f.metadata['unit']}")
+
+    def motor_scale(self, joint: str) -> float:
+        return float(getattr(self, f"{joint}_motor_scale"))
+
+    def angle_scale(self, joint: str) -> float:
+        return float(getattr(self, f"{joint}_angle_scale"))
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)

@@ -15,7 +15,9 @@ def register(sim_sub: Any) -> None:
     p = sim_sub.add_parser(
         "identify", help="fit the simulator's physics to a robot's logs",
         description="Fit the simulated robot's physical parameters (motors, trunk centre of "
-        "mass, boom, foot friction, UBC lever, accelerometer bandwidth) so that the simulator, "
+        "mass, boom, foot friction, UBC lever, accelerometer bandwidth) and what the "
+        "calibration leaves unknown of its wiring (each motor's strength, each pot's true "
+        "scale) so that the simulator, "
         "running each log's own controller (calibration, gait, IM, w, UBC lean, from the log's "
         "metadata) on the same floor, walks as the log does: the same phase-averaged gait "
         "cycle of every pot and of a_AS, cadence, foot-switch duty, step length, a_AS mean and "

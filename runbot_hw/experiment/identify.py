@@ -11,6 +11,13 @@ on the log's floor, from the simulator's start pose; and by comparing the featur
 a_AS, cadence, switch duty, step length and speed from the hip angles, a_AS's mean and spread,
 the UBC's mean, how long it walked) of the simulated run with the log's.
 
+Wired as the calibration says is not wired as the robot is: no calibration step measures a
+motor's strength, and a pot calibrated against stops the motor pushes past reads its range a
+little short. Small as they are (per cent), they decide how far the trained IM's error drives
+the UBC; physics fitted without them makes up for them wrongly, and predicts slopes worse. So
+identify fits them too (:data:`WIRING_RANGES`: ``<joint>_motor_scale``, ``<joint>_angle_scale``),
+and the physics file carries them for the simulator to act on.
+
 The cost of a candidate θ is the mean over the logs of Σ rᵢ², rᵢ = (feature of the simulated
 run − feature of the log) / its scale (``identify_features.SCALES``; a waveform's points
 weighted 1/√points), the simulated features averaged over ``seeds`` runs with the same seeds
@@ -45,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_io.samples import JOINTS
 from firmware_io.sim.physics import HIDDEN_RANGES, PARAMETERS, ROBOT0, Physics
 from runbot_hw.errors import LogError
 from runbot_hw.experiment.executors import Executor
@@ -64,14 +72,21 @@ what the prior allowed."""
 ROBUST_SCALE = 2.0
 """Residuals beyond this count linearly in the search (soft L1), so that one feature the
 model cannot match (a foot's bounce, say) does not decide the fit alone."""
-FITTED = tuple(HIDDEN_RANGES)
+WIRING_RANGES: dict[str, tuple[float, float]] = {
+    **{f"{j}_motor_scale": (0.97, 1.03) for j in JOINTS},
+    **{f"{j}_angle_scale": (0.99, 1.01) for j in JOINTS},
+}
+"""What the calibration leaves unknown of the wiring, and where it lies: each motor's
+strength (servos of one type differ by a few per cent; the simulated robots' by ±3 %) and each
+pot's true scale against the one calibrated (within 1 %: the stops' give under the motor)."""
+FITTED = (*HIDDEN_RANGES, *WIRING_RANGES)
 """The parameters identify fits; the others stay robot 0's."""
 
 
 def _search_range(name: str) -> tuple[float, float]:
     """Each hidden range widened by half its width either side, inside what the board takes:
     a real robot need not lie where the simulated ones are drawn."""
-    lo, hi = HIDDEN_RANGES[name]
+    lo, hi = {**HIDDEN_RANGES, **WIRING_RANGES}[name]
     p = PARAMETERS[name]
     return max(p.lo, lo - (hi - lo) / 2), min(p.hi, hi + (hi - lo) / 2)
 

@@ -49,7 +49,10 @@ def test_robot_0_is_the_model_as_compiled():
         "accel_height_m": m.site_pos[accel][2],
     }
     assert {k: pytest.approx(getattr(ROBOT0, k), rel=1e-9) for k in seen} == seen
-    assert set(seen) | {"accel_bw_hz", "boom_load_kg"} == set(NAMES)
+    board_side = {f"{j}_{kind}_scale" for j in ("lhip", "lknee", "rhip", "rknee")
+                  for kind in ("motor", "angle")}  # the board's drive and reading, all 1
+    assert set(seen) | {"accel_bw_hz", "boom_load_kg"} | board_side == set(NAMES)
+    assert {getattr(ROBOT0, n) for n in board_side} == {1.0}
 
 
 def test_every_parameter_has_a_unit_a_range_holding_robot_0_and_a_source():
@@ -147,6 +150,32 @@ def test_the_physical_parameters_reach_the_model_and_are_range_checked():
                       ("sim://?knee_gear_nm=9", "knee_gear_nm")):
         with pytest.raises(BoardConfigError, match=name):
             open_board(url)
+
+
+def test_a_joints_motor_and_angle_scales_reach_what_the_board_drives_and_reads():
+    """``<joint>_motor_scale`` multiplies that motor's drive (on top of the robot's own
+    spread); ``<joint>_angle_scale`` is the joint's true travel per degree its pot reads."""
+    calibration = parse_calibration(calibration_data(HiddenRobot.draw(0)), "robot.yaml")
+    command = RawCommand(motor_v=dict.fromkeys(("lhip", "lknee", "rhip", "rknee"), 0.5),
+                         ubc_pulse_us=1500.0)
+    deviations = {}
+    for url in ("sim://?noise=0", "sim://?noise=0&lhip_motor_scale=0.5&rknee_angle_scale=1.2"):
+        board = open_board(url, rate_hz=250.0).open()
+        mid = {"lhip": 90.0, "lknee": 135.0, "rhip": 90.0, "rknee": 135.0}
+        read = calibration.to_sensors(board.read()).angles_deg
+        true = board.truth()["joints_deg"]
+        deviations[url] = [(true[j] - mid[j]) / (a - mid[j]) for j, a in zip(mid, read)]
+        board.write(command)
+        m, d = board.model, board.data
+        deviations[url] += [abs(d.ctrl[m.actuator(j).id]) for j in ("lhip", "rhip")]
+        board.close()
+    plain, scaled = deviations.values()
+    assert plain[:4] == pytest.approx([1.0] * 4, abs=0.02)
+    assert scaled[:3] == pytest.approx(plain[:3], abs=0.02)
+    assert scaled[3] == pytest.approx(1.2, abs=0.02)
+    assert scaled[4] == pytest.approx(plain[4] / 2) and scaled[5] == pytest.approx(plain[5])
+    with pytest.raises(BoardConfigError, match="lknee_angle_scale"):
+        open_board("sim://?lknee_angle_scale=2")
 
 
 def test_a_hidden_robot_draws_its_own_physics_within_the_documented_ranges():
