@@ -6,7 +6,7 @@ physics and with robot 0's (the baseline), each wired as the measured calibratio
 lab's simulator would be, against the hidden robot itself; same seeds, same IM (the shipped
 one).
 
-    .venv/bin/python benchmarks/identify_check.py                  # robots 11–20
+    .venv/bin/python benchmarks/identify_check.py                  # robots 21–25, 11–20
     .venv/bin/python benchmarks/identify_check.py --robots 3 --iterations 1 --no-docs
     .venv/bin/python benchmarks/identify_check.py --robots 3 --walks 1,2,3,4 --no-docs
 
@@ -173,7 +173,9 @@ def write_doc(text: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robots", default="11,12,13,14,15,16,17,18,19,20")
+    parser.add_argument("--robots", default="21,22,23,24,25,11,12,13,14,15,16,17,18,19,20",
+                        help="the hidden robots, in the tables' order (default: the fresh "
+                        "set 21–25, then 11–20)")
     parser.add_argument("--iterations", type=int, default=8)
     parser.add_argument("--work", type=Path, default=Path("/tmp/identify-check"))
     parser.add_argument("--walks", help="record only these of the protocol's walks, by "
