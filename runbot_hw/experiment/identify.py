@@ -310,6 +310,33 @@ def load_run(path: Path, span_s: float | None = None) -> tuple[LoggedRun, Traces
     return run, traces
 
 
+def one_calibration(runs: Sequence[LoggedRun]) -> None:
+    """Refuse logs recorded with different calibrations (:class:`LogError` naming the log and
+    the first value that differs): the motor and angle scales identify fits are the robot's
+    against one calibration, and mean nothing across two. The robot's name may differ."""
+    first = runs[0]
+    for run in runs[1:]:
+        where = _difference(first.metadata["calibration"], run.metadata["calibration"], "")
+        if where is not None:
+            raise LogError(f"{run.name}: recorded with another calibration than {first.name} "
+                           f"({printable(where)} differs); the motor and angle scales "
+                           "identify fits hold for one calibration: give logs recorded with "
+                           "one")
+
+
+def _difference(a: Any, b: Any, at: str) -> str | None:
+    """The first key path where ``a`` and ``b`` differ (None: equal)."""
+    if isinstance(a, Mapping) and isinstance(b, Mapping):
+        for key in sorted(set(a) | set(b), key=str):
+            if at == "" and key == "robot":
+                continue
+            found = _difference(a.get(key), b.get(key), f"{at}.{key}" if at else str(key))
+            if found is not None:
+                return found
+        return None
+    return None if a == b else at
+
+
 # -- simulating a candidate ------------------------------------------------------------------
 
 def simulate(job: Job) -> dict[str, np.ndarray] | None:
@@ -544,7 +571,9 @@ def write_physics(result: Result, path: Path, logs: Sequence[Path]) -> None:
               f"{result.cost_fitted:.1f} fitted; fitted: {', '.join(result.parameters)}; "
               "the others are robot 0's\n"
               f"not determined by these logs: {', '.join(loose) or 'none'}\n"
-              f"run it: runbot sim --physics {printable(path.name)} --calibration ROBOT.yaml")
+              "the *_motor_scale and *_angle_scale values hold for the calibration these logs "
+              "were recorded with; run it with that one:\n"
+              f"runbot sim --physics {printable(path.name)} --calibration ROBOT.yaml")
     write_yaml(path, result.physics.as_dict(), header)
 
 

@@ -3,6 +3,7 @@ log was recorded with, the search moving towards them, the files it writes, the 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shlex
 
@@ -105,6 +106,42 @@ def test_the_search_moves_the_parameter_towards_the_logs_robot(weak_hips, tmp_pa
     report = ident.report(result, [weak_hips], settings)
     assert json.loads(json.dumps(report))["cost_fitted"] == result.cost_fitted
     assert ident.plot_identify(result, tmp_path / "identify.png").stat().st_size > 1000
+
+
+def test_the_search_finds_a_weaker_motor(tmp_path):
+    """A motor's strength, which no calibration measures, shows in the walk: a log of robot 0
+    with a 5 % weaker left hip moves its fitted scale below 1."""
+    config = load_config(None).replace(log_dir=tmp_path, w=0.0)
+    log = run_trial(config, seed=3, duration_s=8.0,
+                    board_options={"lhip_motor_scale": 0.95}).log
+    run, _ = ident.load_run(log)
+    settings = ident.Settings(iterations=3, seeds=2, seeds_final=1, sim_s=8.0,
+                              names=("lhip_motor_scale",))  # one seed is too noisy for 1 %
+    result = ident.identify([run], settings, ProcessExecutor(2))
+    assert result.physics.lhip_motor_scale < 0.99
+    assert result.cost_fitted < result.cost_robot0
+
+
+def test_logs_of_two_calibrations_are_refused(weak_hips, tmp_path, capsys):
+    """The motor and angle scales hold against one calibration: a log recorded with another
+    is one line naming it and the value that differs, exit 3, nothing written."""
+    import yaml
+
+    data = yaml.safe_load((PROJECT_ROOT / "runbot_hw" / "shipped" / "calibration"
+                           / "sim.yaml").read_text())
+    data["joints"]["lhip"]["gain_deg_per_v"] *= 1.01
+    other = tmp_path / "other.yaml"
+    other.write_text(yaml.safe_dump(data))
+    config = load_config(None).replace(log_dir=tmp_path, w=0.0, calibration=other)
+    log = run_trial(config, seed=4, duration_s=8.0).log
+    out = tmp_path / "robot-physics.yaml"
+    assert main(["sim", "identify", str(weak_hips), str(log), "-o", str(out)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and log.name in err[0] and "joints.lhip.gain_deg_per_v" in err[0]
+    assert not out.exists()
+    run, _ = ident.load_run(weak_hips)  # the robot's name alone is no other calibration
+    renamed = {**run.metadata, "calibration": {**run.metadata["calibration"], "robot": "x"}}
+    ident.one_calibration([run, dataclasses.replace(run, metadata=renamed)])
 
 
 def test_the_search_starts_at_robot_0s_physics_exactly():
