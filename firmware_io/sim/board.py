@@ -8,7 +8,7 @@ the trial (start pose, UBC start, sensor noise, ground irregularity); ``robot`` 
 hidden robot (pot offsets and gains, switch levels, accelerometer zero; robot 0's calibration
 ships as calibration/sim.yaml) and, for N >= 1, its hidden physics (physics.HIDDEN_RANGES);
 ``physics=FILE.yaml`` (or ``physics=robot0``) replaces the physics and keeps the robot's
-electronics;
+electronics (its motor and angle scales act on them);
 ``noise`` and ``irregularity`` scale the default sensor noise and ground roughness (0 turns them
 off); ``realtime=1`` lets the loop pace the board to wall-clock time, otherwise each tick
 advances the physics by one control period as fast as the CPU allows (lockstep).
