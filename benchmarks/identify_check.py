@@ -9,6 +9,7 @@ one).
     .venv/bin/python benchmarks/identify_check.py                  # robots 21–25, 11–20
     .venv/bin/python benchmarks/identify_check.py --robots 3 --iterations 1 --no-docs
     .venv/bin/python benchmarks/identify_check.py --robots 3 --walks 1,2,3,4 --no-docs
+    .venv/bin/python benchmarks/identify_check.py --tables-only --spread 4 --robots 21,22,23,24,25
 
 writes the results between the markers of docs/identification.md (and all numbers as JSON in
 the work folder, default /tmp/identify-check).
@@ -149,7 +150,42 @@ def markdown(results: list[dict[str, Any]]) -> str:
                     for c in cells]
             lines.append(f"| {r['robot']} | #{track}, w {w:g}, seed {seed} | "
                          + " | ".join(text) + " |")
-    return "\n".join(lines)
+    return "\n".join(lines + spread_markdown(results))
+
+
+def spread(result: dict[str, Any], work: Path, extra: int) -> list[dict[str, Any]]:
+    """The robot itself on ``extra`` more seeds of each predicted run (seed + 100, + 200, …):
+    how much one run of it says, against which the prediction is judged."""
+    robot, folder = result["robot"], str(work / f"robot{result['robot']}")
+    jobs = [(robot, "truth", folder, w, seed + 100 * i, track)
+            for track, w, seed in PREDICTIONS for i in range(1, extra + 1)]
+    with ProcessPoolExecutor(2) as pool:
+        return list(pool.map(predict, jobs))
+
+
+def spread_markdown(results: list[dict[str, Any]]) -> list[str]:
+    """The robot's own spread over seeds, for the results that have it."""
+    spread = [r for r in results if r.get("spread")]
+    if not spread:
+        return []
+    n = 1 + len(spread[0]["spread"]) // len(PREDICTIONS)
+    lines = ["", f"The robot itself over {n} seeds of each run (the run's seed, then + 100, "
+             "+ 200, …): how often it reached G, the range of its mean lean and speed; then "
+             "the fitted simulator's run (on the run's seed, as above):", "",
+             f"| robot | run | robot over {n} seeds: G, lean, speed | fitted |",
+             "|---|---|---|---|"]
+    for r in spread:
+        by = {(x["model"], x["track"]): x for x in r["rows"]}
+        for track, w, _seed in PREDICTIONS:
+            runs = [by[("truth", track)]] + [x for x in r["spread"] if x["track"] == track]
+            lean, speed = [x["lean"] for x in runs], [x["speed"] for x in runs]
+            f = by[("fitted", track)]
+            lines.append(
+                f"| {r['robot']} | #{track}, w {w:g} | {sum(x['reached'] for x in runs)} of "
+                f"{len(runs)} G, {min(lean):.0f}–{max(lean):.0f}°, {min(speed):.3f}–"
+                f"{max(speed):.3f} | {'G' if f['reached'] else 'fell'}, {f['lean']:.0f}°, "
+                f"{f['speed']:.3f} |")
+    return lines
 
 
 def check_robot(robot: int, work: Path, iterations: int,
@@ -183,6 +219,10 @@ def main() -> None:
     parser.add_argument("--no-docs", action="store_true")
     parser.add_argument("--tables-only", action="store_true",
                         help="write the tables again from the work folder's results")
+    parser.add_argument("--spread", type=int, default=0, metavar="K",
+                        help="also run each of --robots' robots itself on K more seeds of "
+                        "each predicted run (with --tables-only: on the work folder's "
+                        "results), and show its spread")
     args = parser.parse_args()
     if args.tables_only:
         results = json.loads((args.work / "results.json").read_text())
@@ -193,6 +233,14 @@ def main() -> None:
             results.append(check_robot(robot, args.work, args.iterations, walks))
             print(f"robot {robot}: {results[-1]['identify']} {results[-1]['score']}",
                   flush=True)
+        (args.work / "results.json").write_text(json.dumps(results, indent=1))
+    if args.spread:
+        chosen = {int(n) for n in args.robots.split(",")}
+        for r in results:
+            if r["robot"] in chosen:
+                r["spread"] = spread(r, args.work, args.spread)
+                print(f"robot {r['robot']}: its own spread over {args.spread} more seeds",
+                      flush=True)
         (args.work / "results.json").write_text(json.dumps(results, indent=1))
     for r in results:  # from each robot's report, so the tables follow identify.DETERMINED
         report = args.work / f"robot{r['robot']}" / "robot-physics.report.json"
