@@ -14,8 +14,6 @@ does not give for the real robot.
 from __future__ import annotations
 
 import math
-import os
-import stat
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -25,6 +23,7 @@ import numpy as np
 import yaml
 
 from firmware_io.errors import BoardConfigError
+from firmware_io.input_files import open_regular
 
 
 def _param(default: float, unit: str, lo: float, hi: float, source: str) -> Any:
@@ -211,18 +210,16 @@ def load_physics(source: str) -> Physics:
     if source == ROBOT0_KEYWORD:
         return ROBOT0
     path = Path(source)
+    if path.is_dir():
+        raise BoardConfigError(f"{path}: a directory; pass a physics YAML file")
     try:
-        regular = stat.S_ISREG(os.stat(path).st_mode)  # a FIFO would wait for ever
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC) if regular else -1
-        if regular:
-            with os.fdopen(fd, "rb") as f:
-                data = f.read(MAX_FILE_BYTES + 1)
+        with open_regular(path, "physics file", BoardConfigError) as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except BoardConfigError:  # a FIFO, device or socket, named so
+        raise
     except (OSError, ValueError) as exc:  # ValueError: a NUL in the name
         raise BoardConfigError(f"{path}: cannot read physics file: "
                                f"{getattr(exc, 'strerror', None) or exc}") from None
-    if not regular:
-        kind = "a directory" if path.is_dir() else "not a regular file"
-        raise BoardConfigError(f"{path}: {kind}; pass a physics YAML file")
     if len(data) > MAX_FILE_BYTES:
         raise BoardConfigError(f"{path}: physics file is larger than {MAX_FILE_BYTES} bytes")
     values = _physics_mapping(data, path)

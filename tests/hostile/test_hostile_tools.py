@@ -18,7 +18,7 @@ from runbot_hw.experiment.identify import _floor, _rate
 
 
 @pytest.mark.parametrize(("content", "words"), [
-    (None, "not a regular file"),  # a FIFO
+    (None, "is a FIFO (named pipe), not a physics file"),
     ("a: " + "[" * 10000 + "]" * 10000 + "\n", "nested too deeply"),
     ("hip_gear_nm: 1" + "0" * 400 + "\n", "not a number in range"),
     ("hip_gear_nm: 1" + "0" * 5000 + "\n", "not a YAML physics file"),
