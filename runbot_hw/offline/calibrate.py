@@ -6,10 +6,11 @@ The robot hangs in a jig, trunk level, feet free. The steps, in order:
 1. motors off: every joint rests where gravity leaves it (knees straight, hips near 90°);
 2. each knee in turn is driven at the calibration voltage to both mechanical stops; the stop
    nearer the resting reading is the straight knee (180°), the other the bent stop (90°); the
-   voltage that reached 180° gives the motor's direction;
+   voltage that reached 180° gives the motor's direction; each stop is read again at half the
+   voltage, and the two readings give the stop's with no push on it (:func:`unpushed`);
 3. each hip in turn, with both knees held bent so that the free legs swing forward of
    vertical, is driven to both stops (54° and 126°): the one nearer the swung-forward reading
-   is 126°;
+   is 126°, each stop read as a knee's;
 4. foot switches read open in the jig, and closed once the robot stands (the jig is lowered,
    or a person puts RunBot down); the threshold sits halfway;
 5. the accelerometer's zero is read at rest with the trunk level; its sensitivity comes from
@@ -94,6 +95,21 @@ def joint_map(joint: str, v_a: float, v_b: float, v_hint: float,
     offset = hi - gain * v_hi
     return ({"offset_deg": round(offset, 6), "gain_deg_per_v": round(gain, 6),
              "min_deg": lo, "max_deg": hi}, a_is_upper)
+
+
+PUSH_MAX_V = 0.02
+"""A joint that moves more than this (about 1°) when its push is halved has left its stop."""
+
+
+def unpushed(pushed: float, half: float) -> float:
+    """A stop's reading with no push on it, from the readings pushed into it at the
+    calibration voltage and at half of it: a joint pushed into its stop goes a little past it,
+    in proportion to the push (the stop gives; in the simulator about 0.2° at 0.6 V on a hip),
+    so the calibration would read the range that much short. A joint that left its stop at
+    half the push (more than :data:`PUSH_MAX_V`) keeps the pushed reading."""
+    if abs(pushed - half) > PUSH_MAX_V:
+        return pushed
+    return 2.0 * half - pushed
 
 
 def foot_switch(foot: str, v_open: float, v_closed: float) -> dict[str, Any]:
@@ -463,6 +479,7 @@ class Procedure:
         else:
             order = (f"at {volts:+.2f} V to {stop_name(joint, knee)}, then at {-volts:+.2f} V "
                      f"to {stop_name(joint, not knee)}")
+        order += ", each stop also at half the voltage (how far the push presses it past)"
         if knee:
             text = (f"The {name}'s motor drives it {order}; the other joints are off. Keep "
                     f"hands clear of the {name.split()[0]} leg.")
@@ -484,15 +501,24 @@ class Procedure:
         else:  # knees bent: the free leg swings forward, nearer the 126° stop
             hint = self._settle(pose, joint)[joint]
             lines.append(f"knees bent, the {NAMES[joint]} hangs at {hint:+.3f} V")
-        first = self._hold({**pose, joint: volts}, self.drive_s)[joint]
-        second = self._hold({**pose, joint: -volts}, self.drive_s)[joint]
-        self._check_channel(joint, first, second, hint)
+        stops = []
+        for v in (volts, -volts):
+            pushed = self._hold({**pose, joint: v}, self.drive_s)[joint]
+            half = self._hold({**pose, joint: v / 2}, self.drive_s)[joint]
+            stops.append((pushed, half, unpushed(pushed, half)))
+        (first_pushed, _, first), (second_pushed, _, second) = stops
+        self._check_channel(joint, first_pushed, second_pushed, hint)
         cal, first_upper = joint_map(joint, first, second, hint, 180.0 if knee else 126.0)
         self.m.joints[joint] = cal
         self.m.motors[joint] = {"sign": (1 if volts > 0 else -1) * (1 if first_upper else -1),
                                 "limit_v": 4.0}
-        return [*lines, f"at {volts:+.2f} V: {first:+.3f} V, {stop_name(joint, first_upper)}",
-                f"at {-volts:+.2f} V: {second:+.3f} V, {stop_name(joint, not first_upper)}"]
+        for v, (pushed, half, stop), upper in zip((volts, -volts), stops,
+                                                  (first_upper, not first_upper)):
+            kept = ("unpushed" if stop != pushed else
+                    "left its stop at half the push: the pushed reading is kept")
+            lines.append(f"at {v:+.2f} V: {pushed:+.3f} V, at {v / 2:+.2f} V: {half:+.3f} V; "
+                         f"{stop_name(joint, upper)} {kept} at {stop:+.3f} V")
+        return lines
 
     def _settle(self, volts: Mapping[str, float], channel: str) -> dict[str, float]:
         """Hold ``volts`` for settle_s and on until ``channel`` is still (it moved less than

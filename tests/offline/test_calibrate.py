@@ -28,6 +28,7 @@ from runbot_hw.offline.calibrate import (
     Procedure,
     Scripted,
     drift,
+    unpushed,
 )
 
 ROBOT = 3  # not the default robot: its pots, signs and levels differ from calibration/sim.yaml
@@ -53,6 +54,22 @@ def test_joint_angles_within_one_degree_over_the_range(auto_cal):
         angles = cal.to_sensors(sample).angles_deg
         worst = max(worst, *(abs(a - truth[j]) for a, j in zip(angles, JOINTS)))
     assert worst < 1.0
+
+
+def test_each_stop_is_read_with_no_push_on_it(auto_cal):
+    """A joint pushed into its stop goes a little past it; the stops read again at half the
+    push give the range the joint really has (within 0.3 %, where the pushed readings alone
+    read a hip's about 0.6 % short). A joint that leaves its stop at half the push keeps the
+    pushed reading."""
+    from firmware_io.sim.hidden import calibration_data
+
+    data, _ = auto_cal
+    exact = calibration_data(HiddenRobot.draw(ROBOT))["joints"]
+    for joint in JOINTS:
+        assert data["joints"][joint]["gain_deg_per_v"] == pytest.approx(
+            exact[joint]["gain_deg_per_v"], rel=0.003)
+    assert unpushed(1.031, 1.028) == pytest.approx(1.025)
+    assert unpushed(1.031, 0.9) == 1.031
 
 
 def test_accelerometer_scale_from_tilts(auto_cal):
@@ -306,7 +323,7 @@ class Rewired(SimBoard):
     (dict(swapped=("lknee",)), "lknee motor",
      "lknee: reversed direction: a positive voltage drives the left knee toward the bent stop "
      "(90°), on the shipped calibration 'sim' toward the straight stop (180°)"),
-    (dict(pot_scale={"rhip": 0.6}), "rhip gain", "rhip: the pot moves 0.88 V between its stops, "
+    (dict(pot_scale={"rhip": 0.6}), "rhip gain", "rhip: the pot moves 0.87 V between its stops, "
      "far from the 1.46 V on the shipped calibration 'sim'"),
 ])
 def test_a_robot_unlike_the_model_is_warned_about_and_needs_a_person_to_accept(
