@@ -58,12 +58,17 @@ class Daemon:
     @staticmethod
     def _serving(sock: Path) -> bool:
         """Listening, not only bound: the daemon binds at 0600, checks the file, opens it to
-        its group and only then listens."""
+        its group and only then listens. The probe waits until the daemon has closed it too,
+        which it does after giving back the probe's slot: a test that then takes every slot
+        finds them all free."""
         with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
             try:
                 probe.connect(str(sock))
             except OSError:
                 return False
+            probe.shutdown(socket.SHUT_WR)
+            probe.settimeout(30.0)
+            assert probe.recv(1) == b""
         return True
 
     def _run(self, config: Any, sock: Path, options: dict[str, Any]) -> None:
@@ -242,7 +247,8 @@ def test_another_user_may_only_ask_status_and_estop(tmp_path, shared_folder):
         assert "nobody (uid 65534), pid" in refused["error"] and repr(words) in \
             refused["error"] and "status and estop" in refused["error"], refused
     assert estop["ok"] and estop["result"]["state"] == "latched"
-    after = request(sock, {"cmd": "status"})["result"]
+    after = until(lambda: request(sock, {"cmd": "status"}),  # a status is up to 50 ms old
+                  lambda r: r["result"]["state"] != "running")["result"]
     assert after["state"] == "latched" and after["w"] == config.w  # set w never applied
     events = read_log(daemon.stop().log).topic("/runbot/events")
     refusals = [e["message"] for e in events if e["kind"] == "permission"]
@@ -359,8 +365,10 @@ def test_estop_gets_through_when_every_slot_is_taken(tmp_path, monkeypatch):
         # found a reserve slot still free)
         refused = until(lambda: request(sock, {"cmd": "estop"}), lambda r: not r["ok"])
         assert refused["kind"] == "busy" and "only estop is served" in refused["error"]
-        time.sleep(3.2)  # the reserve's idle connections have had their ESTOP_WAIT_S
-        assert all(c.recv(100) == b"" for c in overflow)
+        for c in overflow:  # each closed by the daemon: silently after its ESTOP_WAIT_S, or
+            c.settimeout(20.0)  # with a refusal if it came while a served estop held a slot
+            said = b"".join(iter(lambda c=c: c.recv(4096), b""))
+            assert said == b"" or json.loads(said)["kind"] == "busy", said
         assert request(sock, {"cmd": "estop"})["ok"]
     finally:
         for c in held:
