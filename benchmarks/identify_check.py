@@ -6,10 +6,10 @@ physics and with robot 0's (the baseline), each wired as the measured calibratio
 lab's simulator would be, against the hidden robot itself; same seeds, same IM (the shipped
 one).
 
-    .venv/bin/python benchmarks/identify_check.py                  # robots 21–25, 11–20
+    .venv/bin/python benchmarks/identify_check.py                  # robots 26–30, 21–25, 11–20
     .venv/bin/python benchmarks/identify_check.py --robots 3 --iterations 1 --no-docs
     .venv/bin/python benchmarks/identify_check.py --robots 3 --walks 1,2,3,4 --no-docs
-    .venv/bin/python benchmarks/identify_check.py --tables-only --spread 4 --robots 21,22,23,24,25
+    .venv/bin/python benchmarks/identify_check.py --tables-only --spread 4 --robots 26,27,28,29,30
 
 writes the results between the markers of docs/identification.md (and all numbers as JSON in
 the work folder, default /tmp/identify-check).
@@ -209,9 +209,10 @@ def write_doc(text: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robots", default="21,22,23,24,25,11,12,13,14,15,16,17,18,19,20",
-                        help="the hidden robots, in the tables' order (default: the fresh "
-                        "set 21–25, then 11–20)")
+    parser.add_argument("--robots",
+                        default="26,27,28,29,30,21,22,23,24,25,11,12,13,14,15,16,17,18,19,20",
+                        help="the hidden robots, in the tables' order (default: the held-out "
+                        "set 26–30, then 21–25 and 11–20)")
     parser.add_argument("--iterations", type=int, default=8)
     parser.add_argument("--work", type=Path, default=Path("/tmp/identify-check"))
     parser.add_argument("--walks", help="record only these of the protocol's walks, by "
@@ -233,7 +234,8 @@ def main() -> None:
             results.append(check_robot(robot, args.work, args.iterations, walks))
             print(f"robot {robot}: {results[-1]['identify']} {results[-1]['score']}",
                   flush=True)
-        (args.work / "results.json").write_text(json.dumps(results, indent=1))
+            # after each robot: an interrupted check keeps what it has (--tables-only)
+            (args.work / "results.json").write_text(json.dumps(results, indent=1))
     if args.spread:
         chosen = {int(n) for n in args.robots.split(",")}
         for r in results:
