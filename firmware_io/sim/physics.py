@@ -210,13 +210,13 @@ def load_physics(source: str) -> Physics:
     if source == ROBOT0_KEYWORD:
         return ROBOT0
     path = Path(source)
-    if path.is_dir():
-        raise BoardConfigError(f"{path}: a directory; pass a physics YAML file")
     try:
         with open_regular(path, "physics file", BoardConfigError) as f:
             data = f.read(MAX_FILE_BYTES + 1)
     except BoardConfigError:  # a FIFO, device or socket, named so
         raise
+    except IsADirectoryError:
+        raise BoardConfigError(f"{path}: a directory; pass a physics YAML file") from None
     except (OSError, ValueError) as exc:  # ValueError: a NUL in the name
         raise BoardConfigError(f"{path}: cannot read physics file: "
                                f"{getattr(exc, 'strerror', None) or exc}") from None

@@ -76,7 +76,7 @@ def identify_command(args: argparse.Namespace) -> int:
         check_output(path, what, *args.logs, *(p for p, _ in outputs[:n]), png=n == 2)
     settings = ident.Settings(iterations=args.iterations, seeds=args.seeds, sim_s=args.sim_s)
     runs = [ident.load_run(path, settings.sim_s)[0] for path in args.logs]
-    ident.one_calibration(runs)
+    ident.one_calibration(runs, args.logs)
     result = ident.identify(runs, settings, _executor(args), _progress())
     ident.write_physics(result, args.out, args.logs)
     with replacing(report) as partial:

@@ -310,26 +310,31 @@ def load_run(path: Path, span_s: float | None = None) -> tuple[LoggedRun, Traces
     return run, traces
 
 
-def one_calibration(runs: Sequence[LoggedRun]) -> None:
+def one_calibration(runs: Sequence[LoggedRun], paths: Sequence[Path]) -> None:
     """Refuse logs recorded with different calibrations (:class:`LogError` naming the log and
     the first value that differs): the motor and angle scales identify fits are the robot's
-    against one calibration, and mean nothing across two. The robot's name may differ."""
-    first = runs[0]
-    for run in runs[1:]:
-        where = _difference(first.metadata["calibration"], run.metadata["calibration"], "")
+    against one calibration, and mean nothing across two. Compared as the controller reads
+    them (:func:`parse_calibration`): the robot's name and free notes may differ."""
+    from runbot_hw.controller.calibration import parse_calibration
+
+    def values(run: LoggedRun, path: Path) -> dict[str, Any]:
+        data = parse_calibration(run.metadata["calibration"], path).as_dict()
+        return {k: v for k, v in data.items() if k != "robot"}
+
+    first = values(runs[0], paths[0])
+    for run, path in zip(runs[1:], paths[1:]):
+        where = _difference(first, values(run, path), "")
         if where is not None:
-            raise LogError(f"{run.name}: recorded with another calibration than {first.name} "
-                           f"({printable(where)} differs); the motor and angle scales "
-                           "identify fits hold for one calibration: give logs recorded with "
-                           "one")
+            raise LogError(f"{printable(str(path))}: recorded with another calibration than "
+                           f"{printable(str(paths[0]))} ({where} differs); the motor and angle "
+                           "scales identify fits hold for one calibration: give logs recorded "
+                           "with one")
 
 
 def _difference(a: Any, b: Any, at: str) -> str | None:
     """The first key path where ``a`` and ``b`` differ (None: equal)."""
     if isinstance(a, Mapping) and isinstance(b, Mapping):
         for key in sorted(set(a) | set(b), key=str):
-            if at == "" and key == "robot":
-                continue
             found = _difference(a.get(key), b.get(key), f"{at}.{key}" if at else str(key))
             if found is not None:
                 return found

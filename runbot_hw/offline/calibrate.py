@@ -97,19 +97,26 @@ def joint_map(joint: str, v_a: float, v_b: float, v_hint: float,
              "min_deg": lo, "max_deg": hi}, a_is_upper)
 
 
-PUSH_MAX_V = 0.02
-"""A joint that moves more than this (about 1°) when its push is halved has left its stop."""
+PUSH_MAX_V = 0.01
+"""Half the push moves a joint on its stop by a few millivolts (about 3 mV on a simulated hip,
+0.15°); one that moves more than this (about 0.5°) has left its stop."""
+PUSH_NOISE_V = 0.004
+"""Two steps of the converter: a half-push reading this much further past the stop is noise
+on a stop that does not give; further than that, it is not a joint resting on its stop."""
 
 
-def unpushed(pushed: float, half: float) -> float:
-    """A stop's reading with no push on it, from the readings pushed into it at the
-    calibration voltage and at half of it: a joint pushed into its stop goes a little past it,
-    in proportion to the push (the stop gives; in the simulator about 0.2° at 0.6 V on a hip),
-    so the calibration would read the range that much short. A joint that left its stop at
-    half the push (more than :data:`PUSH_MAX_V`) keeps the pushed reading."""
-    if abs(pushed - half) > PUSH_MAX_V:
-        return pushed
-    return 2.0 * half - pushed
+def unpushed(pushed: float, half: float, other: float) -> tuple[float, bool]:
+    """A stop's reading with no push on it, and whether it was taken so, from the readings
+    pushed into it at the calibration voltage and at half of it (``other``: the other stop's
+    pushed reading). A joint pushed into its stop goes a little past it, in proportion to the
+    push (the stop gives; in the simulator about 0.2° at 0.6 V on a hip), so the pushed
+    readings alone read the range that much short. Half the push moves the joint back towards
+    the other stop, by at most :data:`PUSH_MAX_V` (more: the joint left its stop), and not
+    further past it than :data:`PUSH_NOISE_V`; otherwise the pushed reading is kept."""
+    back = (half - pushed) * (1.0 if other > pushed else -1.0)
+    if not -PUSH_NOISE_V <= back <= PUSH_MAX_V:
+        return pushed, False
+    return 2.0 * half - pushed, True
 
 
 def foot_switch(foot: str, v_open: float, v_closed: float) -> dict[str, Any]:
@@ -501,23 +508,25 @@ class Procedure:
         else:  # knees bent: the free leg swings forward, nearer the 126° stop
             hint = self._settle(pose, joint)[joint]
             lines.append(f"knees bent, the {NAMES[joint]} hangs at {hint:+.3f} V")
-        stops = []
+        readings = []
         for v in (volts, -volts):
             pushed = self._hold({**pose, joint: v}, self.drive_s)[joint]
-            half = self._hold({**pose, joint: v / 2}, self.drive_s)[joint]
-            stops.append((pushed, half, unpushed(pushed, half)))
-        (first_pushed, _, first), (second_pushed, _, second) = stops
+            readings.append((pushed, self._hold({**pose, joint: v / 2}, self.drive_s)[joint]))
+        (first_pushed, first_half), (second_pushed, second_half) = readings
         self._check_channel(joint, first_pushed, second_pushed, hint)
-        cal, first_upper = joint_map(joint, first, second, hint, 180.0 if knee else 126.0)
+        stops = [unpushed(first_pushed, first_half, second_pushed),
+                 unpushed(second_pushed, second_half, first_pushed)]
+        cal, first_upper = joint_map(joint, stops[0][0], stops[1][0], hint,
+                                     180.0 if knee else 126.0)
         self.m.joints[joint] = cal
         self.m.motors[joint] = {"sign": (1 if volts > 0 else -1) * (1 if first_upper else -1),
                                 "limit_v": 4.0}
-        for v, (pushed, half, stop), upper in zip((volts, -volts), stops,
-                                                  (first_upper, not first_upper)):
-            kept = ("unpushed" if stop != pushed else
-                    "left its stop at half the push: the pushed reading is kept")
+        for v, (pushed, half), (stop, taken), upper in zip(
+                (volts, -volts), readings, stops, (first_upper, not first_upper)):
+            kept = (f"unpushed at {stop:+.3f} V" if taken else
+                    "left at half the push: the pushed reading is kept")
             lines.append(f"at {v:+.2f} V: {pushed:+.3f} V, at {v / 2:+.2f} V: {half:+.3f} V; "
-                         f"{stop_name(joint, upper)} {kept} at {stop:+.3f} V")
+                         f"{stop_name(joint, upper)} {kept}")
         return lines
 
     def _settle(self, volts: Mapping[str, float], channel: str) -> dict[str, float]:

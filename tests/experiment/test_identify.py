@@ -137,11 +137,13 @@ def test_logs_of_two_calibrations_are_refused(weak_hips, tmp_path, capsys):
     out = tmp_path / "robot-physics.yaml"
     assert main(["sim", "identify", str(weak_hips), str(log), "-o", str(out)]) == 3
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and log.name in err[0] and "joints.lhip.gain_deg_per_v" in err[0]
+    assert len(err) == 1 and str(log) in err[0] and "joints.lhip.gain_deg_per_v" in err[0]
     assert not out.exists()
-    run, _ = ident.load_run(weak_hips)  # the robot's name alone is no other calibration
-    renamed = {**run.metadata, "calibration": {**run.metadata["calibration"], "robot": "x"}}
-    ident.one_calibration([run, dataclasses.replace(run, metadata=renamed)])
+    run, _ = ident.load_run(weak_hips)  # the robot's name or notes alone: no other calibration
+    renamed = {**run.metadata, "calibration": {**run.metadata["calibration"], "robot": "x",
+                                               "notes": "recalibrated? no, renamed"}}
+    ident.one_calibration([run, dataclasses.replace(run, metadata=renamed)],
+                          [weak_hips, tmp_path / "renamed.mcap"])
 
 
 def test_the_search_starts_at_robot_0s_physics_exactly():

@@ -214,7 +214,8 @@ def test_a_physics_file_that_cannot_be_read_is_one_error_line(tmp_path, capsys):
     path = tmp_path / "robot-physics.yaml"
     path.write_bytes(b"\xff\xfe\x00binary")
     for bad, message in ((tmp_path / "none.yaml", "No such file"), (tmp_path, "directory"),
-                         (path, "not a YAML physics file")):
+                         (path, "not a YAML physics file"),
+                         (tmp_path / ("x" * 300), "File name too long")):
         code, err = run_cli(capsys, "sim", "--physics", str(bad), "--duration", "0.1",
                             "--no-log")
         line = one_error_line(err)

@@ -68,8 +68,13 @@ def test_each_stop_is_read_with_no_push_on_it(auto_cal):
     for joint in JOINTS:
         assert data["joints"][joint]["gain_deg_per_v"] == pytest.approx(
             exact[joint]["gain_deg_per_v"], rel=0.003)
-    assert unpushed(1.031, 1.028) == pytest.approx(1.025)
-    assert unpushed(1.031, 0.9) == 1.031
+    stop, taken = unpushed(1.031, 1.028, -0.5)  # half the push: 3 mV back towards the other
+    assert taken and stop == pytest.approx(1.025)
+    assert unpushed(1.031, 1.031, -0.5) == (1.031, True)  # a stop that does not give
+    assert unpushed(1.031, 1.0, -0.5) == (1.031, False)  # left its stop at half the push
+    assert unpushed(1.031, 1.04, -0.5) == (1.031, False)  # further past it: not resting
+    assert unpushed(1.031, 1.032, -0.5)[1]  # a converter step further: noise, taken
+    assert unpushed(-0.5, -0.497, 1.031) == (pytest.approx(-0.494), True)  # mirrored
 
 
 def test_accelerometer_scale_from_tilts(auto_cal):
