@@ -22,6 +22,7 @@ import glob
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -218,6 +219,9 @@ def main() -> None:
     parser.add_argument("--walks", help="record only these of the protocol's walks, by "
                         "number (e.g. 1,2,3,4: which walks the prediction needs)")
     parser.add_argument("--no-docs", action="store_true")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the work folder's results and check only the robots "
+                        "not in them (an interrupted check goes on)")
     parser.add_argument("--tables-only", action="store_true",
                         help="write the tables again from the work folder's results")
     parser.add_argument("--spread", type=int, default=0, metavar="K",
@@ -228,8 +232,16 @@ def main() -> None:
     if args.tables_only:
         results = json.loads((args.work / "results.json").read_text())
     else:
-        results = []
+        saved = args.work / "results.json"
+        results = json.loads(saved.read_text()) if args.resume and saved.exists() else []
+        done = {r["robot"] for r in results}
         for robot in (int(n) for n in args.robots.split(",")):
+            if robot in done:
+                continue
+            unfinished = args.work / f"robot{robot}"
+            if args.resume and unfinished.exists():  # its check did not finish: again
+                print(f"robot {robot}: its unfinished check is done again", flush=True)
+                shutil.rmtree(unfinished)
             walks = [int(n) for n in args.walks.split(",")] if args.walks else None
             results.append(check_robot(robot, args.work, args.iterations, walks))
             print(f"robot {robot}: {results[-1]['identify']} {results[-1]['score']}",

@@ -75,12 +75,12 @@ def identify_command(args: argparse.Namespace) -> int:
     for n, (path, what) in enumerate(outputs):
         check_output(path, what, *args.logs, *(p for p, _ in outputs[:n]), png=n == 2)
     settings = ident.Settings(iterations=args.iterations, seeds=args.seeds, sim_s=args.sim_s)
-    runs = [ident.load_run(path, settings.sim_s)[0] for path in args.logs]
-    ident.one_calibration(runs, args.logs)
+    runs, logs = load_walks(args.logs, settings.sim_s)
+    ident.one_calibration(runs, logs)
     result = ident.identify(runs, settings, _executor(args), _progress())
-    ident.write_physics(result, args.out, args.logs)
+    ident.write_physics(result, args.out, logs)
     with replacing(report) as partial:
-        partial.write_text(json.dumps(ident.report(result, args.logs, settings), indent=1)
+        partial.write_text(json.dumps(ident.report(result, logs, settings), indent=1)
                            + "\n", encoding="utf-8")
     if args.plot:
         ident.plot_identify(result, args.plot)
@@ -88,6 +88,26 @@ def identify_command(args: argparse.Namespace) -> int:
     print(f"physics: {args.out}; report: {report}" + (f"; plot: {args.plot}" if args.plot
                                                      else ""))
     return 0
+
+
+def load_walks(paths: list[Path], sim_s: float) -> tuple[list[Any], list[Path]]:
+    """The logs' runs, and their paths; a log too short a walk (the robot fell at once) is
+    left out with a warning naming it, the others are fitted. None left: the first one's
+    error (exit 3)."""
+    from runbot_hw.experiment import identify as ident
+
+    runs, used, skipped = [], [], []
+    for path in paths:
+        try:
+            runs.append(ident.load_run(path, sim_s)[0])
+            used.append(path)
+        except ident.NotAWalk as exc:
+            skipped.append(exc)
+            log.warning(f"{exc}; left out, the other logs are fitted (record it again for "
+                        "the full protocol)")
+    if not runs:
+        raise skipped[0]
+    return runs, used
 
 
 def _executor(args: argparse.Namespace) -> Any:

@@ -95,6 +95,11 @@ SEARCH: dict[str, tuple[float, float]] = {name: _search_range(name) for name in 
 METADATA_KEYS = ("calibration", "gait", "im_weights", "controller")
 
 
+class NotAWalk(LogError):
+    """A log too short a walk for the features (the robot fell at once, say): a property of
+    the run, not of the file, so the command goes on with the other logs."""
+
+
 @dataclass(frozen=True)
 class LoggedRun:
     """One log: what the simulator needs to run it again, and the features it showed."""
@@ -301,7 +306,7 @@ def load_run(path: Path, span_s: float | None = None) -> tuple[LoggedRun, Traces
         read = (f"its first {span:g} s (--sim-s: its UBC moves, so only the span the "
                 "simulator runs is compared)" if span is not None
                 else f"{len(ticks) / rate:.1f} s of ticks")
-        raise LogError(f"{source}: {read}, not a walk of several gait cycles with finite "
+        raise NotAWalk(f"{source}: {read}, not a walk of several gait cycles with finite "
                        "readings: identify needs walks (`runbot sim identify --protocol`)")
     md = {k: log.metadata[k] for k in (*METADATA_KEYS, "im_learning", "w_learning")
           if k in log.metadata}

@@ -146,6 +146,21 @@ def test_logs_of_two_calibrations_are_refused(weak_hips, tmp_path, capsys):
                           [weak_hips, tmp_path / "renamed.mcap"])
 
 
+def test_a_log_too_short_a_walk_is_left_out_with_a_warning(weak_hips, simulated_walk,
+                                                           tmp_path, capsys):
+    """A robot that fell at once made a log with no gait to fit: it is named in a warning and
+    the other logs are fitted; with no log left, its error is the command's (exit 3)."""
+    out = tmp_path / "robot-physics.yaml"
+    argv = ["sim", "identify", str(weak_hips), str(simulated_walk), "-o", str(out),
+            "--iterations", "1", "--seeds", "1", "--sim-s", "4"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert f"{simulated_walk}: 2.0 s of ticks, not a walk" in err and "left out" in err
+    report = json.loads(out.with_name("robot-physics.report.json").read_text())
+    assert report["logs"] == [str(weak_hips)]
+    assert main(["sim", "identify", str(simulated_walk), "-o", str(tmp_path / "p.yaml")]) == 3
+
+
 def test_the_search_starts_at_robot_0s_physics_exactly():
     space = ident.Space(ident.FITTED)
     assert ROBOT0.with_values(space.values(space.unit(ROBOT0))) == ROBOT0
