@@ -137,11 +137,28 @@ def test_logs_of_two_calibrations_are_refused(weak_hips, tmp_path, capsys):
     out = tmp_path / "robot-physics.yaml"
     assert main(["sim", "identify", str(weak_hips), str(log), "-o", str(out)]) == 3
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and log.name in err[0] and "joints.lhip.gain_deg_per_v" in err[0]
+    assert len(err) == 1 and str(log) in err[0] and "joints.lhip.gain_deg_per_v" in err[0]
     assert not out.exists()
-    run, _ = ident.load_run(weak_hips)  # the robot's name alone is no other calibration
-    renamed = {**run.metadata, "calibration": {**run.metadata["calibration"], "robot": "x"}}
-    ident.one_calibration([run, dataclasses.replace(run, metadata=renamed)])
+    run, _ = ident.load_run(weak_hips)  # the robot's name or notes alone: no other calibration
+    renamed = {**run.metadata, "calibration": {**run.metadata["calibration"], "robot": "x",
+                                               "notes": "recalibrated? no, renamed"}}
+    ident.one_calibration([run, dataclasses.replace(run, metadata=renamed)],
+                          [weak_hips, tmp_path / "renamed.mcap"])
+
+
+def test_a_log_too_short_a_walk_is_left_out_with_a_warning(weak_hips, simulated_walk,
+                                                           tmp_path, capsys):
+    """A robot that fell at once made a log with no gait to fit: it is named in a warning and
+    the other logs are fitted; with no log left, its error is the command's (exit 3)."""
+    out = tmp_path / "robot-physics.yaml"
+    argv = ["sim", "identify", str(weak_hips), str(simulated_walk), "-o", str(out),
+            "--iterations", "1", "--seeds", "1", "--sim-s", "4"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert f"{simulated_walk}: 2.0 s of ticks, not a walk" in err and "left out" in err
+    report = json.loads(out.with_name("robot-physics.report.json").read_text())
+    assert report["logs"] == [str(weak_hips)]
+    assert main(["sim", "identify", str(simulated_walk), "-o", str(tmp_path / "p.yaml")]) == 3
 
 
 def test_the_search_starts_at_robot_0s_physics_exactly():
