@@ -40,6 +40,14 @@ ANGLE_SCALE_SOURCE = (
     "the motor pushes the joint past them; 1: as calibrated")
 
 
+def _motor_scale() -> Any:
+    return _param(1.0, "×", 0.5, 1.5, MOTOR_SCALE_SOURCE)
+
+
+def _angle_scale() -> Any:
+    return _param(1.0, "×", 0.8, 1.2, ANGLE_SCALE_SOURCE)
+
+
 @dataclass(frozen=True)
 class Physics:
     """One simulated robot's mechanics and sensor bandwidth (SI units in the names)."""
@@ -94,22 +102,14 @@ class Physics:
     accel_height_m: float = _param(
         0.01, "m", -0.02, 0.1, "[model] the accelerometer's height above the hip axis, 'on top "
         "of the right hip joint' [paper]")
-    lhip_motor_scale: float = _param(
-        1.0, "×", 0.5, 1.5, MOTOR_SCALE_SOURCE)
-    lknee_motor_scale: float = _param(
-        1.0, "×", 0.5, 1.5, MOTOR_SCALE_SOURCE)
-    rhip_motor_scale: float = _param(
-        1.0, "×", 0.5, 1.5, MOTOR_SCALE_SOURCE)
-    rknee_motor_scale: float = _param(
-        1.0, "×", 0.5, 1.5, MOTOR_SCALE_SOURCE)
-    lhip_angle_scale: float = _param(
-        1.0, "×", 0.8, 1.2, ANGLE_SCALE_SOURCE)
-    lknee_angle_scale: float = _param(
-        1.0, "×", 0.8, 1.2, ANGLE_SCALE_SOURCE)
-    rhip_angle_scale: float = _param(
-        1.0, "×", 0.8, 1.2, ANGLE_SCALE_SOURCE)
-    rknee_angle_scale: float = _param(
-        1.0, "×", 0.8, 1.2, ANGLE_SCALE_SOURCE)
+    lhip_motor_scale: float = _motor_scale()
+    lknee_motor_scale: float = _motor_scale()
+    rhip_motor_scale: float = _motor_scale()
+    rknee_motor_scale: float = _motor_scale()
+    lhip_angle_scale: float = _angle_scale()
+    lknee_angle_scale: float = _angle_scale()
+    rhip_angle_scale: float = _angle_scale()
+    rknee_angle_scale: float = _angle_scale()
 
     def __post_init__(self) -> None:
         for f in fields(self):
