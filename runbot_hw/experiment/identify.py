@@ -321,6 +321,7 @@ def one_calibration(runs: Sequence[LoggedRun], paths: Sequence[Path]) -> None:
     against one calibration, and mean nothing across two. Compared as the controller reads
     them (:func:`parse_calibration`): the robot's name and free notes may differ."""
     from runbot_hw.controller.calibration import parse_calibration
+    from runbot_hw.offline.replay import first_difference
 
     def values(run: LoggedRun, path: Path) -> dict[str, Any]:
         data = parse_calibration(run.metadata["calibration"], path).as_dict()
@@ -328,23 +329,12 @@ def one_calibration(runs: Sequence[LoggedRun], paths: Sequence[Path]) -> None:
 
     first = values(runs[0], paths[0])
     for run, path in zip(runs[1:], paths[1:]):
-        where = _difference(first, values(run, path), "")
-        if where is not None:
+        found = first_difference(first, values(run, path))
+        if found is not None:
             raise LogError(f"{printable(str(path))}: recorded with another calibration than "
-                           f"{printable(str(paths[0]))} ({where} differs); the motor and angle "
+                           f"{printable(str(paths[0]))} ({found}); the motor and angle "
                            "scales identify fits hold for one calibration: give logs recorded "
                            "with one")
-
-
-def _difference(a: Any, b: Any, at: str) -> str | None:
-    """The first key path where ``a`` and ``b`` differ (None: equal)."""
-    if isinstance(a, Mapping) and isinstance(b, Mapping):
-        for key in sorted(set(a) | set(b), key=str):
-            found = _difference(a.get(key), b.get(key), f"{at}.{key}" if at else str(key))
-            if found is not None:
-                return found
-        return None
-    return None if a == b else at
 
 
 # -- simulating a candidate ------------------------------------------------------------------

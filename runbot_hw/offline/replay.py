@@ -150,9 +150,10 @@ the one field replay cannot reproduce, is the last key of every tick message."""
 
 
 def first_difference(logged: Any, again: Any, where: str = "") -> str | None:
-    """The first field of a tick message that differs, as 'a.b: logged → replayed', leaf by
-    leaf in the message's order; None when every field the log holds is the same. ``timing``
-    is not compared; a field the log lacks (an older log) is passed over.
+    """The first field of a tick message (or of any JSON-like mapping: two calibrations)
+    that differs, as 'a.b: logged → replayed', leaf by leaf in the message's order; None when
+    every field the log holds is the same. A top-level ``timing`` is not compared; a field the
+    log lacks (an older log) is passed over.
 
     Leaves are compared as their JSON bytes, which tells −0.0 from 0.0 where == would not."""
     if isinstance(again, dict) and isinstance(logged, dict):
